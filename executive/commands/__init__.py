@@ -1,0 +1,1 @@
+"""Subcommands of the ``onwing`` command line, one module each (see executive.cli)."""

@@ -1,0 +1,411 @@
+"""The robot description: an immutable :class:`Arm` loaded from a robot file.
+
+A robot file (``missions/robots/*.yaml``) describes the arm section by section (base first),
+the spools, the drum, the cables, the end-effector and the payload model. Everything
+downstream (kinematics, cables, statics, solvers, the simulator) reads the arm from here and
+nowhere else. Internally every length is in mm and every angle in radians; the file uses
+degrees where an operator writes angles, and says the unit in every field name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from skills.yamlio import Doc, FileError, load_yaml
+
+__all__ = ["Arm", "Section", "Spool", "Drum", "Cable", "EndEffector", "Cameras", "DEFAULT_ROBOT"]
+
+
+def _default_robot_path() -> Path:
+    return Path(str(resources.files("missions") / "robots" / "slender_25dof.yaml"))
+
+
+DEFAULT_ROBOT = _default_robot_path()
+
+
+@dataclass(frozen=True)
+class Section:
+    """One articulated section (2 DoF) of ``n_segments`` twin-pivot segments.
+
+    Each segment is: gap 1 (a compliant joint bending about the section's first axis,
+    length ``joint_length_mm``), a disk, gap 2 (about the second axis), a disk.
+    """
+
+    index: int  # 0-based, base first
+    stage: str  # base | middle | tip
+    length_mm: float
+    outer_diameter_mm: float
+    n_segments: int
+    joint_type: str  # rod | lamella
+    joint_length_mm: float  # free length of one compliant joint (one gap)
+    joint_thickness_mm: float  # lamella thickness, or rod diameter
+    joint_width_mm: float  # lamella width, or rod diameter
+    youngs_modulus_mpa: float
+    disk_thickness_mm: float
+    cable_radius_mm: float  # pitch-circle radius r at the section's tip disk
+    cable_radius_step_mm: float  # dr per disk toward the base
+    cable_angle_rad: float
+    joint_limit_rad: float
+    mass_g: float
+
+    @property
+    def segment_length_mm(self) -> float:
+        """Length of one segment (two gaps and two disks), mm."""
+        return self.length_mm / self.n_segments
+
+    @property
+    def outer_radius_mm(self) -> float:
+        """Outer radius of the section's disks, mm."""
+        return 0.5 * self.outer_diameter_mm
+
+    @property
+    def joint_second_moment_mm4(self) -> float:
+        """Area moment of inertia of one twin compliant joint (two rods or two lamellae), mm^4.
+
+        Lamellae bend about their thin axis: I = w t^3 / 12 each; rods: I = pi d^4 / 64 each.
+        """
+        if self.joint_type == "rod":
+            one = math.pi * self.joint_thickness_mm**4 / 64.0
+        else:
+            one = self.joint_width_mm * self.joint_thickness_mm**3 / 12.0
+        return 2.0 * one
+
+    @property
+    def joint_stiffness_nmm_per_rad(self) -> float:
+        """Bending stiffness of one joint (one gap), N*mm/rad: E I / l_j."""
+        return self.youngs_modulus_mpa * self.joint_second_moment_mm4 / self.joint_length_mm
+
+    @property
+    def section_stiffness_nmm_per_rad(self) -> float:
+        """Stiffness k of the section about one axis (n joints in series), N*mm/rad."""
+        return self.joint_stiffness_nmm_per_rad / self.n_segments
+
+
+@dataclass(frozen=True)
+class Spool:
+    """A cable spool motor: one per pair of opposite cables."""
+
+    radius_mm: float
+    stroke_mm: float  # +- stroke of cable at the spool
+    max_speed_mm_s: float
+    max_accel_mm_s2: float
+    encoder_resolution_mm: float
+    following_error_limit_mm: float
+
+
+@dataclass(frozen=True)
+class Drum:
+    """The drum that coils the arm and feeds it in and out."""
+
+    coil_radius_mm: float
+    helix_pitch_mm: float
+    gear_ratio: float
+    backlash_rad: float
+    encoder_step_mm: float
+    feed_speed_mm_s: float
+    max_accel_mm_s2: float
+
+
+@dataclass(frozen=True)
+class Cable:
+    """Actuation cables."""
+
+    pretension_n: float
+    tension_limit_n: float
+    stiffness_n_per_mm: float
+
+
+@dataclass(frozen=True)
+class Cameras:
+    """The stereo pair on the end-effector."""
+
+    baseline_mm: float
+    fov_rad: float
+    width_px: int
+    height_px: int
+
+
+@dataclass(frozen=True)
+class EndEffector:
+    """The camera and machining end-effector at the tip."""
+
+    mass_g: float
+    length_mm: float
+    cutter_diameter_mm: float
+    spindle_max_rpm: float
+    spindle_spinup_s: float
+    cameras: Cameras
+
+
+@dataclass(frozen=True)
+class Arm:
+    """An immutable description of the arm.
+
+    Build it with :meth:`Arm.load` or :meth:`Arm.default`. Arrays are read-only.
+    """
+
+    name: str
+    sections: tuple[Section, ...]
+    spool: Spool
+    drum: Drum
+    cable: Cable
+    end_effector: EndEffector
+    payload_max_g: float
+    compliance_scale: float
+    source: str = field(default="", compare=False)
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def n_sections(self) -> int:
+        """Number of sections (12)."""
+        return len(self.sections)
+
+    @property
+    def n_dof(self) -> int:
+        """Bending DoF (2 per section)."""
+        return 2 * self.n_sections
+
+    @cached_property
+    def section_lengths_mm(self) -> np.ndarray:
+        """Lengths of the sections, base first, mm (read-only)."""
+        return _ro(np.array([s.length_mm for s in self.sections]))
+
+    @cached_property
+    def section_outer_radii_mm(self) -> np.ndarray:
+        """Outer radii of the sections, base first, mm (read-only)."""
+        return _ro(np.array([s.outer_radius_mm for s in self.sections]))
+
+    @cached_property
+    def joint_limits_rad(self) -> np.ndarray:
+        """Per-section limit on each of (beta1, beta2), rad, shape (12,) (read-only)."""
+        return _ro(np.array([s.joint_limit_rad for s in self.sections]))
+
+    @cached_property
+    def section_starts_mm(self) -> np.ndarray:
+        """Arc length from the base to the start of each section, mm (read-only)."""
+        return _ro(np.concatenate([[0.0], np.cumsum(self.section_lengths_mm)[:-1]]))
+
+    @property
+    def total_length_mm(self) -> float:
+        """Length of the arm from the base to the tip disk, mm."""
+        return float(self.section_lengths_mm.sum())
+
+    def zero_q(self) -> np.ndarray:
+        """The straight configuration, shape (12, 2)."""
+        return np.zeros((self.n_sections, 2))
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def default(cls) -> Arm:
+        """The shipped arm of the paper (``missions/robots/slender_25dof.yaml``)."""
+        return _load_cached(str(DEFAULT_ROBOT))
+
+    @classmethod
+    def load(cls, path: str | Path) -> Arm:
+        """Load and check a robot file.
+
+        Raises:
+            FileError: naming the file, line and field of anything missing, negative or
+                inconsistent.
+        """
+        return _load_cached(str(path))
+
+    @classmethod
+    def from_doc(cls, doc: Doc) -> Arm:
+        """Build an arm from a parsed robot document (see :meth:`load`)."""
+        return _parse(doc)
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+_CACHE: dict[tuple[str, float], Arm] = {}
+
+
+def _load_cached(path: str) -> Arm:
+    p = Path(path)
+    try:
+        mtime = p.stat().st_mtime
+    except OSError:
+        raise FileError(path, 0, 0, "", "file not found", "check the robot file's path") from None
+    key = (str(p.resolve()), mtime)
+    if key not in _CACHE:
+        arm = _parse(load_yaml(p))
+        _CACHE[key] = arm
+    return _CACHE[key]
+
+
+_STAGES = ("base", "middle", "tip")
+
+
+def _parse(doc: Doc) -> Arm:
+    if not isinstance(doc.data, dict):
+        raise doc.error((), "a robot file must be a mapping", "see missions/robots/slender_25dof.yaml")
+    num = doc.number
+    n_seg = num(("segments_per_section",), minimum=1)
+    if n_seg != int(n_seg):
+        raise doc.error(("segments_per_section",), "must be a whole number")
+    n = int(n_seg)
+    limit_deg = num(("joint_limit_deg",), minimum=0, exclusive_min=True, maximum=180, unit="deg")
+
+    stages = doc.get(("stages",))
+    if not isinstance(stages, dict):
+        raise doc.error(("stages",), "missing or not a mapping", "give a joint for each of base, middle, tip")
+    joints: dict[str, dict[str, float | str]] = {}
+    for st, _spec in stages.items():
+        jp = ("stages", st, "joint")
+        jtype = doc.get((*jp, "type"))
+        if jtype not in ("rod", "lamella"):
+            raise doc.error((*jp, "type"), f"joint type must be 'rod' or 'lamella', got {jtype!r}")
+        j: dict[str, float | str] = {"type": jtype}
+        j["length_mm"] = num((*jp, "length_mm"), minimum=0, exclusive_min=True, unit="mm")
+        j["youngs_modulus_mpa"] = num((*jp, "youngs_modulus_mpa"), minimum=0, exclusive_min=True, unit="MPa")
+        if jtype == "rod":
+            d = num((*jp, "diameter_mm"), minimum=0, exclusive_min=True, unit="mm")
+            j["thickness_mm"] = d
+            j["width_mm"] = d
+        else:
+            j["thickness_mm"] = num((*jp, "thickness_mm"), minimum=0, exclusive_min=True, unit="mm")
+            j["width_mm"] = num((*jp, "width_mm"), minimum=0, exclusive_min=True, unit="mm")
+        joints[str(st)] = j
+
+    secs_raw = doc.get(("sections",))
+    if not isinstance(secs_raw, list) or not secs_raw:
+        raise doc.error(("sections",), "missing or empty", "list the sections, base first")
+    sections: list[Section] = []
+    for i, _s in enumerate(secs_raw):
+        sp = ("sections", i)
+        if not isinstance(_s, dict):
+            raise doc.error(sp, "a section must be a mapping")
+        stage = _s.get("stage")
+        if stage not in joints:
+            raise doc.error((*sp, "stage"), f"unknown stage {stage!r}", f"use one of {sorted(joints)}")
+        j = joints[str(stage)]
+        length = num((*sp, "length_mm"), minimum=0, exclusive_min=True, unit="mm")
+        dia = num((*sp, "outer_diameter_mm"), minimum=0, exclusive_min=True, unit="mm")
+        r = num((*sp, "cable_radius_mm"), minimum=0, exclusive_min=True, unit="mm")
+        dr = num((*sp, "cable_radius_step_mm"), minimum=0, unit="mm")
+        mass = num((*sp, "mass_g"), minimum=0, unit="g")
+        ang = num((*sp, "cable_angle_deg"), minimum=-180, maximum=180, unit="deg")
+        lj = float(j["length_mm"])
+        disk = (length / n - 2.0 * lj) / 2.0
+        if disk <= 0:
+            raise doc.error(
+                (*sp, "length_mm"),
+                f"section of {length:g} mm cannot hold {n} segments of two {lj:g} mm joints",
+                "lengthen the section or shorten the stage's joint",
+            )
+        r_base = r + dr * (2 * n - 1)
+        if r_base >= 0.5 * dia:
+            raise doc.error(
+                (*sp, "cable_radius_mm"),
+                f"cable pitch radius reaches {r_base:g} mm at the section's base disk, outside the {0.5 * dia:g} mm disk",
+                "reduce cable_radius_mm or cable_radius_step_mm",
+            )
+        sections.append(
+            Section(
+                index=i,
+                stage=str(stage),
+                length_mm=length,
+                outer_diameter_mm=dia,
+                n_segments=n,
+                joint_type=str(j["type"]),
+                joint_length_mm=lj,
+                joint_thickness_mm=float(j["thickness_mm"]),
+                joint_width_mm=float(j["width_mm"]),
+                youngs_modulus_mpa=float(j["youngs_modulus_mpa"]),
+                disk_thickness_mm=disk,
+                cable_radius_mm=r,
+                cable_radius_step_mm=dr,
+                cable_angle_rad=math.radians(ang),
+                joint_limit_rad=math.radians(limit_deg),
+                mass_g=mass,
+            )
+        )
+    for i in range(1, len(sections)):
+        if sections[i].outer_diameter_mm > sections[i - 1].outer_diameter_mm:
+            raise doc.error(
+                ("sections", i, "outer_diameter_mm"),
+                "the arm must not widen toward the tip",
+                "list sections base first with non-increasing diameters",
+            )
+    angles = [round(math.degrees(s.cable_angle_rad) % 90.0, 6) for s in sections]
+    if len(set(angles)) != len(angles):
+        dup = next(i for i, a in enumerate(angles) if angles.index(a) != i)
+        raise doc.error(
+            ("sections", dup, "cable_angle_deg"),
+            "two sections' cables would share holes (cable angles equal modulo 90 deg)",
+            "give each section its own cable_angle_deg",
+        )
+
+    spp: tuple[str, ...] = ("spool",)
+    spool = Spool(
+        radius_mm=num((*spp, "radius_mm"), minimum=0, exclusive_min=True, unit="mm"),
+        stroke_mm=num((*spp, "stroke_mm"), minimum=0, exclusive_min=True, unit="mm"),
+        max_speed_mm_s=num((*spp, "max_speed_mm_s"), minimum=0, exclusive_min=True, unit="mm/s"),
+        max_accel_mm_s2=num((*spp, "max_accel_mm_s2"), minimum=0, exclusive_min=True, unit="mm/s^2"),
+        encoder_resolution_mm=num((*spp, "encoder_resolution_mm"), minimum=0, exclusive_min=True, unit="mm"),
+        following_error_limit_mm=num((*spp, "following_error_limit_mm"), minimum=0, exclusive_min=True, unit="mm"),
+    )
+    dp = ("drum",)
+    drum = Drum(
+        coil_radius_mm=num((*dp, "coil_radius_mm"), minimum=0, exclusive_min=True, unit="mm"),
+        helix_pitch_mm=num((*dp, "helix_pitch_mm"), minimum=0, unit="mm"),
+        gear_ratio=num((*dp, "gear_ratio"), minimum=0, exclusive_min=True),
+        backlash_rad=math.radians(num((*dp, "backlash_deg"), minimum=0, maximum=10, unit="deg")),
+        encoder_step_mm=num((*dp, "encoder_step_mm"), minimum=0, exclusive_min=True, unit="mm"),
+        feed_speed_mm_s=num((*dp, "feed_speed_mm_s"), minimum=0, exclusive_min=True, unit="mm/s"),
+        max_accel_mm_s2=num((*dp, "max_accel_mm_s2"), minimum=0, exclusive_min=True, unit="mm/s^2"),
+    )
+    if drum.helix_pitch_mm < sections[0].outer_diameter_mm:
+        raise doc.error(
+            ("drum", "helix_pitch_mm"),
+            f"a helix pitch of {drum.helix_pitch_mm:g} mm would overlap the {sections[0].outer_diameter_mm:g} mm base turns",
+            "make the pitch at least the base diameter",
+        )
+    cp = ("cable",)
+    cable = Cable(
+        pretension_n=num((*cp, "pretension_n"), minimum=0, unit="N"),
+        tension_limit_n=num((*cp, "tension_limit_n"), minimum=0, exclusive_min=True, unit="N"),
+        stiffness_n_per_mm=num((*cp, "stiffness_n_per_mm"), minimum=0, exclusive_min=True, unit="N/mm"),
+    )
+    if cable.pretension_n >= cable.tension_limit_n:
+        raise doc.error(("cable", "pretension_n"), "pretension is at or above the tension limit", "lower it")
+    ep = ("end_effector",)
+    cam = (*ep, "cameras")
+    cams = Cameras(
+        baseline_mm=num((*cam, "baseline_mm"), minimum=0, exclusive_min=True, unit="mm"),
+        fov_rad=math.radians(num((*cam, "fov_deg"), minimum=1, maximum=170, unit="deg")),
+        width_px=int(num((*cam, "width_px"), minimum=16, maximum=8192)),
+        height_px=int(num((*cam, "height_px"), minimum=16, maximum=8192)),
+    )
+    ee = EndEffector(
+        mass_g=num((*ep, "mass_g"), minimum=0, unit="g"),
+        length_mm=num((*ep, "length_mm"), minimum=0, unit="mm"),
+        cutter_diameter_mm=num((*ep, "cutter_diameter_mm"), minimum=0, exclusive_min=True, unit="mm"),
+        spindle_max_rpm=num((*ep, "spindle_max_rpm"), minimum=0, exclusive_min=True, unit="rpm"),
+        spindle_spinup_s=num((*ep, "spindle_spinup_s"), minimum=0, unit="s"),
+        cameras=cams,
+    )
+    name = doc.get(("name",))
+    if not isinstance(name, str) or not name:
+        raise doc.error(("name",), "missing", "give the robot a name")
+    return Arm(
+        name=name,
+        sections=tuple(sections),
+        spool=spool,
+        drum=drum,
+        cable=cable,
+        end_effector=ee,
+        payload_max_g=num(("payload", "max_g"), minimum=0, unit="g"),
+        compliance_scale=num(("payload", "compliance_scale"), minimum=0, exclusive_min=True),
+        source=doc.file,
+    )

@@ -1,0 +1,328 @@
+"""Forward kinematics of the real twin-pivot chain, for numpy and for CasADi from one definition.
+
+Frames and conventions are in ``docs/frames.md``. In short: the base frame has its origin
+where the arm leaves the guide, +x along the exit direction, +z up; all positions are in mm.
+A configuration ``q`` has shape (12, 2): per section (base first) the total bending
+(beta1, beta2) in rad about its first and second joint axes. Each section is ``n`` segments
+of [gap 1, disk, gap 2, disk]; gap 1 bends by beta1/n toward the section's local +z, gap 2
+by beta2/n toward its local +y.
+
+A compliant joint of free length ``l_j`` bent by ``phi`` is a circular arc of radius
+``l_j/phi``. Its end frame is exactly that of two straight pieces of length
+``a = (l_j/phi) tan(phi/2)`` meeting at a pivot (the tangent construction), which is also
+the geometry behind the paper's cable equations (1)-(2). So the backbone polyline through
+every pivot and every disk face is the exact centreline of the chain at the disks.
+
+:func:`chain` is written once against an array namespace: with numpy it evaluates, with
+CasADi SX it builds the symbolic expressions that the solvers differentiate. The fast
+numerical path (:func:`forward_kinematics`) evaluates a CasADi Function built from the same
+definition, once per arm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from skills.arm import Arm
+from skills.codegen import compiled_or_none
+
+__all__ = [
+    "FK",
+    "forward_kinematics",
+    "forward_kinematics_reference",
+    "tip_jacobian",
+    "chain",
+    "fk_function",
+    "jacobian_function",
+    "half_tan_ratio",
+    "q_from_bend",
+    "bend_from_q",
+    "backbone_layout",
+]
+
+
+@dataclass(frozen=True)
+class FK:
+    """Result of forward kinematics (all positions in mm, base frame).
+
+    Attributes:
+        tip_pose: 4x4 pose of the tip disk's distal face.
+        section_frames: (12, 4, 4) pose of each section's tip disk (distal face).
+        backbone_mm: (N, 3) centreline points from the base to the tip: the base, then for
+            every gap its pivot and for every disk its distal face.
+        tcp_pose: 4x4 pose of the tool centre point (``end_effector.length_mm`` beyond the tip).
+    """
+
+    tip_pose: np.ndarray
+    section_frames: np.ndarray
+    backbone_mm: np.ndarray
+    tcp_pose: np.ndarray
+
+
+class _NP:
+    """numpy namespace adapter for :func:`chain`."""
+
+    sin = staticmethod(np.sin)
+    cos = staticmethod(np.cos)
+
+    @staticmethod
+    def where(c: Any, a: Any, b: Any) -> Any:
+        return np.where(c, a, b)
+
+    @staticmethod
+    def fabs(x: Any) -> Any:
+        return np.abs(x)
+
+    @staticmethod
+    def tan(x: Any) -> Any:
+        return np.tan(x)
+
+
+class _CA:
+    """CasADi namespace adapter for :func:`chain`."""
+
+    sin = staticmethod(ca.sin)
+    cos = staticmethod(ca.cos)
+
+    @staticmethod
+    def where(c: Any, a: Any, b: Any) -> Any:
+        return ca.if_else(c, a, b)
+
+    @staticmethod
+    def fabs(x: Any) -> Any:
+        return ca.fabs(x)
+
+    @staticmethod
+    def tan(x: Any) -> Any:
+        return ca.tan(x)
+
+
+def half_tan_ratio(xp: Any, phi: Any) -> Any:
+    """tan(phi/2) / (phi/2), smooth through phi = 0.
+
+    Below |phi/2| = 0.2 it uses the Taylor series to order u^10 (error < 1e-13), where the
+    closed form's derivatives are poor; above, the closed form.
+    """
+    u = 0.5 * phi
+    u2 = u * u
+    series = 1.0 + u2 * (1.0 / 3.0 + u2 * (2.0 / 15.0 + u2 * (17.0 / 315.0 + u2 * (62.0 / 2835.0 + u2 * (1382.0 / 155925.0)))))
+    safe_u = xp.where(xp.fabs(u) < 0.2, 0.2 + 0.0 * u, u)
+    closed = xp.tan(safe_u) / safe_u
+    return xp.where(xp.fabs(u) < 0.2, series, closed)
+
+
+def backbone_layout(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """Which section each backbone point belongs to, and its arc length from the base.
+
+    Returns:
+        section_index: (N,) int, -1 for the base point.
+        arc_length_mm: (N,) arc length at straight configuration (pivots at gap centres).
+    """
+    idx = [-1]
+    s = [0.0]
+    acc = 0.0
+    for k, sec in enumerate(arm.sections):
+        for _ in range(sec.n_segments):
+            for _gap in range(2):
+                idx += [k, k]
+                s += [acc + 0.5 * sec.joint_length_mm, acc + sec.joint_length_mm + sec.disk_thickness_mm]
+                acc += sec.joint_length_mm + sec.disk_thickness_mm
+    return np.array(idx), np.array(s)
+
+
+def chain(arm: Arm, q: Any, xp: Any = _NP, base: tuple[Any, Any] | None = None) -> tuple[list[Any], list[Any], Any, Any]:
+    """The twin-pivot chain, written once for numpy and CasADi.
+
+    Args:
+        arm: the robot.
+        q: configuration indexable as ``q[k, 0]``, ``q[k, 1]`` (numpy (12, 2) or CasADi 12x2).
+        xp: namespace adapter (``_NP`` or ``_CA``).
+        base: optional (R, p) of the base, R as three column vectors and p a 3-vector.
+
+    Returns:
+        (points, section_ends, R_tip_columns, p_tip): points are 3-vectors (list), section_ends
+        a list of (columns, p) per section.
+    """
+    if base is None:
+        cx, cy, cz = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]
+        p: Any = [0.0, 0.0, 0.0]
+    else:
+        (cx, cy, cz), p = base
+    points = [p]
+    ends = []
+
+    def add(v: list[Any], w: list[Any], s: Any) -> list[Any]:
+        return [v[0] + s * w[0], v[1] + s * w[1], v[2] + s * w[2]]
+
+    def lin(a: Any, v: list[Any], b: Any, w: list[Any]) -> list[Any]:
+        return [a * v[0] + b * w[0], a * v[1] + b * w[1], a * v[2] + b * w[2]]
+
+    for k, sec in enumerate(arm.sections):
+        n = sec.n_segments
+        lj = sec.joint_length_mm
+        ld = sec.disk_thickness_mm
+        phi_a = q[k, 0] / n
+        phi_b = q[k, 1] / n
+        a_a = 0.5 * lj * half_tan_ratio(xp, phi_a)
+        a_b = 0.5 * lj * half_tan_ratio(xp, phi_b)
+        ca_, sa_ = xp.cos(phi_a), xp.sin(phi_a)
+        cb_, sb_ = xp.cos(phi_b), xp.sin(phi_b)
+        for _ in range(n):
+            # gap 1: bend toward local +z by phi_a (rotation about local y by -phi_a)
+            p = add(p, cx, a_a)
+            points.append(p)
+            cx, cz = lin(ca_, cx, sa_, cz), lin(-sa_, cx, ca_, cz)
+            p = add(p, cx, a_a + ld)
+            points.append(p)
+            # gap 2: bend toward local +y by phi_b (rotation about local z by +phi_b)
+            p = add(p, cx, a_b)
+            points.append(p)
+            cx, cy = lin(cb_, cx, sb_, cy), lin(-sb_, cx, cb_, cy)
+            p = add(p, cx, a_b + ld)
+            points.append(p)
+        ends.append(((cx, cy, cz), p))
+    return points, ends, (cx, cy, cz), p
+
+
+def _pose_np(cols: tuple[Any, Any, Any], p: Any) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2] = cols
+    T[:3, 3] = p
+    return T
+
+
+def _check_q(arm: Arm, q: Any) -> np.ndarray:
+    qa = np.asarray(q, dtype=float)
+    if qa.shape != (arm.n_sections, 2):
+        if qa.size == arm.n_dof:
+            qa = qa.reshape(arm.n_sections, 2)
+        else:
+            raise ValueError(f"q must have shape ({arm.n_sections}, 2), got {qa.shape}")
+    return qa
+
+
+def forward_kinematics_reference(arm: Arm, q: Any) -> FK:
+    """Forward kinematics evaluated directly with numpy (slow; the reference)."""
+    qa = _check_q(arm, q)
+    points, ends, cols, p = chain(arm, qa, _NP)
+    frames = np.array([_pose_np(c, e) for c, e in ends])
+    tip = frames[-1]
+    tcp = tip.copy()
+    tcp[:3, 3] = tip[:3, 3] + arm.end_effector.length_mm * tip[:3, 0]
+    return FK(tip_pose=tip, section_frames=frames, backbone_mm=np.array(points, dtype=float), tcp_pose=tcp)
+
+
+def _sx_outputs(arm: Arm, qs: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    Q = ca.reshape(qs, 2, arm.n_sections).T  # row k = (beta1, beta2) of section k
+    points, ends, _cols, _p = chain(arm, Q, _CA)
+    bb = ca.vertcat(*[ca.horzcat(*pt) for pt in points])
+    frames = []
+    for cols, e in ends:
+        frames.append(ca.vertcat(*[cols[0][i] for i in range(3)], *[cols[1][i] for i in range(3)], *[cols[2][i] for i in range(3)], *e))
+    F = ca.horzcat(*frames)  # 12 x n_sections: [x-col, y-col, z-col, p] per section
+    tipcols, tipp = ends[-1]
+    tip = ca.vertcat(*tipcols[0], *tipcols[1], *tipcols[2], *tipp)
+    return F, bb, tip
+
+
+@lru_cache(maxsize=8)
+def fk_function(arm: Arm) -> ca.Function:
+    """CasADi Function ``fk(q[24]) -> (frames 12x12, backbone Nx3, tip 12x1)``.
+
+    ``q`` is section-major: ``q[2k], q[2k+1]`` are (beta1, beta2) of section k. A frame is
+    12 numbers: the x, y and z axes (columns of R) then the position (mm).
+    """
+    qs = ca.SX.sym("q", arm.n_dof)
+    F, bb, tip = _sx_outputs(arm, qs)
+    return ca.Function("fk", [qs], [F, bb, tip], ["q"], ["frames", "backbone", "tip"])
+
+
+@lru_cache(maxsize=8)
+def jacobian_function(arm: Arm, tcp: bool = False) -> ca.Function:
+    """CasADi Function ``jac(q[24]) -> J (6x24)``: rows (v_x, v_y, v_z) in mm/rad and
+    (w_x, w_y, w_z) in rad/rad, base frame, of the tip (or the TCP)."""
+    qs = ca.SX.sym("q", arm.n_dof)
+    _F, _bb, tip = _sx_outputs(arm, qs)
+    R = ca.horzcat(tip[0:3], tip[3:6], tip[6:9])
+    p = tip[9:12]
+    if tcp:
+        p = p + arm.end_effector.length_mm * tip[0:3]
+    Jv = ca.jacobian(p, qs)
+    cols = []
+    for i in range(arm.n_dof):
+        dR = ca.horzcat(*[ca.jacobian(R[:, c], qs[i]) for c in range(3)])
+        W = dR @ R.T
+        cols.append(ca.vertcat(W[2, 1], W[0, 2], W[1, 0]))
+    Jw = ca.horzcat(*cols)
+    return ca.Function("tip_jac" if not tcp else "tcp_jac", [qs], [ca.vertcat(Jv, Jw)], ["q"], ["J"])
+
+
+def _frames_to_np(Fm: np.ndarray) -> np.ndarray:
+    n = Fm.shape[1]
+    T = np.zeros((n, 4, 4))
+    T[:, :3, 0] = Fm[0:3].T
+    T[:, :3, 1] = Fm[3:6].T
+    T[:, :3, 2] = Fm[6:9].T
+    T[:, :3, 3] = Fm[9:12].T
+    T[:, 3, 3] = 1.0
+    return T
+
+
+@lru_cache(maxsize=16)
+def _fast(f: ca.Function) -> Any:
+    """A numerical evaluator of ``f``: compiled C where possible, else CasADi's VM."""
+    comp = compiled_or_none(f)
+    if comp is not None:
+        return comp
+
+    def vm(*args: np.ndarray) -> list[np.ndarray]:
+        return [np.asarray(o) for o in f.call([np.asarray(a, dtype=float).reshape(-1) for a in args])]
+
+    return vm
+
+
+def forward_kinematics(arm: Arm, q: Any) -> FK:
+    """Forward kinematics of the whole arm (fast path).
+
+    Args:
+        arm: the robot.
+        q: (12, 2) bending angles, rad, base first.
+
+    Returns:
+        :class:`FK` with the tip pose, section frames and backbone (mm, base frame).
+    """
+    qa = _check_q(arm, q)
+    F, bb, _tip = _fast(fk_function(arm))(qa.reshape(-1))
+    frames = _frames_to_np(F)
+    tip = frames[-1]
+    tcp = tip.copy()
+    tcp[:3, 3] = tip[:3, 3] + arm.end_effector.length_mm * tip[:3, 0]
+    return FK(tip_pose=tip, section_frames=frames, backbone_mm=bb, tcp_pose=tcp)
+
+
+def tip_jacobian(arm: Arm, q: Any, tcp: bool = False) -> np.ndarray:
+    """The 6x24 Jacobian of the tip (or TCP): linear rows in mm/rad, angular in rad/rad."""
+    qa = _check_q(arm, q)
+    return _fast(jacobian_function(arm, tcp))(qa.reshape(-1))[0]
+
+
+def q_from_bend(beta_rad: Any, gamma_rad: Any) -> np.ndarray:
+    """(beta1, beta2) from a section's bend angle beta and bending direction gamma.
+
+    gamma is measured in the section's local y-z plane from +y toward +z, so gamma = 90 deg
+    bends toward +z (pure beta1) and gamma = 0 toward +y (pure beta2).
+    """
+    b = np.asarray(beta_rad, dtype=float)
+    g = np.asarray(gamma_rad, dtype=float)
+    return np.stack([b * np.sin(g), b * np.cos(g)], axis=-1)
+
+
+def bend_from_q(q: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`q_from_bend`: (beta, gamma) per section, rad."""
+    qa = np.asarray(q, dtype=float)
+    return np.hypot(qa[..., 0], qa[..., 1]), np.arctan2(qa[..., 0], qa[..., 1])
