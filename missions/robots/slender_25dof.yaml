@@ -37,22 +37,24 @@ stages:
 
 # One entry per section, base first. cable_radius_mm is the pitch-circle radius r of the
 # cable holes in the section's tip disk; cable_radius_step_mm is dr per disk toward the
-# base (paper eq. 7-8). cable_angle_deg places the section's four cables on the disks
-# (cables of distal sections pass through proximal disks at their own angle, so every
-# section's four holes are distinct: 7.5 deg apart).
+# base (paper eq. 7-8). cable_angle_deg places the section's four cables on the disks at
+# cable_angle + 90 (+z), 270 (-z), 0 (+y), 180 (-y) deg; cables of distal sections pass
+# through proximal disks at their own angle, so the 48 holes of a base disk must differ:
+# 7.5 deg apart. CHOICE: the offsets are centred on 0 (within +-41.25 deg) and smallest at
+# the tip, so that each section's "+z" cable is the one beta1 > 0 mostly shortens.
 sections:
-  - {stage: base,   length_mm: 149.333333, outer_diameter_mm: 40.0, cable_radius_mm: 17.5, cable_radius_step_mm: 0.0,  mass_g: 120.0, cable_angle_deg: 0.0}
-  - {stage: base,   length_mm: 149.333333, outer_diameter_mm: 40.0, cable_radius_mm: 17.5, cable_radius_step_mm: 0.0,  mass_g: 120.0, cable_angle_deg: 7.5}
-  - {stage: base,   length_mm: 149.333334, outer_diameter_mm: 40.0, cable_radius_mm: 17.5, cable_radius_step_mm: 0.0,  mass_g: 120.0, cable_angle_deg: 15.0}
-  - {stage: middle, length_mm: 122.0,      outer_diameter_mm: 22.0, cable_radius_mm: 9.5,  cable_radius_step_mm: 0.01, mass_g: 45.0,  cable_angle_deg: 22.5}
-  - {stage: middle, length_mm: 122.0,      outer_diameter_mm: 22.0, cable_radius_mm: 9.5,  cable_radius_step_mm: 0.01, mass_g: 45.0,  cable_angle_deg: 30.0}
-  - {stage: middle, length_mm: 122.0,      outer_diameter_mm: 22.0, cable_radius_mm: 9.5,  cable_radius_step_mm: 0.01, mass_g: 45.0,  cable_angle_deg: 37.5}
-  - {stage: middle, length_mm: 102.0,      outer_diameter_mm: 20.0, cable_radius_mm: 8.5,  cable_radius_step_mm: 0.01, mass_g: 32.0,  cable_angle_deg: 45.0}
-  - {stage: middle, length_mm: 102.0,      outer_diameter_mm: 20.0, cable_radius_mm: 8.5,  cable_radius_step_mm: 0.01, mass_g: 32.0,  cable_angle_deg: 52.5}
-  - {stage: middle, length_mm: 102.0,      outer_diameter_mm: 20.0, cable_radius_mm: 8.5,  cable_radius_step_mm: 0.01, mass_g: 32.0,  cable_angle_deg: 60.0}
-  - {stage: tip,    length_mm: 50.0,       outer_diameter_mm: 13.0, cable_radius_mm: 5.0,  cable_radius_step_mm: 0.005, mass_g: 12.0, cable_angle_deg: 67.5}
-  - {stage: tip,    length_mm: 50.0,       outer_diameter_mm: 13.0, cable_radius_mm: 5.0,  cable_radius_step_mm: 0.005, mass_g: 12.0, cable_angle_deg: 75.0}
-  - {stage: tip,    length_mm: 50.0,       outer_diameter_mm: 13.0, cable_radius_mm: 5.0,  cable_radius_step_mm: 0.005, mass_g: 12.0, cable_angle_deg: 82.5}
+  - {stage: base,   length_mm: 149.333333, outer_diameter_mm: 40.0, cable_radius_mm: 17.5, cable_radius_step_mm: 0.0,  mass_g: 120.0, cable_angle_deg: -41.25}
+  - {stage: base,   length_mm: 149.333333, outer_diameter_mm: 40.0, cable_radius_mm: 17.5, cable_radius_step_mm: 0.0,  mass_g: 120.0, cable_angle_deg: 41.25}
+  - {stage: base,   length_mm: 149.333334, outer_diameter_mm: 40.0, cable_radius_mm: 17.5, cable_radius_step_mm: 0.0,  mass_g: 120.0, cable_angle_deg: -33.75}
+  - {stage: middle, length_mm: 122.0,      outer_diameter_mm: 22.0, cable_radius_mm: 9.5,  cable_radius_step_mm: 0.01, mass_g: 45.0,  cable_angle_deg: 33.75}
+  - {stage: middle, length_mm: 122.0,      outer_diameter_mm: 22.0, cable_radius_mm: 9.5,  cable_radius_step_mm: 0.01, mass_g: 45.0,  cable_angle_deg: -26.25}
+  - {stage: middle, length_mm: 122.0,      outer_diameter_mm: 22.0, cable_radius_mm: 9.5,  cable_radius_step_mm: 0.01, mass_g: 45.0,  cable_angle_deg: 26.25}
+  - {stage: middle, length_mm: 102.0,      outer_diameter_mm: 20.0, cable_radius_mm: 8.5,  cable_radius_step_mm: 0.01, mass_g: 32.0,  cable_angle_deg: -18.75}
+  - {stage: middle, length_mm: 102.0,      outer_diameter_mm: 20.0, cable_radius_mm: 8.5,  cable_radius_step_mm: 0.01, mass_g: 32.0,  cable_angle_deg: 18.75}
+  - {stage: middle, length_mm: 102.0,      outer_diameter_mm: 20.0, cable_radius_mm: 8.5,  cable_radius_step_mm: 0.01, mass_g: 32.0,  cable_angle_deg: -11.25}
+  - {stage: tip,    length_mm: 50.0,       outer_diameter_mm: 13.0, cable_radius_mm: 5.0,  cable_radius_step_mm: 0.005, mass_g: 12.0, cable_angle_deg: 11.25}
+  - {stage: tip,    length_mm: 50.0,       outer_diameter_mm: 13.0, cable_radius_mm: 5.0,  cable_radius_step_mm: 0.005, mass_g: 12.0, cable_angle_deg: -3.75}
+  - {stage: tip,    length_mm: 50.0,       outer_diameter_mm: 13.0, cable_radius_mm: 5.0,  cable_radius_step_mm: 0.005, mass_g: 12.0, cable_angle_deg: 3.75}
 
 segments_per_section: 10
 joint_limit_deg: 90.0          # per section and axis (paper: +-90 deg)
