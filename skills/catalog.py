@@ -4,3 +4,18 @@ One module per skill; add a new skill's module here.
 """
 
 from __future__ import annotations
+
+import importlib
+
+#: every skill module, in the order the generated docs list them
+SKILL_MODULES = (
+    "skills.uncoil",
+    "skills.tip_follow",
+    "skills.retract",
+    "skills.hold",
+    "skills.wait",
+    "skills.spindle",
+)
+
+for _m in SKILL_MODULES:
+    importlib.import_module(_m)

@@ -1,0 +1,238 @@
+"""In-process fakes of the pack link, the mission clock and the event sink, for skill tests.
+
+:class:`FakeLink` implements :class:`skills.link.PackLinkLike`: every motor tracks its
+setpoint as a first-order lag (time constant ``tau_s``) capped at its speed limit, advanced
+by :meth:`FakeLink.advance` (the lockstep clock of the real pack). Cable tensions are the
+pretension plus an optional extra the test sets; cameras answer through a function the test
+gives (``capture_fn``) or raise :class:`~skills.link.LinkError`. :func:`tick_tree` ticks a
+behaviour (tree) with the clock and link advancing in lockstep, as the executive does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, Future
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import py_trees
+
+from skills.link import LinkError
+from skills.protocol import N_CABLES, N_SPOOLS, SCHEMA, Ack, CameraFrame, Telemetry
+
+__all__ = ["FakeLink", "FakeClock", "FakeEvents", "InlineExecutor", "tick_tree", "setup_tree"]
+
+
+class FakeClock:
+    """Mission time advanced by the test (lockstep)."""
+
+    def __init__(self, tick_period_s: float = 0.02) -> None:
+        self.t = 0.0
+        self._period = tick_period_s
+
+    def now(self) -> float:
+        """Current mission time, s."""
+        return self.t
+
+    @property
+    def tick_period_s(self) -> float:
+        """Tick period, s."""
+        return self._period
+
+
+@dataclass
+class FakeEvents:
+    """Collects what skills report."""
+
+    events: list[tuple[str, str]] = field(default_factory=list)
+    images: list[tuple[str, CameraFrame]] = field(default_factory=list)
+    points_logged: dict[str, np.ndarray] = field(default_factory=dict)
+    scalars: dict[str, list[float]] = field(default_factory=dict)
+
+    def event(self, level: str, text: str) -> None:
+        self.events.append((level, text))
+
+    def image(self, camera: str, frame: CameraFrame) -> None:
+        self.images.append((camera, frame))
+
+    def points(self, name: str, points_mm: np.ndarray, *, static: bool = False) -> None:
+        self.points_logged[name] = np.asarray(points_mm)
+
+    def scalar(self, name: str, value: float) -> None:
+        self.scalars.setdefault(name, []).append(float(value))
+
+    def texts(self, level: str | None = None) -> list[str]:
+        """Logged texts (of one level)."""
+        return [t for lv, t in self.events if level is None or lv == level]
+
+
+class InlineExecutor(Executor):
+    """Runs submitted work at once (deterministic tests); ``delay_ticks`` holds results back."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        fut: Future[Any] = Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001
+            fut.set_exception(exc)
+        return fut
+
+
+class FakeLink:
+    """A pack in-process: first-order motor tracking, telemetry, spindle, hold, cameras.
+
+    Args:
+        robot_id: the robot's id.
+        tau_s: motor time constant.
+        spool_speed_mm_s, drum_speed_mm_s: speed caps.
+        capture_fn: ``(camera, link) -> CameraFrame``; None makes capture fail.
+    """
+
+    def __init__(
+        self,
+        robot_id: str = "r1",
+        *,
+        tau_s: float = 0.05,
+        spool_speed_mm_s: float = 40.0,
+        drum_speed_mm_s: float = 4.0,
+        pretension_n: float = 10.0,
+        capture_fn: Callable[[str, FakeLink], CameraFrame] | None = None,
+        spinup_s: float = 0.5,
+    ) -> None:
+        self.robot_id = robot_id
+        self.tau = tau_s
+        self.vmax_spool = spool_speed_mm_s
+        self.vmax_drum = drum_speed_mm_s
+        self.pretension = pretension_n
+        self.capture_fn = capture_fn
+        self.spinup_s = spinup_s
+        self.t = 0.0
+        self.seq = 0
+        self.state = "ok"
+        self.faults: list[str] = []
+        self.spools = np.zeros(N_SPOOLS)
+        self.spool_vel = np.zeros(N_SPOOLS)
+        self.spool_target = np.zeros(N_SPOOLS)
+        self.feed = 0.0
+        self.feed_vel = 0.0
+        self.feed_target = 0.0
+        self.spindle_on = False
+        self.spindle_target_rpm = 0.0
+        self.spindle_rpm = 0.0
+        self.extra_tension_n = np.zeros(N_CABLES)
+        self.setpoints: list[tuple[float, list[float], float]] = []
+        self.commands: list[str] = []
+        self.is_alive = True
+        self.refuse = ""
+
+    # ------------------------------------------------------------- PackLinkLike
+    def _ack(self, ok: bool = True, error: str = "") -> Ack:
+        self.seq += 1
+        return Ack(schema=SCHEMA, seq=self.seq, ok=ok, error=error, sim_time_s=self.t, state=self.state)
+
+    def latest(self) -> Telemetry:
+        err = (self.spool_target - self.spools).tolist()
+        return Telemetry(
+            schema=SCHEMA,
+            seq=self.seq,
+            sim_time_s=self.t,
+            state=self.state,
+            faults=list(self.faults),
+            spool_pos_mm=self.spools.tolist(),
+            spool_vel_mm_s=self.spool_vel.tolist(),
+            spool_err_mm=err,
+            tension_n=(self.pretension + self.extra_tension_n).tolist(),
+            drum_feed_mm=float(self.feed),
+            drum_vel_mm_s=float(self.feed_vel),
+            spindle_rpm=float(self.spindle_rpm),
+            spindle_on=self.spindle_on,
+            watchdog_ok=True,
+            last_cmd_seq=self.seq,
+        )
+
+    def alive(self) -> bool:
+        return self.is_alive
+
+    def setpoint(self, spools_mm: Sequence[float], drum_feed_mm: float) -> Ack:
+        if not self.is_alive:
+            raise LinkError("no pack answers on r1 (liveliness token gone)")
+        if len(spools_mm) != N_SPOOLS or not np.all(np.isfinite(spools_mm)) or not np.isfinite(drum_feed_mm):
+            return self._ack(False, "bad setpoint")
+        if self.refuse:
+            return self._ack(False, self.refuse)
+        if self.state in ("estop", "fault"):
+            return self._ack(False, f"pack is in {self.state}")
+        self.state = "ok"
+        self.spool_target = np.asarray(spools_mm, dtype=float).copy()
+        self.feed_target = float(drum_feed_mm)
+        self.setpoints.append((self.t, list(spools_mm), float(drum_feed_mm)))
+        return self._ack()
+
+    def spindle(self, on: bool, rpm: float = 0.0) -> Ack:
+        self.commands.append(f"spindle {on} {rpm:g}")
+        self.spindle_on = bool(on)
+        self.spindle_target_rpm = float(rpm) if on else 0.0
+        return self._ack()
+
+    def hold(self) -> Ack:
+        self.commands.append("hold")
+        self.spool_target = self.spools.copy()
+        self.feed_target = self.feed
+        self.spindle_on = False
+        self.spindle_target_rpm = 0.0
+        self.state = "hold"
+        return self._ack()
+
+    def capture(self, camera: str, timeout_s: float = 5.0) -> CameraFrame:
+        self.commands.append(f"capture {camera}")
+        if self.capture_fn is None:
+            raise LinkError(f"camera {camera!r} did not answer within {timeout_s:g} s")
+        return self.capture_fn(camera, self)
+
+    # ------------------------------------------------------------- simulation
+    def advance(self, dt_s: float) -> None:
+        """Advance the motors by ``dt_s`` (first-order tracking with speed caps)."""
+        a = 1.0 - np.exp(-dt_s / self.tau)
+        dv = np.clip(a * (self.spool_target - self.spools), -self.vmax_spool * dt_s, self.vmax_spool * dt_s)
+        self.spools = self.spools + dv
+        self.spool_vel = dv / dt_s
+        df = float(np.clip(a * (self.feed_target - self.feed), -self.vmax_drum * dt_s, self.vmax_drum * dt_s))
+        self.feed += df
+        self.feed_vel = df / dt_s
+        # spindle ramps linearly to its target over spinup_s
+        rate = 10000.0 / max(self.spinup_s, 1e-6)
+        d = self.spindle_target_rpm - self.spindle_rpm
+        self.spindle_rpm += float(np.clip(d, -rate * dt_s, rate * dt_s))
+        self.t += dt_s
+
+
+def setup_tree(root: py_trees.behaviour.Behaviour, **kwargs: Any) -> None:
+    """Call ``setup(**kwargs)`` on every node of ``root``."""
+    for node in root.iterate():
+        node.setup(**kwargs)
+
+
+def tick_tree(
+    root: py_trees.behaviour.Behaviour,
+    link: FakeLink,
+    clock: FakeClock,
+    *,
+    max_ticks: int = 10000,
+    on_tick: Callable[[int], None] | None = None,
+) -> py_trees.common.Status:
+    """Tick ``root`` until it leaves RUNNING (or ``max_ticks``), advancing the link and clock.
+
+    Returns the final status (RUNNING if it ran out of ticks).
+    """
+    status = py_trees.common.Status.INVALID
+    for i in range(max_ticks):
+        root.tick_once()
+        status = root.status
+        if on_tick is not None:
+            on_tick(i)
+        if status != py_trees.common.Status.RUNNING:
+            return status
+        link.advance(clock.tick_period_s)
+        clock.t += clock.tick_period_s
+    return status

@@ -1,0 +1,344 @@
+"""Motion skills against the in-process fake pack: streaming, guards, pause, record, retract.
+
+The solvers are replaced by small fakes here (their own tests cover them), so these tests
+check what the skills do with what the solvers give: interpolation at the feed speed, one
+step computed at a time, guards failing before a bad step is sent, the insertion record,
+retract along it, and never an exception out of ``update``.
+"""
+
+from __future__ import annotations
+
+import sys
+import types
+from dataclasses import dataclass
+
+import numpy as np
+import py_trees
+import pytest
+
+from skills.arm import Arm
+from skills.cables import spool_positions
+from skills.hold import Hold
+from skills.motion import FEED_KEY, Q_KEY, RECORD_KEY, MotionStreamer, Waypoint
+from skills.retract import Retract
+from skills.spindle import SpindleSkill
+from skills.tip_follow import TipFollow
+from skills.uncoil import Uncoil
+from skills.wait import Wait
+from tests.fakes import FakeClock, FakeEvents, FakeLink, setup_tree, tick_tree
+
+S = py_trees.common.Status
+
+
+@pytest.fixture(scope="module")
+def arm() -> Arm:
+    return Arm.default()
+
+
+def _env(arm: Arm, **kw: object) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
+    link, clock, events = FakeLink(), FakeClock(0.02), FakeEvents()
+    return link, clock, events, {"link": link, "clock": clock, "events": events, "arm": arm, "world": None, "executor": None, **kw}
+
+
+def _bb() -> py_trees.blackboard.Client:
+    c = py_trees.blackboard.Client(name="test")
+    for k in (Q_KEY, FEED_KEY, RECORD_KEY):
+        c.register_key(key=k, access=py_trees.common.Access.WRITE)
+    return c
+
+
+# --------------------------------------------------------------------- streamer
+def test_streamer_interpolates_at_feed_speed(arm: Arm) -> None:
+    link = FakeLink()
+    q = arm.zero_q()
+    st = MotionStreamer(arm, link, Waypoint(0.0, q, np.zeros(24)))
+    q1 = q.copy()
+    q1[11, 0] = 0.01
+    st.push(Waypoint(2.0, q1, spool_positions(arm, q1)))
+    feeds = [st.step(0.02)[1] for _ in range(60)]
+    # 2 mm at 2 mm/s: 1 s = 50 ticks, linear in between
+    assert feeds[24] == pytest.approx(0.5 * 2.0 * 25 / 25 * 0.02 * 25 / 0.5, rel=1e-6)
+    assert feeds[49] == pytest.approx(2.0)
+    assert st.idle and feeds[-1] == pytest.approx(2.0)
+    assert np.allclose(link.setpoints[-1][1], spool_positions(arm, q1))
+
+
+def test_streamer_pause_freezes(arm: Arm) -> None:
+    link = FakeLink()
+    st = MotionStreamer(arm, link, Waypoint(0.0, arm.zero_q(), np.zeros(24)))
+    st.push(Waypoint(4.0, arm.zero_q(), np.zeros(24)))
+    st.step(0.5)
+    st.pause()
+    f = [st.step(0.5)[1] for _ in range(4)]
+    assert f == pytest.approx([1.0] * 4)
+    st.resume()
+    assert st.step(0.5)[1] == pytest.approx(2.0)
+
+
+# --------------------------------------------------------------------- simple skills
+def test_hold_holds_for_its_duration(arm: Arm) -> None:
+    link, clock, _ev, kw = _env(arm)
+    b = _bb()
+    q = arm.zero_q()
+    q[5, 1] = 0.2
+    b.set(Q_KEY, q)
+    b.set(FEED_KEY, 100.0)
+    h = Hold("hold", duration_s=1.0)
+    h.setup(**kw)
+    assert tick_tree(h, link, clock) == S.SUCCESS
+    assert clock.t == pytest.approx(1.0)
+    assert all(f == pytest.approx(100.0) for _t, _s, f in link.setpoints)
+    assert np.allclose(link.setpoints[-1][1], spool_positions(arm, q))
+
+
+def test_wait_uses_the_mission_clock(arm: Arm) -> None:
+    link, clock, _ev, kw = _env(arm)
+    w = Wait("wait", duration_s=3.0)
+    w.setup(**kw)
+    assert tick_tree(w, link, clock) == S.SUCCESS
+    assert clock.t == pytest.approx(3.0)
+    assert link.setpoints == []
+
+
+def test_spindle_waits_for_speed_and_refuses_over_limit(arm: Arm) -> None:
+    link, clock, _ev, kw = _env(arm)
+    sp = SpindleSkill("spin", on=True, rpm=8000.0)
+    sp.setup(**kw)
+    assert tick_tree(sp, link, clock) == S.SUCCESS
+    assert link.spindle_rpm >= 0.95 * 8000 and clock.t > 0.3
+    bad = SpindleSkill("spin2", on=True, rpm=20000.0)
+    bad.setup(**kw)
+    assert tick_tree(bad, link, clock) == S.FAILURE
+    assert "above the spindle's limit" in bad.failure_reason
+
+
+def test_spindle_times_out_when_it_does_not_spin(arm: Arm) -> None:
+    link, clock, _ev, kw = _env(arm)
+    link.spinup_s = 1e9  # never gets there
+    sp = SpindleSkill("spin", on=True, rpm=8000.0, timeout_s=1.0)
+    sp.setup(**kw)
+    assert tick_tree(sp, link, clock) == S.FAILURE
+    assert "not 8000 rpm" in sp.failure_reason
+
+
+# --------------------------------------------------------------------- fake solvers
+@dataclass
+class FakeStep:
+    insertion_mm: float
+    q: np.ndarray
+    tip_mm: np.ndarray
+    drift_mm: float
+    tip_error_mm: float
+    solve_ms: float
+    ok: bool
+    reason: str = ""
+
+
+class FakeFollower:
+    """Follows a straight path: q stays 0 except a tiny bend growing with insertion."""
+
+    drift_at: float | None = None
+    instances: list[FakeFollower] = []
+
+    def __init__(self, arm: Arm, step_mm: float = 2.0, **_kw: object) -> None:
+        self.arm, self.step = arm, step_mm
+        self.calls = 0
+        FakeFollower.instances.append(self)
+
+    def start(self, points: np.ndarray | None, q0: np.ndarray, feed0_mm: float) -> None:
+        self.q = np.asarray(q0, dtype=float).copy()
+        self.feed = feed0_mm
+        self.end = feed0_mm + (0.0 if points is None else float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()))
+
+    def extend_straight(self, heading: np.ndarray, length_mm: float) -> None:
+        self.end += length_mm
+
+    def next(self) -> FakeStep | None:
+        if self.feed >= self.end - 1e-9:
+            return None
+        self.calls += 1
+        self.feed = min(self.feed + self.step, self.end)
+        self.q[11, 0] = 1e-4 * self.feed
+        drift = 20.0 if self.drift_at is not None and self.feed >= self.drift_at else 0.5
+        return FakeStep(self.feed, self.q.copy(), np.zeros(3), drift, 0.1, 1.0, True)
+
+
+@pytest.fixture
+def fake_solvers(monkeypatch: pytest.MonkeyPatch, tmp_path: object) -> types.SimpleNamespace:
+    FakeFollower.drift_at = None
+    FakeFollower.instances = []
+    tf = types.ModuleType("skills.solvers.tip_follow")
+    tf.TipFollower = FakeFollower  # type: ignore[attr-defined]
+    un = types.ModuleType("skills.solvers.uncoil")
+    calls: list[float] = []
+
+    def solve_sbend(arm: Arm, feed_mm: float, q_prev: np.ndarray) -> tuple[np.ndarray, dict]:
+        calls.append(feed_mm)
+        q = np.asarray(q_prev, dtype=float).copy()
+        q[0, 0] = 1e-4 * feed_mm
+        return q, {"exit_position_mm": 0.01, "exit_angle_rad": 1e-4 if feed_mm < 900 else 0.1}
+
+    un.solve_sbend = solve_sbend  # type: ignore[attr-defined]
+    pk = types.ModuleType("skills.solvers")
+    pk.__path__ = []  # type: ignore[attr-defined]
+    paths = types.ModuleType("skills.paths")
+
+    class Spec:
+        def __init__(self, n: int) -> None:
+            self.length_mm = float(n)
+
+        def points_mm(self, step: float) -> np.ndarray:
+            return np.column_stack(
+                [
+                    np.arange(0.0, self.length_mm + 1e-9, step),
+                    np.zeros(int(self.length_mm / step) + 1),
+                    np.zeros(int(self.length_mm / step) + 1),
+                ]
+            )
+
+    paths.load_path = lambda p: Spec(int(str(p).split("_")[-1].split(".")[0]))  # type: ignore[attr-defined]
+    for name, mod in (("skills.solvers", pk), ("skills.solvers.tip_follow", tf), ("skills.solvers.uncoil", un), ("skills.paths", paths)):
+        monkeypatch.setitem(sys.modules, name, mod)
+    monkeypatch.delitem(sys.modules, "skills.solvers.retract", raising=False)
+    return types.SimpleNamespace(sbend_calls=calls)
+
+
+def test_uncoil_feeds_out_and_records(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
+    link, clock, _ev, kw = _env(arm)
+    u = Uncoil("uncoil", feed_mm=20.0)
+    u.setup(**kw)
+    assert tick_tree(u, link, clock) == S.SUCCESS, u.failure_reason
+    b = _bb()
+    assert b.get(FEED_KEY) == pytest.approx(20.0)
+    assert [f for f, _q in b.get(RECORD_KEY)] == pytest.approx([0.0, 5.0, 10.0, 15.0, 20.0])
+    assert fake_solvers.sbend_calls == pytest.approx([5.0, 10.0, 15.0, 20.0])
+    # 20 mm at 2 mm/s = 10 s
+    assert clock.t == pytest.approx(10.0, abs=0.5)
+    assert link.feed == pytest.approx(20.0, abs=0.05 + 1e-9)
+
+
+def test_uncoil_fails_on_exit_residual_and_stops_before(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
+    link, clock, _ev, kw = _env(arm)
+    b = _bb()
+    b.set(Q_KEY, arm.zero_q())
+    b.set(FEED_KEY, 890.0)
+    u = Uncoil("uncoil", feed_mm=920.0)
+    u.setup(**kw)
+    assert tick_tree(u, link, clock) == S.FAILURE
+    assert "exit residual exit_angle_rad" in u.failure_reason and "900.0 mm" in u.failure_reason
+    assert max(f for _t, _s, f in link.setpoints) <= 895.0 + 1e-9
+
+
+def test_tip_follow_streams_one_step_at_a_time(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
+    link, clock, ev, kw = _env(arm)
+    t = TipFollow("nav", path_file="p_40.yaml")
+    t.setup(**kw)
+    pending: list[int] = []
+    status = tick_tree(t, link, clock, on_tick=lambda i: pending.append(t.streamer.pending if t.streamer else 0))
+    assert status == S.SUCCESS, t.failure_reason
+    assert max(pending) <= 2  # never planned far ahead: one step computed at a time
+    f = FakeFollower.instances[-1]
+    assert f.calls == 20
+    b = _bb()
+    assert b.get(FEED_KEY) == pytest.approx(40.0)
+    assert len(b.get(RECORD_KEY)) == 21
+    assert ev.scalars["drift_mm"][0] == pytest.approx(0.5)
+    assert clock.t == pytest.approx(20.0, abs=0.5)
+
+
+def test_tip_follow_drift_guard_fails_before_the_step(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
+    link, clock, _ev, kw = _env(arm)
+    FakeFollower.drift_at = 10.0
+    t = TipFollow("nav", path_file="p_40.yaml", drift_limit_mm=10.0)
+    t.setup(**kw)
+    assert tick_tree(t, link, clock) == S.FAILURE
+    assert "drift 20.0 mm at 10.0 mm of insertion exceeds the 10 mm bound" in t.failure_reason
+    assert max(f for _t, _s, f in link.setpoints) <= 8.0 + 1e-9
+
+
+def test_tip_follow_tension_guard(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
+    link, clock, _ev, kw = _env(arm)
+    t = TipFollow("nav", path_file="p_40.yaml")
+    t.setup(**kw)
+
+    def over(i: int) -> None:
+        if i == 100:
+            link.extra_tension_n[13] = 200.0
+
+    assert tick_tree(t, link, clock, on_tick=over) == S.FAILURE
+    assert "cable 13 (section 4) tension" in t.failure_reason
+
+
+def test_tip_follow_needs_one_source(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
+    link, clock, _ev, kw = _env(arm)
+    t = TipFollow("nav")
+    t.setup(**kw)
+    assert tick_tree(t, link, clock) == S.FAILURE
+    assert "exactly one of" in t.failure_reason
+
+
+def test_pause_holds_and_resume_carries_on(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
+    link, clock, _ev, kw = _env(arm)
+    t = TipFollow("nav", path_file="p_10.yaml")
+    t.setup(**kw)
+    for _ in range(50):
+        t.tick_once()
+        link.advance(0.02)
+        clock.t += 0.02
+    t.on_pause()
+    f_paused = link.feed_target
+    clock.t += 30.0  # time passes while paused (no ticks)
+    link.advance(1.0)
+    assert link.feed_target == f_paused
+    t.on_resume()
+    t.tick_once()
+    assert link.setpoints[-1][2] == pytest.approx(f_paused, abs=1e-9)  # no jump after the pause
+    clock.t += 0.02
+    t.tick_once()
+    assert link.setpoints[-1][2] == pytest.approx(f_paused + 0.04, abs=1e-9)
+    assert tick_tree(t, link, clock) == S.SUCCESS
+
+
+def test_link_error_becomes_a_failure(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
+    link, clock, _ev, kw = _env(arm)
+    t = TipFollow("nav", path_file="p_10.yaml")
+    t.setup(**kw)
+    t.tick_once()
+    link.is_alive = False
+    t.tick_once()
+    assert t.status == S.FAILURE
+    assert "pack link: no pack answers" in t.failure_reason
+
+
+def test_retract_retraces_the_record_with_spindle_off(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
+    link, clock, _ev, kw = _env(arm)
+    root = py_trees.composites.Sequence(
+        "m", memory=True, children=[Uncoil("u", feed_mm=10.0), TipFollow("t", path_file="p_6.yaml"), Retract("r")]
+    )
+    setup_tree(root, **kw)
+    link.spindle(True, 5000.0)
+    assert tick_tree(root, link, clock, max_ticks=20000) == S.SUCCESS
+    assert link.commands[-1] == "spindle False 0"
+    b = _bb()
+    assert b.get(FEED_KEY) == pytest.approx(0.0)
+    assert np.allclose(b.get(Q_KEY), 0.0)
+    # on the way out the feeds visited are the recorded ones in reverse
+    feeds = [f for _t, _s, f in link.setpoints]
+    peak = int(np.argmax(feeds))
+    out = feeds[peak:]
+    assert all(a >= b_ - 1e-9 for a, b_ in zip(out, out[1:]))
+    assert link.feed == pytest.approx(0.0, abs=0.05)
+    assert len(b.get(RECORD_KEY)) == 1
+
+
+def test_retract_refuses_without_record_when_bent(arm: Arm) -> None:
+    link, clock, _ev, kw = _env(arm)
+    b = _bb()
+    q = arm.zero_q()
+    q[3, 0] = 0.3
+    b.set(Q_KEY, q)
+    b.set(FEED_KEY, 300.0)
+    r = Retract("r")
+    r.setup(**kw)
+    assert tick_tree(r, link, clock) == S.FAILURE
+    assert "no insertion record" in r.failure_reason
