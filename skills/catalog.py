@@ -11,10 +11,12 @@ import importlib
 SKILL_MODULES = (
     "skills.uncoil",
     "skills.tip_follow",
+    "skills.endoscope",
     "skills.retract",
     "skills.hold",
     "skills.wait",
     "skills.spindle",
+    "skills.check_clearance",
 )
 
 for _m in SKILL_MODULES:
