@@ -46,13 +46,14 @@ class Section:
     joint_length_mm: float  # free length of one compliant joint (one gap)
     joint_thickness_mm: float  # lamella thickness, or rod diameter
     joint_width_mm: float  # lamella width, or rod diameter
-    youngs_modulus_mpa: float
+    youngs_modulus_mpa: float  # elastic modulus of the joint material (buckling, eq. 22)
     disk_thickness_mm: float
     cable_radius_mm: float  # pitch-circle radius r at the section's tip disk
     cable_radius_step_mm: float  # dr per disk toward the base
     cable_angle_rad: float
     joint_limit_rad: float
     mass_g: float
+    bending_modulus_mpa: float = 0.0  # effective (secant) modulus for bending stiffness; 0 = youngs_modulus_mpa
 
     @property
     def segment_length_mm(self) -> float:
@@ -77,9 +78,14 @@ class Section:
         return 2.0 * one
 
     @property
+    def effective_bending_modulus_mpa(self) -> float:
+        """Modulus used for the joints' bending stiffness, MPa (N/mm^2)."""
+        return self.bending_modulus_mpa if self.bending_modulus_mpa > 0 else self.youngs_modulus_mpa
+
+    @property
     def joint_stiffness_nmm_per_rad(self) -> float:
-        """Bending stiffness of one joint (one gap), N*mm/rad: E I / l_j."""
-        return self.youngs_modulus_mpa * self.joint_second_moment_mm4 / self.joint_length_mm
+        """Bending stiffness of one joint (one gap), N*mm/rad: E_bending I / l_j."""
+        return self.effective_bending_modulus_mpa * self.joint_second_moment_mm4 / self.joint_length_mm
 
     @property
     def section_stiffness_nmm_per_rad(self) -> float:
@@ -267,7 +273,16 @@ def _parse(doc: Doc) -> Arm:
             raise doc.error((*jp, "type"), f"joint type must be 'rod' or 'lamella', got {jtype!r}")
         j: dict[str, float | str] = {"type": jtype}
         j["length_mm"] = num((*jp, "length_mm"), minimum=0, exclusive_min=True, unit="mm")
-        j["youngs_modulus_mpa"] = num((*jp, "youngs_modulus_mpa"), minimum=0, exclusive_min=True, unit="MPa")
+        e_mpa = num((*jp, "youngs_modulus_mpa"), minimum=0, exclusive_min=True, unit="MPa")
+        eb_mpa = num((*jp, "bending_modulus_mpa"), minimum=0, exclusive_min=True, required=False, default=e_mpa, unit="MPa")
+        if eb_mpa > e_mpa:
+            raise doc.error(
+                (*jp, "bending_modulus_mpa"),
+                f"the effective bending modulus {eb_mpa:g} MPa exceeds the Young's modulus {e_mpa:g} MPa",
+                "give a secant modulus at most the elastic one",
+            )
+        j["youngs_modulus_mpa"] = e_mpa
+        j["bending_modulus_mpa"] = eb_mpa
         if jtype == "rod":
             d = num((*jp, "diameter_mm"), minimum=0, exclusive_min=True, unit="mm")
             j["thickness_mm"] = d
@@ -328,6 +343,7 @@ def _parse(doc: Doc) -> Arm:
                 cable_angle_rad=math.radians(ang),
                 joint_limit_rad=math.radians(limit_deg),
                 mass_g=mass,
+                bending_modulus_mpa=float(j["bending_modulus_mpa"]),
             )
         )
     for i in range(1, len(sections)):

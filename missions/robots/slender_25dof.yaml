@@ -20,20 +20,31 @@
 # - Cable pitch-circle radii r, their increment per disk dr, cable angles and masses are not
 #   given in the paper: estimates from the stated diameters (cables 1.5 mm inside the rim,
 #   dr from the <= 0.5 deg taper).
-# - Young's modulus: NiTi (austenite) 75 GPa for the rods; the lamellae are taken as spring
-#   steel, 200 GPa (the paper does not name their material).
-# - Compliance scale: calibrated so that the simulator reproduces the paper's Table IV
-#   (0.105 mm/g tip deflection at the Table IV pose): see skills/statics.py.
+# - Joint material: superelastic NiTi for rods and lamellae alike (the paper names NiTi for
+#   the rods only). A 1 mm lamella bent 9 deg over 1.5 mm sees 5 % outer strain, which
+#   steel (< 1 %) would not survive. youngs_modulus_mpa (75 GPa, austenite) sets the Euler
+#   buckling load (eq. 22); bending_modulus_mpa is the secant modulus on the superelastic
+#   plateau at the joint limit, which sets the joints' bending stiffness k (eq. 11, 21):
+#   about 1.5 sigma_p / eps = 1.5 x 450 MPa / 5 % = 13.5 GPa for a lamella, rounded to
+#   12 GPa; 8 GPa for the solid rods (shape factor 1.7, about 10 % strain). With 75 GPa as
+#   the bending modulus, eq. (21) would ask 600-1260 N per cable at 90 deg with 200 g,
+#   several times the cable's tension limit; with these, 85-110 N (`onwing robot show`).
+# - Compliance scale: the payload sag model (skills/statics.py: joints plus position-held
+#   cables, K = K_joints + J_L^T K_cable J_L) is 2.6 times too stiff against the paper's
+#   Table IV; compliance_scale = 2.612 is the least-squares fit (statics.
+#   calibrate_compliance_scale): 5.20 / 10.48 / 15.83 / 21.27 mm at 50..200 g against the
+#   paper's 5.4 / 10.3 / 15.7 / 21.1 (within 3.7 %), and 4.7 mm for the 45 g end-effector
+#   (paper: 4.8). It lumps what the model leaves out (spool and guide play, disk compliance).
 name: slender_25dof
 description: Axinte et al. 25-DoF slender continuum arm, 1270 mm, tapered 40 -> 13 mm
 
 stages:
   base:
-    joint: {type: lamella, length_mm: 1.5, thickness_mm: 1.0, width_mm: 4.5, youngs_modulus_mpa: 200000}
+    joint: {type: lamella, length_mm: 1.5, thickness_mm: 1.0, width_mm: 4.5, youngs_modulus_mpa: 75000, bending_modulus_mpa: 12000}
   middle:
-    joint: {type: lamella, length_mm: 1.5, thickness_mm: 1.0, width_mm: 3.0, youngs_modulus_mpa: 200000}
+    joint: {type: lamella, length_mm: 1.5, thickness_mm: 1.0, width_mm: 3.0, youngs_modulus_mpa: 75000, bending_modulus_mpa: 12000}
   tip:
-    joint: {type: rod, length_mm: 1.0, diameter_mm: 1.25, youngs_modulus_mpa: 75000}
+    joint: {type: rod, length_mm: 1.0, diameter_mm: 1.25, youngs_modulus_mpa: 75000, bending_modulus_mpa: 8000}
 
 # One entry per section, base first. cable_radius_mm is the pitch-circle radius r of the
 # cable holes in the section's tip disk; cable_radius_step_mm is dr per disk toward the
@@ -95,4 +106,4 @@ end_effector:
 
 payload:
   max_g: 250.0                 # paper II (min payload 0.250 kg)
-  compliance_scale: 1.0        # calibrated to Table IV, see skills/statics.py
+  compliance_scale: 2.612      # calibrated to Table IV, see the header and skills/statics.py
