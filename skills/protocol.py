@@ -57,7 +57,12 @@ __all__ = [
     "encode",
     "decode_ack",
     "decode_telemetry",
+    "decode_truth",
+    "decode_camera_frame",
+    "encode_msgpack",
     "check_finite",
+    "N_MOTORS",
+    "FAULT_KINDS",
     "MAX_FRAME_BYTES",
     "PACK_COMMANDS",
     "EXEC_COMMANDS",
@@ -66,6 +71,8 @@ __all__ = [
 SCHEMA = 1
 N_SPOOLS = 24
 N_CABLES = 48
+N_MOTORS = 26  # 24 spools, the drum (24), the spindle (25)
+FAULT_KINDS = ("stall", "encoder_jump", "snap_cable", "freeze_telemetry", "drop_telemetry", "over_tension", "clear")
 MAX_FRAME_BYTES = 64 * 1024  # commands larger than this are refused unread
 
 PACK_COMMANDS = ("setpoint", "spindle", "hold", "estop", "reset", "heartbeat", "advance", "state")
@@ -207,7 +214,8 @@ class Ack(msgspec.Struct, forbid_unknown_fields=True):
 class Truth(msgspec.Struct, forbid_unknown_fields=True):
     """Simulation ground truth (a real pack cannot publish this): the true configuration
     (24, rad, section-major), the true backbone in the base frame (flattened N x 3, mm),
-    the tip pose (16, row-major)."""
+    the tip pose (16, row-major), the payload, the true drum feed (after the backlash the
+    encoder cannot see), the TCP pose (16, row-major) and, with a world, the contacts."""
 
     schema: int
     seq: int
@@ -216,6 +224,9 @@ class Truth(msgspec.Struct, forbid_unknown_fields=True):
     backbone_mm: list[float]
     tip_pose: list[float]
     payload_g: float
+    feed_mm: float = 0.0  # true drum feed (after the gear backlash), mm
+    tcp_pose: list[float] = msgspec.field(default_factory=list)  # 16, row-major
+    contacts: list[str] = msgspec.field(default_factory=list)  # "section N: surface" (world only)
 
 
 class CameraRequest(msgspec.Struct, forbid_unknown_fields=True):
@@ -284,7 +295,15 @@ class ProtocolError(ValueError):
 _cmd_decoder = msgspec.json.Decoder(Command)
 _ack_decoder = msgspec.json.Decoder(Ack)
 _tel_decoder = msgspec.msgpack.Decoder(Telemetry)
+_truth_decoder = msgspec.msgpack.Decoder(Truth)
+_cam_decoder = msgspec.msgpack.Decoder(CameraFrame)
 _json_encoder = msgspec.json.Encoder()
+_msgpack_encoder = msgspec.msgpack.Encoder()
+
+
+def encode_msgpack(msg: msgspec.Struct) -> bytes:
+    """msgpack-encode a telemetry, truth or camera frame."""
+    return _msgpack_encoder.encode(msg)
 
 
 def encode(msg: msgspec.Struct) -> bytes:
@@ -369,3 +388,29 @@ def decode_telemetry(payload: bytes) -> Telemetry:
     check_finite("sim_time_s", t.sim_time_s)
     check_finite("drum_feed_mm", t.drum_feed_mm)
     return t
+
+
+def decode_truth(payload: bytes) -> Truth:
+    """Decode a Truth frame (raises ProtocolError)."""
+    try:
+        t = _truth_decoder.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise ProtocolError(f"invalid truth frame: {exc}") from None
+    if t.schema != SCHEMA:
+        raise ProtocolError(f"truth schema {t.schema} is not {SCHEMA}")
+    if len(t.q_rad) != N_SPOOLS or len(t.backbone_mm) % 3 or len(t.tip_pose) != 16:
+        raise ProtocolError("truth arrays have the wrong length")
+    return t
+
+
+def decode_camera_frame(payload: bytes) -> CameraFrame:
+    """Decode a CameraFrame (raises ProtocolError; the pixel count must match width x height)."""
+    try:
+        f = _cam_decoder.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise ProtocolError(f"invalid camera frame: {exc}") from None
+    if f.schema != SCHEMA:
+        raise ProtocolError(f"camera frame schema {f.schema} is not {SCHEMA}")
+    if len(f.pixels) != f.width * f.height or len(f.pose) != 16:
+        raise ProtocolError(f"camera frame of {f.width}x{f.height} has {len(f.pixels)} pixel bytes and {len(f.pose)} pose values")
+    return f

@@ -1,0 +1,184 @@
+"""The pack's motors: 24 spool position loops and the drum (vectorised), and the spindle.
+
+Pure numpy, no I/O. One :class:`Motors` holds 25 position axes (index 0..23 the spools, 24
+the drum) and steps them all at once:
+
+- a reference generator drives each axis' reference toward its target within the axis'
+  speed and acceleration limits (trapezoidal profile, no overshoot);
+- the servo follows the reference with a first-order lag closed on the *measured* position
+  (time constant ``SERVO_TAU_S``), which gives a following error proportional to speed, as a
+  position loop with velocity gain 1/tau does; an encoder offset (a jumped encoder) therefore
+  moves the true axis, not the measured one;
+- encoders quantise: spool encoder resolution and the drum's 0.5 um of feed per motor step
+  (the drum encoder sits on the motor, before the 236:1 gear);
+- the drum's gear backlash is a dead band between the motor-side feed and the true feed
+  (``backlash_rad * coil_radius_mm`` wide), invisible to the encoder;
+- a stalled axis does not move; stall and following-error detection feed the pack's faults.
+
+The spindle accelerates linearly to its target speed (``spindle_max_rpm / spindle_spinup_s``
+rpm/s) and stops the same way.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skills.arm import Arm
+
+__all__ = ["Motors", "Spindle", "N_AXES", "DRUM", "SERVO_TAU_S", "STALL_TIME_S"]
+
+N_AXES = 25
+DRUM = 24
+#: Servo lag of the spool loops and of the drum loop (s). CHOICE: a stiff position loop.
+SERVO_TAU_S = np.array([0.010] * 24 + [0.050])
+#: An axis commanded to move whose true position does not move for this long is stalled (s).
+STALL_TIME_S = 0.10
+
+
+class Motors:
+    """25 position axes stepped together (spools 0..23, drum 24).
+
+    Attributes (all (25,) arrays, mm and mm/s; the drum's unit is mm of feed):
+        target: where each axis is told to go.
+        ref, ref_vel: the reference generator's position and speed.
+        pos, vel: the true (motor-side) position and speed.
+        enc_offset: encoder error added to the measured position (fault injection).
+        stalled: axes that cannot move (fault injection).
+        feed_out_mm: the true drum feed after the backlash dead band (scalar).
+    """
+
+    def __init__(self, arm: Arm, feed0_mm: float = 0.0) -> None:
+        sp, dr = arm.spool, arm.drum
+        self.vmax = np.array([sp.max_speed_mm_s] * 24 + [dr.feed_speed_mm_s])
+        self.amax = np.array([sp.max_accel_mm_s2] * 24 + [dr.max_accel_mm_s2])
+        self.resolution = np.array([sp.encoder_resolution_mm] * 24 + [dr.encoder_step_mm])
+        self.ferr_limit = np.array([sp.following_error_limit_mm] * 24 + [max(sp.following_error_limit_mm, 10 * dr.encoder_step_mm)])
+        self.lower = np.array([-sp.stroke_mm] * 24 + [0.0])
+        self.upper = np.array([sp.stroke_mm] * 24 + [arm.total_length_mm])
+        self.tau = SERVO_TAU_S.copy()
+        self.backlash_mm = float(dr.backlash_rad * dr.coil_radius_mm)
+        z = np.zeros(N_AXES)
+        self.target = z.copy()
+        self.ref = z.copy()
+        self.ref_vel = z.copy()
+        self.pos = z.copy()
+        self.vel = z.copy()
+        self.enc_offset = z.copy()
+        self.stalled = np.zeros(N_AXES, dtype=bool)
+        self.stall_time = z.copy()
+        for a in (self.target, self.ref, self.pos):
+            a[DRUM] = feed0_mm
+        self.feed_out_mm = float(feed0_mm)
+
+    # ------------------------------------------------------------------ commands
+    def set_targets(self, spools_mm: np.ndarray, drum_feed_mm: float) -> None:
+        """New targets (callers check ranges first)."""
+        self.target[:24] = spools_mm
+        self.target[DRUM] = drum_feed_mm
+
+    def stop(self) -> None:
+        """Controlled stop: each axis' target becomes where its reference can stop at full deceleration."""
+        stop_dist = self.ref_vel * np.abs(self.ref_vel) / (2.0 * self.amax)
+        self.target[:] = np.clip(self.ref + stop_dist, self.lower, self.upper)
+
+    def hold_here(self) -> None:
+        """Targets and references snap to the measured positions (used after a reset)."""
+        meas = self.pos + self.enc_offset
+        self.target[:] = np.clip(meas, self.lower, self.upper)
+        self.ref[:] = self.target
+        self.ref_vel[:] = 0.0
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, dt: float) -> None:
+        """Advance every axis by ``dt`` seconds."""
+        e = self.target - self.ref
+        ae = np.abs(e)
+        a = self.amax
+        # the fastest speed from which a stop at full deceleration, in steps of dt, ends on the target
+        v_stop = a * (np.sqrt(0.25 * dt * dt + 2.0 * ae / a) - 0.5 * dt)
+        v_des = np.sign(e) * np.minimum(np.minimum(self.vmax, v_stop), ae / dt)
+        v_new = np.clip(v_des, self.ref_vel - a * dt, self.ref_vel + a * dt)
+        ref = self.ref + v_new * dt
+        arrived = (np.abs(self.target - ref) < 1e-9) & (np.abs(v_new) <= a * dt)
+        self.ref = np.where(arrived, self.target, ref)
+        self.ref_vel = np.where(arrived, 0.0, v_new)
+        # servo: first-order lag closed on the measured position (exact discretisation)
+        alpha = 1.0 - np.exp(-dt / self.tau)
+        old = self.pos
+        new = old + (self.ref - (old + self.enc_offset)) * alpha
+        new = np.where(self.stalled, old, new)
+        self.vel = (new - old) / dt
+        self.pos = new
+        moving = (np.abs(self.ref_vel) > 0.02 * self.vmax) & (np.abs(self.vel) < 1e-9)
+        self.stall_time = np.where(moving, self.stall_time + dt, 0.0)
+        # drum backlash dead band between motor-side feed and true feed
+        half = 0.5 * self.backlash_mm
+        m = float(self.pos[DRUM])
+        if self.feed_out_mm < m - half:
+            self.feed_out_mm = m - half
+        elif self.feed_out_mm > m + half:
+            self.feed_out_mm = m + half
+
+    def at_rest(self) -> bool:
+        """True if every axis has reached its target and stopped (to within an encoder count)."""
+        return bool(
+            np.all(self.ref == self.target)
+            and np.all(self.ref_vel == 0.0)
+            and np.all(np.abs(self.ref - self.pos - self.enc_offset) < 0.1 * self.resolution)
+        )
+
+    # ------------------------------------------------------------------ measurement
+    def measured(self) -> np.ndarray:
+        """Encoder readings (25,), quantised to each axis' resolution."""
+        return np.round((self.pos + self.enc_offset) / self.resolution) * self.resolution
+
+    def following_error(self) -> np.ndarray:
+        """Reference minus measured position (25,)."""
+        return self.ref - self.measured()
+
+    def true_spools_mm(self) -> np.ndarray:
+        """True spool positions (24,) (what sets the cable lengths)."""
+        return self.pos[:24]
+
+    def faults(self) -> list[str]:
+        """Reasons for a fault found in the current state (empty if none)."""
+        out: list[str] = []
+        ferr = np.abs(self.ref - (self.pos + self.enc_offset))
+        for i in np.flatnonzero(ferr > self.ferr_limit):
+            out.append(f"{_axis_name(int(i))}: following error {ferr[i]:.3f} mm exceeds {self.ferr_limit[i]:.3f} mm")
+        for i in np.flatnonzero(self.stall_time >= STALL_TIME_S):
+            out.append(f"{_axis_name(int(i))}: stalled (commanded to move, no motion for {self.stall_time[i]:.2f} s)")
+        tol = 1e-6
+        for i in np.flatnonzero((self.pos < self.lower - tol) | (self.pos > self.upper + tol)):
+            what = "stroke" if i < DRUM else "feed range"
+            out.append(
+                f"{_axis_name(int(i))}: position {self.pos[i]:.3f} mm is beyond its {what} [{self.lower[i]:g}, {self.upper[i]:g}] mm"
+            )
+        return out
+
+
+def _axis_name(i: int) -> str:
+    return f"spool {i}" if i < DRUM else "drum"
+
+
+class Spindle:
+    """The end-effector spindle: linear spin-up and spin-down."""
+
+    def __init__(self, arm: Arm) -> None:
+        ee = arm.end_effector
+        self.max_rpm = float(ee.spindle_max_rpm)
+        self.rate_rpm_s = self.max_rpm / max(ee.spindle_spinup_s, 1e-6)
+        self.on = False
+        self.target_rpm = 0.0
+        self.rpm = 0.0
+
+    def command(self, on: bool, rpm: float) -> None:
+        """Switch on at ``rpm`` (callers check 0..max) or off."""
+        self.on = bool(on)
+        self.target_rpm = float(rpm) if on else 0.0
+
+    def step(self, dt: float) -> None:
+        """Advance the spin-up or spin-down by ``dt`` seconds."""
+        d = self.target_rpm - self.rpm
+        lim = self.rate_rpm_s * dt
+        self.rpm = self.target_rpm if abs(d) <= lim else self.rpm + (lim if d > 0 else -lim)

@@ -1,0 +1,99 @@
+"""The simulated arm's true shape from its true spool positions and drum feed.
+
+This is the one place where the simulator enters the robot models (``skills.cables``,
+``skills.statics``, ``skills.drum``, ``skills.kinematics``). The pack calls
+:meth:`ShapeModel.compute` once per advance (and at the shape rate in real time), never
+per motor substep:
+
+1. the cable lengths the spools produce set the configuration through the inverse cable map
+   (``cables.q_from_spools``, warm-started from the previous shape; coupling included);
+2. the payload sags it (``statics.payload_sag_q``: the paper's Table IV);
+3. the sections that are fully behind the guide exit are held straight (insertion model,
+   ``docs/frames.md``), and the arm's points behind the exit lie along -x;
+4. the part out of the guide leaves it with the drum's coil exit error
+   (``drum.exit_transform``), which the uncoil S-bend has to correct;
+5. each cable's tension comes from the statics (``statics.cable_tensions_n``: pretension,
+   actuation and the stretch from pair mismatch and spool error);
+6. joint limits and tension limits are checked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from skills import cables, drum, kinematics, statics
+from skills.arm import Arm
+
+__all__ = ["ArmShape", "ShapeModel"]
+
+
+@dataclass(frozen=True)
+class ArmShape:
+    """The true state of the arm at one instant (base frame, mm, rad, N)."""
+
+    q_spools: np.ndarray  # (12, 2) the configuration the spools set (before payload sag)
+    q_true: np.ndarray  # (12, 2) the configuration the arm takes
+    backbone_mm: np.ndarray  # (N, 3) centreline, base frame (exit at the origin)
+    tip_pose: np.ndarray  # 4x4
+    tcp_pose: np.ndarray  # 4x4
+    tension_n: np.ndarray  # (48,)
+    feed_mm: float
+    faults: tuple[str, ...]  # joint limit and tension limit violations
+
+
+class ShapeModel:
+    """Computes :class:`ArmShape` for one arm and payload (keeps the warm start)."""
+
+    def __init__(self, arm: Arm, payload_g: float) -> None:
+        self.arm = arm
+        self.payload_g = float(payload_g)
+        self._section_end = np.asarray(arm.section_starts_mm) + np.asarray(arm.section_lengths_mm)
+        _idx, s = kinematics.backbone_layout(arm)
+        self._point_s = s
+        self._q_prev: np.ndarray | None = None
+        self._limits = np.asarray(arm.joint_limits_rad)
+
+    def compute(self, spools_mm: np.ndarray, feed_mm: float) -> ArmShape:
+        """The arm's true shape for true spool positions (24,) mm and true drum feed mm."""
+        arm = self.arm
+        spools = np.asarray(spools_mm, dtype=float)
+        q_sp = np.asarray(cables.q_from_spools(arm, spools, q0=self._q_prev), dtype=float).reshape(arm.n_sections, 2)
+        self._q_prev = q_sp
+        q = np.array(statics.payload_sag_q(arm, q_sp, self.payload_g), dtype=float).reshape(arm.n_sections, 2)
+        behind_mm = arm.total_length_mm - float(feed_mm)
+        q[self._section_end <= behind_mm + 1e-9] = 0.0
+        fk = kinematics.forward_kinematics(arm, q)
+        T_exit = np.asarray(drum.exit_transform(arm, float(feed_mm)), dtype=float)
+        shift = np.eye(4)
+        shift[0, 3] = -behind_mm
+        bb = np.array(fk.backbone_mm, dtype=float)
+        bb[:, 0] -= behind_mm
+        out = self._point_s >= behind_mm
+        bb[out] = bb[out] @ T_exit[:3, :3].T + T_exit[:3, 3]
+        T = T_exit @ shift
+        tip = T @ fk.tip_pose
+        tcp = T @ fk.tcp_pose
+        tension = np.asarray(statics.cable_tensions_n(arm, q, spools, self.payload_g), dtype=float).reshape(-1)
+        faults: list[str] = []
+        over = np.abs(q) > self._limits[:, None] + 1e-9
+        for k, j in zip(*np.nonzero(over)):
+            faults.append(
+                f"section {int(k)} beta{int(j) + 1} = {math.degrees(q[k, j]):.1f} deg beyond the joint limit of "
+                f"+-{math.degrees(self._limits[k]):.1f} deg"
+            )
+        lim = arm.cable.tension_limit_n
+        for i in np.flatnonzero(tension > lim):
+            faults.append(f"cable {int(i)}: tension {tension[i]:.1f} N exceeds the limit of {lim:g} N")
+        return ArmShape(
+            q_spools=q_sp,
+            q_true=q,
+            backbone_mm=bb,
+            tip_pose=tip,
+            tcp_pose=tcp,
+            tension_n=tension,
+            feed_mm=float(feed_mm),
+            faults=tuple(faults),
+        )

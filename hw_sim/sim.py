@@ -1,0 +1,458 @@
+"""The simulated pack's state machine and physics, without any transport.
+
+:class:`PackSim` takes command frames (bytes, as they arrive on the wire) and returns Ack
+frames (bytes); :meth:`PackSim.advance` moves simulated time forward and hands telemetry and
+truth frames to a ``publish(kind, payload)`` callback. ``hw_sim.node`` wires it to Zenoh; tests
+and benchmarks may drive it directly. Everything here runs on one thread; time is integer
+nanoseconds of simulated time, so a lockstep run is bit-for-bit reproducible.
+
+States (``Telemetry.state``): ``hold`` (motors hold where they are: at start, after the
+watchdog, a ``hold`` command or a reset), ``ok`` (tracking setpoints), ``fault`` (a limit was
+hit: motion stopped, latched until ``reset`` once the cause is gone), ``estop`` (latched until
+``reset``).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from hw_sim.motors import DRUM, Motors, Spindle
+from skills import protocol as P
+from skills.arm import Arm
+
+__all__ = ["PackSim", "FAULT_KINDS"]
+
+log = logging.getLogger("hw_sim")
+
+FAULT_KINDS = P.FAULT_KINDS
+_NS = 1_000_000_000
+_msgpack = msgspec.msgpack.Encoder()
+
+
+def _seq_of(payload: bytes) -> int:
+    """The ``seq`` of a frame that did not decode, if it can be read at all (else -1)."""
+    try:
+        d = msgspec.json.decode(payload)
+    except Exception:
+        return -1
+    s = d.get("seq") if isinstance(d, dict) else None
+    return s if isinstance(s, int) and not isinstance(s, bool) else -1
+
+
+class PackSim:
+    """One simulated actuation pack: 24 spools, the drum, the spindle, the arm they move.
+
+    Args:
+        arm: the robot.
+        lockstep: True if time advances only by ``advance`` commands.
+        payload_g: payload at the tip for the sag model (default: the end-effector's mass).
+        telemetry_hz: telemetry frames per second of simulated time.
+        watchdog_s: hold the arm when no command or heartbeat came for this long (sim time);
+            0 disables it.
+        shape_hz: minimum rate of the arm shape computation (sim time).
+        feed0_mm: initial drum feed.
+        fault_injection: accept ``fault`` frames.
+        env: a ``hw_sim.environment.SimEnvironment`` (cameras, material removal) or None.
+        publish: ``publish(kind, payload)`` with kind ``telemetry`` or ``truth``.
+    """
+
+    def __init__(
+        self,
+        arm: Arm,
+        *,
+        lockstep: bool = True,
+        payload_g: float | None = None,
+        telemetry_hz: float = 500.0,
+        watchdog_s: float = 0.2,
+        shape_hz: float = 50.0,
+        feed0_mm: float = 0.0,
+        fault_injection: bool = False,
+        env: Any = None,
+        publish: Callable[[str, bytes], None] | None = None,
+    ) -> None:
+        from hw_sim.shape import ShapeModel  # the one place the arm models enter
+
+        if not 0.0 <= feed0_mm <= arm.total_length_mm:
+            raise ValueError(f"initial feed {feed0_mm} mm outside 0..{arm.total_length_mm:g} mm")
+        if telemetry_hz <= 0 or shape_hz <= 0:
+            raise ValueError("telemetry and shape rates must be positive")
+        self.arm = arm
+        self.lockstep = lockstep
+        self.payload_g = float(arm.end_effector.mass_g if payload_g is None else payload_g)
+        self.period_ns = max(1, round(_NS / telemetry_hz))
+        self.shape_period_ns = max(1, round(_NS / shape_hz))
+        self.watchdog_ns = round(watchdog_s * _NS)
+        self.fault_injection = fault_injection
+        self.env = env
+        self.env_lock = threading.Lock()
+        self.publish = publish or (lambda kind, payload: None)
+        self.motors = Motors(arm, feed0_mm)
+        self.spindle = Spindle(arm)
+        self.model = ShapeModel(arm, self.payload_g)
+        self.t_ns = 0
+        self.state = "hold"
+        self.faults: list[str] = []
+        self.last_cmd_seq = -1
+        self.last_feed_ns = 0
+        self.watchdog_ok = False  # nothing has spoken to the pack yet
+        self.tel_seq = 0
+        self.truth_seq = 0
+        self.contacts: list[str] = []
+        # injected faults
+        self.snapped = np.zeros(P.N_CABLES, dtype=bool)
+        self.tension_offset = np.zeros(P.N_CABLES)
+        self.stall_until: dict[int, int] = {}
+        self.over_until: dict[int, int] = {}
+        self.freeze_until = -1
+        self.drop_until = -1
+        self._frozen: bytes | None = None
+        self.shape = self.model.compute(self.motors.true_spools_mm(), self.motors.feed_out_mm)
+        self._last_shape_ns = 0
+        self._last_env_ns = 0
+        self.stats_shape_s = 0.0
+
+    # ------------------------------------------------------------------ telemetry
+    @property
+    def sim_time_s(self) -> float:
+        """Simulated time, s."""
+        return self.t_ns / _NS
+
+    def tension_n(self) -> np.ndarray:
+        """Cable tensions as a load cell reads them (model, plus injected faults)."""
+        t = self.shape.tension_n + self.tension_offset
+        return np.where(self.snapped, 0.0, t)
+
+    def telemetry(self) -> P.Telemetry:
+        """The current telemetry frame (does not advance the sequence number)."""
+        m = self.motors
+        meas = m.measured()
+        ferr = m.ref - meas
+        return P.Telemetry(
+            schema=P.SCHEMA,
+            seq=self.tel_seq,
+            sim_time_s=self.sim_time_s,
+            state=self.state,
+            faults=list(self.faults),
+            spool_pos_mm=meas[:24].tolist(),
+            spool_vel_mm_s=m.vel[:24].tolist(),
+            spool_err_mm=ferr[:24].tolist(),
+            tension_n=self.tension_n().tolist(),
+            drum_feed_mm=float(meas[DRUM]),
+            drum_vel_mm_s=float(m.vel[DRUM]),
+            spindle_rpm=float(self.spindle.rpm),
+            spindle_on=self.spindle.on,
+            watchdog_ok=self.watchdog_ok,
+            last_cmd_seq=self.last_cmd_seq,
+        )
+
+    def truth(self) -> P.Truth:
+        """The simulation's ground truth for the current shape."""
+        s = self.shape
+        return P.Truth(
+            schema=P.SCHEMA,
+            seq=self.truth_seq,
+            sim_time_s=self.sim_time_s,
+            q_rad=s.q_true.reshape(-1).tolist(),
+            backbone_mm=s.backbone_mm.reshape(-1).tolist(),
+            tip_pose=s.tip_pose.reshape(-1).tolist(),
+            payload_g=self.payload_g,
+            feed_mm=s.feed_mm,
+            tcp_pose=s.tcp_pose.reshape(-1).tolist(),
+            contacts=list(self.contacts),
+        )
+
+    def _publish_telemetry(self) -> None:
+        t = self.t_ns
+        if t < self.drop_until:
+            self.tel_seq += 1
+            return
+        if t < self.freeze_until and self._frozen is not None:
+            self.publish("telemetry", self._frozen)
+            self.tel_seq += 1
+            return
+        frame = _msgpack.encode(self.telemetry())
+        self._frozen = frame
+        self.publish("telemetry", frame)
+        self.tel_seq += 1
+
+    # ------------------------------------------------------------------ time
+    def advance(self, dt_s: float, *, shape_at_end: bool = True) -> None:
+        """Advance simulated time by ``dt_s``: motor substeps at the telemetry period, a
+        telemetry frame at every period boundary, the arm shape at the end (if
+        ``shape_at_end``) and at least at the shape rate."""
+        end = self.t_ns + max(1, round(dt_s * _NS))
+        P_ns = self.period_ns
+        while self.t_ns < end:
+            nxt = (self.t_ns // P_ns + 1) * P_ns
+            t1 = min(nxt, end)
+            dt = (t1 - self.t_ns) / _NS
+            self.motors.step(dt)
+            self.spindle.step(dt)
+            self.t_ns = t1
+            self._expire_injections()
+            self._check_motor_faults()
+            self._check_watchdog()
+            if t1 - self._last_shape_ns >= self.shape_period_ns or (shape_at_end and t1 == end):
+                self._update_shape()
+            if t1 == nxt:
+                self._publish_telemetry()
+
+    def _update_shape(self) -> None:
+        import time
+
+        c0 = time.process_time()
+        m = self.motors
+        self.shape = self.model.compute(m.true_spools_mm(), m.feed_out_mm)
+        self._last_shape_ns = self.t_ns
+        faults = list(self.shape.faults)
+        tens = self.tension_n()
+        lim = self.arm.cable.tension_limit_n
+        if np.any(self.tension_offset > 0):
+            faults = [f for f in faults if not f.startswith("cable ")]
+            faults += [f"cable {int(i)}: tension {tens[i]:.1f} N exceeds the limit of {lim:g} N" for i in np.flatnonzero(tens > lim)]
+        faults += [f"cable {int(i)}: snapped (tension reads 0 N)" for i in np.flatnonzero(self.snapped)]
+        if faults:
+            self._fault(faults)
+        if self.env is not None:
+            dt_env = (self.t_ns - self._last_env_ns) / _NS
+            self._last_env_ns = self.t_ns
+            with self.env_lock:
+                if self.spindle.rpm > 0.0 and dt_env > 0:
+                    self.env.step(self.shape.tcp_pose, self.spindle.rpm, dt_env)
+                try:
+                    res = self.env.clearance(self.shape.backbone_mm)
+                    self.contacts = _contact_strings(res)
+                except Exception as exc:  # the environment's problem must not stop the pack
+                    log.warning("clearance check failed: %s", exc)
+        self.publish("truth", _msgpack.encode(self.truth()))
+        self.truth_seq += 1
+        self.stats_shape_s += time.process_time() - c0
+
+    def _check_motor_faults(self) -> None:
+        if self.state in ("fault", "estop") and self.faults:
+            return
+        f = self.motors.faults()
+        if f:
+            self._fault(f)
+
+    def _fault(self, reasons: list[str]) -> None:
+        have = {_fault_key(f) for f in self.faults}
+        new = [r for r in reasons if _fault_key(r) not in have]
+        if not new:
+            return
+        self.faults.extend(new)
+        for r in new:
+            log.error("fault: %s", r)
+        if self.state != "estop":
+            self.state = "fault"
+        self.motors.stop()
+        self.spindle.command(False, 0.0)
+
+    def _check_watchdog(self) -> None:
+        if self.watchdog_ns <= 0 or not self.watchdog_ok:
+            return
+        if self.t_ns - self.last_feed_ns > self.watchdog_ns:
+            self.watchdog_ok = False
+            log.warning("watchdog: no command or heartbeat for %.0f ms: holding the arm, spindle off", self.watchdog_ns / 1e6)
+            if self.state == "ok":
+                self.state = "hold"
+                self.motors.stop()
+            self.spindle.command(False, 0.0)
+
+    def _expire_injections(self) -> None:
+        t = self.t_ns
+        if self.stall_until:
+            for i, until in list(self.stall_until.items()):
+                if 0 <= until <= t:
+                    self._set_stall(i, False)
+                    del self.stall_until[i]
+        if self.over_until:
+            for i, until in list(self.over_until.items()):
+                if 0 <= until <= t:
+                    self.tension_offset[i] = 0.0
+                    del self.over_until[i]
+
+    def _set_stall(self, i: int, on: bool) -> None:
+        self.motors.stalled[i] = on
+
+    # ------------------------------------------------------------------ commands
+    def handle(self, name: str, payload: bytes) -> bytes:
+        """Decode, check and carry out one command frame; returns the encoded Ack.
+
+        Never raises for a bad frame: the Ack says why it was refused, and the state is kept.
+        """
+        try:
+            msg = P.decode_command(payload, expected=name)
+        except P.ProtocolError as exc:
+            return self._refuse(name, _seq_of(payload), str(exc))
+        try:
+            return self._apply(name, msg)
+        except P.ProtocolError as exc:
+            return self._refuse(name, msg.seq, str(exc))
+
+    def _refuse(self, name: str, seq: int, why: str) -> bytes:
+        log.warning("refused %s (seq %d): %s", name, seq, why)
+        return P.encode(P.Ack(schema=P.SCHEMA, seq=seq, ok=False, error=why, sim_time_s=self.sim_time_s, state=self.state))
+
+    def _ack(self, seq: int, telemetry: bool = False, feed: bool = True) -> bytes:
+        if feed:
+            self._feed_watchdog(seq)
+        return P.encode(
+            P.Ack(
+                schema=P.SCHEMA,
+                seq=seq,
+                ok=True,
+                error="",
+                sim_time_s=self.sim_time_s,
+                state=self.state,
+                telemetry=self.telemetry() if telemetry else None,
+            )
+        )
+
+    def _feed_watchdog(self, seq: int) -> None:
+        self.last_feed_ns = self.t_ns
+        self.watchdog_ok = True
+        self.last_cmd_seq = seq
+
+    def _latched(self) -> str:
+        why = "; ".join(self.faults) if self.faults else "e-stop"
+        return f"the pack is in {self.state} ({why}): send reset once the cause is gone"
+
+    def _apply(self, name: str, msg: P.Command) -> bytes:
+        arm = self.arm
+        if isinstance(msg, P.Setpoint):
+            if self.state in ("fault", "estop"):
+                raise P.ProtocolError(self._latched())
+            sp = np.asarray(msg.spools_mm, dtype=float)
+            stroke = arm.spool.stroke_mm
+            bad = np.flatnonzero(np.abs(sp) > stroke)
+            if bad.size:
+                i = int(bad[0])
+                raise P.ProtocolError(f"spools_mm[{i}] = {sp[i]:g} mm is beyond the spool stroke of +-{stroke:g} mm")
+            if not 0.0 <= msg.drum_feed_mm <= arm.total_length_mm:
+                raise P.ProtocolError(f"drum_feed_mm = {msg.drum_feed_mm:g} mm is outside 0..{arm.total_length_mm:g} mm (the arm's length)")
+            self.motors.set_targets(sp, msg.drum_feed_mm)
+            self.state = "ok"
+            return self._ack(msg.seq)
+        if isinstance(msg, P.Spindle):
+            mx = self.spindle.max_rpm
+            if not 0.0 <= msg.rpm <= mx:
+                raise P.ProtocolError(f"rpm = {msg.rpm:g} is outside 0..{mx:g}")
+            if msg.on and self.state in ("fault", "estop"):
+                raise P.ProtocolError(self._latched())
+            self.spindle.command(msg.on, msg.rpm)
+            return self._ack(msg.seq)
+        if isinstance(msg, P.Hold):
+            self.motors.stop()
+            self.spindle.command(False, 0.0)
+            if self.state == "ok":
+                self.state = "hold"
+            return self._ack(msg.seq)
+        if isinstance(msg, P.EStop):
+            log.error("e-stop%s", f": {msg.reason}" if msg.reason else "")
+            self.state = "estop"
+            self.motors.stop()
+            self.spindle.command(False, 0.0)
+            return self._ack(msg.seq)
+        if isinstance(msg, P.Reset):
+            if self.state not in ("fault", "estop"):
+                return self._ack(msg.seq)
+            remaining = self._causes()
+            if remaining:
+                raise P.ProtocolError("cannot reset, the cause is still there: " + "; ".join(remaining))
+            log.info("reset from %s (%s)", self.state, "; ".join(self.faults) or "e-stop")
+            self.faults.clear()
+            self.motors.hold_here()
+            self.motors.stall_time[:] = 0.0
+            self.state = "hold"
+            return self._ack(msg.seq)
+        if isinstance(msg, P.Heartbeat):
+            return self._ack(msg.seq)
+        if isinstance(msg, P.StateQuery):
+            return self._ack(msg.seq, telemetry=True, feed=False)
+        if isinstance(msg, P.Advance):
+            if not self.lockstep:
+                raise P.ProtocolError("advance is for the lockstep clock only; this pack runs on its own clock")
+            self.advance(msg.dt_s)
+            return self._ack(msg.seq, telemetry=True, feed=False)
+        if isinstance(msg, P.FaultInject):
+            if not self.fault_injection:
+                raise P.ProtocolError("fault injection is off (start the pack with --fault-injection)")
+            self._inject(msg)
+            return self._ack(msg.seq, feed=False)
+        raise P.ProtocolError(f"unknown command {name!r}")  # pragma: no cover (decode_command rejects it)
+
+    def _causes(self) -> list[str]:
+        """Fault causes that are still present (a reset is refused while there are any)."""
+        out = [f"cable {int(i)} is snapped: replace it" for i in np.flatnonzero(self.snapped)]
+        out += [f"spool {i} is stalled" for i in np.flatnonzero(self.motors.stalled)]
+        lim = self.arm.cable.tension_limit_n
+        tens = self.tension_n()
+        out += [f"cable {int(i)}: tension {tens[i]:.1f} N is over {lim:g} N" for i in np.flatnonzero(tens > lim)]
+        m = self.motors
+        out += [f"spool {i} is beyond its stroke" for i in np.flatnonzero((m.pos < m.lower - 1e-6) | (m.pos > m.upper + 1e-6))]
+        out += [f for f in self.shape.faults if "joint limit" in f]
+        return out
+
+    def _inject(self, msg: P.FaultInject) -> None:
+        kind, i = msg.kind, msg.index
+        until = self.t_ns + round(msg.duration_s * _NS) if msg.duration_s > 0 else -1
+        if kind not in FAULT_KINDS:
+            raise P.ProtocolError(f"unknown fault kind {kind!r}: use one of {', '.join(FAULT_KINDS)}")
+        if kind in ("stall", "encoder_jump") and not 0 <= i < 25:
+            raise P.ProtocolError(f"motor index {i} out of range 0..24 (spools 0..23, drum 24)")
+        if kind in ("snap_cable", "over_tension") and not 0 <= i < P.N_CABLES:
+            raise P.ProtocolError(f"cable index {i} out of range 0..{P.N_CABLES - 1}")
+        log.warning("fault injection: %s index %d value %g duration %g s", kind, i, msg.value, msg.duration_s)
+        if kind == "stall":
+            self._set_stall(i, True)
+            self.stall_until[i] = until
+        elif kind == "encoder_jump":
+            self.motors.enc_offset[i] += msg.value
+        elif kind == "snap_cable":
+            self.snapped[i] = True
+            self._fault([f"cable {i}: snapped (tension reads 0 N)"])
+        elif kind == "over_tension":
+            self.tension_offset[i] += msg.value
+            self.over_until[i] = until
+            tens = self.tension_n()
+            lim = self.arm.cable.tension_limit_n
+            if tens[i] > lim:
+                self._fault([f"cable {i}: tension {tens[i]:.1f} N exceeds the limit of {lim:g} N"])
+        elif kind == "freeze_telemetry":
+            self.freeze_until = until if until >= 0 else 2**62
+        elif kind == "drop_telemetry":
+            self.drop_until = until if until >= 0 else 2**62
+        elif kind == "clear":
+            self.motors.stalled[:] = False
+            self.stall_until.clear()
+            self.motors.enc_offset[:] = 0.0
+            self.snapped[:] = False
+            self.tension_offset[:] = 0.0
+            self.over_until.clear()
+            self.freeze_until = self.drop_until = -1
+
+
+def _fault_key(reason: str) -> str:
+    """What a fault is about ("cable 6: tension", "spool 3: following"): one entry per cause."""
+    return " ".join(reason.split()[:3])
+
+
+def _contact_strings(res: Any) -> list[str]:
+    """Contacts from the environment's clearance result, as 'section N: surface' strings."""
+    contacts = getattr(res, "contacts", res)
+    if contacts is None:
+        return []
+    out = []
+    for c in contacts:
+        if isinstance(c, tuple | list) and len(c) >= 2:
+            out.append(f"section {c[0]}: {c[1]}")
+        else:
+            out.append(str(c))
+    return out

@@ -1,0 +1,256 @@
+"""Helpers for tests that need a real router or pack process (anyone's tests may use them).
+
+Topology: a router subprocess listens on a free loopback port; the pack subprocess and the
+test's own Zenoh session are clients of it (the production topology). Every subprocess is
+killed and reaped whatever happens, and every wait has a timeout.
+
+Example::
+
+    from tests.conftest import free_port
+    from tests.packproc import start_router, start_pack, PackClient
+
+    port = free_port()
+    with start_router(port), start_pack(port, "r1") as pack, PackClient(port, "r1") as c:
+        ack = c.send("heartbeat")
+        assert ack.ok
+        c.advance(0.1)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from skills import netconfig
+from skills import protocol as P
+
+__all__ = ["start_router", "start_pack", "PackProcess", "PackClient", "wait_port", "stop_process", "ProcessError"]
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+class ProcessError(RuntimeError):
+    """A helper subprocess did not start (the message carries its stderr)."""
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])])
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def stop_process(proc: subprocess.Popen[Any], timeout_s: float = 3.0) -> int | None:
+    """SIGTERM, then SIGKILL after ``timeout_s``; always reaps. Returns the exit code."""
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                proc.kill()
+            proc.wait(timeout=5.0)
+    return proc.returncode
+
+
+def wait_port(port: int, timeout_s: float = 10.0, proc: subprocess.Popen[Any] | None = None) -> None:
+    """Wait until something accepts TCP connections on 127.0.0.1:port."""
+    import socket
+
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if proc is not None and proc.poll() is not None:
+            raise ProcessError(f"process exited with code {proc.returncode} before listening on port {port}")
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.02)
+    raise ProcessError(f"nothing listens on 127.0.0.1:{port} after {timeout_s} s")
+
+
+def _read(f: Any) -> str:
+    f.flush()
+    f.seek(0)
+    return f.read().decode(errors="replace")[-4000:]
+
+
+@contextlib.contextmanager
+def start_router(port: int, *, timeout_s: float = 10.0, extra_args: Sequence[str] = ()) -> Iterator[subprocess.Popen[bytes]]:
+    """Run ``onwing router --listen tcp/127.0.0.1:<port>`` until the block ends."""
+    cmd = [sys.executable, "-m", "executive.cli", "router", "--listen", f"tcp/127.0.0.1:{port}", "--quiet", *extra_args]
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=_env(), cwd=str(REPO))
+        try:
+            try:
+                wait_port(port, timeout_s, proc)
+            except ProcessError as exc:
+                raise ProcessError(f"router did not start: {exc}\n{_read(log)}") from None
+            yield proc
+        finally:
+            stop_process(proc)
+
+
+@dataclass
+class PackProcess:
+    """A running pack subprocess."""
+
+    proc: subprocess.Popen[bytes]
+    robot_id: str
+    port: int
+    log_file: Any
+
+    def log(self) -> str:
+        """The pack's stderr/stdout so far (last 4000 characters)."""
+        return _read(self.log_file)
+
+
+def _open_session(port: int) -> Any:
+    import zenoh
+
+    return zenoh.open(netconfig.zenoh_config(netconfig.client_config([netconfig.loopback_endpoint(port)])))
+
+
+def wait_alive(session: Any, robot_id: str, timeout_s: float, proc: subprocess.Popen[Any] | None = None) -> bool:
+    """Poll the pack's liveliness token until it is present (True) or ``timeout_s`` passes."""
+    key = P.Keys(robot_id).alive_pack
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if proc is not None and proc.poll() is not None:
+            return False
+        if list(session.liveliness().get(key, timeout=0.5)):
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@contextlib.contextmanager
+def start_pack(
+    connect_port: int,
+    robot_id: str = "r1",
+    clock: str = "lockstep",
+    world: str | os.PathLike[str] | None = None,
+    fault_injection: bool = False,
+    extra_args: Sequence[str] = (),
+    *,
+    timeout_s: float = 20.0,
+) -> Iterator[PackProcess]:
+    """Run ``python -m hw_sim`` as a client of the router on ``connect_port``; wait (with a
+    timeout) until its liveliness token is seen; kill and reap it when the block ends."""
+    cmd = [sys.executable, "-m", "hw_sim", "--id", robot_id, "--connect", f"tcp/127.0.0.1:{connect_port}", "--clock", clock]
+    if world is not None:
+        cmd += ["--world", str(world)]
+    if fault_injection:
+        cmd.append("--fault-injection")
+    cmd += list(extra_args)
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=_env(), cwd=str(REPO))
+        try:
+            session = _open_session(connect_port)
+            try:
+                ok = wait_alive(session, robot_id, timeout_s, proc)
+            finally:
+                session.close()
+            if not ok:
+                raise ProcessError(f"pack {robot_id} did not come up within {timeout_s} s (exit code {proc.poll()}):\n{_read(log)}")
+            yield PackProcess(proc, robot_id, connect_port, log)
+        finally:
+            stop_process(proc)
+
+
+class PackClient:
+    """A test's Zenoh client session to one pack: send commands, read telemetry.
+
+    Use as a context manager (the session is always closed).
+    """
+
+    def __init__(self, port: int, robot_id: str = "r1", timeout_s: float = 5.0) -> None:
+        self.keys = P.Keys(robot_id)
+        self.timeout_s = timeout_s
+        self.session = _open_session(port)
+        self.seq = 0
+
+    def __enter__(self) -> PackClient:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the session."""
+        self.session.close()
+
+    def send_raw(self, key: str, payload: bytes, timeout_s: float | None = None) -> bytes:
+        """Query ``key`` with ``payload``; the reply's bytes (raises ProcessError on no reply or an error reply)."""
+        replies = list(self.session.get(key, payload=payload, timeout=timeout_s or self.timeout_s))
+        if not replies:
+            raise ProcessError(f"no reply from {key}")
+        r = replies[0]
+        if r.ok is None:
+            raise ProcessError(f"error reply from {key}: {r.err.payload.to_bytes().decode(errors='replace')}")
+        return r.ok.payload.to_bytes()
+
+    def send(self, command: str, **fields: Any) -> P.Ack:
+        """Send a pack command (``setpoint``, ``hold``, ...; fields as keyword arguments) and decode the Ack."""
+        self.seq += 1
+        cls = {
+            "setpoint": P.Setpoint,
+            "spindle": P.Spindle,
+            "hold": P.Hold,
+            "estop": P.EStop,
+            "reset": P.Reset,
+            "heartbeat": P.Heartbeat,
+            "advance": P.Advance,
+            "state": P.StateQuery,
+            "fault": P.FaultInject,
+        }[command]
+        msg = cls(schema=P.SCHEMA, seq=self.seq, **fields)
+        key = self.keys.fault if command == "fault" else self.keys.pack_cmd(command)
+        return P.decode_ack(self.send_raw(key, P.encode(msg)))
+
+    def state(self) -> P.Telemetry:
+        """The pack's current telemetry (from a ``state`` query)."""
+        ack = self.send("state")
+        assert ack.telemetry is not None
+        return ack.telemetry
+
+    def advance(self, dt_s: float) -> P.Ack:
+        """Lockstep: advance sim time (in steps of at most 1 s)."""
+        ack = None
+        left = dt_s
+        while left > 1e-12:
+            step = min(1.0, left)
+            ack = self.send("advance", dt_s=step)
+            if not ack.ok:
+                return ack
+            left -= step
+        assert ack is not None
+        return ack
+
+    def setpoint(self, spools_mm: Sequence[float], drum_feed_mm: float) -> P.Ack:
+        """Send a setpoint."""
+        return self.send("setpoint", spools_mm=[float(x) for x in spools_mm], drum_feed_mm=float(drum_feed_mm))
+
+    def subscribe(self, kind: str = "telemetry") -> Any:
+        """A subscriber (FIFO handler, no callback thread) on ``telemetry`` or ``truth``."""
+        import zenoh
+
+        key = self.keys.telemetry if kind == "telemetry" else self.keys.truth
+        return self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(100_000))
+
+
+def decode_msgpack(payload: bytes, typ: type) -> Any:
+    """Decode a msgpack frame as ``typ`` (Telemetry, Truth, CameraFrame)."""
+    return msgspec.msgpack.decode(payload, type=typ)

@@ -1,0 +1,264 @@
+"""hw_sim's motor loops and state machine, in process (no Zenoh): fast and exact."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import numpy as np
+import pytest
+
+from hw_sim.motors import DRUM, Motors, Spindle
+from hw_sim.sim import PackSim
+from skills import protocol as P
+from skills.arm import Arm
+
+
+@pytest.fixture(scope="module")
+def arm() -> Arm:
+    return Arm.default()
+
+
+def _run(m: Motors, seconds: float, dt: float = 0.002) -> dict[str, float]:
+    vmax = amax = 0.0
+    v_prev = m.ref_vel.copy()
+    ferr = 0.0
+    for _ in range(round(seconds / dt)):
+        m.step(dt)
+        vmax = max(vmax, float(np.abs(m.ref_vel).max()))
+        amax = max(amax, float((np.abs(m.ref_vel - v_prev) / dt).max()))
+        ferr = max(ferr, float(np.abs(m.following_error()[:24]).max()))
+        v_prev = m.ref_vel.copy()
+    return {"vmax": vmax, "amax": amax, "ferr": ferr}
+
+
+def test_spools_reach_their_targets_within_speed_and_acceleration_limits(arm: Arm) -> None:
+    m = Motors(arm)
+    tgt = np.linspace(-150.0, 150.0, 24)
+    m.set_targets(tgt, 0.0)
+    st = _run(m, 5.0)
+    assert np.allclose(m.measured()[:24], tgt, atol=arm.spool.encoder_resolution_mm)
+    assert m.at_rest()
+    assert st["vmax"] <= arm.spool.max_speed_mm_s + 1e-9
+    # acceleration limit, except the one arrival step (< one step of a * dt)
+    assert st["amax"] <= 2 * arm.spool.max_accel_mm_s2 + 1e-6
+    # the position loop lags the reference at speed, but within its following-error limit
+    assert 0.05 < st["ferr"] < arm.spool.following_error_limit_mm
+    assert m.faults() == []
+
+
+def test_reference_does_not_overshoot(arm: Arm) -> None:
+    m = Motors(arm)
+    m.set_targets(np.full(24, 5.0), 0.0)
+    peak = 0.0
+    for _ in range(500):
+        m.step(0.002)
+        peak = max(peak, float(m.ref[:24].max()))
+    assert peak - 5.0 < arm.spool.encoder_resolution_mm
+
+
+def test_encoders_quantise(arm: Arm) -> None:
+    m = Motors(arm)
+    m.pos[:] = 0.0123456
+    meas = m.measured()
+    assert meas[0] == pytest.approx(0.012, abs=1e-12)
+    assert meas[DRUM] == pytest.approx(0.0125, abs=1e-12)  # 0.5 um drum steps
+
+
+def test_drum_feeds_at_its_speed_and_backlash_hides_from_the_encoder(arm: Arm) -> None:
+    m = Motors(arm, feed0_mm=100.0)
+    m.set_targets(np.zeros(24), 110.0)
+    _run(m, 2.0)
+    # about 2 mm/s once accelerated (10 mm/s^2)
+    assert 3.0 < m.measured()[DRUM] - 100.0 < 4.0
+    _run(m, 5.0)
+    assert m.measured()[DRUM] == pytest.approx(110.0, abs=arm.drum.encoder_step_mm)
+    b = arm.drum.backlash_rad * arm.drum.coil_radius_mm
+    assert m.feed_out_mm == pytest.approx(110.0 - b / 2, abs=1e-6)  # pushed forward: lags by half the play
+    m.set_targets(np.zeros(24), 105.0)
+    _run(m, 6.0)
+    assert m.measured()[DRUM] == pytest.approx(105.0, abs=arm.drum.encoder_step_mm)
+    assert m.feed_out_mm == pytest.approx(105.0 + b / 2, abs=1e-6)  # reversed: the play is taken up the other way
+
+
+def test_stalled_spool_faults(arm: Arm) -> None:
+    m = Motors(arm)
+    m.stalled[5] = True
+    m.set_targets(np.full(24, 20.0), 0.0)
+    found: list[str] = []
+    for _ in range(200):
+        m.step(0.002)
+        found = m.faults()
+        if found:
+            break
+    assert found and found[0].startswith("spool 5:")
+    assert m.pos[5] == 0.0
+
+
+def test_encoder_jump_moves_the_true_axis_not_the_reading(arm: Arm) -> None:
+    m = Motors(arm)
+    m.enc_offset[2] = 1.0
+    _run(m, 0.5)
+    assert m.measured()[2] == pytest.approx(0.0, abs=1e-3)
+    assert m.pos[2] == pytest.approx(-1.0, abs=1e-3)
+
+
+def test_spindle_spins_up_in_its_spinup_time(arm: Arm) -> None:
+    s = Spindle(arm)
+    s.command(True, arm.end_effector.spindle_max_rpm)
+    t = 0.0
+    while s.rpm < s.max_rpm:
+        s.step(0.002)
+        t += 0.002
+    assert t == pytest.approx(arm.end_effector.spindle_spinup_s, abs=0.003)
+    s.command(False, 0.0)
+    s.step(0.1)
+    assert 0 < s.rpm < s.max_rpm
+
+
+# ---------------------------------------------------------------------- PackSim
+
+
+def _sim(arm: Arm, **kw: object) -> tuple[PackSim, list[tuple[str, bytes]]]:
+    out: list[tuple[str, bytes]] = []
+    kw.setdefault("feed0_mm", arm.total_length_mm)
+    sim = PackSim(arm, publish=lambda k, b: out.append((k, b)), **kw)  # type: ignore[arg-type]
+    return sim, out
+
+
+def _cmd(sim: PackSim, name: str, **fields: object) -> P.Ack:
+    cls = {"setpoint": P.Setpoint, "estop": P.EStop, "reset": P.Reset, "heartbeat": P.Heartbeat, "hold": P.Hold, "spindle": P.Spindle}
+    cls.update({"advance": P.Advance, "state": P.StateQuery, "fault": P.FaultInject})
+    return P.decode_ack(sim.handle(name, P.encode(cls[name](schema=P.SCHEMA, seq=1, **fields))))
+
+
+def _sp(value: float = 0.0, i: int | None = None) -> list[float]:
+    v = [0.0] * 24
+    if i is not None:
+        v[i] = value
+    return v
+
+
+def test_advance_publishes_a_frame_per_period_and_one_truth(arm: Arm) -> None:
+    sim, out = _sim(arm)
+    ack = _cmd(sim, "advance", dt_s=0.02)
+    assert ack.ok and ack.telemetry is not None and ack.sim_time_s == pytest.approx(0.02)
+    tel = [P.decode_telemetry(b) for k, b in out if k == "telemetry"]
+    assert [t.seq for t in tel] == list(range(10))
+    assert [round(t.sim_time_s * 1000) for t in tel] == list(range(2, 22, 2))
+    truths = [P.decode_truth(b) for k, b in out if k == "truth"]
+    assert len(truths) == 1 and len(truths[0].backbone_mm) % 3 == 0
+
+
+def test_setpoint_moves_the_arm_and_truth_follows(arm: Arm) -> None:
+    sim, out = _sim(arm)
+    assert _cmd(sim, "setpoint", spools_mm=_sp(3.0, 22), drum_feed_mm=arm.total_length_mm).ok
+    for _ in range(30):
+        _cmd(sim, "heartbeat")
+        _cmd(sim, "advance", dt_s=0.02)
+    tel = sim.telemetry()
+    assert tel.state == "ok" and tel.spool_pos_mm[22] == pytest.approx(3.0, abs=1e-3)
+    truth = P.decode_truth([b for k, b in out if k == "truth"][-1])
+    assert abs(truth.q_rad[22]) > 0.05  # section 11's first pair bent it
+
+
+def test_bad_frames_are_refused_and_state_is_kept(arm: Arm) -> None:
+    sim, _ = _sim(arm)
+    _cmd(sim, "setpoint", spools_mm=_sp(1.0, 0), drum_feed_mm=arm.total_length_mm)
+    before = msgspec.structs.asdict(sim.telemetry())
+    bad = [
+        ("setpoint", b"\x00\xff not json"),
+        ("setpoint", b'{"type":"setpoint","schema":2,"seq":9,"spools_mm":[],"drum_feed_mm":0}'),
+        ("setpoint", P.encode(P.Setpoint(schema=1, seq=9, spools_mm=[0.0] * 23, drum_feed_mm=0.0))),
+        ("setpoint", P.encode(P.Setpoint(schema=1, seq=9, spools_mm=_sp(250.0, 4), drum_feed_mm=0.0))),
+        ("setpoint", P.encode(P.Setpoint(schema=1, seq=9, spools_mm=_sp(), drum_feed_mm=5000.0))),
+        ("setpoint", b'{"type":"setpoint","schema":1,"seq":9,"spools_mm":[null],"drum_feed_mm":0}'),
+        ("hold", P.encode(P.Heartbeat(schema=1, seq=9))),
+        ("spindle", P.encode(P.Spindle(schema=1, seq=9, on=True, rpm=20000.0))),
+        ("fault", P.encode(P.FaultInject(schema=1, seq=9, kind="stall"))),
+        ("setpoint", b"{" + b" " * (P.MAX_FRAME_BYTES + 1) + b"}"),
+    ]
+    for name, payload in bad:
+        ack = P.decode_ack(sim.handle(name, payload))
+        assert not ack.ok and ack.error, (name, payload[:40])
+    assert msgspec.structs.asdict(sim.telemetry()) == before
+
+
+def test_estop_latches_until_reset(arm: Arm) -> None:
+    sim, _ = _sim(arm)
+    _cmd(sim, "spindle", on=True, rpm=5000.0)
+    assert _cmd(sim, "estop", reason="test").state == "estop"
+    assert not _cmd(sim, "setpoint", spools_mm=_sp(), drum_feed_mm=arm.total_length_mm).ok
+    assert not _cmd(sim, "spindle", on=True, rpm=100.0).ok
+    _cmd(sim, "heartbeat")
+    _cmd(sim, "advance", dt_s=0.5)
+    assert sim.state == "estop" and sim.spindle.target_rpm == 0.0
+    ack = _cmd(sim, "reset")
+    assert ack.ok and ack.state == "hold"
+    assert _cmd(sim, "setpoint", spools_mm=_sp(), drum_feed_mm=arm.total_length_mm).state == "ok"
+
+
+def test_watchdog_holds_in_sim_time(arm: Arm) -> None:
+    sim, _ = _sim(arm, watchdog_s=0.2)
+    _cmd(sim, "setpoint", spools_mm=_sp(100.0, 20), drum_feed_mm=arm.total_length_mm)
+    _cmd(sim, "spindle", on=True, rpm=3000.0)
+    _cmd(sim, "advance", dt_s=0.18)
+    assert sim.state == "ok" and sim.watchdog_ok
+    _cmd(sim, "advance", dt_s=0.04)
+    assert sim.state == "hold" and not sim.watchdog_ok and sim.spindle.target_rpm == 0.0
+    _cmd(sim, "advance", dt_s=1.0)
+    assert sim.telemetry().spool_pos_mm[20] < 20.0  # stopped well short of 100 mm
+
+
+def test_snapped_cable_faults_and_reset_needs_the_cause_gone(arm: Arm) -> None:
+    sim, _ = _sim(arm, fault_injection=True)
+    assert _cmd(sim, "fault", kind="snap_cable", index=7).ok
+    tel = sim.telemetry()
+    assert tel.state == "fault" and tel.tension_n[7] == 0.0 and "cable 7" in tel.faults[0]
+    ack = _cmd(sim, "reset")
+    assert not ack.ok and "snapped" in ack.error and sim.state == "fault"
+    _cmd(sim, "fault", kind="clear")
+    assert _cmd(sim, "reset").ok and sim.state == "hold"
+
+
+def test_over_tension_and_stall_injection_fault(arm: Arm) -> None:
+    sim, _ = _sim(arm, fault_injection=True)
+    _cmd(sim, "fault", kind="over_tension", index=3, value=500.0)
+    assert sim.state == "fault" and any("tension" in f for f in sim.faults)
+    sim2, _ = _sim(arm, fault_injection=True)
+    _cmd(sim2, "fault", kind="stall", index=12)
+    _cmd(sim2, "setpoint", spools_mm=_sp(30.0, 12), drum_feed_mm=arm.total_length_mm)
+    _cmd(sim2, "heartbeat")
+    _cmd(sim2, "advance", dt_s=0.15)
+    assert sim2.state == "fault" and sim2.faults[0].startswith("spool 12:")
+
+
+def test_drop_and_freeze_telemetry(arm: Arm) -> None:
+    sim, out = _sim(arm, fault_injection=True)
+    _cmd(sim, "fault", kind="drop_telemetry", duration_s=0.01)
+    _cmd(sim, "advance", dt_s=0.02)
+    seqs = [P.decode_telemetry(b).seq for k, b in out if k == "telemetry"]
+    assert seqs == [4, 5, 6, 7, 8, 9]  # frames at 2..8 ms dropped: the gap shows in the sequence numbers
+    out.clear()
+    _cmd(sim, "fault", kind="freeze_telemetry", duration_s=0.01)
+    _cmd(sim, "advance", dt_s=0.02)
+    frames = [b for k, b in out if k == "telemetry"]
+    assert len(frames) == 10 and len(set(frames[:4])) == 1 and len(set(frames[4:])) == 6  # repeats while frozen
+
+
+def test_advance_refused_off_lockstep(arm: Arm) -> None:
+    sim, _ = _sim(arm, lockstep=False)
+    ack = _cmd(sim, "advance", dt_s=0.02)
+    assert not ack.ok and "lockstep" in ack.error
+
+
+def test_lockstep_is_deterministic(arm: Arm) -> None:
+    def run() -> list[bytes]:
+        sim, out = _sim(arm, feed0_mm=600.0)
+        for i in range(40):
+            _cmd(sim, "setpoint", spools_mm=_sp(2.0 * math.sin(i / 5), 21), drum_feed_mm=600.0 + i)
+            _cmd(sim, "advance", dt_s=0.02)
+        return [b for _k, b in out]
+
+    a, b = run(), run()
+    assert len(a) == 40 * 11 and a == b
