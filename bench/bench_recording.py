@@ -1,0 +1,155 @@
+"""Cost of recording one tick to Rerun, against the 20 ms tick period.
+
+A realistic frame per tick: begin_tick, telemetry (24 spools, 48 tensions, drum, spindle),
+truth and estimate (481-point backbones, q), five metrics, and the state of a ~20-node tree
+(log on change: a node changes every few ticks). The periodic flush (every 0.1 s of wall time)
+is included in the ticks it falls on. Prints the median and mean cost per tick, the 95th
+percentile (flush ticks), the ratio of the mean to the tick period, and the same frame logged
+naively (one ``rr.log`` per entity per tick) as a baseline measured in the same run.
+
+Run: ``python bench/bench_recording.py [--ticks 1500]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+from executive.recording import Recorder, cable_path, section_path, spool_path
+from skills import kinematics
+from skills.arm import Arm
+from skills.protocol import SCHEMA, Telemetry, Truth
+
+TICK_PERIOD_S = 0.020
+
+
+def _frames(arm: Arm, n: int) -> list[tuple[np.ndarray, np.ndarray, Telemetry, Truth]]:
+    rng = np.random.default_rng(1)
+    out = []
+    for i in range(n):
+        q = 0.05 * np.sin(0.01 * i + np.arange(24)).reshape(12, 2)
+        bb = kinematics.forward_kinematics(arm, q).backbone_mm
+        tel = Telemetry(
+            schema=SCHEMA,
+            seq=i,
+            sim_time_s=i * TICK_PERIOD_S,
+            state="ok",
+            faults=[],
+            spool_pos_mm=rng.normal(size=24).tolist(),
+            spool_vel_mm_s=[0.0] * 24,
+            spool_err_mm=[0.0] * 24,
+            tension_n=(5 + rng.normal(size=48)).tolist(),
+            drum_feed_mm=0.5 * i,
+            drum_vel_mm_s=25.0,
+            spindle_rpm=0.0,
+            spindle_on=False,
+            watchdog_ok=True,
+            last_cmd_seq=i,
+        )
+        tru = Truth(
+            schema=SCHEMA,
+            seq=i,
+            sim_time_s=i * TICK_PERIOD_S,
+            q_rad=q.ravel().tolist(),
+            backbone_mm=(bb + 0.3).ravel().tolist(),
+            tip_pose=np.eye(4).ravel().tolist(),
+            payload_g=0.0,
+        )
+        out.append((q, bb, tel, tru))
+    return out
+
+
+def _tree(i: int) -> tuple[dict[str, str], list[str], dict[str, str]]:
+    names = [f"root/seq/step_{k:02d}" for k in range(19)]
+    running = min(i // 40, 18)
+    nodes = {"root": "RUNNING", "root/seq": "RUNNING"}
+    for k, n in enumerate(names[:18]):
+        nodes[n] = "SUCCESS" if k < running else ("RUNNING" if k == running else "INVALID")
+    bb = {"insertion_mm": f"{0.5 * (i // 10):.1f}"}
+    return nodes, ["root", "root/seq", names[running]], bb
+
+
+def bench_recorder(arm: Arm, frames, folder: Path) -> np.ndarray:
+    rec = Recorder(folder / "bench.rrd", recording_name="bench")
+    rec.log_static(arm, robot_text="bench", mission_text="bench")
+    costs = []
+    t_next = time.perf_counter()
+    for i, (q, bb, tel, tru) in enumerate(frames):
+        t0 = time.perf_counter()
+        rec.begin_tick(i, i * TICK_PERIOD_S)
+        rec.log_telemetry(tel)
+        rec.log_truth(tru)
+        rec.log_estimate(q, bb)
+        rec.log_metrics(drift_mm=0.1 * i, tip_error_mm=0.2, clearance_mm=3.0, insertion_mm=0.5 * i, solve_ms=1.0)
+        rec.log_tree(*_tree(i))
+        costs.append(time.perf_counter() - t0)
+        # pace like the tick loop so the 0.1 s flush falls every ~5 ticks
+        t_next += TICK_PERIOD_S
+        time.sleep(max(0.0, t_next - time.perf_counter()))
+    t0 = time.perf_counter()
+    rec.close()
+    close_s = time.perf_counter() - t0
+    print(f"  close (final flush, footer): {close_s * 1e3:.1f} ms")
+    return np.array(costs)
+
+
+def bench_naive(arm: Arm, frames, folder: Path) -> np.ndarray:
+    """Baseline: the same frame with one rr.log per entity per tick."""
+    s = rr.RecordingStream("onwing-bench", recording_id=uuid.uuid4())
+    s.save(folder / "naive.rrd")
+    idx, _ = kinematics.backbone_layout(arm)
+    costs = []
+    t_next = time.perf_counter()
+    for i, (_q, bb, tel, tru) in enumerate(frames):
+        t0 = time.perf_counter()
+        s.set_time("tick", sequence=i)
+        s.set_time("sim_time", duration=i * TICK_PERIOD_S)
+        for k in range(12):
+            s.log(section_path(k), rr.LineStrips3D([bb[max(40 * k, 0) : 40 * k + 41]]))
+        s.log("world/truth/backbone", rr.LineStrips3D([np.asarray(tru.backbone_mm).reshape(-1, 3)]))
+        for j, v in enumerate(tel.spool_pos_mm):
+            s.log(spool_path(j), rr.Scalars(v))
+        for j, v in enumerate(tel.tension_n):
+            s.log(cable_path(j), rr.Scalars(v))
+        for name in ("drift_mm", "tip_error_mm", "clearance_mm", "insertion_mm", "solve_ms"):
+            s.log(f"metrics/{name}", rr.Scalars(1.0))
+        costs.append(time.perf_counter() - t0)
+        t_next += TICK_PERIOD_S
+        time.sleep(max(0.0, t_next - time.perf_counter()))
+    s.flush()
+    s.disconnect()
+    return np.array(costs)
+
+
+def _report(name: str, c: np.ndarray) -> None:
+    print(
+        f"{name}: median {np.median(c) * 1e6:7.1f} us  mean {c.mean() * 1e6:7.1f} us  p95 {np.percentile(c, 95) * 1e6:7.1f} us"
+        f"  max {c.max() * 1e3:6.2f} ms  mean/tick period {c.mean() / TICK_PERIOD_S * 100:5.2f} %"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ticks", type=int, default=1500)
+    args = ap.parse_args()
+    arm = Arm.default()
+    frames = _frames(arm, args.ticks)
+    with tempfile.TemporaryDirectory() as d:
+        folder = Path(d)
+        print(f"{args.ticks} ticks at {TICK_PERIOD_S * 1e3:.0f} ms (481-point backbone, 24 spools, 48 tensions, 20-node tree)")
+        c = bench_recorder(arm, frames, folder)
+        _report("Recorder          ", c)
+        b = bench_naive(arm, frames, folder)
+        _report("naive rr.log/tick ", b)
+        print(f"Recorder mean / naive mean: {c.mean() / b.mean():.2f}")
+        print(f"file size: {(folder / 'bench.rrd').stat().st_size / 1e6:.1f} MB for {args.ticks} ticks")
+
+
+if __name__ == "__main__":
+    main()

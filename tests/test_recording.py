@@ -1,0 +1,298 @@
+"""The Rerun recorder: what a run's recording holds, read back from the .rrd file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from executive.recording import (
+    Recorder,
+    RecordingError,
+    cable_path,
+    normalise_viewer_url,
+    read_recording,
+    section_path,
+    spool_path,
+)
+from skills import kinematics
+from skills.arm import Arm
+from skills.protocol import SCHEMA, CameraFrame, Telemetry, Truth
+
+
+class FakeWorld:
+    """The part of skills.world.World the recorder uses: meshes() and engine_from_base."""
+
+    def __init__(self) -> None:
+        self.engine_from_base = np.eye(4)
+        self.engine_from_base[:3, 3] = [-200.0, 0.0, 400.0]
+
+    def meshes(self) -> dict[str, trimesh.Trimesh]:
+        return {"annulus/inner": trimesh.creation.box((50.0, 40.0, 30.0)), "ipc1/00": trimesh.creation.box((5.0, 40.0, 60.0))}
+
+
+@pytest.fixture(scope="module")
+def arm() -> Arm:
+    return Arm.default()
+
+
+def telemetry(i: int, state: str = "ok", faults: list[str] | None = None) -> Telemetry:
+    return Telemetry(
+        schema=SCHEMA,
+        seq=i,
+        sim_time_s=0.02 * i,
+        state=state,
+        faults=faults or [],
+        spool_pos_mm=[0.01 * i + k for k in range(24)],
+        spool_vel_mm_s=[0.0] * 24,
+        spool_err_mm=[0.0] * 24,
+        tension_n=[5.0 + 0.1 * k for k in range(48)],
+        drum_feed_mm=0.5 * i,
+        drum_vel_mm_s=25.0,
+        spindle_rpm=100.0 * i,
+        spindle_on=i > 0,
+        watchdog_ok=True,
+        last_cmd_seq=i,
+    )
+
+
+def truth(i: int, bb: np.ndarray) -> Truth:
+    tip = np.eye(4)
+    tip[:3, 3] = bb[-1]
+    return Truth(
+        schema=SCHEMA,
+        seq=i,
+        sim_time_s=0.02 * i,
+        q_rad=[0.0] * 24,
+        backbone_mm=(bb + 0.2).ravel().tolist(),
+        tip_pose=tip.ravel().tolist(),
+        payload_g=0.0,
+    )
+
+
+def frame(camera: str, value: int) -> CameraFrame:
+    w, h = 64, 48
+    pose = np.eye(4)
+    pose[:3, 3] = [1270.0, 0.0, 0.0]
+    return CameraFrame(
+        schema=SCHEMA,
+        camera=camera,
+        sim_time_s=0.0,
+        width=w,
+        height=h,
+        pixels=bytes([value]) * (w * h),
+        pose=pose.ravel().tolist(),
+        fx=50.0,
+        fy=50.0,
+        cx=32.0,
+        cy=24.0,
+    )
+
+
+def run_fake_mission(arm: Arm, path, n_ticks: int, outcome: str = "SUCCESS", captures: int = 2) -> Recorder:
+    """A small run: uncoil then inspect, with telemetry, truth and estimate every tick."""
+    rec = Recorder(path, recording_name="fake-mission", flush_interval_s=0.05)
+    path_pts = np.column_stack([np.linspace(0, 300, 20), np.zeros(20), np.linspace(0, 30, 20)])
+    rec.log_static(arm, FakeWorld(), mission_text="mission: fake\n", robot_text="name: slender_25dof\n", path_points_mm=path_pts)
+    half = n_ticks // 2
+    captured = 0
+    for i in range(n_ticks):
+        rec.begin_tick(i, 0.02 * i)
+        q = np.full((12, 2), 0.001 * i)
+        bb = kinematics.forward_kinematics(arm, q).backbone_mm
+        rec.log_telemetry(telemetry(i))
+        rec.log_truth(truth(i, bb))
+        rec.log_estimate(q, bb)
+        rec.log_metrics(drift_mm=0.01 * i, tip_error_mm=0.02 * i, clearance_mm=5.0 - 0.01 * i, insertion_mm=0.5 * i, unused=None)
+        last = i == n_ticks - 1
+        nodes = {
+            "mission": outcome if last else "RUNNING",
+            "mission/uncoil": "SUCCESS" if i >= half else "RUNNING",
+            "mission/inspect": (outcome if last else "RUNNING") if i >= half else "INVALID",
+        }
+        active = [] if last else (["mission", "mission/inspect"] if i >= half else ["mission", "mission/uncoil"])
+        bb_changes = {"insertion_mm": f"{0.5 * (i // 5):.1f}"}
+        rec.log_tree(nodes, active, bb_changes)
+        if i >= half and captured < captures:
+            rec.image("left", frame("left", 40 + captured))
+            rec.image("right", frame("right", 80 + captured))
+            captured += 1
+        if i == half:
+            rec.event("info", "uncoil done")
+            rec.points("cutter_path", np.column_stack([np.linspace(0, 5, 10), np.zeros(10), np.zeros(10)]))
+            rec.scalar("depth_mm", 0.4)
+    rec.event("info" if outcome == "SUCCESS" else "error", f"mission {outcome.lower()}")
+    rec.close()
+    return rec
+
+
+def test_recording_holds_every_entity_tick_and_capture(arm: Arm, tmp_path) -> None:
+    n = 23
+    rec = run_fake_mission(arm, tmp_path / "runs" / "fake-20260101T000000.rrd", n)
+    assert rec.ticks_logged == n
+    c = read_recording(rec.path)
+    assert c.n_blueprints == 1  # the default blueprint is saved in the file
+    want = (
+        {f"/{section_path(k)}" for k in range(12)}
+        | {f"/{spool_path(i)}" for i in range(24)}
+        | {f"/{cable_path(i)}" for i in range(48)}
+        | {
+            "/world/arm/frames",
+            "/world/arm/tip",
+            "/world/arm/tip_trace",
+            "/world/truth/backbone",
+            "/world/truth/tip",
+            "/world/plan/desired_path",
+            "/world/plan/cutter_path",
+            "/world/engine",
+            "/world/engine/annulus/inner",
+            "/world/engine/ipc1/00",
+            "/world/guide/exit",
+            "/world/cameras/left",
+            "/world/cameras/left/image",
+            "/world/cameras/right/image",
+            "/pack/drum/feed_mm",
+            "/pack/spindle/rpm",
+            "/metrics/drift_mm",
+            "/metrics/tip_error_mm",
+            "/metrics/clearance_mm",
+            "/metrics/insertion_mm",
+            "/metrics/depth_mm",
+            "/tree/status",
+            "/tree/changes",
+            "/tree/blackboard",
+            "/log",
+            "/robot/description",
+            "/mission/file",
+        }
+    )
+    assert want <= c.entities, sorted(want - c.entities)
+    assert "/metrics/unused" not in c.entities
+    # every tick, in order, on both timelines
+    assert c.ticks() == list(range(n))
+    for entity in (section_path(0), section_path(11), spool_path(6), cable_path(47), "metrics/drift_mm", "world/truth/backbone"):
+        ticks = [t for t, _v in c.rows(entity, entity_component(entity))]
+        assert ticks == list(range(n)), entity
+    sims = [t for t, _v in c.rows("exec/sim_time_s", "Scalars:scalars", sort_by="sim_time")]
+    assert len(sims) == n and sims[-1] == round(0.02 * (n - 1) * 1e9)
+    # values survive: spool 7 (index 6) at the last tick, tension of cable 13
+    assert c.rows(spool_path(6), "Scalars:scalars")[-1][1] == [pytest.approx(0.01 * (n - 1) + 6)]
+    assert c.rows(cable_path(12), "Scalars:scalars")[0][1] == [pytest.approx(5.0 + 1.2)]
+    # the tapered tube: section radii static, 41 points per section strip
+    assert c.column(section_path(0), "LineStrips3D:radii")[0] == [pytest.approx(20.0)]
+    assert c.column(section_path(11), "LineStrips3D:radii")[0] == [pytest.approx(6.5)]
+    strip = c.rows(section_path(11), "LineStrips3D:strips")[-1][1][0]
+    assert len(strip) == 41
+    bb_last = kinematics.forward_kinematics(arm, np.full((12, 2), 0.001 * (n - 1))).backbone_mm
+    assert np.allclose(strip[-1], bb_last[-1], atol=1e-3)
+    assert len(c.rows("world/arm/frames", "Arrows3D:vectors")[-1][1]) == 36
+    # images for each capture, with their pinhole models
+    assert len(c.rows("world/cameras/left/image", "Image:buffer")) == 2
+    assert len(c.rows("world/cameras/right/image", "Image:buffer")) == 2
+    assert len(c.rows("world/cameras/left/image", "Pinhole:image_from_camera")) == 2
+    assert rec.images_logged == {"left": 2, "right": 2}
+
+
+def entity_component(entity: str) -> str:
+    if entity.startswith("world/arm/section") or entity.startswith("world/truth"):
+        return "LineStrips3D:strips"
+    return "Scalars:scalars"
+
+
+@pytest.mark.parametrize("outcome", ["SUCCESS", "FAILURE"])
+def test_tree_state_matches_the_outcome(arm: Arm, tmp_path, outcome: str) -> None:
+    n = 12
+    rec = run_fake_mission(arm, tmp_path / "r.rrd", n, outcome=outcome, captures=1)
+    c = read_recording(rec.path)
+    changes = [t for _tick, t in c.rows("tree/changes", "TextLog:text")]
+    flat = [x for row in changes for x in row]
+    # logged on change only: mission RUNNING then outcome; uncoil RUNNING, SUCCESS; inspect INVALID, RUNNING, outcome
+    assert flat.count("mission: - -> RUNNING") == 1
+    assert set(flat[-2:]) == {f"mission: RUNNING -> {outcome}", f"mission/inspect: RUNNING -> {outcome}"}
+    assert len(flat) == 7
+    levels = [x for _t, row in c.rows("tree/changes", "TextLog:level") for x in row]
+    assert levels.count("WARN") == (2 if outcome == "FAILURE" else 0)
+    status_docs = c.rows("tree/status", "TextDocument:text")
+    last_doc = status_docs[-1][1][0]
+    assert f"| mission | {outcome} |" in last_doc
+    # the blackboard: one row per distinct value, not per tick
+    bb_rows = [x for _t, row in c.rows("tree/blackboard", "TextLog:text") for x in row]
+    assert bb_rows == [f"insertion_mm = {0.5 * k:.1f}" for k in range((n - 1) // 5 + 1)]
+    log = [x for _t, row in c.rows("log", "TextLog:text") for x in row]
+    assert log[-1] == f"mission {outcome.lower()}"
+
+
+def test_faults_and_levels_reach_the_log(arm: Arm, tmp_path) -> None:
+    rec = Recorder(tmp_path / "f.rrd", recording_name="faults")
+    rec.log_static(arm)
+    rec.event("info", "before the first tick")
+    rec.begin_tick(0, 0.0)
+    rec.log_telemetry(telemetry(0))
+    rec.begin_tick(1, 0.02)
+    rec.log_telemetry(telemetry(1, state="fault", faults=["cable 13 over tension: 61.0 N > 60.0 N"]))
+    rec.begin_tick(2, 0.04)
+    rec.log_telemetry(telemetry(2, state="fault", faults=["cable 13 over tension: 61.0 N > 60.0 N"]))  # unchanged: not repeated
+    rec.event("warn", "clearance low")
+    rec.event("banana", "odd level")
+    rec.close()
+    c = read_recording(rec.path)
+    rows = c.rows("log", "TextLog:text", sort_by="wall_time")
+    texts = [x for _t, r in rows for x in r]
+    levels = [x for _t, r in c.rows("log", "TextLog:level", sort_by="wall_time") for x in r]
+    assert texts == [
+        "before the first tick",
+        "pack state: ok -> fault",
+        "pack fault: cable 13 over tension: 61.0 N > 60.0 N",
+        "clearance low",
+        "[banana] odd level",
+    ]
+    assert levels == ["INFO", "ERROR", "ERROR", "WARN", "INFO"]
+    assert [x for _t, r in c.rows("pack/faults", "TextLog:level") for x in r] == ["ERROR"]
+
+
+def test_static_points_and_bad_input(arm: Arm, tmp_path) -> None:
+    rec = Recorder(tmp_path / "p.rrd", recording_name="p")
+    with pytest.raises(RecordingError, match="begin_tick"):
+        rec.log_metrics(drift_mm=1.0)
+    rec.points("blade profile/before", np.zeros((5, 3)), static=True)
+    with pytest.raises(ValueError, match=r"expected \(N, 3\)"):
+        rec.points("x", np.zeros((5, 2)))
+    bad = frame("left", 1)
+    bad.width = 10
+    with pytest.raises(ValueError, match="expected 10x48"):
+        rec.image("left", bad)
+    rec.close()
+    rec.close()  # twice is fine
+    with pytest.raises(RecordingError, match="closed"):
+        rec.begin_tick(0, 0.0)
+    c = read_recording(rec.path)
+    assert "/world/plan/blade_profile/before" in c.static
+
+
+def test_a_backbone_of_another_layout_is_one_strip(arm: Arm, tmp_path) -> None:
+    rec = Recorder(tmp_path / "b.rrd", recording_name="b")
+    rec.log_static(arm)
+    rec.begin_tick(0, 0.0)
+    rec.log_estimate(np.zeros((12, 2)), np.zeros((50, 3)))
+    rec.close()
+    c = read_recording(rec.path)
+    assert len(c.rows("world/arm/backbone", "LineStrips3D:strips")[0][1][0]) == 50
+
+
+def test_errors_say_what_to_do(tmp_path) -> None:
+    with pytest.raises(RecordingError, match="does not exist"):
+        read_recording(tmp_path / "missing.rrd")
+    (tmp_path / "junk.rrd").write_bytes(b"not a recording")
+    with pytest.raises(RecordingError, match="not a readable Rerun recording"):
+        read_recording(tmp_path / "junk.rrd")
+    assert normalise_viewer_url("127.0.0.1:9876") == "rerun+http://127.0.0.1:9876/proxy"
+    assert normalise_viewer_url("rerun+http://localhost:9877/proxy") == "rerun+http://localhost:9877/proxy"
+    with pytest.raises(RecordingError, match="not valid"):
+        normalise_viewer_url("http://127.0.0.1:9876")
+    from tests.conftest import free_port
+
+    with pytest.raises(RecordingError, match="no Rerun viewer at"):
+        Recorder(tmp_path / "c.rrd", recording_name="c", connect_url=f"127.0.0.1:{free_port()}")
+    (tmp_path / "blocker").write_text("a file, not a folder")
+    with pytest.raises(RecordingError, match="cannot write the recording"):
+        Recorder(tmp_path / "blocker" / "x.rrd", recording_name="c")
