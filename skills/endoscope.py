@@ -10,7 +10,7 @@ import py_trees
 
 from skills.motion import ClearanceGuard, StepResult
 from skills.registry import Param, register
-from skills.tip_follow import HEADING_KEY, TipFollow
+from skills.tip_follow import HEADING_KEY, TipFollow, make_follower
 
 __all__ = ["Endoscope", "NUDGE_KEY", "apply_nudge"]
 
@@ -120,7 +120,6 @@ class Endoscope(TipFollow):
 
     def start_motion(self, q0: np.ndarray, feed0_mm: float) -> str:
         from skills.kinematics import forward_kinematics
-        from skills.solvers.tip_follow import TipFollower
 
         self._guard = ClearanceGuard(self.world, self.arm)
         self._stats = {"steps": 0, "feed_mm": feed0_mm, "max_drift_mm": 0.0, "max_tip_error_mm": 0.0, "min_clearance_mm": math.inf}
@@ -133,7 +132,7 @@ class Endoscope(TipFollow):
         self.bb.set(HEADING_KEY, self.heading.copy())
         self._advanced = 0.0
         self._target = float(self.params["length_mm"])
-        self._follower = TipFollower(self.arm, step_mm=float(self.params["step_mm"]))
+        self._follower = make_follower(self)
         self._follower.start(None, q0, feed0_mm)
         return ""
 

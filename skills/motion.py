@@ -17,6 +17,7 @@ raises out of ``update``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -41,6 +42,8 @@ __all__ = [
     "StepResult",
     "SteppedMotionSkill",
     "exposed_backbone",
+    "fk_to_base",
+    "base_to_fk",
 ]
 
 #: blackboard entries shared by every motion skill
@@ -66,6 +69,7 @@ class Waypoint:
     feed_mm: float
     q: np.ndarray
     spools_mm: np.ndarray
+    min_duration_s: float = 0.0
 
 
 class MotionStreamer:
@@ -119,7 +123,7 @@ class MotionStreamer:
     def _duration(self, a: Waypoint, b: Waypoint) -> float:
         df = abs(b.feed_mm - a.feed_mm) / self.feed_speed
         ds = float(np.max(np.abs(b.spools_mm - a.spools_mm))) / self.spool_speed if len(a.spools_mm) else 0.0
-        return max(df, ds)
+        return max(df, ds, b.min_duration_s)
 
     # ----------------------------------------------------------------- ticking
     def step(self, dt_s: float) -> tuple[np.ndarray, float]:
@@ -230,6 +234,13 @@ class MotionSkill(Skill):
         self._t_last = 0.0
         self._start_error = ""
         self._settle_since = None
+
+    def setup(self, **kwargs: Any) -> None:
+        """Take the links (see :class:`Skill`) and warm the models (compiled once, not on a tick)."""
+        super().setup(**kwargs)
+        if self.arm is not None:
+            with contextlib.suppress(ImportError):
+                spools_for(self.arm, self.arm.zero_q())
 
     # ----------------------------------------------------------------- state
     def commanded_state(self) -> tuple[np.ndarray, float]:
@@ -372,6 +383,7 @@ class StepResult:
     spools_mm: np.ndarray
     reason: str = ""
     metrics: dict[str, float] | None = None
+    min_duration_s: float = 0.0
 
 
 class SteppedMotionSkill(MotionSkill):
@@ -402,10 +414,10 @@ class SteppedMotionSkill(MotionSkill):
         """Compute the next step (off the tick). None: no more steps."""
         return None
 
-    def step_result(self, feed_mm: float, q: np.ndarray, reason: str = "", **metrics: float) -> StepResult:
+    def step_result(self, feed_mm: float, q: np.ndarray, reason: str = "", *, min_duration_s: float = 0.0, **metrics: float) -> StepResult:
         """A :class:`StepResult` with its spool positions computed."""
         qq = np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2)
-        return StepResult(float(feed_mm), qq, spools_for(self.arm, qq), reason, dict(metrics))
+        return StepResult(float(feed_mm), qq, spools_for(self.arm, qq), reason, dict(metrics), float(min_duration_s))
 
     def initialise(self) -> None:
         self._future = None
@@ -442,7 +454,7 @@ class SteppedMotionSkill(MotionSkill):
         if res.reason:
             return res.reason
         assert self.streamer is not None
-        self.streamer.push(Waypoint(res.feed_mm, res.q, res.spools_mm))
+        self.streamer.push(Waypoint(res.feed_mm, res.q, res.spools_mm, res.min_duration_s))
         self.n_steps += 1
         if self.records:
             self.bb.get(RECORD_KEY).append((res.feed_mm, res.q.copy()))
@@ -480,6 +492,35 @@ class SteppedMotionSkill(MotionSkill):
             self._future = None
 
 
+def _exit_T(arm: Any, feed_mm: float) -> np.ndarray:
+    try:
+        from skills.drum import exit_transform as _xt
+    except ImportError:  # the coil model is optional for the estimate
+        return np.eye(4)
+    return np.asarray(_xt(arm, float(feed_mm)), dtype=float)
+
+
+def fk_to_base(arm: Any, points_fk_mm: np.ndarray, feed_mm: float, *, exit_error: bool = True) -> np.ndarray:
+    """Points of the kinematic model's frame (origin at the arm's base) -> the base frame at the guide exit.
+
+    Insertion model: shift by -(L_total - feed) along x, then the coil's exit transform.
+    """
+    p = np.asarray(points_fk_mm, dtype=float).reshape(-1, 3) - np.array([arm.total_length_mm - float(feed_mm), 0.0, 0.0])
+    if not exit_error:
+        return p
+    T = _exit_T(arm, feed_mm)
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def base_to_fk(arm: Any, points_mm: np.ndarray, feed_mm: float, *, exit_error: bool = True) -> np.ndarray:
+    """Inverse of :func:`fk_to_base`."""
+    p = np.asarray(points_mm, dtype=float).reshape(-1, 3)
+    if exit_error:
+        T = _exit_T(arm, feed_mm)
+        p = (p - T[:3, 3]) @ T[:3, :3]
+    return p + np.array([arm.total_length_mm - float(feed_mm), 0.0, 0.0])
+
+
 def exposed_backbone(arm: Any, q: np.ndarray, feed_mm: float, *, exit_transform: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The part of the arm out of the guide, in the base frame (insertion model of the interfaces).
 
@@ -492,16 +533,8 @@ def exposed_backbone(arm: Any, q: np.ndarray, feed_mm: float, *, exit_transform:
     sec, _s = backbone_layout(arm)
     pts = fk.backbone_mm - np.array([arm.total_length_mm - float(feed_mm), 0.0, 0.0])
     keep = pts[:, 0] >= -1e-9
-    pts = pts[keep]
     sec_k = np.asarray(sec)[keep]
-    if exit_transform and len(pts):
-        try:
-            from skills.drum import exit_transform as _xt
-        except ImportError:  # the coil model is optional for the estimate
-            _xt = None
-        if _xt is not None:
-            T = np.asarray(_xt(arm, float(feed_mm)), dtype=float)
-            pts = pts @ T[:3, :3].T + T[:3, 3]
+    pts = fk_to_base(arm, fk.backbone_mm[keep], feed_mm, exit_error=exit_transform)
     radii = np.asarray(arm.section_outer_radii_mm)[np.clip(sec_k, 0, arm.n_sections - 1)]
     return pts, radii, sec_k
 

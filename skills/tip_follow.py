@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from pathlib import Path
 from typing import Any
@@ -11,24 +12,10 @@ import numpy as np
 from skills.motion import ClearanceGuard, SteppedMotionSkill, StepResult, as_q
 from skills.registry import Param, register
 
-__all__ = ["TipFollow", "HEADING_KEY", "shape_path_points"]
+__all__ = ["TipFollow", "HEADING_KEY", "make_follower"]
 
 #: where the endoscope keeps the tip heading (unit vector, base frame)
 HEADING_KEY = "endoscope_heading"
-
-
-def shape_path_points(arm: Any, q_final: np.ndarray, feed_mm: float) -> np.ndarray:
-    """The path the tip must follow to end in configuration ``q_final`` at ``feed_mm``.
-
-    It is the final backbone's part beyond the exit, from the exit to the tip, in the base
-    frame (insertion model: the arm behind the exit is straight along -x).
-    """
-    from skills.kinematics import forward_kinematics
-
-    fk = forward_kinematics(arm, q_final)
-    pts = fk.backbone_mm - np.array([arm.total_length_mm - feed_mm, 0.0, 0.0])
-    out = pts[pts[:, 0] >= 0.0]
-    return np.vstack([[0.0, 0.0, 0.0], out]) if len(out) == 0 or np.linalg.norm(out[0]) > 1e-6 else out
 
 
 @register(
@@ -111,6 +98,13 @@ class TipFollow(SteppedMotionSkill):
         self.bb.register_key(key=HEADING_KEY, access=py_trees.common.Access.READ)
         self.tension_fraction = float(self.params["tension_fraction"])
 
+    def setup(self, **kwargs: Any) -> None:
+        """Take the links and build the solver once (its compiled problem is cached), off the ticks."""
+        super().setup(**kwargs)
+        if self.arm is not None:
+            with contextlib.suppress(ImportError):
+                make_follower(self)
+
     def streamer_options(self) -> dict[str, Any]:
         v = float(self.params["feed_speed_mm_s"])
         return {"feed_speed_mm_s": v} if v > 0 else {}
@@ -122,13 +116,14 @@ class TipFollow(SteppedMotionSkill):
         sources = [bool(p["path_file"]), p["shape_deg"] is not None and len(p["shape_deg"]) > 0, bool(p["heading"])]
         if sum(sources) != 1:
             return None, "give exactly one of path_file, shape_deg or heading: true"
-        step = float(p["step_mm"])
         if p["path_file"]:
             from skills.paths import load_path
 
-            path = Path(str(p["path_file"]))
-            spec = load_path(path)
-            return np.asarray(spec.points_mm(min(step, 1.0)), dtype=float), ""
+            spec = load_path(Path(str(p["path_file"])))
+            length = float(p["length_mm"])
+            if length > 0:
+                return _truncate(np.asarray(spec.dense_mm, dtype=float), length), ""
+            return np.asarray(spec.dense_mm, dtype=float), ""
         if sources[1]:
             shape = list(p["shape_deg"])
             if len(shape) != 2 * self.arm.n_sections:
@@ -138,12 +133,12 @@ class TipFollow(SteppedMotionSkill):
             if np.any(np.abs(q_f) > lim + 1e-9):
                 return None, "shape_deg bends a section past its joint limit"
             feed_end = float(p["length_mm"]) or self.arm.total_length_mm
-            return shape_path_points(self.arm, q_f, feed_end), ""
+            from skills.solvers.tip_follow import path_from_configuration
+
+            return np.asarray(path_from_configuration(self.arm, q_f, feed_end).dense_mm, dtype=float), ""
         return None, ""
 
     def start_motion(self, q0: np.ndarray, feed0_mm: float) -> str:
-        from skills.solvers.tip_follow import TipFollower
-
         self._q0 = q0
         self._feed0 = feed0_mm
         self._guard = ClearanceGuard(self.world, self.arm)
@@ -151,11 +146,11 @@ class TipFollow(SteppedMotionSkill):
         pts, why = self._path_points(q0, feed0_mm)
         if why:
             return why
-        self._follower = TipFollower(self.arm, step_mm=float(self.params["step_mm"]))
+        self._follower = make_follower(self)
         length = float(self.params["length_mm"])
         if pts is not None:
-            if length > 0 and not (self.params["shape_deg"]):
-                pts = _truncate(pts, length)
+            if len(pts) < 2 or float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) <= feed0_mm + 1e-6:
+                return f"the path ({float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) if len(pts) > 1 else 0.0:.1f} mm) ends before the arm's insertion of {feed0_mm:.1f} mm"
             self._follower.start(pts, q0, feed0_mm)
         else:
             if not self.bb.exists(HEADING_KEY) or self.bb.get(HEADING_KEY) is None:
@@ -211,6 +206,25 @@ class TipFollow(SteppedMotionSkill):
         status = super().motion_update()
         self.feedback_message = f"insertion {self._stats['feed_mm']:.1f} mm, drift {self.last_metrics.get('drift_mm', 0.0):.2f} mm"
         return status
+
+
+def make_follower(skill: Any) -> Any:
+    """The tip-follower for a skill's parameters, with the coil's exit error model."""
+    from skills.solvers.tip_follow import TipFollower
+
+    p = skill.params
+    arm = skill.arm
+    kw: dict[str, Any] = {"tip_tolerance_mm": float(p["tip_error_limit_mm"]), "drift_limit_mm": float(p["drift_limit_mm"])}
+    try:
+        from skills.drum import exit_transform
+
+        kw["exit_transform"] = lambda f: exit_transform(arm, f)
+    except ImportError:
+        pass
+    try:
+        return TipFollower(arm, step_mm=float(p["step_mm"]), **kw)
+    except TypeError:  # a follower without these options (tests' fakes)
+        return TipFollower(arm, step_mm=float(p["step_mm"]))
 
 
 def _truncate(points: np.ndarray, length_mm: float) -> np.ndarray:

@@ -187,14 +187,10 @@ def fake_solvers(monkeypatch: pytest.MonkeyPatch, tmp_path: object) -> types.Sim
         def __init__(self, n: int) -> None:
             self.length_mm = float(n)
 
-        def points_mm(self, step: float) -> np.ndarray:
-            return np.column_stack(
-                [
-                    np.arange(0.0, self.length_mm + 1e-9, step),
-                    np.zeros(int(self.length_mm / step) + 1),
-                    np.zeros(int(self.length_mm / step) + 1),
-                ]
-            )
+        @property
+        def dense_mm(self) -> np.ndarray:
+            x = np.linspace(0.0, self.length_mm, int(self.length_mm / 0.2) + 1)
+            return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
 
     paths.load_path = lambda p: Spec(int(str(p).split("_")[-1].split(".")[0]))  # type: ignore[attr-defined]
     for name, mod in (("skills.solvers", pk), ("skills.solvers.tip_follow", tf), ("skills.solvers.uncoil", un), ("skills.paths", paths)):
@@ -313,7 +309,7 @@ def test_link_error_becomes_a_failure(arm: Arm, fake_solvers: types.SimpleNamesp
 def test_retract_retraces_the_record_with_spindle_off(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
     link, clock, _ev, kw = _env(arm)
     root = py_trees.composites.Sequence(
-        "m", memory=True, children=[Uncoil("u", feed_mm=10.0), TipFollow("t", path_file="p_6.yaml"), Retract("r")]
+        "m", memory=True, children=[Uncoil("u", feed_mm=10.0), TipFollow("t", path_file="p_16.yaml"), Retract("r")]
     )
     setup_tree(root, **kw)
     link.spindle(True, 5000.0)
