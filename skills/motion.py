@@ -562,8 +562,12 @@ class ClearanceGuard:
         self.world = world
         self.arm = arm
         self._checker: Any = None
+        self.last_result: Any = None
         if world is not None:
-            from skills.world import Clearance
+            try:
+                from skills.world import Clearance
+            except ImportError:
+                from skills.world.clearance import Clearance
 
             self._checker = Clearance(world, arm)
 
@@ -571,10 +575,11 @@ class ClearanceGuard:
         """(smallest clearance mm over the exposed sections, "section N to SURFACE" of the closest)."""
         if self._checker is None:
             return math.inf, ""
-        pts, radii, _sec = exposed_backbone(self.arm, q, feed_mm)
+        pts, radii, sec = exposed_backbone(self.arm, q, feed_mm)
         if len(pts) == 0:
             return math.inf, ""
-        res = self._checker.check(pts, radii)
+        res = self._checker.check(pts, radii, np.clip(sec, 0, self.arm.n_sections - 1))
+        self.last_result = res
         return _min_clearance(res)
 
 
