@@ -1,0 +1,374 @@
+"""The executive's link to one actuation pack: the one object that owns the Zenoh session.
+
+:class:`PackLink` (implements :class:`skills.link.PackLinkLike`, plus ``advance`` for the
+lockstep clock) opens a client session to explicit endpoints (multicast scouting off, see
+:mod:`skills.netconfig`), and:
+
+- sends commands as queries (JSON, :mod:`skills.protocol`) with a timeout, and refuses to
+  send when the pack's liveliness token (``onwing/@v1/<id>/alive/pack``) is absent: a
+  :class:`~skills.link.LinkError` says why;
+- receives telemetry (msgpack), keeps the newest frame and checks it: sequence gaps,
+  time going backwards, and frames that stop coming while the link is up (``stale``);
+- follows the liveliness token (gone in ~2 ms when the pack process dies);
+- sends heartbeats (:meth:`PackLink.maybe_heartbeat`) so the pack's watchdog stays quiet.
+
+It declares nothing the executive serves (the remote-control queryables live in
+:mod:`executive.remote` and borrow :attr:`PackLink.session`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import msgspec
+import zenoh
+
+from skills import netconfig
+from skills import protocol as P
+from skills.link import LinkError
+
+__all__ = ["PackLink", "TelemetryHealth", "open_session", "LinkError"]
+
+
+def open_session(config: dict[str, Any]) -> zenoh.Session:
+    """Open a Zenoh session from a :mod:`skills.netconfig` dict.
+
+    Raises:
+        LinkError: the session cannot be opened (e.g. nothing listens at the endpoint).
+    """
+    try:
+        return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+    except Exception as exc:  # noqa: BLE001 - zenoh raises a plain ZError
+        eps = config.get("connect", {}).get("endpoints") or config.get("listen", {}).get("endpoints")
+        raise LinkError(f"cannot open a Zenoh session ({config.get('mode')} {eps}): {exc}") from None
+
+
+@dataclass
+class TelemetryHealth:
+    """What the link has seen of the telemetry stream."""
+
+    frames: int = 0
+    bad_frames: int = 0
+    seq_gaps: int = 0
+    seq_backwards: int = 0
+    time_backwards: int = 0
+    last_error: str = ""
+
+
+_truth_decoder = msgspec.msgpack.Decoder(P.Truth)
+_frame_decoder = msgspec.msgpack.Decoder(P.CameraFrame)
+
+
+class PackLink:
+    """Client link to the pack ``robot_id`` through a Zenoh router.
+
+    Args:
+        connect: router endpoint(s), e.g. ``tcp/127.0.0.1:7447``.
+        robot_id: the pack's id.
+        command_timeout_s: how long a command waits for its reply.
+        advance_timeout_s: how long a lockstep ``advance`` may take.
+        session: an already open session to use instead (not closed by :meth:`close`).
+
+    Raises:
+        LinkError: the session cannot be opened.
+    """
+
+    def __init__(
+        self,
+        connect: str | Sequence[str] | None,
+        robot_id: str = "r1",
+        *,
+        command_timeout_s: float = 2.0,
+        advance_timeout_s: float = 10.0,
+        session: zenoh.Session | None = None,
+    ) -> None:
+        self.robot_id = robot_id
+        self.keys = P.Keys(robot_id)
+        self.command_timeout_s = command_timeout_s
+        self.advance_timeout_s = advance_timeout_s
+        self._own_session = session is None
+        if session is None:
+            if connect is None:
+                raise LinkError("no endpoint to connect to")
+            self.session = open_session(netconfig.client_config(connect))
+        else:
+            self.session = session
+        self._lock = threading.Lock()
+        self._seq = 0
+        self._alive = False
+        self._alive_changed = threading.Condition(self._lock)
+        self._latest: P.Telemetry | None = None
+        self._latest_wall = 0.0
+        self._latest_pub: P.Telemetry | None = None  # newest frame from the publication (not from acks)
+        self._latest_pub_wall = 0.0
+        self._truth: P.Truth | None = None
+        self._truth_new = False
+        self._tel_new = False
+        self._pack_time_s: float | None = None
+        self.health = TelemetryHealth()
+        self.commands_sent = 0
+        self.last_ack: P.Ack | None = None
+        self._last_heartbeat_wall = 0.0
+        self._last_heartbeat_sim = -1e9
+        self._closed = False
+        self._subs: list[Any] = []
+        try:
+            self._subs.append(self.session.declare_subscriber(self.keys.telemetry, self._on_telemetry))
+            self._subs.append(self.session.declare_subscriber(self.keys.truth, self._on_truth))
+            self._subs.append(self.session.liveliness().declare_subscriber(self.keys.alive_pack, self._on_alive, history=True))
+        except Exception:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ callbacks (zenoh threads)
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        with self._alive_changed:
+            self._alive = sample.kind == zenoh.SampleKind.PUT
+            self._alive_changed.notify_all()
+
+    def _on_telemetry(self, sample: zenoh.Sample) -> None:
+        try:
+            t = P.decode_telemetry(sample.payload.to_bytes())
+        except P.ProtocolError as exc:
+            with self._lock:
+                self.health.bad_frames += 1
+                self.health.last_error = str(exc)
+            return
+        now = time.monotonic()
+        with self._lock:
+            h = self.health
+            prev = self._latest_pub
+            if prev is not None:
+                if t.seq > prev.seq + 1:
+                    h.seq_gaps += t.seq - prev.seq - 1
+                elif t.seq <= prev.seq:
+                    h.seq_backwards += 1
+                    h.last_error = f"telemetry seq went from {prev.seq} to {t.seq}"
+                if t.sim_time_s < prev.sim_time_s:
+                    h.time_backwards += 1
+                    h.last_error = f"telemetry time went back from {prev.sim_time_s:.4f} s to {t.sim_time_s:.4f} s"
+            h.frames += 1
+            self._latest_pub, self._latest_pub_wall = t, now
+            self._take(t, now)
+
+    def _take(self, t: P.Telemetry, now: float) -> None:
+        if self._latest is None or t.sim_time_s >= self._latest.sim_time_s:
+            self._latest, self._latest_wall = t, now
+            self._tel_new = True
+        if self._pack_time_s is None or t.sim_time_s > self._pack_time_s:
+            self._pack_time_s = t.sim_time_s
+
+    def _on_truth(self, sample: zenoh.Sample) -> None:
+        try:
+            tr = _truth_decoder.decode(sample.payload.to_bytes())
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            return
+        with self._lock:
+            self._truth = tr
+            self._truth_new = True
+
+    # ------------------------------------------------------------------ state
+    def alive(self) -> bool:
+        """True while the pack's liveliness token is present."""
+        with self._lock:
+            return self._alive and not self._closed
+
+    def wait_alive(self, timeout_s: float) -> bool:
+        """Wait until the pack's token appears; True if it did within ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        with self._alive_changed:
+            while not self._alive:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._alive_changed.wait(min(left, 0.1))
+            return True
+
+    def latest(self) -> P.Telemetry | None:
+        """The newest telemetry frame (from the publication or an ack), None before the first."""
+        with self._lock:
+            return self._latest
+
+    def take_new_telemetry(self) -> P.Telemetry | None:
+        """The newest frame if it arrived since the last call, else None (for the recorder)."""
+        with self._lock:
+            if not self._tel_new:
+                return None
+            self._tel_new = False
+            return self._latest
+
+    def take_new_truth(self) -> P.Truth | None:
+        """The newest simulator truth frame if new since the last call."""
+        with self._lock:
+            if not self._truth_new:
+                return None
+            self._truth_new = False
+            return self._truth
+
+    def pack_time_s(self) -> float | None:
+        """The newest pack time seen (telemetry or ack), s."""
+        with self._lock:
+            return self._pack_time_s
+
+    def telemetry_lag(self, lockstep: bool) -> float | None:
+        """How far the telemetry publication lags, s (None before the first frame).
+
+        Lockstep: pack time (from acks) minus the newest published frame's time (sim s).
+        Otherwise: wall seconds since the newest published frame arrived.
+        """
+        with self._lock:
+            if self._latest_pub is None:
+                return None
+            if lockstep:
+                return (self._pack_time_s or 0.0) - self._latest_pub.sim_time_s
+            return time.monotonic() - self._latest_pub_wall
+
+    # ------------------------------------------------------------------ commands
+    def _next_seq(self) -> int:
+        with self._lock:
+            self._seq += 1
+            return self._seq
+
+    def _query(self, key: str, payload: bytes, timeout_s: float, what: str) -> bytes:
+        if self._closed:
+            raise LinkError(f"{what}: the link is closed")
+        if not self.alive():
+            raise LinkError(f"{what} not sent: no pack is listening as {self.robot_id!r} (its liveliness token is absent)")
+        try:
+            replies = list(self.session.get(key, payload=payload, timeout=timeout_s))
+        except Exception as exc:  # noqa: BLE001 - zenoh errors are plain exceptions
+            raise LinkError(f"{what}: query failed: {exc}") from None
+        self.commands_sent += 1
+        if not replies:
+            raise LinkError(f"{what}: the pack did not answer (no queryable at {key})")
+        r = replies[0]
+        if r.ok is None:
+            err = r.err.payload.to_bytes().decode("utf-8", "replace") if r.err is not None else "?"
+            if err.strip().lower() == "timeout":
+                raise LinkError(f"{what}: the pack did not answer within {timeout_s:g} s")
+            raise LinkError(f"{what}: the pack replied with an error: {err}")
+        return r.ok.payload.to_bytes()
+
+    def command(self, cmd: P.Command, timeout_s: float | None = None) -> P.Ack:
+        """Send one command and return its Ack.
+
+        Raises:
+            LinkError: no pack listening, no reply in time, or ``ok`` false (the pack's reason).
+        """
+        name = type(cmd).__struct_config__.tag
+        raw = self._query(self.keys.pack_cmd(str(name)), P.encode(cmd), timeout_s or self.command_timeout_s, str(name))
+        try:
+            ack = P.decode_ack(raw)
+        except P.ProtocolError as exc:
+            raise LinkError(f"{name}: {exc}") from None
+        now = time.monotonic()
+        with self._lock:
+            self.last_ack = ack
+            if self._pack_time_s is None or ack.sim_time_s > self._pack_time_s:
+                self._pack_time_s = ack.sim_time_s
+            if ack.telemetry is not None:
+                self._take(ack.telemetry, now)
+        if not ack.ok:
+            raise LinkError(f"pack refused {name}: {ack.error}")
+        return ack
+
+    def setpoint(self, spools_mm: Sequence[float], drum_feed_mm: float) -> P.Ack:
+        """Position targets for the 24 spools (mm) and the drum feed (mm)."""
+        return self.command(
+            P.Setpoint(schema=P.SCHEMA, seq=self._next_seq(), spools_mm=[float(x) for x in spools_mm], drum_feed_mm=float(drum_feed_mm))
+        )
+
+    def spindle(self, on: bool, rpm: float = 0.0) -> P.Ack:
+        """Switch the spindle (rpm)."""
+        return self.command(P.Spindle(schema=P.SCHEMA, seq=self._next_seq(), on=bool(on), rpm=float(rpm)))
+
+    def hold(self) -> P.Ack:
+        """Hold the arm where it is; spindle off."""
+        return self.command(P.Hold(schema=P.SCHEMA, seq=self._next_seq()))
+
+    def estop(self, reason: str = "") -> P.Ack:
+        """Emergency stop (latched)."""
+        return self.command(P.EStop(schema=P.SCHEMA, seq=self._next_seq(), reason=reason))
+
+    def reset(self) -> P.Ack:
+        """Clear a latched e-stop or fault."""
+        return self.command(P.Reset(schema=P.SCHEMA, seq=self._next_seq()))
+
+    def heartbeat(self) -> P.Ack:
+        """Feed the pack's watchdog."""
+        ack = self.command(P.Heartbeat(schema=P.SCHEMA, seq=self._next_seq()))
+        self._last_heartbeat_wall = time.monotonic()
+        self._last_heartbeat_sim = ack.sim_time_s
+        return ack
+
+    def maybe_heartbeat(self, period_s: float = 0.1) -> P.Ack | None:
+        """Send a heartbeat if ``period_s`` has passed on the wall or the pack's clock."""
+        pt = self.pack_time_s()
+        due_wall = time.monotonic() - self._last_heartbeat_wall >= period_s
+        due_sim = pt is not None and pt - self._last_heartbeat_sim >= period_s
+        if due_wall or due_sim:
+            return self.heartbeat()
+        return None
+
+    def advance(self, dt_s: float) -> P.Ack:
+        """Lockstep only: advance the pack's simulated time by ``dt_s`` (reply when done)."""
+        return self.command(P.Advance(schema=P.SCHEMA, seq=self._next_seq(), dt_s=float(dt_s)), self.advance_timeout_s)
+
+    def state(self) -> P.Ack:
+        """Ask for the latest telemetry (in ``Ack.telemetry``)."""
+        return self.command(P.StateQuery(schema=P.SCHEMA, seq=self._next_seq()))
+
+    def inject_fault(self, kind: str, index: int = 0, value: float = 0.0, duration_s: float = 0.0) -> P.Ack:
+        """Tests only: ask a pack started with ``--fault-injection`` to inject a fault."""
+        msg = P.FaultInject(schema=P.SCHEMA, seq=self._next_seq(), kind=kind, index=index, value=value, duration_s=duration_s)
+        raw = self._query(self.keys.fault, P.encode(msg), self.command_timeout_s, "fault")
+        try:
+            ack = P.decode_ack(raw)
+        except P.ProtocolError as exc:
+            raise LinkError(f"fault: {exc}") from None
+        if not ack.ok:
+            raise LinkError(f"pack refused fault injection: {ack.error}")
+        return ack
+
+    def capture(self, camera: str, timeout_s: float = 5.0) -> P.CameraFrame:
+        """Capture one image from ``camera`` (blocking: call it off the tick)."""
+        raw = self._query(
+            self.keys.camera(camera), P.encode(P.CameraRequest(schema=P.SCHEMA, seq=self._next_seq())), timeout_s, f"capture {camera}"
+        )
+        try:
+            frame = _frame_decoder.decode(raw)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            try:
+                ack = P.decode_ack(raw)
+            except P.ProtocolError:
+                raise LinkError(f"capture {camera}: the reply is neither a camera frame nor an ack") from None
+            raise LinkError(f"capture {camera} refused: {ack.error}") from None
+        if frame.schema != P.SCHEMA:
+            raise LinkError(f"capture {camera}: frame schema {frame.schema} is not {P.SCHEMA}")
+        return frame
+
+    # ------------------------------------------------------------------ lifetime
+    def close(self) -> None:
+        """Undeclare everything and close the session (if this link opened it). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        for s in self._subs:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        self._subs.clear()
+        if self._own_session:
+            with contextlib.suppress(Exception):
+                self.session.close()
+
+    def __enter__(self) -> PackLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

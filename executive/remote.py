@@ -1,0 +1,162 @@
+"""Remote control of a running mission over Zenoh: the executive's side and the operator's.
+
+The executive (:class:`RemoteServer`) serves ``onwing/@v1/<id>/exec/cmd/<command>``
+(status, pause, resume, abort, step, nudge) as queryables, publishes its status
+(:class:`skills.protocol.ExecStatus`, JSON) at ``onwing/@v1/<id>/exec/status`` (at most
+every ``min_period_s`` of wall time, and at once on every state change), and holds the
+liveliness token ``onwing/@v1/<id>/alive/exec``.
+
+Requests are JSON :class:`skills.protocol.ExecCommand` (an empty payload is the same as
+``{"schema": 1}``). ``status`` replies with the ExecStatus; the others reply with an
+:class:`skills.protocol.Ack` whose ``state`` is the executive's state. A malformed payload,
+an unknown command or a command that cannot be carried out gets an error reply (an Ack with
+``ok: false`` and the reason) and changes nothing.
+
+:func:`send_command` is the operator's side (used by ``onwing remote``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from typing import Any
+
+import msgspec
+import zenoh
+
+from skills import protocol as P
+
+__all__ = ["RemoteServer", "send_command", "RemoteReply"]
+
+_exec_cmd_decoder = msgspec.json.Decoder(P.ExecCommand)
+_status_decoder = msgspec.json.Decoder(P.ExecStatus)
+
+
+class RemoteServer:
+    """Serve remote commands for ``executive`` on ``session`` (borrowed, not closed).
+
+    Args:
+        session: an open Zenoh session (usually the pack link's).
+        robot_id: robot id of the keys.
+        executive: the :class:`executive.runner.Executive` to steer.
+        min_period_s: least wall time between status publications (state changes go at once).
+        command_wait_s: how long a command waits for the tick loop to apply it.
+    """
+
+    def __init__(
+        self, session: zenoh.Session, robot_id: str, executive: Any, *, min_period_s: float = 0.05, command_wait_s: float = 2.0
+    ) -> None:
+        self.keys = P.Keys(robot_id)
+        self.session = session
+        self.executive = executive
+        self.min_period_s = min_period_s
+        self.command_wait_s = command_wait_s
+        self._last_pub = 0.0
+        self._last_state = ""
+        self._lock = threading.Lock()
+        self._closed = False
+        self._pub = session.declare_publisher(self.keys.exec_status)
+        self._q = session.declare_queryable(f"{self.keys.exec_cmd_prefix}/*", self._on_query, complete=True)
+        self._token = session.liveliness().declare_token(self.keys.alive_exec)
+        executive.listeners.append(self._on_status)
+
+    def _ack(self, ok: bool, error: str, seq: int = 0) -> bytes:
+        st = self.executive.status()
+        return P.encode(P.Ack(schema=P.SCHEMA, seq=seq, ok=ok, error=error, sim_time_s=st.sim_time_s, state=st.state))
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        try:
+            key = str(query.key_expr)
+            cmd = key.rsplit("/", 1)[-1]
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                req = _exec_cmd_decoder.decode(payload) if payload.strip() else P.ExecCommand(schema=P.SCHEMA)
+            except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+                query.reply_err(self._ack(False, f'malformed {cmd!r} request: {exc} (send JSON like {{"schema": 1}})'))
+                return
+            if req.schema != P.SCHEMA:
+                query.reply_err(self._ack(False, f"schema {req.schema} is not supported (the executive speaks {P.SCHEMA})", req.seq))
+                return
+            if cmd == "status":
+                query.reply(query.key_expr, msgspec.json.encode(self.executive.status()))
+                return
+            if cmd not in P.EXEC_COMMANDS:
+                query.reply_err(self._ack(False, f"unknown command {cmd!r}: use one of {', '.join(P.EXEC_COMMANDS)}", req.seq))
+                return
+            ok, err = self.executive.request(
+                cmd, yaw_rad=req.yaw_rad, pitch_rad=req.pitch_rad, operator=req.operator or "remote", wait_s=self.command_wait_s
+            )
+            if ok:
+                query.reply(query.key_expr, self._ack(True, "", req.seq))
+            else:
+                query.reply_err(self._ack(False, err, req.seq))
+        except Exception as exc:  # noqa: BLE001 - never let a query kill the callback thread
+            with contextlib.suppress(Exception):
+                query.reply_err(self._ack(False, f"internal error: {type(exc).__name__}: {exc}"))
+
+    def _on_status(self, st: P.ExecStatus) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if self._closed:
+                return
+            if st.state == self._last_state and now - self._last_pub < self.min_period_s:
+                return
+            self._last_pub, self._last_state = now, st.state
+            self._pub.put(msgspec.json.encode(st))
+
+    def close(self) -> None:
+        """Undeclare everything (idempotent); the session stays open."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        if self._on_status in self.executive.listeners:
+            self.executive.listeners.remove(self._on_status)
+        for ent in (self._q, self._pub, self._token):
+            with contextlib.suppress(Exception):
+                ent.undeclare()
+
+
+class RemoteReply(msgspec.Struct):
+    """What an operator's command got back."""
+
+    ok: bool
+    error: str = ""
+    state: str = ""
+    status: P.ExecStatus | None = None
+
+
+def send_command(
+    session: zenoh.Session,
+    robot_id: str,
+    command: str,
+    *,
+    yaw_rad: float = 0.0,
+    pitch_rad: float = 0.0,
+    operator: str = "",
+    timeout_s: float = 5.0,
+) -> RemoteReply | None:
+    """Send one command to the executive of ``robot_id``; None if no executive answered."""
+    keys = P.Keys(robot_id)
+    body = P.encode(
+        P.ExecCommand(schema=P.SCHEMA, seq=int(time.time() * 1000) % 2**31, yaw_rad=yaw_rad, pitch_rad=pitch_rad, operator=operator)
+    )
+    replies = list(session.get(keys.exec_cmd(command), payload=body, timeout=timeout_s))
+    if not replies:
+        return None
+    r = replies[0]
+    sample = r.ok if r.ok is not None else r.err
+    raw = sample.payload.to_bytes() if sample is not None else b""
+    if r.ok is not None and command == "status":
+        try:
+            st = _status_decoder.decode(raw)
+        except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+            return RemoteReply(False, f"unreadable status: {exc}")
+        return RemoteReply(True, "", st.state, st)
+    try:
+        ack = P.decode_ack(raw)
+    except P.ProtocolError:
+        text = raw.decode("utf-8", "replace")
+        return RemoteReply(False, "no answer in time" if text.strip().lower() == "timeout" else text)
+    return RemoteReply(ack.ok and r.ok is not None, ack.error, ack.state)

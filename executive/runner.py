@@ -1,0 +1,571 @@
+"""The tick loop: ticks the mission tree on the mission clock, under the safety layer.
+
+:class:`Executive` owns one run. Every loop iteration it
+
+1. applies queued operator commands (pause, resume, step, abort, nudge: from
+   :mod:`executive.remote`, Ctrl-C or a test), one at a time and only here, so the tree is
+   never touched from two threads;
+2. asks the safety layer (:mod:`executive.safety`) whether to stop: pack gone, pack fault,
+   e-stop, tension over limit, telemetry stale. If so the tree is halted, the spindle
+   switched off, the arm held and the run ends with that reason (paused or not);
+3. unless paused, ticks the tree once, then records what changed (node transitions,
+   blackboard entries, telemetry) in the journal and the recorder;
+4. waits for the next tick: in lockstep it advances the pack by one tick period
+   (``link.advance``); otherwise it sleeps until the next deadline of the wall schedule.
+
+Pause stops ticking but keeps every node's state: running skills get ``on_pause`` (they hold)
+and the pack is told to hold; mission time freezes. Resume calls ``on_resume`` and carries on
+from exactly where it stopped. Step ticks once while paused. Abort halts the tree and holds
+the arm. Long work never blocks a tick: skills submit it to the worker pool they are given
+(``executor``).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from executive import tree as T
+from executive.clock import MissionClock
+from executive.journal import Journal
+from executive.safety import SafetyMonitor
+from executive.schema import EXEC_PROVIDED_KEYS, NUDGE_KEY
+from skills import protocol as P
+from skills.base import Skill
+from skills.link import LinkError
+
+__all__ = ["Executive", "RunResult", "RunEvents", "summarise", "EXIT_CODES", "MAX_NUDGE_RAD"]
+
+#: outcome -> exit code of ``onwing run``
+EXIT_CODES = {"succeeded": 0, "failed": 1, "aborted": 1, "halted": 1}
+
+#: largest single nudge, rad (about 20 deg): bigger steps are refused
+MAX_NUDGE_RAD = 0.35
+
+
+def summarise(value: Any, n: int = 100) -> str:
+    """A short, readable rendering of a blackboard value."""
+    if isinstance(value, np.ndarray):
+        s = f"array{value.shape} " + np.array2string(value.ravel()[:6], precision=3, separator=",")
+    elif isinstance(value, float):
+        s = f"{value:.6g}"
+    else:
+        s = repr(value)
+    return s if len(s) <= n else s[: n - 3] + "..."
+
+
+@dataclass
+class RunResult:
+    """How a run ended."""
+
+    outcome: str
+    reason: str
+    ticks: int
+    sim_time_s: float
+    results: dict[str, str] = field(default_factory=dict)
+    tree_text: str = ""
+
+    @property
+    def exit_code(self) -> int:
+        """0 succeeded, 1 anything else."""
+        return EXIT_CODES.get(self.outcome, 1)
+
+
+class RunEvents:
+    """The event sink given to skills: forwards to the journal and (if any) the recorder."""
+
+    def __init__(self, journal: Journal, recorder: Any = None, on_error: Callable[[str, Exception], None] | None = None) -> None:
+        self.journal = journal
+        self.recorder = recorder
+        self._on_error = on_error
+        self.lines: list[tuple[str, str]] = []
+
+    def _rec(self, method: str, *args: Any, **kwargs: Any) -> None:
+        if self.recorder is None:
+            return
+        try:
+            getattr(self.recorder, method)(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - a recorder problem must never stop the arm's run
+            if self._on_error is not None:
+                self._on_error(method, exc)
+
+    def event(self, level: str, text: str) -> None:
+        """A log line (debug, info, warn, error)."""
+        self.lines.append((level, text))
+        self.journal.write("event", level=level, text=text)
+        self._rec("event", level, text)
+
+    def image(self, camera: str, frame: P.CameraFrame) -> None:
+        """A captured image (journal keeps only its size and time)."""
+        self.journal.write("image", camera=camera, width=frame.width, height=frame.height, frame_time_s=frame.sim_time_s)
+        self._rec("image", camera, frame)
+
+    def points(self, name: str, points_mm: np.ndarray, *, static: bool = False) -> None:
+        """A named point set / polyline in the base frame."""
+        self.journal.write("points", name=name, n=int(np.asarray(points_mm).shape[0]))
+        self._rec("points", name, points_mm, static=static)
+
+    def scalar(self, name: str, value: float) -> None:
+        """A named time-series value."""
+        self.journal.write("scalar", name=name, value=float(value))
+        self._rec("scalar", name, value)
+
+
+@dataclass
+class _Request:
+    cmd: str
+    yaw_rad: float = 0.0
+    pitch_rad: float = 0.0
+    operator: str = ""
+    done: threading.Event = field(default_factory=threading.Event)
+    ok: bool = False
+    error: str = ""
+
+
+class Executive:
+    """One mission run: tree, clock, link, safety, journal, recorder.
+
+    Args:
+        root: the built tree (see :func:`executive.tree.build_tree`).
+        link: the pack link (:class:`executive.packlink.PackLink` or a fake with the same methods).
+        clock: the mission clock.
+        mission_name: for status and the journal.
+        robot_id: for status.
+        safety: the safety monitor (None: no checks, for tests of the tree alone).
+        journal: the journal (None: in memory).
+        recorder: the Rerun recorder (optional).
+        arm, world: given to skills.
+        blackboard: initial blackboard values.
+        workers: threads in the worker pool given to skills.
+        heartbeat_s: heartbeat period (None: no heartbeats).
+    """
+
+    def __init__(
+        self,
+        root: py_trees.behaviour.Behaviour,
+        link: Any,
+        clock: MissionClock,
+        *,
+        mission_name: str = "mission",
+        robot_id: str = "r1",
+        safety: SafetyMonitor | None = None,
+        journal: Journal | None = None,
+        recorder: Any = None,
+        arm: Any = None,
+        world: Any = None,
+        blackboard: dict[str, Any] | None = None,
+        workers: int = 2,
+        heartbeat_s: float | None = 0.1,
+    ) -> None:
+        self.root = root
+        self.link = link
+        self.clock = clock
+        self.mission_name = mission_name
+        self.robot_id = robot_id
+        self.safety = safety
+        self.journal = journal or Journal(None)
+        self.recorder = recorder
+        self.arm = arm
+        self.world = world
+        self.heartbeat_s = heartbeat_s
+        self.executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="skill")
+        self._recorder_failed = False
+        self.events = RunEvents(self.journal, recorder, self._recorder_error)
+        self.state = "starting"
+        self.reason = ""
+        self.tick_count = 0
+        self.result: RunResult | None = None
+        self._requests: queue.Queue[_Request] = queue.Queue()
+        self._interrupts = 0
+        self._paused_nodes: list[Skill] = []
+        self._prev_status: dict[str, str] = {}
+        self._prev_bb: dict[str, str] = {}
+        self._status_lock = threading.Lock()
+        self._status: P.ExecStatus = self._make_status()
+        self.listeners: list[Callable[[P.ExecStatus], None]] = []
+        self._nudge_seq = 0
+        self._bb = py_trees.blackboard.Client(name="executive")
+        initial = {**EXEC_PROVIDED_KEYS, **(blackboard or {})}
+        for k, v in initial.items():
+            self._bb.register_key(key=k, access=py_trees.common.Access.WRITE)
+            self._bb.set(k, v, overwrite=True)
+        self._initial_bb = self._blackboard()
+
+    # ------------------------------------------------------------------ recorder guard
+    def _recorder_error(self, method: str, exc: Exception) -> None:
+        if not self._recorder_failed:
+            self._recorder_failed = True
+            self.journal.write("warning", text=f"recorder.{method} failed ({type(exc).__name__}: {exc}); recording stopped")
+        self.events.recorder = None
+        self.recorder = None
+
+    def _rec(self, method: str, *args: Any, **kwargs: Any) -> None:
+        self.events._rec(method, *args, **kwargs)
+
+    # ------------------------------------------------------------------ setup
+    def setup(self) -> bool:
+        """Give every node the link, clock, events, arm, world and executor. False (run over) on error."""
+        kwargs = {
+            "link": self.link,
+            "clock": self.clock,
+            "events": self.events,
+            "arm": self.arm,
+            "world": self.world,
+            "executor": self.executor,
+        }
+        for node in self.root.iterate():
+            try:
+                node.setup(**kwargs)
+            except Exception as exc:  # noqa: BLE001 - reported as the run's reason, never a traceback
+                self.journal.write("error", text=f"setup of {node.name} failed", traceback=traceback.format_exc())
+                self._finish("halted", f"setup of {node.name!r} failed: {type(exc).__name__}: {exc}")
+                return False
+        self.state = "running"
+        self.journal.write("start", mission=self.mission_name, robot_id=self.robot_id, clock=self.clock.mode, tick_hz=self.clock.tick_hz)
+        self._publish(force=True)
+        return True
+
+    # ------------------------------------------------------------------ operator commands (any thread)
+    def request(
+        self, cmd: str, *, yaw_rad: float = 0.0, pitch_rad: float = 0.0, operator: str = "", wait_s: float = 2.0
+    ) -> tuple[bool, str]:
+        """Queue an operator command and wait (up to ``wait_s``) for the loop to apply it.
+
+        Returns:
+            (accepted, error): error says why a command was refused.
+        """
+        if cmd not in ("pause", "resume", "step", "abort", "nudge"):
+            return False, f"unknown command {cmd!r}: use one of pause, resume, step, abort, nudge"
+        req = _Request(cmd, yaw_rad, pitch_rad, operator)
+        self._requests.put(req)
+        if not req.done.wait(wait_s):
+            return False, f"{cmd}: the executive did not handle the command within {wait_s:g} s"
+        return req.ok, req.error
+
+    def post(self, cmd: str, operator: str = "") -> None:
+        """Queue a command without waiting (safe from a signal handler)."""
+        self._requests.put(_Request(cmd, operator=operator))
+
+    def interrupt(self) -> None:
+        """Ctrl-C: the first pauses, a second aborts (safe from a signal handler)."""
+        self._interrupts += 1
+        self.post("pause" if self._interrupts == 1 else "abort", operator="Ctrl-C")
+
+    def status(self) -> P.ExecStatus:
+        """The latest status snapshot (any thread)."""
+        with self._status_lock:
+            return self._status
+
+    @property
+    def finished(self) -> bool:
+        """True once the run has ended."""
+        return self.result is not None
+
+    def _apply(self, req: _Request) -> None:
+        ok, err = True, ""
+        who = req.operator or "operator"
+        if self.finished:
+            ok, err = False, f"the mission has already ended ({self.state})"
+        elif req.cmd == "pause":
+            if self.state == "running":
+                self._pause(who)
+        elif req.cmd == "resume":
+            if self.state == "paused":
+                self._interrupts = 0
+                self._resume(who)
+            else:
+                ok, err = False, f"not paused (state {self.state}): nothing to resume"
+        elif req.cmd == "step":
+            if self.state == "paused":
+                self._step()
+            else:
+                ok, err = False, f"step needs a paused mission (state {self.state}): pause first"
+        elif req.cmd == "abort":
+            self.journal.write("operator", command="abort", operator=who)
+            self._finish("aborted", f"aborted by {who}")
+        elif req.cmd == "nudge":
+            ok, err = self._nudge(req.yaw_rad, req.pitch_rad, who)
+        req.ok, req.error = ok, err
+        if req.cmd != "abort" and ok:
+            self.journal.write("operator", command=req.cmd, operator=who)
+        elif not ok:
+            self.journal.write("operator_refused", command=req.cmd, operator=who, error=err)
+        req.done.set()
+        self._publish(force=True)
+
+    def _running_skills(self) -> list[Skill]:
+        return [b for b in self.root.iterate() if isinstance(b, Skill) and b.status == Status.RUNNING]
+
+    def _pause(self, who: str) -> None:
+        self.state = "paused"
+        self.clock.pause()
+        self._paused_nodes = self._running_skills()
+        for s in self._paused_nodes:
+            self._hook(s, "on_pause")
+        self._safe_hold()
+        self.journal.write("pause", operator=who, running=[s.name for s in self._paused_nodes])
+        self.events.event("info", f"paused by {who}")
+
+    def _resume(self, who: str) -> None:
+        for s in self._paused_nodes:
+            if s.status == Status.RUNNING:
+                self._hook(s, "on_resume")
+        self._paused_nodes = []
+        self.clock.resume()
+        self.state = "running"
+        self.journal.write("resume", operator=who)
+        self.events.event("info", f"resumed by {who}")
+
+    def _step(self) -> None:
+        for s in self._paused_nodes:
+            if s.status == Status.RUNNING:
+                self._hook(s, "on_resume")
+        self.clock.resume()
+        self._tick()
+        if not self.finished:
+            self._advance()
+        if not self.finished:
+            self.clock.pause()
+            self._paused_nodes = self._running_skills()
+            for s in self._paused_nodes:
+                self._hook(s, "on_pause")
+            self._safe_hold()
+
+    def _hook(self, s: Skill, name: str) -> None:
+        try:
+            getattr(s, name)()
+        except Exception as exc:  # noqa: BLE001 - a skill's hook must not crash the run
+            self.journal.write("error", text=f"{s.name}.{name} raised {type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+
+    def _nudge(self, yaw: float, pitch: float, who: str) -> tuple[bool, str]:
+        if not (np.isfinite(yaw) and np.isfinite(pitch)):
+            return False, "nudge angles must be finite"
+        if abs(yaw) > MAX_NUDGE_RAD or abs(pitch) > MAX_NUDGE_RAD:
+            return (
+                False,
+                f"nudge of ({np.degrees(yaw):.1f}, {np.degrees(pitch):.1f}) deg exceeds {np.degrees(MAX_NUDGE_RAD):.0f} deg per axis",
+            )
+        if yaw == 0.0 and pitch == 0.0:
+            return False, "nudge needs a non-zero --yaw-deg or --pitch-deg"
+        consumers = [
+            b
+            for b in self.root.iterate()
+            if isinstance(b, Skill) and b.status == Status.RUNNING and NUDGE_KEY in getattr(type(b).spec, "reads", ())
+        ]
+        if not consumers:
+            return False, "no endoscope-mode skill is running: nudge only steers the tip in endoscope mode"
+        cur = self._bb.get(NUDGE_KEY)
+        if isinstance(cur, dict):
+            yaw += float(cur.get("yaw_rad", 0.0))
+            pitch += float(cur.get("pitch_rad", 0.0))
+        self._nudge_seq += 1
+        self._bb.set(NUDGE_KEY, {"yaw_rad": float(yaw), "pitch_rad": float(pitch), "seq": self._nudge_seq}, overwrite=True)
+        self.events.event("info", f"nudge by {who}: yaw {np.degrees(yaw):+.2f} deg, pitch {np.degrees(pitch):+.2f} deg (pending)")
+        return True, ""
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, max_ticks: int | None = None, max_wall_s: float | None = None) -> RunResult:
+        """Run until the tree ends, the safety layer stops it, or an operator aborts.
+
+        Args:
+            max_ticks: stop (outcome halted) after this many ticks (tests).
+            max_wall_s: stop (halted) after this much wall time.
+        """
+        if self.state == "starting" and not self.setup():
+            assert self.result is not None
+            return self.result
+        t0 = time.monotonic()
+        try:
+            while not self.finished:
+                self.iterate()
+                if max_ticks is not None and self.tick_count >= max_ticks and not self.finished:
+                    self._finish("halted", f"stopped after {max_ticks} ticks (limit)")
+                if max_wall_s is not None and time.monotonic() - t0 > max_wall_s and not self.finished:
+                    self._finish("halted", f"stopped after {max_wall_s:g} s of wall time (limit)")
+        except BaseException as exc:  # KeyboardInterrupt or a bug: leave the pack safe, then report
+            if not self.finished:
+                self.journal.write("error", text="loop error", traceback=traceback.format_exc())
+                self._finish("halted", f"internal error: {type(exc).__name__}: {exc}")
+            if not isinstance(exc, Exception):
+                raise
+        assert self.result is not None
+        return self.result
+
+    def iterate(self) -> None:
+        """One loop iteration: commands, safety, tick (unless paused), pacing."""
+        while not self.finished:
+            try:
+                req = self._requests.get_nowait()
+            except queue.Empty:
+                break
+            self._apply(req)
+        if self.finished:
+            return
+        if self._check_safety():
+            return
+        if self.heartbeat_s is not None:
+            try:
+                self.link.maybe_heartbeat(self.heartbeat_s)
+            except LinkError as exc:
+                if self._check_safety():
+                    return
+                self.journal.write("warning", text=f"heartbeat failed: {exc}")
+        if self.state == "paused":
+            self._publish()
+            self.journal.flush()
+            time.sleep(min(self.clock.tick_period_s, 0.02))
+            return
+        self._tick()
+        if self.finished:
+            return
+        self._advance()
+        if not self.finished and not self.clock.lockstep:
+            self.clock.wait_next_tick()
+
+    def _check_safety(self) -> bool:
+        if self.safety is None:
+            return False
+        try:
+            why = self.safety.check(self.link)
+        except Exception as exc:  # noqa: BLE001
+            why = f"safety check failed: {type(exc).__name__}: {exc}"
+        if why:
+            self.journal.write("safety", reason=why)
+            self._finish("halted", why)
+            return True
+        return False
+
+    def _advance(self) -> None:
+        if not self.clock.lockstep:
+            return
+        try:
+            self.link.advance(self.clock.tick_period_s)
+            self.clock.advanced(self.clock.tick_period_s)  # used only by a clock without a pack time source
+        except LinkError as exc:
+            if not self._check_safety():
+                self._finish("halted", f"pack did not advance the clock: {exc}")
+
+    def _tick(self) -> None:
+        self.tick_count += 1
+        now = self.clock.now()
+        self.journal.tick, self.journal.sim_time_s = self.tick_count, now
+        self._rec("begin_tick", self.tick_count, now)
+        try:
+            self.root.tick_once()
+        except Exception as exc:  # noqa: BLE001 - a bug in a node: halt safely with the reason
+            self.journal.write("error", text="exception in the tree", traceback=traceback.format_exc())
+            self._finish("halted", f"internal error while ticking: {type(exc).__name__}: {exc}")
+            return
+        self._record()
+        if self.root.status == Status.SUCCESS:
+            self._finish("succeeded", "")
+        elif self.root.status == Status.FAILURE:
+            self._finish("failed", T.failure_reason(self.root) or "the tree failed")
+        else:
+            self._publish()
+
+    def _record(self) -> None:
+        nodes = T.statuses(self.root)
+        changes = {p: s for p, s in nodes.items() if self._prev_status.get(p, "INVALID") != s}
+        if changes:
+            self.journal.write("tree", changes=changes)
+        self._prev_status = nodes
+        bb = self._blackboard()
+        bb_changes = {k: v for k, v in bb.items() if self._prev_bb.get(k) != v}
+        if bb_changes:
+            self.journal.write("blackboard", changes=bb_changes)
+        self._prev_bb = bb
+        active = T.active_path(self.root)
+        self._rec("log_tree", nodes, active, bb_changes)
+        tel = self.link.take_new_telemetry() if hasattr(self.link, "take_new_telemetry") else None
+        if tel is not None:
+            self._rec("log_telemetry", tel)
+            if self.tick_count % 10 == 1:
+                self.journal.write(
+                    "telemetry",
+                    seq=tel.seq,
+                    pack_time_s=tel.sim_time_s,
+                    state=tel.state,
+                    drum_feed_mm=tel.drum_feed_mm,
+                    max_tension_n=max(tel.tension_n) if tel.tension_n else 0.0,
+                    faults=tel.faults,
+                )
+            self._rec("log_metrics", insertion_mm=tel.drum_feed_mm)
+        truth = self.link.take_new_truth() if hasattr(self.link, "take_new_truth") else None
+        if truth is not None:
+            self._rec("log_truth", truth)
+        self.journal.flush()
+
+    def _blackboard(self) -> dict[str, str]:
+        out = {}
+        for k, v in py_trees.blackboard.Blackboard.storage.items():
+            out[k.lstrip("/")] = summarise(v)
+        return out
+
+    def _safe_hold(self) -> None:
+        try:
+            if self.link.alive():
+                self.link.hold()
+        except LinkError as exc:
+            self.journal.write("warning", text=f"hold failed: {exc}")
+
+    def _finish(self, outcome: str, reason: str) -> None:
+        if self.finished:
+            return
+        if self.root.status == Status.RUNNING:
+            try:
+                self.root.stop(Status.INVALID)
+            except Exception:  # noqa: BLE001 - a terminate hook failed: keep making the pack safe
+                self.journal.write("error", text="halting the tree raised", traceback=traceback.format_exc())
+        tree_text = T.render(self.root)
+        try:
+            if self.link.alive():
+                self.link.spindle(False, 0.0)
+        except LinkError as exc:
+            self.journal.write("warning", text=f"spindle off failed: {exc}")
+        self._safe_hold()
+        self.state = outcome
+        self.reason = reason
+        bb = self._blackboard()
+        results = {k: v for k, v in bb.items() if k not in EXEC_PROVIDED_KEYS and self._initial_bb.get(k) != v}
+        self.result = RunResult(outcome, reason, self.tick_count, self.clock.now(), results, tree_text)
+        self.journal.write("outcome", outcome=outcome, reason=reason, results=results)
+        self.journal.flush()
+        self.events.event("info" if outcome == "succeeded" else "error", f"mission {outcome}" + (f": {reason}" if reason else ""))
+        self._publish(force=True)
+        self.executor.shutdown(wait=False, cancel_futures=True)
+
+    # ------------------------------------------------------------------ status
+    def _make_status(self) -> P.ExecStatus:
+        return P.ExecStatus(
+            schema=P.SCHEMA,
+            robot_id=self.robot_id,
+            mission=self.mission_name,
+            state=self.state,  # type: ignore[arg-type]
+            tick=self.tick_count,
+            sim_time_s=self.clock.now(),
+            active_path=T.active_path(self.root) if self.tick_count else [],
+            nodes=T.statuses(self.root),
+            blackboard=self._blackboard() if hasattr(self, "_prev_bb") else {},
+            reason=self.reason,
+        )
+
+    def _publish(self, force: bool = False) -> None:
+        st = self._make_status()
+        with self._status_lock:
+            self._status = st
+        for fn in list(self.listeners):
+            try:
+                fn(st)
+            except Exception as exc:  # noqa: BLE001 - a display or publisher must not stop the run
+                self.journal.write("warning", text=f"status listener failed: {exc}")

@@ -1,0 +1,80 @@
+"""The safety layer: checked on every tick, above the mission tree, paused or not.
+
+:class:`SafetyMonitor` looks at the pack link and its newest telemetry and returns the reason
+to stop, or None:
+
+- pack gone: its liveliness token is absent (the process died or the network dropped);
+- pack fault or e-stop: the pack's state says so (with the pack's own reasons);
+- a cable's tension over the robot file's ``cable.tension_limit_n``;
+- telemetry stale: frames stopped (or lag) while the link stays up. In lockstep the lag is
+  measured on simulated time (the pack time of the last ``advance`` minus the newest frame's
+  time), otherwise on the wall clock scaled by the speed factor.
+
+What happens then (halt the tree, spindle off, hold the arm, end the run with the reason)
+is the tick loop's job (:mod:`executive.runner`); this module only decides.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["SafetyLimits", "SafetyMonitor"]
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Limits the safety layer enforces.
+
+    Attributes:
+        tension_limit_n: highest cable tension allowed, N (None: not checked).
+        stale_after_s: telemetry older than this (mission seconds) stops the run.
+        min_stale_wall_s: floor on the wall-clock staleness threshold (realtime/xN), s.
+    """
+
+    tension_limit_n: float | None = None
+    stale_after_s: float = 0.2
+    min_stale_wall_s: float = 0.05
+
+
+class SafetyMonitor:
+    """Decides, each tick, whether the run must stop.
+
+    Args:
+        limits: the limits.
+        lockstep: True if the clock is lockstep (staleness on sim time).
+        factor: the clock's speed factor (realtime 1, xN N).
+    """
+
+    def __init__(self, limits: SafetyLimits, *, lockstep: bool, factor: float = 1.0) -> None:
+        self.limits = limits
+        self.lockstep = lockstep
+        self.factor = factor if factor > 0 else 1.0
+
+    def check(self, link: Any) -> str | None:
+        """The reason to stop now, or None if all is well."""
+        if not link.alive():
+            return "pack gone: its liveliness token disappeared (process died or network lost)"
+        t = link.latest()
+        if t is None:
+            return "no telemetry from the pack"
+        if t.state == "estop":
+            return "e-stop: " + ("; ".join(t.faults) if t.faults else "the pack is e-stopped")
+        if t.state == "fault":
+            return "pack fault: " + ("; ".join(t.faults) if t.faults else "the pack reports a fault")
+        lim = self.limits.tension_limit_n
+        if lim is not None and t.tension_n:
+            i = max(range(len(t.tension_n)), key=lambda k: t.tension_n[k])
+            if t.tension_n[i] > lim:
+                return f"tension over limit: cable {i} at {t.tension_n[i]:.1f} N (limit {lim:g} N)"
+        lag_fn = getattr(link, "telemetry_lag", None)
+        lag = lag_fn(self.lockstep) if lag_fn is not None else None
+        if lag is not None:
+            if self.lockstep:
+                if lag > self.limits.stale_after_s:
+                    return f"telemetry stale: the newest frame is {lag * 1000:.0f} ms of sim time old while the link is up"
+            else:
+                thr = max(self.limits.stale_after_s / self.factor, self.limits.min_stale_wall_s)
+                if lag > thr:
+                    return f"telemetry stale: no frame for {lag * 1000:.0f} ms (wall) while the link is up"
+        return None
