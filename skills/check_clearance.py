@@ -27,7 +27,6 @@ __all__ = ["CheckClearance"]
             maximum=100.0,
         ),
     ),
-    reads=("q_cmd", "feed_cmd_mm"),
     writes=("clearance_mm",),
     example={"check_clearance": {"min_mm": 1.0}},
 )
@@ -44,6 +43,11 @@ class CheckClearance(Skill):
     itself fails.
     """
 
+    def __init__(self, name: str, **params: object) -> None:
+        super().__init__(name, **params)
+        for k in (Q_KEY, FEED_KEY):
+            self.bb.register_key(key=k, access=py_trees.common.Access.READ)
+
     def setup(self, **kwargs: object) -> None:
         super().setup(**kwargs)
         self._guard: ClearanceGuard | None = None
@@ -52,7 +56,7 @@ class CheckClearance(Skill):
         try:
             if self._guard is None:
                 self._guard = ClearanceGuard(self.world, self.arm)
-            if self.bb.exists(Q_KEY) and self.bb.exists(FEED_KEY):
+            if self.bb.exists(Q_KEY) and self.bb.exists(FEED_KEY) and self.bb.get(Q_KEY) is not None:
                 q = np.asarray(self.bb.get(Q_KEY), dtype=float)
                 feed = float(self.bb.get(FEED_KEY))
             else:

@@ -87,7 +87,7 @@ def apply_nudge(heading: np.ndarray, yaw_rad: float, pitch_rad: float) -> np.nda
         ),
         Param("feed_speed_mm_s", float, "drum speed (0: the drum's feed speed), mm/s", unit="mm/s", default=0.0, minimum=0.0, maximum=20.0),
     ),
-    reads=("q_cmd", "feed_cmd_mm", "endoscope_nudge", "endoscope_heading"),
+    reads=("endoscope_nudge",),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation", "endoscope_heading", "endoscope_nudge"),
     example={"endoscope": {"length_mm": 200.0, "advance_mm": 10.0}},
 )

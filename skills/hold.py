@@ -15,7 +15,6 @@ __all__ = ["Hold"]
 @register(
     "hold",
     params=(Param("duration_s", float, "how long to hold, s (mission time)", unit="s", default=1.0, minimum=0.0, maximum=3600.0),),
-    reads=("q_cmd", "feed_cmd_mm"),
     writes=("q_cmd", "feed_cmd_mm"),
     example={"hold": {"duration_s": 2.0}},
 )

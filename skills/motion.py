@@ -245,7 +245,7 @@ class MotionSkill(Skill):
     # ----------------------------------------------------------------- state
     def commanded_state(self) -> tuple[np.ndarray, float]:
         """(q (12, 2), feed_mm) the arm is commanded to now (blackboard, else telemetry)."""
-        if self.bb.exists(Q_KEY) and self.bb.exists(FEED_KEY):
+        if self.bb.exists(Q_KEY) and self.bb.exists(FEED_KEY) and self.bb.get(Q_KEY) is not None and self.bb.get(FEED_KEY) is not None:
             return np.asarray(self.bb.get(Q_KEY), dtype=float).reshape(self.arm.n_sections, 2).copy(), float(self.bb.get(FEED_KEY))
         tel = self.link.latest() if self.link is not None else None
         feed = float(tel.drum_feed_mm) if tel is not None else 0.0

@@ -35,7 +35,6 @@ def reverse_record(record: list[tuple[float, np.ndarray]], feed_now_mm: float, t
         ),
         Param("feed_speed_mm_s", float, "drum speed (0: the drum's feed speed), mm/s", unit="mm/s", default=0.0, minimum=0.0, maximum=20.0),
     ),
-    reads=("q_cmd", "feed_cmd_mm", "insertion_record"),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "spindle_rpm"),
     example={"retract": {}},
 )

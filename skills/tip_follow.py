@@ -64,7 +64,6 @@ HEADING_KEY = "endoscope_heading"
         ),
         Param("feed_speed_mm_s", float, "drum speed (0: the drum's feed speed), mm/s", unit="mm/s", default=0.0, minimum=0.0, maximum=20.0),
     ),
-    reads=("q_cmd", "feed_cmd_mm", "endoscope_heading"),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation"),
     example={"tip_follow": {"path_file": "paths/trent_xwb_ipc_stage1.yaml", "drift_limit_mm": 10.0}},
 )

@@ -58,7 +58,6 @@ def residual_problem(residuals: dict[str, Any], tol_mm: float, tol_rad: float) -
         ),
         Param("feed_speed_mm_s", float, "drum speed (0: the drum's feed speed), mm/s", unit="mm/s", default=0.0, minimum=0.0, maximum=20.0),
     ),
-    reads=("q_cmd", "feed_cmd_mm"),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record"),
     example={"uncoil": {"feed_mm": 60.0}},
 )

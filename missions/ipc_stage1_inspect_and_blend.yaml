@@ -1,0 +1,52 @@
+# Inspect the notched IPC stage-1 blade, blend the notch out on the wing, verify, retract.
+#
+# The README's demo: `onwing run missions/ipc_stage1_inspect_and_blend.yaml --headless`.
+# Uncoil 20 mm (S-bend correction of the coil's exit error), follow the paper's navigation
+# path to the stand-off in front of blade ipc_r1/00, measure the leading-edge notch, plan the
+# circular stress-relief blend (length-to-depth ratio 4, 0.1 mm cleanup) and check it
+# against the blend limits below, machine it with the last three sections while the rest of
+# the arm holds, re-image and measure the blended edge against the plan, retract.
+#
+# Blend limits are engine-manual figures that are not public: the values here are
+# placeholders for the mock-up (an operator puts the manual's figures for the blade here).
+# A plan outside them is refused and the engine comes off the wing instead. If any step
+# fails, the fallback retracts along the recorded insertion and the mission fails with the
+# first failure's reason.
+mission: ipc_stage1_inspect_and_blend
+description: uncoil, navigate to IPC stage 1, inspect, blend the notch, verify, retract
+robot: robots/slender_25dof.yaml
+world: worlds/trent_ipc_mockup.yaml
+pack: embedded
+tick_hz: 50
+blackboard:
+  blend_verified: false
+tree:
+  selector:
+    name: mission
+    children:
+      - sequence:
+          name: repair
+          children:
+            - uncoil: {feed_mm: 20.0}
+            - tip_follow:
+                path_file: paths/trent_xwb_ipc_stage1.yaml
+                drift_limit_mm: 10.0
+                clearance_mm: 0.5
+            - hold: {duration_s: 1.0}
+            - inspect: {blade: ipc_r1/00, max_uncertainty_mm: 0.05}
+            - blend:
+                ratio: 4.0
+                cleanup_margin_mm: 0.1
+                depth_per_pass_mm: 0.15
+                limit_depth_mm: 1.5        # placeholder: the engine manual's figure goes here
+                limit_length_mm: 10.0      # placeholder
+                limit_span_min: 0.1
+                limit_span_max: 0.9
+                rpm: 8000
+            - verify_blend: {max_error_mm: 0.02}
+            - retract: {}
+      - sequence:
+          name: fallback
+          children:
+            - retract: {}
+            - check: {name: repaired, expression: "blend_verified == True"}

@@ -1,0 +1,160 @@
+"""The ``inspect`` skill: capture the tip's stereo pair and measure the leading-edge defect."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from typing import Any
+
+import numpy as np
+import py_trees
+
+from skills.base import Skill
+from skills.link import LinkError
+from skills.registry import Param, register
+
+__all__ = ["Inspect", "capture_pair", "defect_record"]
+
+
+def capture_pair(link: Any, left: str, right: str, timeout_s: float) -> tuple[Any, Any]:
+    """Capture both cameras (blocking: run it off the tick)."""
+    return link.capture(left, timeout_s), link.capture(right, timeout_s)
+
+
+def defect_record(d: Any, *, standoff_mm: float | None = None) -> dict[str, Any]:
+    """A measured defect as plain numbers for the blackboard (``defect`` entry)."""
+    out: dict[str, Any] = {
+        "depth_mm": float(d.depth_mm),
+        "length_mm": float(d.length_mm),
+        "span_position": float(d.span_position),
+        "uncertainty_mm": float(d.uncertainty_mm),
+    }
+    for extra in ("blade", "edge_point_mm", "span_dir", "chord_dir", "normal", "span_length_mm"):
+        v = getattr(d, extra, None)
+        if v is not None:
+            out[extra] = np.asarray(v, dtype=float).tolist() if isinstance(v, np.ndarray | list | tuple) else v
+    if standoff_mm is not None:
+        out["standoff_mm"] = float(standoff_mm)
+    return out
+
+
+@register(
+    "inspect",
+    params=(
+        Param(
+            "blade", str, "the blade in view, <row>/<index> of the world (for the blend's edge frame); empty: the measurement's", default=""
+        ),
+        Param("left_camera", str, "name of the left camera of the stereo pair", default="left"),
+        Param("right_camera", str, "name of the right camera of the stereo pair", default="right"),
+        Param(
+            "max_uncertainty_mm",
+            float,
+            "fail when the measurement is less certain than this, mm",
+            unit="mm",
+            default=0.05,
+            minimum=0.001,
+            maximum=5.0,
+        ),
+        Param(
+            "min_depth_mm", float, "a notch shallower than this counts as no defect, mm", unit="mm", default=0.05, minimum=0.0, maximum=10.0
+        ),
+        Param(
+            "capture_timeout_s",
+            float,
+            "time allowed for each capture, s (wall clock: the camera's own)",
+            unit="s",
+            default=5.0,
+            minimum=0.1,
+            maximum=60.0,
+        ),
+        Param("defect_key", str, "blackboard entry to write the measurement to", default="defect"),
+    ),
+    writes=("{defect_key}", "defect_found"),
+    example={"inspect": {"max_uncertainty_mm": 0.05}},
+)
+class Inspect(Skill):
+    """Capture the stereo pair at the tip's stand-off and measure the leading-edge defect.
+
+    Both images are captured off the tick (``link.capture``) and measured there
+    (``skills.world.measure_defect``); the tick only waits for the result. The arm is not
+    moved: the navigation before it brings the cameras to their stand-off.
+
+    Reads: nothing (the pack's cameras).
+    Writes: ``{defect_key}`` (default ``defect``): {depth_mm, length_mm, span_position,
+    uncertainty_mm, standoff_mm, ...}; ``defect_found`` (bool).
+    Fails: a camera that does not answer (naming it), no defect in view (or shallower than
+    ``min_depth_mm``), or a measurement less certain than ``max_uncertainty_mm``.
+    """
+
+    def __init__(self, name: str, **params: Any) -> None:
+        super().__init__(name, **params)
+        self._future: Any = None
+
+    def initialise(self) -> None:
+        self.failure_reason = ""
+        self._future = self.submit(self._work)
+
+    def _work(self) -> tuple[Any, Any, Any]:
+        from skills.world import measure_defect
+
+        p = self.params
+        left, right = capture_pair(self.link, str(p["left_camera"]), str(p["right_camera"]), float(p["capture_timeout_s"]))
+        return left, right, measure_defect(left, right, arm=self.arm, world=self.world)
+
+    def update(self) -> py_trees.common.Status:
+        fut = self._future
+        if fut is None:
+            return self.fail("internal: no measurement under way")
+        if not fut.done():
+            self.feedback_message = "capturing and measuring"
+            return py_trees.common.Status.RUNNING
+        self._future = None
+        try:
+            left, right, d = fut.result()
+        except LinkError as exc:
+            self.bb.set("defect_found", False)
+            return self.fail(f"camera: {exc}")
+        except Exception as exc:  # noqa: BLE001 - a measurement that cannot be made is a failure with its reason
+            self.bb.set("defect_found", False)
+            return self.fail(f"measurement failed: {type(exc).__name__}: {exc}")
+        if self.events is not None:
+            self.events.image(str(self.params["left_camera"]), left)
+            self.events.image(str(self.params["right_camera"]), right)
+        p = self.params
+        if d is None or float(d.depth_mm) < float(p["min_depth_mm"]):
+            self.bb.set("defect_found", False)
+            depth = "" if d is None else f" (deepest {float(d.depth_mm):.3f} mm < {p['min_depth_mm']:g} mm)"
+            return self.fail(f"no defect found on the leading edge in view{depth}")
+        unc = float(d.uncertainty_mm)
+        if not math.isfinite(unc) or unc > float(p["max_uncertainty_mm"]):
+            self.bb.set("defect_found", False)
+            return self.fail(
+                f"measurement too uncertain: +-{unc:.3f} mm > {p['max_uncertainty_mm']:g} mm (move closer or improve lighting, then inspect again)"
+            )
+        standoff = _standoff_mm(left, d)
+        rec = defect_record(d, standoff_mm=standoff)
+        if p["blade"]:
+            rec["blade"] = str(p["blade"])
+            if self.world is not None and "span_length_mm" not in rec:
+                with contextlib.suppress(KeyError, AttributeError):
+                    rec["span_length_mm"] = float(self.world.blade(str(p["blade"]))[0].span_mm)
+        self.bb.set(str(p["defect_key"]), rec)
+        self.bb.set("defect_found", True)
+        msg = f"defect: depth {rec['depth_mm']:.3f} mm, length {rec['length_mm']:.3f} mm at span {rec['span_position']:.3f}, +-{unc:.3f} mm"
+        self.log("info", f"{self.name}: {msg}")
+        self.feedback_message = msg
+        return py_trees.common.Status.SUCCESS
+
+    def terminate(self, new_status: py_trees.common.Status) -> None:
+        if self._future is not None:
+            self._future.cancel()
+            self._future = None
+
+
+def _standoff_mm(frame: Any, d: Any) -> float | None:
+    """Distance from the left camera to the measured edge point, when the measurement gives one."""
+    p = getattr(d, "edge_point_mm", None)
+    if p is None or frame is None:
+        return getattr(d, "standoff_mm", None)
+    pose = np.asarray(frame.pose, dtype=float).reshape(4, 4)
+    return float(np.linalg.norm(np.asarray(p, dtype=float) - pose[:3, 3]))

@@ -1,0 +1,163 @@
+"""The ``verify_blend`` skill: re-image the blended edge and measure it against the plan."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import py_trees
+
+from skills import blendplan as bp
+from skills.base import Skill
+from skills.inspect import capture_pair
+from skills.link import LinkError
+from skills.registry import Param, register
+
+__all__ = ["VerifyBlend", "plan_from_record", "measured_profile"]
+
+
+def plan_from_record(rec: dict[str, Any]) -> bp.BlendPlan:
+    """The :class:`~skills.blendplan.BlendPlan` written in ``blend_result`` / ``blend_plan``."""
+    return bp.BlendPlan(
+        depth_mm=float(rec["depth_mm"]),
+        length_mm=float(rec["length_mm"]),
+        radius_mm=float(rec["radius_mm"]),
+        ratio=float(rec["ratio"]),
+        span_position=float(rec["span_position"]),
+        cutter_diameter_mm=float(rec["cutter_diameter_mm"]),
+        passes_mm=tuple(float(x) for x in rec["passes_mm"]),
+    )
+
+
+def measured_profile(m: Any, plan: bp.BlendPlan, span_length_mm: float | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(u mm from the blend's centre, depth mm) of a measurement that carries an edge profile.
+
+    Accepts ``profile_u_mm``/``profile_depth_mm`` (edge frame of the blend), or
+    ``profile_span_mm``/``profile_depth_mm`` (mm from the hub, converted with the span's
+    length); None if the measurement gives no profile.
+    """
+    depth = getattr(m, "profile_depth_mm", None)
+    if depth is None:
+        return None
+    u = getattr(m, "profile_u_mm", None)
+    if u is None:
+        w = getattr(m, "profile_span_mm", None)
+        if w is None or not span_length_mm:
+            return None
+        u = np.asarray(w, dtype=float) - plan.span_position * float(span_length_mm)
+    return np.asarray(u, dtype=float), np.asarray(depth, dtype=float)
+
+
+@register(
+    "verify_blend",
+    params=(
+        Param(
+            "max_error_mm",
+            float,
+            "largest allowed |measured - planned| depth over the blend, mm",
+            unit="mm",
+            default=0.02,
+            minimum=0.001,
+            maximum=5.0,
+        ),
+        Param("left_camera", str, "name of the left camera", default="left"),
+        Param("right_camera", str, "name of the right camera", default="right"),
+        Param("capture_timeout_s", float, "time allowed for each capture, s", unit="s", default=5.0, minimum=0.1, maximum=60.0),
+        Param("defect_key", str, "blackboard entry of the original measurement (for the blade and span)", default="defect"),
+    ),
+    reads=("blend_result", "{defect_key}"),
+    writes=("blend_verified", "blend_error_mm", "blend_check"),
+    example={"verify_blend": {"max_error_mm": 0.02}},
+)
+class VerifyBlend(Skill):
+    """Re-image the blended edge with the stereo pair and measure its profile against the plan.
+
+    The pair is captured and measured off the tick (``skills.world.measure_defect`` on the
+    blended edge: the blend is the new recess of the edge). The error is the largest
+    difference between the measured and the planned depth over the blend's length
+    (``skills.blendplan.profile_error_mm``); without a measured profile, the larger of the
+    depth and length differences.
+
+    Reads: ``blend_result`` (the plan and what was cut), ``{defect_key}`` (blade, span).
+    Writes: ``blend_verified`` (bool), ``blend_error_mm``, ``blend_check`` {measured_depth_mm,
+    measured_length_mm, planned_depth_mm, planned_length_mm, error_mm, uncertainty_mm}.
+    Fails: a camera that does not answer, no recess found where the blend should be, or an
+    error over ``max_error_mm`` (saying by how much).
+    """
+
+    def __init__(self, name: str, **params: Any) -> None:
+        super().__init__(name, **params)
+        self._future: Any = None
+
+    def initialise(self) -> None:
+        self.failure_reason = ""
+        self._future = self.submit(self._work)
+
+    def _work(self) -> tuple[Any, Any, Any]:
+        from skills.world import measure_defect
+
+        p = self.params
+        left, right = capture_pair(self.link, str(p["left_camera"]), str(p["right_camera"]), float(p["capture_timeout_s"]))
+        return left, right, measure_defect(left, right, arm=self.arm, world=self.world)
+
+    def update(self) -> py_trees.common.Status:
+        if self._future is None:
+            return self.fail("internal: no measurement under way")
+        if not self._future.done():
+            self.feedback_message = "re-imaging the blended edge"
+            return py_trees.common.Status.RUNNING
+        fut, self._future = self._future, None
+        self.bb.set("blend_verified", False)
+        try:
+            left, right, m = fut.result()
+        except LinkError as exc:
+            return self.fail(f"camera: {exc}")
+        except Exception as exc:  # noqa: BLE001
+            return self.fail(f"measurement failed: {type(exc).__name__}: {exc}")
+        if self.events is not None:
+            self.events.image(str(self.params["left_camera"]), left)
+            self.events.image(str(self.params["right_camera"]), right)
+        res = self.bb.get("blend_result")
+        if not res:
+            return self.fail("no blend_result: run blend first")
+        plan = plan_from_record(res)
+        if m is None:
+            return self.fail("no recess found on the edge where the blend should be")
+        key = str(self.params["defect_key"])
+        d = self.bb.get(key) if self.bb.exists(key) else None
+        span_len = (d or {}).get("span_length_mm") if isinstance(d, dict) else None
+        prof = measured_profile(m, plan, span_len)
+        if prof is not None:
+            err = bp.profile_error_mm(plan, prof[0], prof[1])
+            how = "profile"
+        else:
+            err = max(abs(float(m.depth_mm) - plan.depth_mm), abs(float(m.length_mm) - plan.length_mm))
+            how = "depth and length"
+        check = {
+            "measured_depth_mm": float(m.depth_mm),
+            "measured_length_mm": float(m.length_mm),
+            "planned_depth_mm": plan.depth_mm,
+            "planned_length_mm": plan.length_mm,
+            "error_mm": float(err),
+            "uncertainty_mm": float(getattr(m, "uncertainty_mm", math.nan)),
+            "compared": how,
+        }
+        self.bb.set("blend_check", check)
+        self.bb.set("blend_error_mm", float(err))
+        lim = float(self.params["max_error_mm"])
+        msg = (
+            f"blend measured: depth {check['measured_depth_mm']:.3f} mm (plan {plan.depth_mm:.3f}), length {check['measured_length_mm']:.3f} mm "
+            f"(plan {plan.length_mm:.3f}); {how} error {err:.3f} mm"
+        )
+        self.log("info", f"{self.name}: {msg}")
+        if err > lim:
+            return self.fail(f"{msg} exceeds {lim:g} mm")
+        self.bb.set("blend_verified", True)
+        self.feedback_message = msg
+        return py_trees.common.Status.SUCCESS
+
+    def terminate(self, new_status: py_trees.common.Status) -> None:
+        if self._future is not None:
+            self._future.cancel()
+            self._future = None
