@@ -43,6 +43,7 @@ __all__ = [
     "q_from_bend",
     "bend_from_q",
     "backbone_layout",
+    "FlatEval",
 ]
 
 
@@ -286,6 +287,55 @@ def _fast(f: ca.Function) -> Any:
     return vm
 
 
+class FlatEval:
+    """Evaluate a Function of one vector input and one dense output with the least Python overhead.
+
+    With compiled code, the input is written straight into the library's buffer and the
+    output buffer is returned as a view (copy what you keep: the next call overwrites it);
+    without, CasADi's VM is called. Output is flattened column-major (CasADi's order).
+    """
+
+    def __init__(self, f: ca.Function) -> None:
+        self.function = f
+        self.compiled = compiled_or_none(f)
+        if self.compiled is not None:
+            c = self.compiled
+            self._in = c._ins[0]
+            self._out = c._outs[0]
+            self._fn = c._fn
+            self._args = (c._arg, c._res, c._iw, c._w, 0)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.compiled is not None:
+            self._in[:] = x
+            if self._fn(*self._args) != 0:
+                raise RuntimeError(f"{self.function.name()} failed")
+            return self._out
+        return np.asarray(self.function(x)).reshape(-1, order="F")
+
+
+@lru_cache(maxsize=8)
+def _fk_flat(arm: Arm) -> tuple[FlatEval, int, int]:
+    """FK with outputs laid out for numpy: 12 row-major 4x4 frames, then the backbone row-major."""
+    qs = ca.SX.sym("q", arm.n_dof)
+    Q = ca.reshape(qs, 2, arm.n_sections).T
+    points, ends, _cols, _p = chain(arm, Q, _CA)
+    out: list[Any] = []
+    for (cx, cy, cz), e in ends:
+        for i in range(3):
+            out += [cx[i], cy[i], cz[i], e[i]]
+        out += [0.0, 0.0, 0.0, 1.0]
+    for pt in points:
+        out += list(pt)
+    f = ca.Function("fk_flat", [qs], [ca.vertcat(*out)], ["q"], ["out"])
+    return FlatEval(f), 16 * arm.n_sections, len(points)
+
+
+@lru_cache(maxsize=8)
+def _jac_flat(arm: Arm, tcp: bool) -> FlatEval:
+    return FlatEval(jacobian_function(arm, tcp))
+
+
 def forward_kinematics(arm: Arm, q: Any) -> FK:
     """Forward kinematics of the whole arm (fast path).
 
@@ -297,18 +347,19 @@ def forward_kinematics(arm: Arm, q: Any) -> FK:
         :class:`FK` with the tip pose, section frames and backbone (mm, base frame).
     """
     qa = _check_q(arm, q)
-    F, bb, _tip = _fast(fk_function(arm))(qa.reshape(-1))
-    frames = _frames_to_np(F)
+    ev, nf, npts = _fk_flat(arm)
+    buf = ev(qa.reshape(-1)).copy()
+    frames = buf[:nf].reshape(-1, 4, 4)
     tip = frames[-1]
     tcp = tip.copy()
-    tcp[:3, 3] = tip[:3, 3] + arm.end_effector.length_mm * tip[:3, 0]
-    return FK(tip_pose=tip, section_frames=frames, backbone_mm=bb, tcp_pose=tcp)
+    tcp[:3, 3] += arm.end_effector.length_mm * tip[:3, 0]
+    return FK(tip_pose=tip, section_frames=frames, backbone_mm=buf[nf:].reshape(npts, 3), tcp_pose=tcp)
 
 
 def tip_jacobian(arm: Arm, q: Any, tcp: bool = False) -> np.ndarray:
     """The 6x24 Jacobian of the tip (or TCP): linear rows in mm/rad, angular in rad/rad."""
     qa = _check_q(arm, q)
-    return _fast(jacobian_function(arm, tcp))(qa.reshape(-1))[0]
+    return _jac_flat(arm, tcp)(qa.reshape(-1)).reshape(arm.n_dof, 6).T.copy()
 
 
 def q_from_bend(beta_rad: Any, gamma_rad: Any) -> np.ndarray:
