@@ -66,6 +66,7 @@ class Motors:
         self.enc_offset = z.copy()
         self.stalled = np.zeros(N_AXES, dtype=bool)
         self.stall_time = z.copy()
+        self._dt_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         for a in (self.target, self.ref, self.pos):
             a[DRUM] = feed0_mm
         self.feed_out_mm = float(feed0_mm)
@@ -89,35 +90,53 @@ class Motors:
         self.ref_vel[:] = 0.0
 
     # ------------------------------------------------------------------ stepping
+    def _constants(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        c = self._dt_cache.get(dt)
+        if c is None:
+            a = self.amax
+            c = (a * dt, 0.25 * dt * dt, 2.0 / a, 1.0 - np.exp(-dt / self.tau))
+            if len(self._dt_cache) > 8:
+                self._dt_cache.clear()
+            self._dt_cache[dt] = c
+        return c
+
     def step(self, dt: float) -> None:
         """Advance every axis by ``dt`` seconds."""
+        adt, dt2q, two_over_a, alpha = self._constants(dt)
         e = self.target - self.ref
         ae = np.abs(e)
-        a = self.amax
         # the fastest speed from which a stop at full deceleration, in steps of dt, ends on the target
-        v_stop = a * (np.sqrt(0.25 * dt * dt + 2.0 * ae / a) - 0.5 * dt)
-        v_des = np.sign(e) * np.minimum(np.minimum(self.vmax, v_stop), ae / dt)
-        v_new = np.clip(v_des, self.ref_vel - a * dt, self.ref_vel + a * dt)
+        v_stop = self.amax * (np.sqrt(dt2q + two_over_a * ae) - 0.5 * dt)
+        v_des = np.copysign(np.minimum(np.minimum(self.vmax, v_stop), ae / dt), e)
+        v_new = np.clip(v_des, self.ref_vel - adt, self.ref_vel + adt)
         ref = self.ref + v_new * dt
-        arrived = (np.abs(self.target - ref) < 1e-9) & (np.abs(v_new) <= a * dt)
-        self.ref = np.where(arrived, self.target, ref)
-        self.ref_vel = np.where(arrived, 0.0, v_new)
+        arrived = (np.abs(self.target - ref) < 1e-9) & (np.abs(v_new) <= adt)
+        if arrived.any():
+            ref[arrived] = self.target[arrived]
+            v_new[arrived] = 0.0
+        self.ref = ref
+        self.ref_vel = v_new
         # servo: first-order lag closed on the measured position (exact discretisation)
-        alpha = 1.0 - np.exp(-dt / self.tau)
         old = self.pos
-        new = old + (self.ref - (old + self.enc_offset)) * alpha
-        new = np.where(self.stalled, old, new)
+        new = old + (ref - (old + self.enc_offset)) * alpha
+        if self.any_stalled:
+            new = np.where(self.stalled, old, new)
+            moving = (np.abs(v_new) > 0.02 * self.vmax) & (np.abs(new - old) < 1e-9 * dt)
+            self.stall_time = np.where(moving, self.stall_time + dt, 0.0)
         self.vel = (new - old) / dt
         self.pos = new
-        moving = (np.abs(self.ref_vel) > 0.02 * self.vmax) & (np.abs(self.vel) < 1e-9)
-        self.stall_time = np.where(moving, self.stall_time + dt, 0.0)
         # drum backlash dead band between motor-side feed and true feed
         half = 0.5 * self.backlash_mm
-        m = float(self.pos[DRUM])
+        m = float(new[DRUM])
         if self.feed_out_mm < m - half:
             self.feed_out_mm = m - half
         elif self.feed_out_mm > m + half:
             self.feed_out_mm = m + half
+
+    @property
+    def any_stalled(self) -> bool:
+        """True if an axis is stalled or was (stall detection runs only then)."""
+        return bool(self.stalled.any() or self.stall_time.any())
 
     def at_rest(self) -> bool:
         """True if every axis has reached its target and stopped (to within an encoder count)."""
@@ -142,13 +161,16 @@ class Motors:
 
     def faults(self) -> list[str]:
         """Reasons for a fault found in the current state (empty if none)."""
-        out: list[str] = []
         ferr = np.abs(self.ref - (self.pos + self.enc_offset))
+        tol = 1e-6
+        bad = (ferr > self.ferr_limit).any() or (self.pos < self.lower - tol).any() or (self.pos > self.upper + tol).any()
+        if not bad and (self.stall_time < STALL_TIME_S).all():
+            return []
+        out: list[str] = []
         for i in np.flatnonzero(ferr > self.ferr_limit):
             out.append(f"{_axis_name(int(i))}: following error {ferr[i]:.3f} mm exceeds {self.ferr_limit[i]:.3f} mm")
         for i in np.flatnonzero(self.stall_time >= STALL_TIME_S):
             out.append(f"{_axis_name(int(i))}: stalled (commanded to move, no motion for {self.stall_time[i]:.2f} s)")
-        tol = 1e-6
         for i in np.flatnonzero((self.pos < self.lower - tol) | (self.pos > self.upper + tol)):
             what = "stroke" if i < DRUM else "feed range"
             out.append(

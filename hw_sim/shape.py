@@ -3,7 +3,8 @@
 This is the one place where the simulator enters the robot models (``skills.cables``,
 ``skills.statics``, ``skills.drum``, ``skills.kinematics``). The pack calls
 :meth:`ShapeModel.compute` once per advance (and at the shape rate in real time), never
-per motor substep:
+per motor substep; when no spool and not the drum has moved since the last call, the last
+shape is returned as it is:
 
 1. the cable lengths the spools produce set the configuration through the inverse cable map
    (``cables.q_from_spools``, warm-started from the previous shape; coupling included);
@@ -55,11 +56,16 @@ class ShapeModel:
         self._point_s = s
         self._q_prev: np.ndarray | None = None
         self._limits = np.asarray(arm.joint_limits_rad)
+        self._last_key: tuple[bytes, float] | None = None
+        self._last: ArmShape | None = None
 
     def compute(self, spools_mm: np.ndarray, feed_mm: float) -> ArmShape:
         """The arm's true shape for true spool positions (24,) mm and true drum feed mm."""
         arm = self.arm
-        spools = np.asarray(spools_mm, dtype=float)
+        spools = np.array(spools_mm, dtype=float)
+        key = (spools.tobytes(), float(feed_mm))
+        if key == self._last_key and self._last is not None:
+            return self._last  # nothing moved: the same shape, exactly
         q_sp = np.asarray(cables.q_from_spools(arm, spools, q0=self._q_prev), dtype=float).reshape(arm.n_sections, 2)
         self._q_prev = q_sp
         q = np.array(statics.payload_sag_q(arm, q_sp, self.payload_g), dtype=float).reshape(arm.n_sections, 2)
@@ -87,7 +93,8 @@ class ShapeModel:
         lim = arm.cable.tension_limit_n
         for i in np.flatnonzero(tension > lim):
             faults.append(f"cable {int(i)}: tension {tension[i]:.1f} N exceeds the limit of {lim:g} N")
-        return ArmShape(
+        self._last_key = key
+        self._last = ArmShape(
             q_spools=q_sp,
             q_true=q,
             backbone_mm=bb,
@@ -97,3 +104,4 @@ class ShapeModel:
             feed_mm=float(feed_mm),
             faults=tuple(faults),
         )
+        return self._last
