@@ -539,9 +539,9 @@ class Executive:
         bb = self._blackboard()
         results = {k: v for k, v in bb.items() if k not in EXEC_PROVIDED_KEYS and self._initial_bb.get(k) != v}
         self.result = RunResult(outcome, reason, self.tick_count, self.clock.now(), results, tree_text)
+        self.events.event("info" if outcome == "succeeded" else "error", f"mission {outcome}" + (f": {reason}" if reason else ""))
         self.journal.write("outcome", outcome=outcome, reason=reason, results=results)
         self.journal.flush()
-        self.events.event("info" if outcome == "succeeded" else "error", f"mission {outcome}" + (f": {reason}" if reason else ""))
         self._publish(force=True)
         self.executor.shutdown(wait=False, cancel_futures=True)
 

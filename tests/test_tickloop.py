@@ -1,0 +1,239 @@
+"""The tick loop against an in-process fake pack: pause/resume/step/abort, nudge, safety layer."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import pytest
+from py_trees.common import Status
+
+from executive import tree as T
+from executive.clock import MissionClock
+from executive.journal import Journal, read_journal
+from executive.mission import load_mission
+from executive.runner import Executive
+from executive.safety import SafetyLimits, SafetyMonitor
+from tests.test_mission_fixtures import FakeLink, TForever, TMove, test_registry, write_mission  # noqa: F401
+
+pytestmark = pytest.mark.usefixtures("test_registry")
+
+
+def make(tmp: Path, tree: str, *, journal: Journal | None = None, extra: str = "") -> tuple[Executive, FakeLink]:
+    m = load_mission(write_mission(tmp, tree, extra=extra), load_models=False)
+    link = FakeLink()
+    clock = MissionClock("lockstep", 50, source=link.pack_time_s)
+    ex = Executive(
+        T.build_tree(m.root),
+        link,
+        clock,
+        safety=SafetyMonitor(SafetyLimits(tension_limit_n=120.0), lockstep=True),
+        journal=journal,
+        blackboard=m.blackboard,
+    )
+    assert ex.setup()
+    return ex, link
+
+
+def node(ex: Executive, path: str):  # noqa: ANN201 - a test skill
+    return T.node_paths(ex.root)[path]
+
+
+MOVE = "sequence: {name: main, children: [{t_ok: {}}, {t_move: {duration_s: 1.0}}]}"
+
+
+def test_unpaused_run_reference(tmp_path: Path) -> None:
+    ex, _ = make(tmp_path, MOVE)
+    r = ex.run(max_ticks=1000)
+    assert r.outcome == "succeeded" and r.exit_code == 0
+    assert r.ticks == 51  # t_ok and t_move start on tick 1 (t = 0); t_move ends at t = 1.0 s
+    assert r.results["moved_s"] == "1"
+
+
+def test_pause_keeps_state_and_resume_continues_where_it_stopped(tmp_path: Path) -> None:
+    ex, link = make(tmp_path, MOVE)
+    for _ in range(20):
+        ex.iterate()
+    mover: TMove = node(ex, "main/t_move")
+    t0, setpoints, statuses, now = mover.t0, mover.setpoints, T.statuses(ex.root), ex.clock.now()
+    ex.post("pause")
+    ex.iterate()
+    assert ex.state == "paused" and mover.hooks == ["pause"]
+    assert link.names()[-1] == "hold", "the pack is told to hold on pause"
+    ticks = ex.tick_count
+    for _ in range(30):
+        ex.iterate()
+    assert ex.tick_count == ticks and mover.setpoints == setpoints, "no ticks while paused"
+    assert T.statuses(ex.root) == statuses, "every node keeps its state"
+    assert ex.clock.now() == pytest.approx(now) and link.t == pytest.approx(now), "lockstep time does not move while paused"
+    ex.post("resume")
+    r = ex.run(max_ticks=1000)
+    assert mover.hooks == ["pause", "resume"]
+    assert mover.t0 == t0, "the skill was not re-initialised"
+    assert r.outcome == "succeeded" and r.ticks == 51, "same result as the run without a pause"
+    assert r.results["moved_s"] == "1"
+
+
+def test_step_ticks_once_while_paused(tmp_path: Path) -> None:
+    ex, link = make(tmp_path, MOVE)
+    for _ in range(5):
+        ex.iterate()
+    ex.post("pause")
+    ex.iterate()
+    n = ex.tick_count
+    ok_step = []
+    ex.post("step")
+    ex.iterate()
+    ok_step.append(ex.tick_count)
+    ex.post("step")
+    ex.iterate()
+    ok_step.append(ex.tick_count)
+    assert ok_step == [n + 1, n + 2] and ex.state == "paused"
+    assert link.t == pytest.approx((n + 2) * 0.02)
+    mover: TMove = node(ex, "main/t_move")
+    assert mover.hooks[-1] == "pause" and link.names()[-1] == "hold", "after a step the arm holds again"
+
+
+def test_abort_halts_tree_and_holds(tmp_path: Path) -> None:
+    ex, link = make(tmp_path, "sequence: {children: [{t_forever: {}}]}")
+    for _ in range(3):
+        ex.iterate()
+    ex.post("abort", operator="alice")
+    r = ex.run()
+    assert r.outcome == "aborted" and r.exit_code == 1 and "alice" in r.reason
+    f: TForever = node(ex, "sequence/t_forever")
+    assert f.status == Status.INVALID and f.terminated == Status.INVALID, "running skill halted"
+    assert link.names()[-2:] == ["spindle", "hold"] and link.commands[-2][1] == (False, 0.0)
+
+
+def test_commands_refused_with_reason_and_change_nothing(tmp_path: Path) -> None:
+    ex, _ = make(tmp_path, "sequence: {children: [{t_forever: {}}]}")
+    result: dict[str, tuple[bool, str]] = {}
+    t = threading.Thread(target=lambda: ex.run(max_ticks=100000, max_wall_s=20), daemon=True)
+    t.start()
+    try:
+        result["resume"] = ex.request("resume")
+        result["step"] = ex.request("step")
+        result["bogus"] = ex.request("bogus")
+        result["nudge"] = ex.request("nudge", yaw_rad=0.01)
+        assert ex.state == "running"
+        result["pause"] = ex.request("pause")
+        assert ex.state == "paused"
+        result["pause2"] = ex.request("pause")
+        result["resume2"] = ex.request("resume")
+        assert ex.state == "running"
+    finally:
+        ex.post("abort")
+        t.join(10)
+    assert not t.is_alive()
+    assert result["resume"] == (False, "not paused (state running): nothing to resume")
+    assert not result["step"][0] and "pause first" in result["step"][1]
+    assert not result["bogus"][0] and "unknown command" in result["bogus"][1]
+    assert not result["nudge"][0] and "endoscope" in result["nudge"][1]
+    assert result["pause"] == (True, "") and result["pause2"] == (True, "") and result["resume2"] == (True, "")
+    assert ex.request("pause", wait_s=0.5)[0] is False, "nothing is accepted after the end"
+
+
+def test_nudge_goes_to_the_blackboard_for_the_endoscope_skill(tmp_path: Path) -> None:
+    ex, _ = make(tmp_path, "sequence: {children: [{t_endoscope: {}}]}")
+    ex.iterate()
+    ex.post("nudge")  # yaw = pitch = 0: refused
+    ex.iterate()
+    req_ok = []
+    for yaw, pitch in ((0.05, -0.02), (1.0, 0.0)):
+        from executive.runner import _Request
+
+        r = _Request("nudge", yaw, pitch)
+        ex._requests.put(r)
+        ex.iterate()
+        req_ok.append((r.ok, r.error))
+    assert req_ok[0] == (True, "")
+    assert not req_ok[1][0] and "exceeds" in req_ok[1][1]
+    endo = node(ex, "sequence/t_endoscope")
+    assert endo.got == [{"yaw_rad": 0.05, "pitch_rad": -0.02, "seq": 1}]
+
+
+@pytest.mark.parametrize(
+    ("fault", "reason"),
+    [
+        ("gone", "pack gone"),
+        ("fault", "pack fault: stall on spool 3"),
+        ("estop", "e-stop: operator button"),
+        ("tension", "tension over limit: cable 0 at 150.0 N (limit 120 N)"),
+    ],
+)
+def test_safety_layer_halts_with_reason(tmp_path: Path, fault: str, reason: str) -> None:
+    ex, link = make(tmp_path, "sequence: {children: [{t_forever: {}}]}")
+    for _ in range(10):
+        ex.iterate()
+    if fault == "gone":
+        link.is_alive = False
+    elif fault == "fault":
+        link.state_, link.faults = "fault", ["stall on spool 3"]
+    elif fault == "estop":
+        link.state_, link.faults = "estop", ["operator button"]
+    else:
+        link.tension = 150.0
+    link._publish()
+    r = ex.run(max_ticks=100)
+    assert r.outcome == "halted" and r.reason.startswith(reason), r.reason
+    assert r.ticks == 10, "stopped before the next tick"
+    f = node(ex, "sequence/t_forever")
+    assert f.terminated == Status.INVALID, "tree halted"
+    if fault != "gone":
+        assert link.names()[-2:] == ["spindle", "hold"]
+
+
+def test_stale_telemetry_detected_within_200ms_of_sim_time(tmp_path: Path) -> None:
+    ex, link = make(tmp_path, "sequence: {children: [{t_forever: {}}]}")
+    for _ in range(10):
+        ex.iterate()
+    frozen_at = link.t
+    link.freeze = True
+    r = ex.run(max_ticks=1000)
+    assert r.outcome == "halted" and r.reason.startswith("telemetry stale"), r.reason
+    assert link.t - frozen_at <= 0.2 + 0.02 + 1e-9
+
+
+def test_exception_in_a_skill_halts_cleanly(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    ex, link = make(tmp_path, "sequence: {children: [{t_forever: {}}]}")
+
+    def boom(self: TForever) -> Status:
+        raise ZeroDivisionError("bad maths")
+
+    monkeypatch.setattr(TForever, "update", boom)
+    r = ex.run(max_ticks=10)
+    assert r.outcome == "halted" and "ZeroDivisionError: bad maths" in r.reason
+    assert link.names()[-1] == "hold"
+
+
+def test_failure_reason_and_results(tmp_path: Path) -> None:
+    ex, _ = make(tmp_path, "sequence: {children: [{t_write: {key: defect, value: 0.4}}, {t_fail: {ticks: 2}}]}")
+    r = ex.run(max_ticks=10)
+    assert r.outcome == "failed" and r.exit_code == 1
+    assert r.reason == "t_fail: told to fail"
+    assert r.results == {"defect": "0.4"}
+    assert "[✕]" in r.tree_text
+
+
+def test_journal_records_transitions_commands_and_outcome(tmp_path: Path) -> None:
+    j = Journal(tmp_path / "run.jsonl")
+    ex, _ = make(tmp_path, MOVE, journal=j)
+    for _ in range(3):
+        ex.iterate()
+    ex.post("pause", operator="bob")
+    ex.iterate()
+    lines = read_journal(tmp_path / "run.jsonl")  # flushed every tick: readable while running
+    assert any(r["kind"] == "pause" and r["operator"] == "bob" for r in lines)
+    ex.post("resume")
+    ex.run(max_ticks=1000)
+    j.close()
+    recs = read_journal(tmp_path / "run.jsonl")
+    kinds = [r["kind"] for r in recs]
+    assert kinds[0] == "start" and kinds[-1] == "outcome"
+    assert recs[-1]["outcome"] == "succeeded"
+    trans = [r for r in recs if r["kind"] == "tree"]
+    assert trans[0]["changes"]["main/t_ok"] == "SUCCESS"
+    assert any(r["changes"].get("main/t_move") == "SUCCESS" for r in trans)
+    assert all(b["tick"] >= a["tick"] for a, b in zip(recs, recs[1:]))
+    assert any(r["kind"] == "blackboard" and "moved_s" in r["changes"] for r in recs)
