@@ -451,7 +451,10 @@ def _contact_strings(res: Any) -> list[str]:
         return []
     out = []
     for c in contacts:
-        if isinstance(c, tuple | list) and len(c) >= 2:
+        if hasattr(c, "section") and hasattr(c, "surface"):
+            d = getattr(c, "distance_mm", None)
+            out.append(f"section {c.section}: {c.surface}" + (f" ({d:.2f} mm)" if d is not None else ""))
+        elif isinstance(c, tuple | list) and len(c) >= 2:
             out.append(f"section {c[0]}: {c[1]}")
         else:
             out.append(str(c))
