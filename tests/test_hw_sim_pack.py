@@ -132,17 +132,23 @@ def test_capture_without_world_gets_an_error_reply(client: PackClient) -> None:
 
 
 def test_lockstep_is_deterministic_across_processes(router_port: int) -> None:
-    def run(rid: str) -> list[tuple[float, list[float], list[float]]]:
+    def run(c: PackClient) -> list[tuple[float, list[float], list[float]]]:
         out = []
-        with start_pack(router_port, rid, extra_args=["--feed-mm", "700"]), PackClient(router_port, rid) as c:
-            for i in range(25):
-                c.setpoint(_sp(0, 0.4 * i), 700.0 + 0.5 * i)
-                t = c.advance(0.02).telemetry
-                assert t is not None
-                out.append((t.sim_time_s, t.spool_pos_mm, t.tension_n))
+        for i in range(25):
+            c.setpoint(_sp(0, 0.4 * i), 700.0 + 0.5 * i)
+            t = c.advance(0.02).telemetry
+            assert t is not None
+            out.append((t.sim_time_s, t.spool_pos_mm, t.tension_n))
         return out
 
-    assert run("det1") == run("det2")
+    args = ["--feed-mm", "700"]
+    with (
+        start_pack(router_port, "det1", extra_args=args),
+        start_pack(router_port, "det2", extra_args=args),
+        PackClient(router_port, "det1") as c1,
+        PackClient(router_port, "det2") as c2,
+    ):
+        assert run(c1) == run(c2)
 
 
 def test_watchdog_holds_in_realtime_and_sigterm_stops_within_1s(router_port: int) -> None:
@@ -164,8 +170,10 @@ def test_watchdog_holds_in_realtime_and_sigterm_stops_within_1s(router_port: int
         assert time.monotonic() - t0 < 1.0 and code == 0, pack.log()
 
 
-def test_liveliness_disappears_within_100ms_of_sigkill(router_port: int) -> None:
+def test_no_fault_key_without_the_flag_and_liveliness_gone_within_100ms_of_sigkill(router_port: int) -> None:
     with start_pack(router_port, "kill1") as pack, PackClient(router_port, "kill1") as c:
+        assert list(c.session.get(c.keys.fault, payload=b"{}", timeout=1.0)) == []
+        assert c.send("heartbeat").ok
         sub = c.session.liveliness().declare_subscriber(c.keys.alive_pack, zenoh.handlers.FifoChannel(16), history=True)
         try:
             s = sub.handler.recv()
@@ -182,12 +190,6 @@ def test_liveliness_disappears_within_100ms_of_sigkill(router_port: int) -> None
             assert gone is not None and gone < 0.1, gone
         finally:
             sub.undeclare()
-
-
-def test_fault_key_absent_without_the_flag(router_port: int) -> None:
-    with start_pack(router_port, "nofi") as _pack, PackClient(router_port, "nofi") as c:
-        assert list(c.session.get(c.keys.fault, payload=b"{}", timeout=1.0)) == []
-        assert c.send("heartbeat").ok
 
 
 def test_a_pack_that_cannot_start_reports_why(router_port: int) -> None:
