@@ -77,7 +77,7 @@ _LEVELS = {
     "fatal": "CRITICAL",
 }
 
-_ARM_RGB = (235, 140, 40)
+_ARM_RGB = (235, 140, 40, 150)
 _TRUTH_RGB = (60, 200, 90)
 _PATH_RGB = (70, 130, 230)
 _TRACE_RGB = (220, 60, 200)
@@ -161,7 +161,7 @@ def default_blueprint(cameras: Sequence[str] = DEFAULT_CAMERAS) -> rrb.Blueprint
     )
     return rrb.Blueprint(
         rrb.Horizontal(left, rrb.Vertical(series, text, row_shares=[3, 2]), column_shares=[3, 2]),
-        rrb.TimePanel(timeline="sim_time", expanded=False),
+        rrb.TimePanel(timeline="sim_time", expanded=False, play_state="following"),
         rrb.SelectionPanel(expanded=False),
         rrb.BlueprintPanel(expanded=False),
         collapse_panels=False,
@@ -848,8 +848,14 @@ class RecordingContents:
     def __init__(self, path: Path) -> None:
         from rerun.chunk import RrdReader
 
+        import warnings
+
         self.path = path
-        reader = RrdReader(path)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            reader = RrdReader(path)
+        #: False for a file whose writer was killed before it wrote the footer (still readable)
+        self.has_footer = not any("no footer" in str(w.message) for w in caught)
         self.n_blueprints = len(reader.blueprints())
         self.recordings = reader.recordings()
         self.static: dict[str, list[pa.RecordBatch]] = {}

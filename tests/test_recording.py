@@ -80,7 +80,7 @@ def frame(camera: str, value: int) -> CameraFrame:
         sim_time_s=0.0,
         width=w,
         height=h,
-        pixels=bytes([value]) * (w * h),
+        pixels=((np.add.outer(np.arange(h), np.arange(w)) * 2 + value) % 256).astype(np.uint8).tobytes(),
         pose=pose.ravel().tolist(),
         fx=50.0,
         fy=50.0,
@@ -89,11 +89,11 @@ def frame(camera: str, value: int) -> CameraFrame:
     )
 
 
-def run_fake_mission(arm: Arm, path, n_ticks: int, outcome: str = "SUCCESS", captures: int = 2) -> Recorder:
+def run_fake_mission(arm: Arm, path, n_ticks: int, outcome: str = "SUCCESS", captures: int = 2, world=None) -> Recorder:
     """A small run: uncoil then inspect, with telemetry, truth and estimate every tick."""
     rec = Recorder(path, recording_name="fake-mission", flush_interval_s=0.05)
     path_pts = np.column_stack([np.linspace(0, 300, 20), np.zeros(20), np.linspace(0, 30, 20)])
-    rec.log_static(arm, FakeWorld(), mission_text="mission: fake\n", robot_text="name: slender_25dof\n", path_points_mm=path_pts)
+    rec.log_static(arm, world or FakeWorld(), mission_text="mission: fake\n", robot_text="name: slender_25dof\n", path_points_mm=path_pts)
     half = n_ticks // 2
     captured = 0
     for i in range(n_ticks):
@@ -296,3 +296,69 @@ def test_errors_say_what_to_do(tmp_path) -> None:
     (tmp_path / "blocker").write_text("a file, not a folder")
     with pytest.raises(RecordingError, match="cannot write the recording"):
         Recorder(tmp_path / "blocker" / "x.rrd", recording_name="c")
+
+
+_CHILD = r"""
+import sys, time
+import numpy as np
+from executive.recording import Recorder
+from skills.arm import Arm
+from skills import kinematics
+arm = Arm.default()
+rec = Recorder(sys.argv[1], recording_name="killed")
+rec.log_static(arm)
+bb = kinematics.forward_kinematics(arm, np.zeros((12, 2))).backbone_mm
+i = 0
+while True:
+    rec.begin_tick(i, 0.02 * i)
+    rec.log_estimate(np.zeros((12, 2)), bb)
+    rec.log_metrics(drift_mm=0.01 * i)
+    print(i, rec.last_flushed_tick, flush=True)
+    i += 1
+    time.sleep(0.01)
+"""
+
+
+def test_a_killed_run_leaves_every_flushed_tick(tmp_path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    path = tmp_path / "killed.rrd"
+    proc = subprocess.Popen([sys.executable, "-c", _CHILD, str(path)], stdout=subprocess.PIPE, text=True, cwd=os.getcwd())
+    seen: list[tuple[int, int | None]] = []
+    done = threading.Event()
+
+    def reader() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            tick, flushed = line.split()
+            seen.append((int(tick), None if flushed == "None" else int(flushed)))
+            if seen[-1][1] is not None and seen[-1][1] >= 20:
+                done.set()
+                return
+
+    t = threading.Thread(target=reader, daemon=True)
+    t.start()
+    try:
+        assert done.wait(timeout=60), f"the child did not reach 20 flushed ticks: {seen[-3:]}"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        if proc.stdout is not None:
+            proc.stdout.close()
+    assert proc.returncode == -signal.SIGKILL
+    flushed = seen[-1][1]
+    assert flushed is not None
+    c = read_recording(path)
+    ticks = c.ticks()
+    # every tick up to the last flushed one, in order, none missing (later ones may be there too)
+    assert ticks[: flushed + 1] == list(range(flushed + 1))
+    drift = [t for t, _v in c.rows("metrics/drift_mm", "Scalars:scalars")]
+    assert drift[: flushed + 1] == list(range(flushed + 1))
+    assert len(c.rows(section_path(5), "LineStrips3D:strips")) >= flushed + 1
