@@ -846,9 +846,9 @@ class RecordingContents:
     """What a recording holds, read back from the file (for tests, ``onwing replay --summary``)."""
 
     def __init__(self, path: Path) -> None:
-        from rerun.chunk import RrdReader
-
         import warnings
+
+        from rerun.chunk import RrdReader
 
         self.path = path
         with warnings.catch_warnings(record=True) as caught:
