@@ -36,6 +36,8 @@ def _fmt_default(p: Param) -> str:
         return "**required**"
     if p.default is None:
         return "—"
+    if p.default == "":
+        return '`""`'
     if isinstance(p.default, bool):
         return "true" if p.default else "false"
     return f"`{p.default}`"

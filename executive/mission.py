@@ -693,7 +693,8 @@ def _pack(ctx: _Ctx, doc: Doc, val: Any) -> PackSpec:
 def _dedupe(errors: list[FileError]) -> list[FileError]:
     seen: set[str] = set()
     out = []
-    for e in errors:
+    order = {f: i for i, f in enumerate(dict.fromkeys(e.file for e in errors))}
+    for e in sorted(errors, key=lambda e: (order[e.file], e.line, e.col)):
         s = str(e)
         if s not in seen:
             seen.add(s)

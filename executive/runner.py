@@ -194,6 +194,7 @@ class Executive:
         self._status: P.ExecStatus = self._make_status()
         self.listeners: list[Callable[[P.ExecStatus], None]] = []
         self._nudge_seq = 0
+        self.failures: list[tuple[str, str]] = []  # (node path, reason) of every skill failure, in order
         self._bb = py_trees.blackboard.Client(name="executive")
         initial = {**EXEC_PROVIDED_KEYS, **(blackboard or {})}
         for k, v in initial.items():
@@ -470,7 +471,11 @@ class Executive:
         if self.root.status == Status.SUCCESS:
             self._finish("succeeded", "")
         elif self.root.status == Status.FAILURE:
-            self._finish("failed", T.failure_reason(self.root) or "the tree failed")
+            reason = T.failure_reason(self.root) or "the tree failed"
+            if self.failures and self.failures[0][1] not in reason:
+                first = self.failures[0]
+                reason += f" (first failure: {first[0].rsplit('/', 1)[-1]}: {first[1]})"
+            self._finish("failed", reason)
         else:
             self._publish()
 
@@ -479,6 +484,15 @@ class Executive:
         changes = {p: s for p, s in nodes.items() if self._prev_status.get(p, "INVALID") != s}
         if changes:
             self.journal.write("tree", changes=changes)
+            paths = None
+            for p, st in changes.items():
+                if st == "FAILURE":
+                    paths = paths or T.node_paths(self.root)
+                    b = paths.get(p)
+                    why = (getattr(b, "failure_reason", "") or getattr(b, "feedback_message", "")) if b is not None else ""
+                    if why and isinstance(b, Skill):
+                        self.failures.append((p, why))
+                        self.journal.write("failure", node=p, reason=why)
         self._prev_status = nodes
         bb = self._blackboard()
         bb_changes = {k: v for k, v in bb.items() if self._prev_bb.get(k) != v}
