@@ -60,7 +60,7 @@ def main(args: argparse.Namespace) -> int:
         clock = parse_clock(args.clock)
         Keys(args.robot_id)
         if not args.connect and not args.listen:
-            raise ValueError("give --connect ENDPOINT (a router) or --listen ENDPOINT (as a peer)")
+            args.connect = [netconfig.DEFAULT_ENDPOINT]
         if args.connect and not args.listen:
             cfg = netconfig.client_config(args.connect)
         else:
