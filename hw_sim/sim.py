@@ -56,6 +56,8 @@ class PackSim:
         watchdog_s: hold the arm when no command or heartbeat came for this long (sim time);
             0 disables it.
         shape_hz: minimum rate of the arm shape computation (sim time).
+        contact_hz: rate of the world clearance check for ``Truth.contacts`` (sim time; it
+            costs a few ms, so it runs less often than the shape).
         feed0_mm: initial drum feed.
         fault_injection: accept ``fault`` frames.
         env: a ``hw_sim.environment.SimEnvironment`` (cameras, material removal) or None.
@@ -71,6 +73,7 @@ class PackSim:
         telemetry_hz: float = 500.0,
         watchdog_s: float = 0.2,
         shape_hz: float = 50.0,
+        contact_hz: float = 10.0,
         feed0_mm: float = 0.0,
         fault_injection: bool = False,
         env: Any = None,
@@ -115,6 +118,8 @@ class PackSim:
         self.shape = self.model.compute(self.motors.true_spools_mm(), self.motors.feed_out_mm)
         self._last_shape_ns = 0
         self._last_env_ns = 0
+        self._last_contact_ns = -(2**62)
+        self.contact_period_ns = round(_NS / contact_hz)
         self.stats_shape_s = 0.0
 
     # ------------------------------------------------------------------ telemetry
@@ -225,11 +230,13 @@ class PackSim:
             with self.env_lock:
                 if self.spindle.rpm > 0.0 and dt_env > 0:
                     self.env.step(self.shape.tcp_pose, self.spindle.rpm, dt_env)
-                try:
-                    res = self.env.clearance(self.shape.backbone_mm)
-                    self.contacts = _contact_strings(res)
-                except Exception as exc:  # the environment's problem must not stop the pack
-                    log.warning("clearance check failed: %s", exc)
+                if self.t_ns - self._last_contact_ns >= self.contact_period_ns:
+                    self._last_contact_ns = self.t_ns
+                    try:
+                        res = self.env.clearance(self.shape.backbone_mm)
+                        self.contacts = _contact_strings(res)
+                    except Exception as exc:  # the environment's problem must not stop the pack
+                        log.warning("clearance check failed: %s", exc)
         self.publish("truth", _msgpack.encode(self.truth()))
         self.truth_seq += 1
         self.stats_shape_s += time.process_time() - c0
