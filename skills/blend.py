@@ -9,7 +9,7 @@ import py_trees
 
 from skills import blendplan as bp
 from skills.link import LinkError
-from skills.motion import SteppedMotionSkill, StepResult, base_to_fk
+from skills.motion import Report, SteppedMotionSkill, StepResult, base_to_fk
 from skills.registry import Param, register
 
 __all__ = ["Blend", "EdgeFrame", "edge_frame", "envelope_depth_mm"]
@@ -187,7 +187,7 @@ class Blend(SteppedMotionSkill):
     def start_motion(self, q0: np.ndarray, feed0_mm: float) -> str:
         plan, why = self.make_plan()
         if plan is not None:
-            self.bb.set("blend_plan", plan.as_dict())
+            self.bb.set("blend_plan", Report(plan.as_dict()))
         if why:
             return why
         assert plan is not None
@@ -321,7 +321,7 @@ class Blend(SteppedMotionSkill):
                 "edge_v": self.frame.v.tolist(),
             }
         )
-        self.bb.set("blend_result", res)
+        self.bb.set("blend_result", Report(res))
         self.log(
             "info",
             f"{self.name}: blend made: depth {self.plan.depth_mm:.3f} mm, length {self.plan.length_mm:.3f} mm, R {self.plan.radius_mm:.3f} mm",

@@ -11,6 +11,7 @@ import py_trees
 
 from skills.base import Skill
 from skills.link import LinkError
+from skills.motion import Report
 from skills.registry import Param, register
 
 __all__ = ["Inspect", "capture_pair", "defect_record"]
@@ -138,7 +139,7 @@ class Inspect(Skill):
             if self.world is not None and "span_length_mm" not in rec:
                 with contextlib.suppress(KeyError, AttributeError):
                     rec["span_length_mm"] = float(self.world.blade(str(p["blade"]))[0].span_mm)
-        self.bb.set(str(p["defect_key"]), rec)
+        self.bb.set(str(p["defect_key"]), Report(rec))
         self.bb.set("defect_found", True)
         msg = f"defect: depth {rec['depth_mm']:.3f} mm, length {rec['length_mm']:.3f} mm at span {rec['span_position']:.3f}, +-{unc:.3f} mm"
         self.log("info", f"{self.name}: {msg}")

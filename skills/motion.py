@@ -44,6 +44,8 @@ __all__ = [
     "exposed_backbone",
     "fk_to_base",
     "base_to_fk",
+    "InsertionRecord",
+    "Report",
 ]
 
 #: blackboard entries shared by every motion skill
@@ -60,6 +62,36 @@ def spools_for(arm: Any, q: np.ndarray) -> np.ndarray:
     from skills.cables import spool_positions
 
     return np.asarray(spool_positions(arm, np.asarray(q, dtype=float).reshape(arm.n_sections, 2)), dtype=float)
+
+
+class InsertionRecord(list):  # type: ignore[type-arg]
+    """The insertion so far: a list of (feed_mm, q (12, 2)) in the order taken.
+
+    A plain list with a short ``repr`` (the executive renders blackboard values every tick).
+    """
+
+    def __repr__(self) -> str:
+        if not self:
+            return "InsertionRecord(empty)"
+        return f"InsertionRecord({len(self)} steps, feed {self[0][0]:.1f}..{self[-1][0]:.1f} mm)"
+
+
+class Report(dict):  # type: ignore[type-arg]
+    """A result dictionary for the blackboard whose ``repr`` shows only its scalars, rounded.
+
+    Expressions reach into it as into any mapping (``blend_result.depth_mm``).
+    """
+
+    def __repr__(self) -> str:
+        parts = []
+        for k, v in self.items():
+            if isinstance(v, bool) or v is None:
+                parts.append(f"{k}={v}")
+            elif isinstance(v, int | float):
+                parts.append(f"{k}={v:.4g}")
+            elif isinstance(v, str) and len(v) <= 24:
+                parts.append(f"{k}={v}")
+        return "{" + ", ".join(parts) + "}"
 
 
 @dataclass
@@ -234,6 +266,7 @@ class MotionSkill(Skill):
         self._t_last = 0.0
         self._start_error = ""
         self._settle_since = None
+        self._q_written: Any = None
 
     def setup(self, **kwargs: Any) -> None:
         """Take the links (see :class:`Skill`) and warm the models (compiled once, not on a tick)."""
@@ -256,11 +289,14 @@ class MotionSkill(Skill):
         q = np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2)
         return Waypoint(float(feed_mm), q, spools_for(self.arm, q))
 
-    def _write_state(self) -> None:
+    def _write_state(self, final: bool = False) -> None:
+        """Write the commanded feed (every tick) and configuration (at each waypoint and at the end)."""
         if self.streamer is None:
             return
         _s, feed = self.streamer.current()
-        self.bb.set(Q_KEY, np.array(self.streamer.current_q(), dtype=float))
+        if final or self.streamer.reached is not self._q_written:
+            self.bb.set(Q_KEY, np.array(self.streamer.current_q(), dtype=float))
+            self._q_written = self.streamer.reached
         self.bb.set(FEED_KEY, float(feed))
 
     # ----------------------------------------------------------------- lifecycle
@@ -348,7 +384,7 @@ class MotionSkill(Skill):
         if self.streamer is not None:
             if new_status != py_trees.common.Status.SUCCESS:
                 self.streamer.stop_here()
-            self._write_state()
+            self._write_state(final=True)
         self.on_terminate(new_status)
 
     def on_terminate(self, new_status: py_trees.common.Status) -> None:
@@ -427,7 +463,9 @@ class SteppedMotionSkill(MotionSkill):
         super().initialise()
         if self.records and not self._start_error:
             if not self.bb.exists(RECORD_KEY) or self.bb.get(RECORD_KEY) is None:
-                self.bb.set(RECORD_KEY, [])
+                self.bb.set(RECORD_KEY, InsertionRecord())
+            elif not isinstance(self.bb.get(RECORD_KEY), InsertionRecord):
+                self.bb.set(RECORD_KEY, InsertionRecord(self.bb.get(RECORD_KEY)))
             rec = self.bb.get(RECORD_KEY)
             assert self.streamer is not None
             if not rec:

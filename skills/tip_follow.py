@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from skills.motion import ClearanceGuard, SteppedMotionSkill, StepResult, as_q
+from skills.motion import ClearanceGuard, Report, SteppedMotionSkill, StepResult, as_q
 from skills.registry import Param, register
 
 __all__ = ["TipFollow", "HEADING_KEY", "make_follower"]
@@ -201,7 +201,7 @@ class TipFollow(SteppedMotionSkill):
         return self.step_result(feed, q, **metrics)
 
     def motion_update(self) -> Any:
-        self.bb.set("navigation", dict(self._stats))
+        self.bb.set("navigation", Report(self._stats))
         status = super().motion_update()
         self.feedback_message = f"insertion {self._stats['feed_mm']:.1f} mm, drift {self.last_metrics.get('drift_mm', 0.0):.2f} mm"
         return status

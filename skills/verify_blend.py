@@ -12,6 +12,7 @@ from skills import blendplan as bp
 from skills.base import Skill
 from skills.inspect import capture_pair
 from skills.link import LinkError
+from skills.motion import Report
 from skills.registry import Param, register
 
 __all__ = ["VerifyBlend", "plan_from_record", "measured_profile"]
@@ -143,7 +144,7 @@ class VerifyBlend(Skill):
             "uncertainty_mm": float(getattr(m, "uncertainty_mm", math.nan)),
             "compared": how,
         }
-        self.bb.set("blend_check", check)
+        self.bb.set("blend_check", Report(check))
         self.bb.set("blend_error_mm", float(err))
         lim = float(self.params["max_error_mm"])
         msg = (
