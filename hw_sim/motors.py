@@ -38,6 +38,9 @@ STALL_TIME_S = 0.10
 class Motors:
     """25 position axes stepped together (spools 0..23, drum 24).
 
+    Axes that are on target, stopped and settled are not stepped (``resting``); whoever changes
+    ``enc_offset`` or ``stalled`` directly must call :meth:`wake`.
+
     Attributes (all (25,) arrays, mm and mm/s; the drum's unit is mm of feed):
         target: where each axis is told to go.
         ref, ref_vel: the reference generator's position and speed.
@@ -70,17 +73,23 @@ class Motors:
         for a in (self.target, self.ref, self.pos):
             a[DRUM] = feed0_mm
         self.feed_out_mm = float(feed0_mm)
+        self.resting = False
+        self._quiet = False
+        self._lo = self.lower - 1e-6
+        self._hi = self.upper + 1e-6
 
     # ------------------------------------------------------------------ commands
     def set_targets(self, spools_mm: np.ndarray, drum_feed_mm: float) -> None:
         """New targets (callers check ranges first)."""
         self.target[:24] = spools_mm
         self.target[DRUM] = drum_feed_mm
+        self.resting = False
 
     def stop(self) -> None:
         """Controlled stop: each axis' target becomes where its reference can stop at full deceleration."""
         stop_dist = self.ref_vel * np.abs(self.ref_vel) / (2.0 * self.amax)
         self.target[:] = np.clip(self.ref + stop_dist, self.lower, self.upper)
+        self.resting = False
 
     def hold_here(self) -> None:
         """Targets and references snap to the measured positions (used after a reset)."""
@@ -88,6 +97,7 @@ class Motors:
         self.target[:] = np.clip(meas, self.lower, self.upper)
         self.ref[:] = self.target
         self.ref_vel[:] = 0.0
+        self.resting = False
 
     # ------------------------------------------------------------------ stepping
     def _constants(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -100,8 +110,14 @@ class Motors:
             self._dt_cache[dt] = c
         return c
 
+    def wake(self) -> None:
+        """Leave the resting fast path (call after changing targets, offsets or stalls)."""
+        self.resting = False
+
     def step(self, dt: float) -> None:
         """Advance every axis by ``dt`` seconds."""
+        if self.resting:
+            return  # every axis is on its target, stopped and settled: nothing changes
         adt, dt2q, two_over_a, alpha = self._constants(dt)
         e = self.target - self.ref
         ae = np.abs(e)
@@ -124,6 +140,7 @@ class Motors:
             moving = (np.abs(v_new) > 0.02 * self.vmax) & (np.abs(new - old) < 1e-9 * dt)
             self.stall_time = np.where(moving, self.stall_time + dt, 0.0)
         self.vel = (new - old) / dt
+        self.resting = bool((new == old).all() and (v_new == 0.0).all() and (ref == self.target).all())
         self.pos = new
         # drum backlash dead band between motor-side feed and true feed
         half = 0.5 * self.backlash_mm
@@ -161,11 +178,15 @@ class Motors:
 
     def faults(self) -> list[str]:
         """Reasons for a fault found in the current state (empty if none)."""
-        ferr = np.abs(self.ref - (self.pos + self.enc_offset))
-        tol = 1e-6
-        bad = (ferr > self.ferr_limit).any() or (self.pos < self.lower - tol).any() or (self.pos > self.upper + tol).any()
-        if not bad and (self.stall_time < STALL_TIME_S).all():
+        if self.resting and self._quiet:
             return []
+        ferr = np.abs(self.ref - (self.pos + self.enc_offset))
+        pos = self.pos
+        bad = ((ferr > self.ferr_limit) | (pos < self._lo) | (pos > self._hi) | (self.stall_time >= STALL_TIME_S)).any()
+        self._quiet = not bad
+        if not bad:
+            return []
+        tol = 1e-6
         out: list[str] = []
         for i in np.flatnonzero(ferr > self.ferr_limit):
             out.append(f"{_axis_name(int(i))}: following error {ferr[i]:.3f} mm exceeds {self.ferr_limit[i]:.3f} mm")

@@ -287,6 +287,7 @@ class PackSim:
 
     def _set_stall(self, i: int, on: bool) -> None:
         self.motors.stalled[i] = on
+        self.motors.wake()
 
     # ------------------------------------------------------------------ commands
     def handle(self, name: str, payload: bytes) -> bytes:
@@ -375,8 +376,8 @@ class PackSim:
                 raise P.ProtocolError("cannot reset, the cause is still there: " + "; ".join(remaining))
             log.info("reset from %s (%s)", self.state, "; ".join(self.faults) or "e-stop")
             self.faults.clear()
-            self.motors.hold_here()
             self.motors.stall_time[:] = 0.0
+            self.motors.hold_here()
             self.state = "hold"
             return self._ack(msg.seq)
         if isinstance(msg, P.Heartbeat):
@@ -417,6 +418,7 @@ class PackSim:
         if kind in ("snap_cable", "over_tension") and not 0 <= i < P.N_CABLES:
             raise P.ProtocolError(f"cable index {i} out of range 0..{P.N_CABLES - 1}")
         log.warning("fault injection: %s index %d value %g duration %g s", kind, i, msg.value, msg.duration_s)
+        self.motors.wake()
         if kind == "stall":
             self._set_stall(i, True)
             self.stall_until[i] = until

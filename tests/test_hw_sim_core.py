@@ -262,3 +262,23 @@ def test_lockstep_is_deterministic(arm: Arm) -> None:
 
     a, b = run(), run()
     assert len(a) == 40 * 11 and a == b
+
+
+def test_resting_axes_skip_work_and_wake_on_a_change(arm: Arm) -> None:
+    sim, _ = _sim(arm, fault_injection=True)
+    _cmd(sim, "setpoint", spools_mm=_sp(2.0, 4), drum_feed_mm=arm.total_length_mm)
+    _cmd(sim, "heartbeat")
+    _cmd(sim, "advance", dt_s=1.0)
+    m = sim.motors
+    assert m.resting and m.pos[4] == pytest.approx(2.0, abs=1e-9)
+    # an injected encoder jump wakes the loops: the true axis moves by minus the jump
+    _cmd(sim, "fault", kind="encoder_jump", index=4, value=0.5)
+    assert not m.resting
+    _cmd(sim, "heartbeat")
+    _cmd(sim, "advance", dt_s=0.5)
+    assert m.pos[4] == pytest.approx(1.5, abs=1e-6) and sim.telemetry().spool_pos_mm[4] == pytest.approx(2.0, abs=1e-3)
+    # a new target wakes them too
+    assert m.resting
+    _cmd(sim, "setpoint", spools_mm=_sp(3.0, 4), drum_feed_mm=arm.total_length_mm)
+    _cmd(sim, "advance", dt_s=0.1)
+    assert m.pos[4] > 1.6
