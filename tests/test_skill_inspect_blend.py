@@ -1,0 +1,253 @@
+"""inspect, blend and verify_blend against the fake pack, with fake measurement and machining IK.
+
+The world's measurement and the solvers' machining IK have their own tests; here they are
+replaced by small fakes so that these tests check what the skills do: off-tick capture and
+measurement, the defect record, refusing a blend outside the limits before anything moves,
+spindle up / passes / spindle down, the result written, the spindle stopped on a halt, and
+the verification against the plan.
+"""
+
+from __future__ import annotations
+
+import sys
+import types
+from dataclasses import dataclass, field
+
+import numpy as np
+import py_trees
+import pytest
+
+import skills.world
+from skills import blendplan as bp
+from skills.arm import Arm
+from skills.blend import Blend
+from skills.inspect import Inspect
+from skills.kinematics import forward_kinematics, tip_jacobian
+from skills.motion import FEED_KEY, Q_KEY, fk_to_base
+from skills.protocol import SCHEMA, CameraFrame
+from skills.verify_blend import VerifyBlend
+from tests.fakes import FakeClock, FakeEvents, FakeLink, tick_tree
+
+S = py_trees.common.Status
+
+
+@pytest.fixture(scope="module")
+def arm() -> Arm:
+    return Arm.default()
+
+
+@dataclass
+class FakeDefect:
+    depth_mm: float
+    length_mm: float
+    span_position: float
+    uncertainty_mm: float
+    profile_u_mm: np.ndarray | None = None
+    profile_depth_mm: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def _frame(camera: str, link: FakeLink) -> CameraFrame:
+    return CameraFrame(
+        schema=SCHEMA,
+        camera=camera,
+        sim_time_s=link.t,
+        width=4,
+        height=2,
+        pixels=bytes(8),
+        pose=list(np.eye(4).ravel()),
+        fx=1.0,
+        fy=1.0,
+        cx=2.0,
+        cy=1.0,
+    )
+
+
+def _env(arm: Arm, capture: bool = True) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
+    link, clock, events = FakeLink(capture_fn=_frame if capture else None), FakeClock(0.02), FakeEvents()
+    return link, clock, events, {"link": link, "clock": clock, "events": events, "arm": arm, "world": None, "executor": None}
+
+
+def _bb(*keys: str) -> py_trees.blackboard.Client:
+    c = py_trees.blackboard.Client(name="test")
+    for k in keys:
+        c.register_key(key=k, access=py_trees.common.Access.WRITE)
+    return c
+
+
+# --------------------------------------------------------------------- inspect
+@pytest.mark.parametrize(
+    ("measured", "ok", "why"),
+    [
+        (FakeDefect(0.8, 3.0, 0.6, 0.02), True, ""),
+        (FakeDefect(0.8, 3.0, 0.6, 0.2), False, "too uncertain: +-0.200 mm > 0.05 mm"),
+        (None, False, "no defect found"),
+        (FakeDefect(0.01, 0.5, 0.6, 0.01), False, "no defect found on the leading edge in view (deepest 0.010 mm"),
+    ],
+)
+def test_inspect_measures_or_fails_clearly(
+    arm: Arm, monkeypatch: pytest.MonkeyPatch, measured: FakeDefect | None, ok: bool, why: str
+) -> None:
+    seen: list[tuple[str, str]] = []
+
+    def measure_defect(left: CameraFrame, right: CameraFrame, **_kw: object) -> FakeDefect | None:
+        seen.append((left.camera, right.camera))
+        return measured
+
+    monkeypatch.setattr(skills.world, "measure_defect", measure_defect, raising=False)
+    link, clock, ev, kw = _env(arm)
+    sk = Inspect("inspect", blade="ipc_r1/00")
+    sk.setup(**kw)
+    status = tick_tree(sk, link, clock)
+    assert seen == [("left", "right")]
+    assert link.setpoints == []  # inspect never moves the arm
+    b = _bb("defect", "defect_found")
+    if ok:
+        assert status == S.SUCCESS
+        d = b.get("defect")
+        assert (d["depth_mm"], d["length_mm"], d["span_position"], d["uncertainty_mm"]) == (0.8, 3.0, 0.6, 0.02)
+        assert d["blade"] == "ipc_r1/00" and b.get("defect_found") is True
+        assert [c for c, _f in ev.images] == ["left", "right"]
+    else:
+        assert status == S.FAILURE and why in sk.failure_reason
+        assert b.get("defect_found") is False
+
+
+def test_inspect_fails_when_a_camera_fails(arm: Arm, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(skills.world, "measure_defect", lambda *a, **k: FakeDefect(0.8, 3, 0.6, 0.01), raising=False)
+    link, clock, _ev, kw = _env(arm, capture=False)
+    sk = Inspect("inspect")
+    sk.setup(**kw)
+    assert tick_tree(sk, link, clock) == S.FAILURE
+    assert sk.failure_reason.startswith("camera: camera 'left' did not answer")
+
+
+# --------------------------------------------------------------------- blend
+class FakeMachiningIK:
+    """Damped least squares on the last three sections (the solvers' own IK has its tests)."""
+
+    def __init__(self, arm: Arm, q_hold: np.ndarray) -> None:
+        self.arm, self.q = arm, np.asarray(q_hold, dtype=float).copy()
+
+    def track(self, targets: np.ndarray) -> list[np.ndarray]:
+        out = []
+        q = self.q.copy()
+        for t in np.asarray(targets):
+            for _ in range(20):
+                e = t - forward_kinematics(self.arm, q).tcp_pose[:3, 3]
+                if np.linalg.norm(e) < 1e-6:
+                    break
+                J = tip_jacobian(self.arm, q, tcp=True)[:3, 18:]
+                dq = J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(3), e)
+                q = q.copy()
+                q[9:] += dq.reshape(3, 2)
+            out.append(q.copy())
+        return out
+
+
+@pytest.fixture
+def machining(monkeypatch: pytest.MonkeyPatch) -> None:
+    mod = types.ModuleType("skills.solvers.machining")
+    mod.MachiningIK = FakeMachiningIK  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "skills.solvers.machining", mod)
+
+
+def _pose_and_defect(arm: Arm, depth: float = 0.4) -> tuple[np.ndarray, float, dict]:
+    q = arm.zero_q()
+    q[9:, 0] = 0.15
+    q[9:, 1] = -0.1
+    feed = 400.0
+    tcp = fk_to_base(arm, forward_kinematics(arm, q).tcp_pose[:3, 3][None, :], feed)[0]
+    # the edge 1 mm beyond the TCP along base x, span along z, chord along x
+    d = {
+        "depth_mm": depth,
+        "length_mm": 1.0,
+        "span_position": 0.5,
+        "uncertainty_mm": 0.01,
+        "edge_point_mm": (tcp + np.array([1.0, 0.0, 0.0])).tolist(),
+        "span_dir": [0.0, 0.0, 1.0],
+        "chord_dir": [1.0, 0.0, 0.0],
+        "span_length_mm": 130.0,
+    }
+    return q, feed, d
+
+
+def test_blend_refuses_outside_limits_before_moving(arm: Arm, machining: None) -> None:
+    link, clock, _ev, kw = _env(arm)
+    q, feed, d = _pose_and_defect(arm, depth=1.8)
+    b = _bb("defect", Q_KEY, FEED_KEY)
+    b.set("defect", d)
+    b.set(Q_KEY, q)
+    b.set(FEED_KEY, feed)
+    sk = Blend("blend", limit_depth_mm=1.5, limit_length_mm=10.0)
+    sk.setup(**kw)
+    assert tick_tree(sk, link, clock) == S.FAILURE
+    assert sk.failure_reason.startswith("blend refused, outside the limits: blend depth 1.900 mm")
+    assert "beyond on-wing repair" in sk.failure_reason
+    assert not any(c.startswith("spindle True") for c in link.commands)
+    assert link.setpoints == []
+
+
+def test_blend_machines_the_passes_and_stops_the_spindle(arm: Arm, machining: None) -> None:
+    link, clock, ev, kw = _env(arm)
+    q, feed, d = _pose_and_defect(arm)
+    b = _bb("defect", Q_KEY, FEED_KEY, "blend_result", "blend_plan")
+    b.set("defect", d)
+    b.set(Q_KEY, q)
+    b.set(FEED_KEY, feed)
+    sk = Blend("blend", limit_depth_mm=1.5, limit_length_mm=10.0, depth_per_pass_mm=0.25, cut_speed_mm_s=2.0)
+    sk.setup(**kw)
+    spindle_during: list[bool] = []
+    status = tick_tree(sk, link, clock, max_ticks=20000, on_tick=lambda i: spindle_during.append(link.spindle_on))
+    assert status == S.SUCCESS, sk.failure_reason
+    assert link.commands[0] == "spindle True 8000" and link.commands[-1] == "spindle False 0"
+    res = b.get("blend_result")
+    plan = bp.plan_blend(0.4, 1.0, 0.5, ratio=4.0, cleanup_margin_mm=0.1, cutter_diameter_mm=1.0, depth_per_pass_mm=0.25)
+    assert res["depth_mm"] == pytest.approx(plan.depth_mm) and res["radius_mm"] == pytest.approx(plan.radius_mm)
+    assert res["passes_done"] == 2
+    assert res["predicted_error_mm"] < 0.01
+    assert res["max_ik_error_mm"] < 1e-3
+    # only the last three sections moved; the feed held
+    assert all(f == pytest.approx(feed) for _t, _s, f in link.setpoints)
+    sp = np.array([s for _t, s, _f in link.setpoints])
+    assert np.ptp(sp[:, :18], axis=0).max() < 1e-9 and np.ptp(sp[:, 18:], axis=0).max() > 0.01
+
+
+def test_blend_halted_stops_the_spindle(arm: Arm, machining: None) -> None:
+    link, clock, _ev, kw = _env(arm)
+    q, feed, d = _pose_and_defect(arm)
+    b = _bb("defect", Q_KEY, FEED_KEY)
+    b.set("defect", d)
+    b.set(Q_KEY, q)
+    b.set(FEED_KEY, feed)
+    sk = Blend("blend", limit_depth_mm=1.5, limit_length_mm=10.0)
+    sk.setup(**kw)
+    for _ in range(200):
+        sk.tick_once()
+        link.advance(0.02)
+        clock.t += 0.02
+    assert link.spindle_on and sk.status == S.RUNNING
+    sk.stop(S.INVALID)
+    assert not link.spindle_on and link.commands[-1] == "spindle False 0"
+
+
+# --------------------------------------------------------------------- verify_blend
+@pytest.mark.parametrize(("offset", "ok"), [(0.01, True), (0.05, False)])
+def test_verify_blend_against_the_plan(arm: Arm, monkeypatch: pytest.MonkeyPatch, offset: float, ok: bool) -> None:
+    plan = bp.plan_blend(0.8, 3.0, 0.6, ratio=4.0, cleanup_margin_mm=0.1)
+    u = np.linspace(-3.0, 3.0, 61)
+    measured = FakeDefect(plan.depth_mm + offset, plan.length_mm, 0.6, 0.01, u, bp.arc_depth_mm(plan, u) + offset * (np.abs(u) < 1.0))
+    monkeypatch.setattr(skills.world, "measure_defect", lambda *a, **k: measured, raising=False)
+    link, clock, _ev, kw = _env(arm)
+    b = _bb("blend_result", "defect", "blend_verified", "blend_error_mm")
+    b.set("blend_result", plan.as_dict())
+    b.set("defect", {"span_length_mm": 130.0})
+    sk = VerifyBlend("verify", max_error_mm=0.02)
+    sk.setup(**kw)
+    status = tick_tree(sk, link, clock)
+    assert b.get("blend_error_mm") == pytest.approx(offset)
+    if ok:
+        assert status == S.SUCCESS and b.get("blend_verified") is True
+    else:
+        assert status == S.FAILURE and "profile error 0.050 mm exceeds 0.02 mm" in sk.failure_reason
+        assert b.get("blend_verified") is False
