@@ -1,7 +1,8 @@
 """Cost of recording one tick to Rerun, against the 20 ms tick period.
 
-A realistic frame per tick: begin_tick, telemetry (24 spools, 48 tensions, drum, spindle),
-truth and estimate (481-point backbones, q), five metrics, and the state of a ~20-node tree
+A realistic frame per tick, as ``onwing run`` logs it: begin_tick, telemetry (24 spools, 48
+tensions, drum, spindle; the recorder estimates the shape from it: q_from_spools + FK, 481
+points), the simulator's truth (481 points), five metrics, and the state of a ~20-node tree
 (log on change: a node changes every few ticks). The periodic flush (every 0.1 s of wall time)
 is included in the ticks it falls on. Prints the median and mean cost per tick, the 95th
 percentile (flush ticks), the ratio of the mean to the tick period, and the same frame logged
@@ -22,7 +23,7 @@ import numpy as np
 import rerun as rr
 
 from executive.recording import Recorder, cable_path, section_path, spool_path
-from skills import kinematics
+from skills import cables, kinematics
 from skills.arm import Arm
 from skills.protocol import SCHEMA, Telemetry, Truth
 
@@ -35,17 +36,18 @@ def _frames(arm: Arm, n: int) -> list[tuple[np.ndarray, np.ndarray, Telemetry, T
     for i in range(n):
         q = 0.05 * np.sin(0.01 * i + np.arange(24)).reshape(12, 2)
         bb = kinematics.forward_kinematics(arm, q).backbone_mm
+        spools = cables.spool_positions(arm, q).tolist()
         tel = Telemetry(
             schema=SCHEMA,
             seq=i,
             sim_time_s=i * TICK_PERIOD_S,
             state="ok",
             faults=[],
-            spool_pos_mm=rng.normal(size=24).tolist(),
+            spool_pos_mm=spools,
             spool_vel_mm_s=[0.0] * 24,
             spool_err_mm=[0.0] * 24,
             tension_n=(5 + rng.normal(size=48)).tolist(),
-            drum_feed_mm=0.5 * i,
+            drum_feed_mm=min(0.5 * i, arm.total_length_mm),
             drum_vel_mm_s=25.0,
             spindle_rpm=0.0,
             spindle_on=False,
@@ -80,12 +82,11 @@ def bench_recorder(arm: Arm, frames, folder: Path) -> np.ndarray:
     rec.log_static(arm, robot_text="bench", mission_text="bench")
     costs = []
     t_next = time.perf_counter()
-    for i, (q, bb, tel, tru) in enumerate(frames):
+    for i, (_q, _bb, tel, tru) in enumerate(frames):
         t0 = time.perf_counter()
         rec.begin_tick(i, i * TICK_PERIOD_S)
         rec.log_telemetry(tel)
-        rec.log_truth(tru)
-        rec.log_estimate(q, bb)
+        rec.log_truth(tru)  # the estimate comes from the telemetry (q_from_spools + FK), as in onwing run
         rec.log_metrics(drift_mm=0.1 * i, tip_error_mm=0.2, clearance_mm=3.0, insertion_mm=0.5 * i, solve_ms=1.0)
         rec.log_tree(*_tree(i))
         costs.append(time.perf_counter() - t0)

@@ -297,6 +297,11 @@ class Recorder:
         self._arm: Any = None
         self._layout: list[tuple[int, int]] | None = None
         self._n_backbone = 0
+        self._arc_mm: np.ndarray | None = None  # arc length of each backbone point from the base
+        self._section_end_mm: np.ndarray | None = None
+        self._q_est: np.ndarray | None = None  # warm start of the estimate from telemetry
+        self._feed_mm: float | None = None
+        self.auto_estimate = True
         self._tick: int | None = None
         self._sim_ns = 0
         self._wall_ns = time.time_ns()
@@ -310,8 +315,10 @@ class Recorder:
         self._rows_tick: list[int] = []
         self._rows_sim: list[int] = []
         self._rows_wall: list[int] = []
-        self._est: list[tuple[int, np.ndarray, np.ndarray | None]] = []
-        self._truth: list[tuple[int, np.ndarray, np.ndarray]] = []
+        # (row, backbone (N, 3) base frame, q or None, length behind the exit mm or None, exit rotation or None)
+        self._est: list[tuple[int, np.ndarray, np.ndarray | None, float | None, np.ndarray | None]] = []
+        self._truth: list[tuple[int, np.ndarray, np.ndarray, float | None]] = []
+        self._contacts: str = ""
         self._tel: list[tuple[int, Sequence[float], Sequence[float], float, float]] = []
         self._scalars: dict[str, list[tuple[int, float]]] = {}
         self._trace: list[np.ndarray] = []
@@ -363,8 +370,10 @@ class Recorder:
 
         with self._lock:
             self._arm = arm
-            idx, _s = backbone_layout(arm)
+            idx, arc = backbone_layout(arm)
             self._n_backbone = len(idx)
+            self._arc_mm = np.asarray(arc, dtype=float)
+            self._section_end_mm = np.cumsum(np.asarray(arm.section_lengths_mm, dtype=float))
             layout = []
             for k in range(arm.n_sections):
                 members = np.flatnonzero(idx == k)
@@ -455,6 +464,9 @@ class Recorder:
         with self._lock:
             row = self._row()
             self._tel.append((row, telemetry.spool_pos_mm, telemetry.tension_n, telemetry.drum_feed_mm, telemetry.spindle_rpm))
+            self._feed_mm = float(telemetry.drum_feed_mm)
+            if self.auto_estimate and self._arm is not None and not (self._est and self._est[-1][0] == row):
+                self._estimate_from(telemetry, row)
             if telemetry.state != self._pack_state:
                 if self._pack_state is not None or telemetry.state != "ok":
                     level = "INFO" if telemetry.state == "ok" else ("WARN" if telemetry.state == "hold" else "ERROR")
@@ -472,20 +484,60 @@ class Recorder:
                 self._pack_faults = faults
 
     def log_truth(self, truth: Truth) -> None:
-        """The simulator's true shape (backbone, tip) at this tick."""
+        """The simulator's true shape (backbone, tip) at this tick; contacts on change."""
         with self._lock:
             row = self._row()
             bb = np.asarray(truth.backbone_mm, dtype=np.float32).reshape(-1, 3)
             tip = np.asarray(truth.tip_pose, dtype=np.float32).reshape(4, 4)[:3, 3]
-            self._truth.append((row, bb, tip))
+            feed = getattr(truth, "feed_mm", None)
+            behind = None if feed is None or self._arm is None else self._arm.total_length_mm - float(feed)
+            self._truth.append((row, bb, tip, behind))
+            contacts = getattr(truth, "contacts", None)
+            text = ", ".join(str(c) for c in contacts) if contacts else ""
+            if text != self._contacts:
+                self._text("log", f"contact: {text}" if text else "contact cleared", "WARN" if text else "INFO")
+                self._contacts = text
 
-    def log_estimate(self, q: np.ndarray, backbone_mm: np.ndarray) -> None:
-        """The executive's estimate at this tick: q (12, 2) rad and the backbone (N, 3) mm, base frame."""
+    def log_estimate(self, q: np.ndarray | None, backbone_mm: np.ndarray) -> None:
+        """The executive's estimate at this tick: q (12, 2) rad and the backbone (N, 3) mm, base frame.
+
+        Replaces the estimate the recorder makes from telemetry for this tick. Points behind
+        the guide exit (on the drum) are not drawn when the drum feed is known.
+        """
         with self._lock:
             row = self._row()
             bb = np.array(backbone_mm, dtype=np.float32).reshape(-1, 3)
             qa = None if q is None else np.array(q, dtype=float).reshape(-1, 2)
-            self._est.append((row, bb, qa))
+            behind = None if self._feed_mm is None or self._arm is None else self._arm.total_length_mm - self._feed_mm
+            if self._est and self._est[-1][0] == row:
+                self._est.pop()
+            self._est.append((row, bb, qa, behind, None))
+
+    def _estimate_from(self, telemetry: Telemetry, row: int) -> None:
+        """The shape the executive believes in: q from the measured spools, the insertion model, the exit transform."""
+        from skills import cables, drum
+        from skills.kinematics import forward_kinematics
+
+        arm = self._arm
+        try:
+            q = np.asarray(cables.q_from_spools(arm, np.asarray(telemetry.spool_pos_mm, dtype=float), q0=self._q_est), dtype=float)
+        except Exception as exc:  # noqa: BLE001 - a failed estimate must not stop the recording
+            self.auto_estimate = False
+            self._text("log", f"recording: no shape estimate from telemetry ({type(exc).__name__}: {exc})", "WARN")
+            return
+        q = q.reshape(arm.n_sections, 2)
+        self._q_est = q
+        feed = float(telemetry.drum_feed_mm)
+        behind = arm.total_length_mm - feed
+        qd = q.copy()
+        assert self._section_end_mm is not None and self._arc_mm is not None
+        qd[self._section_end_mm <= behind + 1e-9] = 0.0
+        bb = np.array(forward_kinematics(arm, qd).backbone_mm, dtype=float)
+        bb[:, 0] -= behind
+        T = np.asarray(drum.exit_transform(arm, feed), dtype=float)
+        out = self._arc_mm >= behind
+        bb[out] = bb[out] @ T[:3, :3].T + T[:3, 3]
+        self._est.append((row, bb.astype(np.float32), qd, behind, T[:3, :3]))
 
     def log_metrics(self, **scalars: float | None) -> None:
         """Named scalars at this tick (``drift_mm``, ``tip_error_mm``, ``clearance_mm``, ...) -> ``metrics/<name>``.
@@ -678,11 +730,15 @@ class Recorder:
         strip_desc, strip_t = _desc("LineStrips3D:strips")
 
         def strips_column(bbs: list[np.ndarray]) -> _Column:
-            lens = np.fromiter((len(b) for b in bbs), dtype=np.int32, count=len(bbs))
-            offs = np.zeros(len(bbs) + 1, dtype=np.int32)
-            np.cumsum(lens, out=offs[1:])
-            strips = pa.ListArray.from_arrays(pa.array(offs), _vec3_array(np.concatenate(bbs), strip_t.value_type), type=strip_t)
-            return _Column(strip_desc, pa.ListArray.from_arrays(pa.array(_unit_offsets(len(bbs))), strips))
+            """One strip per row; a row with fewer than 2 points gets none (nothing drawn at that tick)."""
+            keep = [b for b in bbs if len(b) >= 2]
+            per_row = np.zeros(len(bbs) + 1, dtype=np.int32)
+            np.cumsum([1 if len(b) >= 2 else 0 for b in bbs], out=per_row[1:])
+            offs = np.zeros(len(keep) + 1, dtype=np.int32)
+            np.cumsum([len(b) for b in keep], out=offs[1:])
+            values = np.concatenate(keep) if keep else np.zeros((0, 3), dtype=np.float32)
+            strips = pa.ListArray.from_arrays(pa.array(offs), _vec3_array(values, strip_t.value_type), type=strip_t)
+            return _Column(strip_desc, pa.ListArray.from_arrays(pa.array(per_row), strips))
 
         def send_scalars(path: str, rows: list[int], values: np.ndarray) -> None:
             col = _Column(
@@ -690,25 +746,17 @@ class Recorder:
             )
             send(path, indexes=indexes(rows), columns=[col], recording=rec)
 
-        # estimated arm: one tapered strip per section, frames, tip, trace
+        # estimated arm: one tapered strip per section (only the part out of the guide), frames, tip, trace
         if self._est:
             rows = [e[0] for e in self._est]
             bbs = [e[1] for e in self._est]
             idx = indexes(rows)
-            m = len(rows)
             if self._layout is not None and all(len(b) == self._n_backbone for b in bbs):
-                stack = np.stack(bbs)
-                row_offs = pa.array(_unit_offsets(m))
+                shown = [self._exposed(e[3]) for e in self._est]
                 for k, (a, b) in enumerate(self._layout):
-                    seg = stack[:, a:b, :]
-                    strips = pa.ListArray.from_arrays(pa.array(_unit_offsets(m, b - a)), _vec3_array(seg, strip_t.value_type), type=strip_t)
-                    send(
-                        section_path(k),
-                        indexes=idx,
-                        columns=[_Column(strip_desc, pa.ListArray.from_arrays(row_offs, strips))],
-                        recording=rec,
-                    )
-                self._send_frames(idx, [e[2] for e in self._est], stack)
+                    segs = [bb[a:b][m[a:b]] if m is not None else bb[a:b] for bb, m in zip(bbs, shown)]
+                    send(section_path(k), indexes=idx, columns=[strips_column(segs)], recording=rec)
+                self._send_frames(idx, self._est, shown)
             else:  # a backbone of another layout: one strip for the whole arm
                 send("world/arm/backbone", indexes=idx, columns=[strips_column(bbs)], recording=rec)
             tips = np.stack([b[-1] for b in bbs])
@@ -719,7 +767,11 @@ class Recorder:
         if self._truth:
             rows = [e[0] for e in self._truth]
             idx = indexes(rows)
-            send("world/truth/backbone", indexes=idx, columns=[strips_column([e[1] for e in self._truth])], recording=rec)
+            segs = []
+            for _r, bb, _tip, behind in self._truth:
+                m = self._exposed(behind) if len(bb) == self._n_backbone else None
+                segs.append(bb if m is None else bb[m])
+            send("world/truth/backbone", indexes=idx, columns=[strips_column(segs)], recording=rec)
             self._send_points("world/truth/tip", idx, np.stack([e[2] for e in self._truth]))
             self._truth.clear()
         # telemetry: one entity per spool and per cable
@@ -767,27 +819,45 @@ class Recorder:
         col = _Column(desc, pa.ListArray.from_arrays(pa.array(_unit_offsets(len(pts))), _vec3_array(pts, t)))
         rr.send_columns(path, indexes=idx, columns=[col], recording=self.rec)
 
-    def _send_frames(self, idx: list[_Index], qs: list[np.ndarray | None], stack: np.ndarray) -> None:
-        if self._arm is None or self._layout is None or any(q is None for q in qs):
+    def _exposed(self, behind_mm: float | None) -> np.ndarray | None:
+        """Mask of the backbone points out of the guide (None: all), with the base point of the exposed part."""
+        if behind_mm is None or self._arc_mm is None:
+            return None
+        m = self._arc_mm >= behind_mm - 1e-6
+        first = int(np.argmax(m)) if m.any() else len(m)
+        if 0 < first < len(m):
+            m = m.copy()
+            m[first - 1] = True  # join the strip to the guide exit
+        return m
+
+    def _send_frames(self, idx: list[_Index], est: list[Any], shown: list[np.ndarray | None]) -> None:
+        """Section tip frames (x, y, z arrows) of the sections whose tip is out of the guide."""
+        if self._arm is None or self._layout is None or any(e[2] is None for e in est):
             return
         from skills.kinematics import forward_kinematics
 
         arm = self._arm
         n_sec = arm.n_sections
         length = 1.2 * float(np.max(arm.section_outer_radii_mm))
-        ends = [b - 1 for (_a, b) in self._layout]
-        m = len(qs)
-        origins = np.repeat(stack[:, ends, :], 3, axis=1)  # positions from the given backbone (insertion offset included)
-        vectors = np.empty((m, 3 * n_sec, 3), dtype=np.float32)
-        for r, q in enumerate(qs):
+        ends = np.array([b - 1 for (_a, b) in self._layout])
+        all_o, all_v, counts = [], [], []
+        for (_row, bb, q, _behind, R), m in zip(est, shown):
             frames = forward_kinematics(arm, np.asarray(q).reshape(n_sec, 2)).section_frames
-            vectors[r] = (frames[:, :3, :3].transpose(0, 2, 1) * length).reshape(-1, 3)
+            axes = frames[:, :3, :3].transpose(0, 2, 1) * length  # (sections, axis, xyz)
+            if R is not None:
+                axes = axes @ R.T
+            vis = np.ones(n_sec, dtype=bool) if m is None else m[ends]
+            all_o.append(np.repeat(bb[ends[vis]], 3, axis=0))
+            all_v.append(axes[vis].reshape(-1, 3))
+            counts.append(3 * int(vis.sum()))
         o_desc, vt = _desc("Arrows3D:origins")
         v_desc, _ = _desc("Arrows3D:vectors")
-        per_row = pa.array(_unit_offsets(m, 3 * n_sec))
+        per_row = np.zeros(len(counts) + 1, dtype=np.int32)
+        np.cumsum(counts, out=per_row[1:])
+        offs = pa.array(per_row)
         cols = [
-            _Column(o_desc, pa.ListArray.from_arrays(per_row, _vec3_array(origins.reshape(-1, 3), vt))),
-            _Column(v_desc, pa.ListArray.from_arrays(per_row, _vec3_array(vectors.reshape(-1, 3), vt))),
+            _Column(o_desc, pa.ListArray.from_arrays(offs, _vec3_array(np.concatenate(all_o), vt))),
+            _Column(v_desc, pa.ListArray.from_arrays(offs, _vec3_array(np.concatenate(all_v), vt))),
         ]
         rr.send_columns("world/arm/frames", indexes=idx, columns=cols, recording=self.rec)
 

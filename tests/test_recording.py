@@ -36,18 +36,20 @@ def arm() -> Arm:
     return Arm.default()
 
 
-def telemetry(i: int, state: str = "ok", faults: list[str] | None = None) -> Telemetry:
+def telemetry(
+    i: int, state: str = "ok", faults: list[str] | None = None, feed_mm: float | None = None, spools: list[float] | None = None
+) -> Telemetry:
     return Telemetry(
         schema=SCHEMA,
         seq=i,
         sim_time_s=0.02 * i,
         state=state,
         faults=faults or [],
-        spool_pos_mm=[0.01 * i + k for k in range(24)],
+        spool_pos_mm=spools if spools is not None else [0.01 * i + k for k in range(24)],
         spool_vel_mm_s=[0.0] * 24,
         spool_err_mm=[0.0] * 24,
         tension_n=[5.0 + 0.1 * k for k in range(48)],
-        drum_feed_mm=0.5 * i,
+        drum_feed_mm=0.5 * i if feed_mm is None else feed_mm,
         drum_vel_mm_s=25.0,
         spindle_rpm=100.0 * i,
         spindle_on=i > 0,
@@ -100,7 +102,7 @@ def run_fake_mission(arm: Arm, path, n_ticks: int, outcome: str = "SUCCESS", cap
         rec.begin_tick(i, 0.02 * i)
         q = np.full((12, 2), 0.001 * i)
         bb = kinematics.forward_kinematics(arm, q).backbone_mm
-        rec.log_telemetry(telemetry(i))
+        rec.log_telemetry(telemetry(i, feed_mm=arm.total_length_mm))  # fully out: every section drawn
         rec.log_truth(truth(i, bb))
         rec.log_estimate(q, bb)
         rec.log_metrics(drift_mm=0.01 * i, tip_error_mm=0.02 * i, clearance_mm=5.0 - 0.01 * i, insertion_mm=0.5 * i, unused=None)
@@ -362,3 +364,34 @@ def test_a_killed_run_leaves_every_flushed_tick(tmp_path) -> None:
     drift = [t for t, _v in c.rows("metrics/drift_mm", "Scalars:scalars")]
     assert drift[: flushed + 1] == list(range(flushed + 1))
     assert len(c.rows(section_path(5), "LineStrips3D:strips")) >= flushed + 1
+
+
+def test_the_estimate_from_telemetry_shows_only_the_arm_out_of_the_guide(arm: Arm, tmp_path) -> None:
+    from skills import cables
+    from skills.motion import exposed_backbone
+
+    feed = 500.0
+    behind = arm.total_length_mm - feed
+    ends = np.cumsum(arm.section_lengths_mm)
+    q = np.zeros((12, 2))
+    q[ends > behind] = [0.05, -0.03]  # only the sections out of the guide are bent
+    spools = cables.spool_positions(arm, q).tolist()
+    rec = Recorder(tmp_path / "e.rrd", recording_name="e")
+    rec.log_static(arm)
+    rec.begin_tick(0, 0.0)
+    rec.log_telemetry(telemetry(0, feed_mm=feed, spools=spools))
+    rec.close()
+    c = read_recording(rec.path)
+    hidden = [k for k in range(12) if ends[k] <= behind]
+    assert hidden, "the test needs sections behind the exit"
+    for k in range(12):
+        strips = c.rows(section_path(k), "LineStrips3D:strips")[0][1]
+        assert (len(strips) == 0) == (k in hidden), k
+    pts, _radii, _sec = exposed_backbone(arm, q, feed)
+    tip = c.rows("world/arm/tip", "Points3D:positions")[0][1][0]
+    assert np.allclose(tip, pts[-1], atol=1e-2)
+    last = c.rows(section_path(11), "LineStrips3D:strips")[0][1][0]
+    assert np.allclose(last[-1], pts[-1], atol=1e-2)
+    assert np.all(np.asarray(last)[:, 0] >= -1e-3)  # nothing drawn behind the exit
+    n_frames = len(c.rows("world/arm/frames", "Arrows3D:vectors")[0][1])
+    assert n_frames == 3 * (12 - len(hidden))
