@@ -16,7 +16,12 @@ in rad. Gravity is -z in the base frame.
   bends in a vertical plane from a horizontal base, gravity opposing the bend.
 - The moment ``F_a r`` acts along the bend direction; it is shared between the section's two
   cable pairs according to their holes' angles (:func:`pull_forces_n`), and added on each
-  pair's pulling cable (the other keeps its pretension: the spool pays it out).
+  pair's pulling cable (the other keeps its pretension: the spool pays it out). This is the
+  design case the paper sizes the actuators with (``onwing robot show``, buckling).
+- Cable tensions in a given pose (:func:`cable_tensions_n`, for the simulator) come instead
+  from the static balance in that pose (:func:`holding_pulls_n`): the pairs' pulls, through
+  the spool map's Jacobian (coupling included), balance the joints' elastic moments and
+  gravity on every section, the end-effector and the payload, with the true directions.
 - Buckling, eq. (22) with K = 2 (one end fixed, one free to move laterally): each twin joint
   of section j carries the tension of every cable passing it (pretension of 4 (12 - j)
   cables plus the pulls of sections j..11). ``buckling_margin`` is P_cr / load.
@@ -34,11 +39,12 @@ import math
 from functools import lru_cache
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from skills import cables
 from skills.arm import Arm
-from skills.kinematics import bend_from_q, q_from_bend, tip_jacobian
+from skills.kinematics import _CA, FlatEval, backbone_layout, bend_from_q, chain, q_from_bend
 
 __all__ = [
     "G_N_PER_G",
@@ -54,6 +60,7 @@ __all__ = [
     "joint_load_n",
     "buckling_margin",
     "cable_stiffness_n_per_mm",
+    "holding_pulls_n",
     "cable_tensions_n",
     "q_stiffness_nmm_per_rad",
     "payload_sag_q",
@@ -193,25 +200,99 @@ def cable_stiffness_n_per_mm(arm: Arm) -> np.ndarray:
     return k
 
 
+@lru_cache(maxsize=8)
+def _gravity_eval(arm: Arm) -> FlatEval:
+    """Compiled ``q[24] -> (dV_arm/dq [24], dz_tcp/dq [24])``.
+
+    V_arm: the potential energy of the sections (each section's mass spread evenly over its
+    disks' faces) and the end-effector (at the middle of tip..TCP), N*mm; z_tcp: the TCP's
+    height, mm. The payload's potential is ``m g z_tcp``.
+    """
+    qs = ca.SX.sym("q", arm.n_dof)
+    Q = ca.reshape(qs, 2, arm.n_sections).T
+    points, _ends, (cx, _cy, _cz), p = chain(arm, Q, _CA)
+    idx, _s = backbone_layout(arm)
+    v = 0.0
+    for k, sec in enumerate(arm.sections):
+        disks = [i for i in range(len(points)) if idx[i] == k][1::2]  # every disk's distal face
+        w = sec.mass_g * G_N_PER_G / len(disks)
+        for i in disks:
+            v = v + w * points[i][2]
+    ee = arm.end_effector
+    v = v + ee.mass_g * G_N_PER_G * (p[2] + 0.5 * ee.length_mm * cx[2])
+    z_tcp = p[2] + ee.length_mm * cx[2]
+    f = ca.Function("gravity", [qs], [ca.vertcat(ca.gradient(v, qs), ca.gradient(z_tcp, qs))], ["q"], ["grad"])
+    return FlatEval(f)
+
+
+def _gravity_grads(arm: Arm, qa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    g = _gravity_eval(arm)(qa.reshape(-1))
+    n = arm.n_dof
+    return g[:n].copy(), g[n : 2 * n].copy()
+
+
+@lru_cache(maxsize=8)
+def _joint_stiffness_diag(arm: Arm) -> np.ndarray:
+    return np.repeat([s.section_stiffness_nmm_per_rad for s in arm.sections], 2)
+
+
+def holding_pulls_n(arm: Arm, q: Any, payload_g: float) -> np.ndarray:
+    """Signed pair pulls that hold the arm at q in its actual pose, N, (24,) (+ first cable, - second).
+
+    Static balance of the 24 generalised forces: the cables' pulls (through the spool map's
+    Jacobian J_s, coupling included) balance the joints' elastic moments, gravity on the
+    sections, end-effector and payload (at the TCP, -z) and the pretension acting through
+    the pairs' mismatch: ``J_s^T f = K_j q + dV/dq + J_m^T (T_0 + |f| / 2)`` (J_m: the
+    pairs' mismatch Jacobian), so that ``-J_L^T T = K_j q + dV/dq`` for the tensions
+    ``T = T_0 + f`` on the pulling cables.
+    """
+    qa = _q(arm, q)
+    p = _payload(payload_g)
+    dv_arm, dz_tcp = _gravity_grads(arm, qa)
+    tau = _joint_stiffness_diag(arm) * qa.reshape(-1) + dv_arm + p * G_N_PER_G * dz_tcp
+    jl = cables._cables_eval(arm)(qa.reshape(-1))[1]
+    js = 0.5 * (jl[1::2] - jl[0::2])  # d spool / dq
+    jm = jl[0::2] + jl[1::2]  # d mismatch / dq
+    tau = tau + arm.cable.pretension_n * jm.sum(axis=0)
+    # the pulling cable of a pair also changes the pair's sum: + 1/2 dm/dq |f| (fixed point)
+    f = np.linalg.solve(js.T, tau)
+    for _ in range(10):
+        f_new = np.linalg.solve(js.T, tau + 0.5 * (jm.T @ np.abs(f)))
+        done = np.max(np.abs(f_new - f)) < 1e-10
+        f = f_new
+        if done:
+            break
+    return f
+
+
 def cable_tensions_n(arm: Arm, q: Any, spools_mm: Any, payload_g: float) -> np.ndarray:
     """Tension in each of the 48 cables, N, (48,).
 
-    Pretension, plus the pair's pull (:func:`pull_forces_n`) on its pulling cable, plus the
-    cable's stiffness times its stretch (:func:`skills.cables.cable_stretch_mm`: pair mismatch
-    and spool error). A cable cannot push: tensions are clipped at 0 (slack).
+    ``pretension + holding pull + k_cable * stretch``: the pull that holds the arm at q in
+    its actual pose (:func:`holding_pulls_n`: joints, gravity, payload) on each pair's
+    pulling cable, and the stretch of each cable at the configuration the spools set
+    (``q_from_spools``, warm-started at q): the pair mismatch (both cables of a pair tighten
+    by half of it) and the stretch of any pair the spools cannot bring to q. The payload
+    counts once, through the statics, whether q is the spools' configuration or the sagged
+    one. A cable cannot push: tensions are clipped at 0 (slack).
 
     Args:
         arm: the robot.
-        q: the arm's (true) configuration, (12, 2) rad.
+        q: the arm's configuration, (12, 2) rad (true, i.e. after payload sag, or the spools').
         spools_mm: the 24 spool positions, mm.
         payload_g: mass at the TCP, g.
     """
     qa = _q(arm, q)
+    spools = np.asarray(spools_mm, dtype=float).reshape(-1)
     t = np.full(4 * arm.n_sections, arm.cable.pretension_n)
-    pulls = pull_forces_n(arm, qa, payload_g)
+    pulls = holding_pulls_n(arm, qa, payload_g)
     t[0::2] += np.maximum(pulls, 0.0)
     t[1::2] += np.maximum(-pulls, 0.0)
-    t += cable_stiffness_n_per_mm(arm) * cables.cable_stretch_mm(arm, qa, spools_mm)
+    try:
+        q_sp = cables.q_from_spools(arm, spools, q0=qa)
+    except cables.ConvergenceError:
+        q_sp = qa  # spools out of reach: the spool error shows as stretch at q
+    t += cable_stiffness_n_per_mm(arm) * cables.cable_stretch_mm(arm, q_sp, spools)
     return np.maximum(t, 0.0)
 
 
@@ -222,30 +303,29 @@ def q_stiffness_nmm_per_rad(arm: Arm, q: Any) -> np.ndarray:
     section alike) and the position-held cables (each cable's stretch resists the bend).
     """
     qa = _q(arm, q)
-    kj = np.repeat([s.section_stiffness_nmm_per_rad for s in arm.sections], 2)
     jl = cables._cables_eval(arm)(qa.reshape(-1))[1]
     kc = cable_stiffness_n_per_mm(arm)
-    return np.diag(kj) + jl.T @ (kc[:, None] * jl)
+    return np.diag(_joint_stiffness_diag(arm)) + jl.T @ (kc[:, None] * jl)
 
 
 def payload_sag_q(arm: Arm, q: Any, payload_g: float, compliance_scale: float | None = None, iterations: int = 3) -> np.ndarray:
     """The configuration the arm takes, holding q's spools, under a payload at the TCP, (12, 2) rad.
 
-    ``q_s = q + s K(q)^-1 J(q_s)^T F`` (F = payload weight, -z), solved by a few fixed-point
-    iterations (the Jacobian at the sagged shape); s = ``arm.compliance_scale`` unless given.
+    ``q_s = q + s K(q)^-1 J(q_s)^T F`` (F = payload weight, -z; ``J^T F = -m g dz_tcp/dq``),
+    solved by a few fixed-point iterations (the lever arms at the sagged shape); s =
+    ``arm.compliance_scale`` unless given.
     """
     qa = _q(arm, q)
     p = _payload(payload_g)
     if p == 0.0:
         return qa.copy()
     s = arm.compliance_scale if compliance_scale is None else float(compliance_scale)
-    f = np.array([0.0, 0.0, -p * G_N_PER_G])
-    k_q = q_stiffness_nmm_per_rad(arm, qa)
-    lu = np.linalg.inv(k_q)
+    compliance = s * np.linalg.inv(q_stiffness_nmm_per_rad(arm, qa))
+    weight = p * G_N_PER_G
     qs = qa.copy()
     for _ in range(max(1, iterations)):
-        tau = tip_jacobian(arm, qs, tcp=True)[:3].T @ f  # N*mm per rad of each DoF
-        qs = qa + s * (lu @ tau).reshape(qa.shape)
+        _dv, dz = _gravity_grads(arm, qs)
+        qs = qa + (compliance @ (-weight * dz)).reshape(qa.shape)
     return qs
 
 

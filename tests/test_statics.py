@@ -99,29 +99,80 @@ def test_paper_design_case_is_within_limits(arm: Arm) -> None:
     assert np.all(S.buckling_margin(arm, q, 200.0) > 1.0)
 
 
+def _balance_residual(arm: Arm, q: np.ndarray, payload: float, t: np.ndarray) -> tuple[float, float]:
+    """|-J_L^T T - K_j q - dV/dq| (the static balance of the 24 generalised forces), and |tau|."""
+    jl = C._cables_eval(arm)(q.reshape(-1))[1].copy()
+    dv, dz = S._gravity_grads(arm, q)
+    kj = np.repeat([s.section_stiffness_nmm_per_rad for s in arm.sections], 2)
+    tau = kj * q.reshape(-1) + dv + payload * G * dz
+    return float(np.max(np.abs(-jl.T @ t - tau))), float(np.max(np.abs(tau)))
+
+
+def test_holding_pulls_balance_the_arm(arm: Arm) -> None:
+    rng = np.random.default_rng(2)
+    for payload in (0.0, 150.0):
+        q = rng.uniform(-1.0, 1.0, (arm.n_sections, 2))
+        f = S.holding_pulls_n(arm, q, payload)
+        t = np.full(48, arm.cable.pretension_n)
+        t[0::2] += np.maximum(f, 0)
+        t[1::2] += np.maximum(-f, 0)
+        res, tau = _balance_residual(arm, q, payload, t)
+        assert res < 1e-9 * max(tau, 1.0)
+
+
+def test_holding_pulls_payload_term_matches_the_tip_jacobian(arm: Arm) -> None:
+    """The payload's share of the pulls is J_s^-T of its generalised force -J_tcp,z^T (m g)."""
+    from skills.kinematics import tip_jacobian
+
+    q = S.table_iv_q(arm)
+    d = S.holding_pulls_n(arm, q, 100.0) - S.holding_pulls_n(arm, q, 0.0)
+    js = C.spool_jacobian(arm, q)
+    jz = tip_jacobian(arm, q, tcp=True)[2]
+    # |f| enters the balance through the small mismatch term only: compare to 1 %
+    np.testing.assert_allclose(js.T @ d, 100.0 * G * jz, rtol=0.01, atol=1e-3 * np.abs(100.0 * G * jz).max())
+
+
+def test_holding_pulls_signs(arm: Arm) -> None:
+    # straight and horizontal: the tip section (no cables pass it) holds its end-effector up
+    # with its +z cable; further back, the distal cables share the moment (coupling)
+    f = S.holding_pulls_n(arm, arm.zero_q(), 0.0)
+    assert f[22] > 0 and abs(f[23]) < 0.2 * f[22]
+    # a section bent toward +y with the others straight: its y pair pulls the first cable
+    q = arm.zero_q()
+    q[11, 1] = 1.2
+    f2 = S.holding_pulls_n(arm, q, 0.0)
+    assert f2[23] > 0.5 * arm.sections[11].section_stiffness_nmm_per_rad * 1.2 / arm.sections[11].cable_radius_mm
+
+
 def test_cable_tensions(arm: Arm) -> None:
     rng = np.random.default_rng(2)
     q = rng.uniform(-1.0, 1.0, (arm.n_sections, 2))
     s = C.spool_positions(arm, q)
     t = S.cable_tensions_n(arm, q, s, 100.0)
-    pulls = S.pull_forces_n(arm, q, 100.0)
+    pulls = S.holding_pulls_n(arm, q, 100.0)
     kc = S.cable_stiffness_n_per_mm(arm)
     mm = C.pair_mismatch_mm(arm, q)
     pre = arm.cable.pretension_n
-    np.testing.assert_allclose(t[0::2], pre + np.maximum(pulls, 0) + kc[0::2] * mm / 2, atol=1e-9)
-    np.testing.assert_allclose(t[1::2], pre + np.maximum(-pulls, 0) + kc[1::2] * mm / 2, atol=1e-9)
-    # a spool 0.05 mm further tightens the pair's first cable by k * 0.05, slackens the second
-    s2 = s.copy()
-    s2[5] += 0.05
-    t2 = S.cable_tensions_n(arm, q, s2, 100.0)
-    assert t2[10] - t[10] == pytest.approx(kc[10] * 0.05)
-    assert t2[11] - t[11] == pytest.approx(-kc[11] * 0.05)
-    # a cable cannot push
-    s3 = s.copy()
-    s3[0] -= 50.0
-    assert S.cable_tensions_n(arm, q, s3, 100.0)[0] == 0.0
+    np.testing.assert_allclose(t[0::2], pre + np.maximum(pulls, 0) + kc[0::2] * mm / 2, atol=1e-6)
+    np.testing.assert_allclose(t[1::2], pre + np.maximum(-pulls, 0) + kc[1::2] * mm / 2, atol=1e-6)
+    # the payload counts once: the sagged configuration (same spools) gives nearly the same
+    # tensions, not the extra stretch of the sag on top of the statics
+    qs = S.payload_sag_q(arm, q, 200.0)
+    t_sag = S.cable_tensions_n(arm, qs, s, 200.0)
+    t_nom = S.cable_tensions_n(arm, q, s, 200.0)
+    t_none = S.cable_tensions_n(arm, q, s, 0.0)
+    assert np.max(np.abs(t_sag - t_nom)) < 0.3 * np.max(np.abs(t_nom - t_none))
+    assert np.max(t_nom - t_none) > 5.0  # 200 g is felt
     # shorter cables are stiffer
     assert np.all(np.diff(kc[0::4]) < 0)
+
+
+def test_cable_tensions_spools_out_of_reach_show_as_stretch(arm: Arm) -> None:
+    q = arm.zero_q()
+    s = np.zeros(arm.n_dof)
+    s[0] = 1e6  # no configuration gives this: the spool error stretches cable 0 and slackens 1
+    t = S.cable_tensions_n(arm, q, s, 0.0)
+    assert t[0] > arm.cable.tension_limit_n and t[1] == 0.0
 
 
 def test_payload_sag_table_iv_within_5_percent(arm: Arm) -> None:
