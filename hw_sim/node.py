@@ -145,10 +145,14 @@ class PackNode:
                 ", world loaded" if self.sim.env is not None else ", no world (no cameras)",
             )
             self.ready.set()
-            if self.clock.lockstep:
-                self._loop_lockstep()
-            else:
-                self._loop_clocked()
+            try:
+                if self.clock.lockstep:
+                    self._loop_lockstep()
+                else:
+                    self._loop_clocked()
+            except Exception:
+                log.exception("the pack's loop failed: stopping")
+                return 1
             return 0
         finally:
             self._stop.set()
@@ -175,7 +179,20 @@ class PackNode:
         try:
             payload = query.payload
             data = payload.to_bytes() if payload is not None else b""
-            reply = self.sim.handle(name, data)
+            try:
+                reply = self.sim.handle(name, data)
+            except Exception as exc:  # a bug in the simulator: say so, keep serving
+                log.exception("internal error while handling %s", name)
+                reply = P.encode(
+                    P.Ack(
+                        schema=P.SCHEMA,
+                        seq=-1,
+                        ok=False,
+                        error=f"pack internal error: {exc!r}",
+                        sim_time_s=self.sim.sim_time_s,
+                        state=self.sim.state,
+                    )
+                )
             query.reply(query.key_expr, reply, encoding=_JSON)
         except zenoh.ZError as exc:
             log.warning("could not reply to %s: %s", name, exc)
