@@ -69,7 +69,7 @@ class Motors:
         self.enc_offset = z.copy()
         self.stalled = np.zeros(N_AXES, dtype=bool)
         self.stall_time = z.copy()
-        self._dt_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._dt_cache: dict[float, tuple[np.ndarray, float, np.ndarray, np.ndarray]] = {}
         for a in (self.target, self.ref, self.pos):
             a[DRUM] = feed0_mm
         self.feed_out_mm = float(feed0_mm)
@@ -100,7 +100,7 @@ class Motors:
         self.resting = False
 
     # ------------------------------------------------------------------ stepping
-    def _constants(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _constants(self, dt: float) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
         c = self._dt_cache.get(dt)
         if c is None:
             a = self.amax

@@ -43,7 +43,7 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         if args.config:
-            overrides = {"mode": "router"}
+            overrides: dict[str, object] = {"mode": "router"}
             if args.listen:
                 overrides["listen"] = {"endpoints": [netconfig.check_endpoint(e) for e in args.listen]}
             conf = netconfig.zenoh_config(overrides, args.config)
