@@ -255,13 +255,14 @@ def holding_pulls_n(arm: Arm, q: Any, payload_g: float) -> np.ndarray:
     jm = jl[0::2] + jl[1::2]  # d mismatch / dq
     tau = tau + arm.cable.pretension_n * jm.sum(axis=0)
     # the pulling cable of a pair also changes the pair's sum: + 1/2 dm/dq |f| (fixed point)
+    # with the pulls' signs known the balance is linear: (J_s^T - J_m^T diag(sign f) / 2) f = tau
     f = np.linalg.solve(js.T, tau)
-    for _ in range(10):
-        f_new = np.linalg.solve(js.T, tau + 0.5 * (jm.T @ np.abs(f)))
-        done = np.max(np.abs(f_new - f)) < 1e-10
+    for _ in range(5):
+        sign = np.sign(f)
+        f_new = np.linalg.solve(js.T - 0.5 * jm.T * sign[None, :], tau)
+        if np.array_equal(np.sign(f_new), sign):
+            return f_new
         f = f_new
-        if done:
-            break
     return f
 
 
