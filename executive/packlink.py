@@ -154,8 +154,10 @@ class PackLink:
                     h.time_backwards += 1
                     h.last_error = f"telemetry time went back from {prev.sim_time_s:.4f} s to {t.sim_time_s:.4f} s"
             h.frames += 1
-            self._latest_pub, self._latest_pub_wall = t, now
-            self._take(t, now)
+            if prev is None or (t.seq > prev.seq and t.sim_time_s >= prev.sim_time_s):
+                # only a new frame counts as fresh: a repeated (frozen) one does not
+                self._latest_pub, self._latest_pub_wall = t, now
+                self._take(t, now)
 
     def _take(self, t: P.Telemetry, now: float) -> None:
         if self._latest is None or t.sim_time_s >= self._latest.sim_time_s:

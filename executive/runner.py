@@ -471,6 +471,8 @@ class Executive:
         if self.root.status == Status.SUCCESS:
             self._finish("succeeded", "")
         elif self.root.status == Status.FAILURE:
+            if self._check_safety():  # the failure came from the pack going away or faulting: say that
+                return
             reason = T.failure_reason(self.root) or "the tree failed"
             if self.failures and self.failures[0][1] not in reason:
                 first = self.failures[0]

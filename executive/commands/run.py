@@ -87,6 +87,15 @@ def _stop_process(proc: subprocess.Popen[Any], timeout_s: float = 3.0) -> None:
             proc.wait(timeout=5.0)
 
 
+def _die_with_parent() -> None:
+    """In the pack child (Linux): get SIGTERM if the executive dies, even by SIGKILL."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 def _tail(path: Path, n: int = 3000) -> str:
     try:
         return path.read_text(encoding="utf-8", errors="replace")[-n:]
@@ -185,7 +194,15 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
         env = dict(os.environ)
         repo = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = os.pathsep.join([repo, *([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])])
-        pack_proc = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        pack_proc = subprocess.Popen(
+            cmd,
+            stdout=logf,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            start_new_session=True,
+            preexec_fn=_die_with_parent,
+        )
         stack.push("pack process", lambda: _stop_process(pack_proc))  # type: ignore[arg-type]
         connect = endpoint
         _say(f"onwing run: embedded router on {endpoint}; simulated pack {robot_id!r} starting (log {pack_log})")

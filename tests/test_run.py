@@ -1,0 +1,168 @@
+"""``onwing run`` end to end (subprocess, real skills, simulated pack), and losing the pack mid-mission."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from executive.journal import read_journal
+from tests.conftest import free_port
+from tests.test_mission_fixtures import ROBOT, test_registry  # noqa: F401
+from tests.test_remote import remote, running, wait_for
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _catalogue_ok() -> bool:
+    r = subprocess.run([sys.executable, "-c", "import skills.catalog"], capture_output=True, cwd=str(REPO), timeout=60)
+    return r.returncode == 0
+
+
+needs_catalogue = pytest.mark.skipif(not _catalogue_ok(), reason="skills/catalog.py does not import yet")
+
+
+def _mission(tmp: Path, tree: str, name: str = "m") -> Path:
+    p = tmp / f"{name}.yaml"
+    p.write_text(
+        f"mission: {name}\nrobot: {ROBOT}\npack: {{robot_id: {name}}}\ntree:\n" + "".join(f"  {ln}\n" for ln in tree.strip().splitlines())
+    )
+    return p
+
+
+def _procs_with(text: str) -> list[psutil.Process]:
+    out = []
+    for p in psutil.process_iter(["cmdline"]):
+        try:
+            if any(text == a for a in (p.info["cmdline"] or [])):
+                out.append(p)
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+    return out
+
+
+def _start(args: list[str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "executive.cli", "run", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+        text=True,
+        cwd=str(REPO),
+    )
+
+
+def _finish(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> tuple[int, str, str]:
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate(timeout=10)
+        raise AssertionError(f"onwing run did not end:\n{err}") from None
+    return proc.returncode, out, err
+
+
+@needs_catalogue
+def test_run_succeeds_with_recording_journal_and_summary(tmp_path: Path) -> None:
+    m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 0.5}}, {set: {values: {defect: none_found}}}]}", name="okrun")
+    out = tmp_path / "runs"
+    proc = _start([str(m), "--headless", "--out", str(out)])
+    try:
+        code, stdout, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(15)
+    assert code == 0, stderr + stdout
+    assert "outcome   SUCCEEDED" in stdout and "defect" in stdout and "none_found" in stdout
+    assert "Traceback" not in stderr
+    rrd = list(out.glob("okrun-*.rrd"))
+    jl = list(out.glob("okrun-*.jsonl"))
+    assert len(rrd) == 1 and rrd[0].stat().st_size > 0 and str(rrd[0]) in stdout
+    recs = read_journal(jl[0])
+    assert recs[-1]["kind"] == "outcome" and recs[-1]["outcome"] == "succeeded"
+    assert 0.5 <= recs[-1]["sim_time_s"] <= 0.6
+    assert not _procs_with("okrun"), "the pack process was stopped"
+
+
+@needs_catalogue
+def test_run_remote_pause_resume_then_ctrl_c_aborts_and_cleans_up(tmp_path: Path) -> None:
+    m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 600}}]}", name="longrun")
+    port = free_port()
+    out = tmp_path / "runs"
+    proc = _start([str(m), "--headless", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}", "--clock", "realtime"])
+    try:
+
+        def state() -> str:
+            r = remote(port, "status", "--id", "longrun", "--json", "--timeout", "1")
+            return json.loads(r.stdout)["status"]["state"] if r.returncode == 0 else ""
+
+        assert wait_for(lambda: state() == "running", 60), proc.stderr.read() if proc.poll() is not None else "no status"
+        assert len(_procs_with("longrun")) == 1, "the simulated pack (--id longrun) is running"
+        assert remote(port, "pause", "--id", "longrun").returncode == 0
+        assert state() == "paused"
+        assert remote(port, "resume", "--id", "longrun").returncode == 0
+        assert state() == "running"
+        os.kill(proc.pid, signal.SIGINT)  # no terminal: Ctrl-C aborts, the arm held
+        code, stdout, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()  # SIGTERM aborts and cleans up
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(10)
+    assert code == 1, stderr
+    assert "outcome   ABORTED: aborted by Ctrl-C" in stdout
+    assert "Traceback" not in stderr
+    recs = read_journal(next(out.glob("longrun-*.jsonl")))
+    cmds = [r["command"] for r in recs if r["kind"] == "operator"]
+    assert cmds == ["pause", "resume", "abort"]
+    time.sleep(0.2)
+    assert not _procs_with("longrun"), "the pack process was stopped"
+
+
+@pytest.mark.usefixtures("test_registry")
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_killing_the_pack_ends_the_run_cleanly_within_200ms(tmp_path: Path, clock: str) -> None:
+    with running(tmp_path, "sequence: {children: [{t_move: {duration_s: 1000.0}}]}", clock=clock) as r:
+        ex = r["ex"]
+        assert wait_for(lambda: ex.tick_count > 25)
+        ticks_before = ex.tick_count
+        t_kill = time.monotonic()
+        os.kill(r["pack"].proc.pid, signal.SIGKILL)
+        assert wait_for(lambda: "result" in r, 10)
+        wall = time.monotonic() - t_kill
+        res = r["result"]
+    assert res.outcome == "halted" and res.exit_code == 1
+    assert res.reason.startswith("pack gone") or "did not advance" in res.reason, res.reason
+    ticks_after = res.ticks - ticks_before
+    assert ticks_after * 0.02 <= 0.2, f"{ticks_after} ticks (of 20 ms) after the pack died"
+    if clock == "realtime":
+        assert wall <= 0.2 + 0.1, f"realtime: ended {wall * 1000:.0f} ms after the kill"
+
+
+@needs_catalogue
+def test_sigkill_of_the_executive_leaves_no_pack_behind(tmp_path: Path) -> None:
+    m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 600}}]}", name="killed")
+    proc = _start([str(m), "--headless", "--out", str(tmp_path / "runs"), "--clock", "realtime", "--no-record"])
+    try:
+        assert wait_for(lambda: bool(_procs_with("killed")), 60), "the pack started"
+        assert wait_for(lambda: any(p.suffix == ".jsonl" for p in (tmp_path / "runs").glob("*")), 60)
+        proc.kill()
+        proc.wait(10)
+        assert wait_for(lambda: not _procs_with("killed"), 10), "the pack dies with its executive"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        for p in _procs_with("killed"):
+            p.kill()
