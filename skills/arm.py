@@ -10,7 +10,7 @@ degrees where an operator writes angles, and says the unit in every field name.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -165,6 +165,15 @@ class Arm:
     payload_max_g: float
     compliance_scale: float
     source: str = field(default="", compare=False)
+
+    # ------------------------------------------------------------------ hashing
+    @cached_property
+    def _hash_value(self) -> int:
+        return hash(tuple(getattr(self, f.name) for f in fields(self) if f.compare))
+
+    def __hash__(self) -> int:
+        """Hash of the compared fields, computed once (models cache per arm on every call)."""
+        return self._hash_value
 
     # ------------------------------------------------------------------ derived
     @property

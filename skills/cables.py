@@ -56,8 +56,7 @@ import casadi as ca
 import numpy as np
 
 from skills.arm import Arm
-from skills.codegen import compiled_or_none
-from skills.kinematics import _CA, _NP, half_tan_ratio
+from skills.kinematics import _CA, _NP, FastEval, half_tan_ratio
 
 __all__ = [
     "CableGeometry",
@@ -231,41 +230,14 @@ def spool_function(arm: Arm) -> ca.Function:
     return ca.Function("spools", [qs], [s, ca.jacobian(s, qs), mm], ["q"], ["s", "J", "mismatch"])
 
 
-class _Eval:
-    """A lean evaluator of a compiled (or VM) Function with one vector input.
-
-    Writes the input straight into the compiled code's buffer and returns views of its output
-    buffers (callers copy what they keep).
-    """
-
-    def __init__(self, f: ca.Function) -> None:
-        self.f = f
-        self.comp = compiled_or_none(f)
-        self.shapes = [f.size_out(i) for i in range(f.n_out())]
-        if self.comp is not None:
-            c = self.comp
-            self._in = c._ins[0]
-            self._outs = [o.reshape(r, cc, order="F") for o, (r, cc) in zip(c._outs, self.shapes)]
-            self._call = c._fn
-            self._args = (c._arg, c._res, c._iw, c._w, 0)
-
-    def __call__(self, x: np.ndarray) -> list[np.ndarray]:
-        if self.comp is not None:
-            self._in[:] = x
-            if self._call(*self._args) != 0:
-                raise RuntimeError(f"{self.f.name()} failed")
-            return self._outs
-        return [np.asarray(o).reshape(s) for o, s in zip(self.f.call([ca.DM(x)]), self.shapes)]
+@lru_cache(maxsize=8)
+def _cables_eval(arm: Arm) -> FastEval:
+    return FastEval(cable_function(arm))
 
 
 @lru_cache(maxsize=8)
-def _cables_eval(arm: Arm) -> _Eval:
-    return _Eval(cable_function(arm))
-
-
-@lru_cache(maxsize=8)
-def _spools_eval(arm: Arm) -> _Eval:
-    return _Eval(spool_function(arm))
+def _spools_eval(arm: Arm) -> FastEval:
+    return FastEval(spool_function(arm))
 
 
 def cable_lengths(arm: Arm, q: Any) -> np.ndarray:
@@ -334,7 +306,7 @@ def cable_stretch_mm(arm: Arm, q: Any, spools_mm: Any) -> np.ndarray:
 
 
 def _newton(
-    f: _Eval, target: np.ndarray, q0: np.ndarray, least_squares: bool, tol: float, max_iter: int, max_step: float, what: str
+    f: FastEval, target: np.ndarray, q0: np.ndarray, least_squares: bool, tol: float, max_iter: int, max_step: float, what: str
 ) -> np.ndarray:
     x = q0.reshape(-1).copy()
     step = np.inf

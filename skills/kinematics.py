@@ -21,6 +21,7 @@ definition, once per arm.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -44,6 +45,7 @@ __all__ = [
     "bend_from_q",
     "backbone_layout",
     "FlatEval",
+    "FastEval",
 ]
 
 
@@ -287,31 +289,46 @@ def _fast(f: ca.Function) -> Any:
     return vm
 
 
-class FlatEval:
-    """Evaluate a Function of one vector input and one dense output with the least Python overhead.
+class FastEval:
+    """Evaluate a Function of one vector input with the least Python overhead, thread-safely.
 
     With compiled code, the input is written straight into the library's buffer and the
-    output buffer is returned as a view (copy what you keep: the next call overwrites it);
-    without, CasADi's VM is called. Output is flattened column-major (CasADi's order).
+    outputs come back as views of its output buffers, shaped like the Function's outputs
+    (filled column-major): copy what you keep, the next call in the same thread overwrites
+    them. Each thread gets its own buffers (the library is compiled and loaded once), since
+    ctypes releases the GIL during the call. Without a compiler, CasADi's VM is called.
     """
 
     def __init__(self, f: ca.Function) -> None:
         self.function = f
+        self.shapes = [f.size_out(i) for i in range(f.n_out())]
         self.compiled = compiled_or_none(f)
+        self._tls = threading.local()
         if self.compiled is not None:
-            c = self.compiled
-            self._in = c._ins[0]
-            self._out = c._outs[0]
-            self._fn = c._fn
-            self._args = (c._arg, c._res, c._iw, c._w, 0)
+            self._tls.state = self._state(self.compiled)
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        if self.compiled is not None:
-            self._in[:] = x
-            if self._fn(*self._args) != 0:
-                raise RuntimeError(f"{self.function.name()} failed")
-            return self._out
-        return np.asarray(self.function(x)).reshape(-1, order="F")
+    def _state(self, c: Any) -> tuple[Any, ...]:
+        outs = [o.reshape(r, cc, order="F") for o, (r, cc) in zip(c._outs, self.shapes)]
+        return (c, c._ins[0], outs, c._fn, (c._arg, c._res, c._iw, c._w, 0))
+
+    def __call__(self, x: np.ndarray) -> list[np.ndarray]:
+        if self.compiled is None:
+            return [np.asarray(o).reshape(sh) for o, sh in zip(self.function.call([ca.DM(np.asarray(x, dtype=float))]), self.shapes)]
+        st = getattr(self._tls, "state", None)
+        if st is None:
+            st = self._tls.state = self._state(type(self.compiled)(self.function, self.compiled.path))
+        _c, inp, outs, fn, args = st
+        inp[:] = x
+        if fn(*args) != 0:
+            raise RuntimeError(f"{self.function.name()} failed")
+        return outs
+
+
+class FlatEval(FastEval):
+    """:class:`FastEval` of a Function with one output, returned flat (column-major)."""
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:  # type: ignore[override]
+        return super().__call__(x)[0].reshape(-1, order="F")
 
 
 @lru_cache(maxsize=8)

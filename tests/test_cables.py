@@ -207,3 +207,37 @@ def test_bad_inputs(arm: Arm) -> None:
         C.q_from_spools(arm, np.zeros(5))
     with pytest.raises(ValueError, match="48"):
         C.q_from_cable_lengths(arm, np.zeros(5))
+
+
+def test_thread_safe(arm: Arm) -> None:
+    """Compiled evaluators keep per-thread buffers: concurrent inverses give the serial answers."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(9)
+    qs = [_random_q(arm, rng) for _ in range(8)]
+    spools = [C.spool_positions(arm, q) for q in qs]
+
+    def work(i: int) -> float:
+        err = 0.0
+        for _ in range(30):
+            q = C.q_from_spools(arm, spools[i], q0=qs[i] * 0.9)
+            err = max(err, float(np.max(np.abs(q - qs[i]))))
+            err = max(err, float(np.max(np.abs(K.forward_kinematics(arm, q).backbone_mm - K.forward_kinematics(arm, qs[i]).backbone_mm))))
+        return err
+
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        errs = list(pool.map(work, range(8)))
+    assert max(errs) < 1e-6
+
+
+def test_vm_fallback_matches_compiled(arm: Arm) -> None:
+    """Without a compiler the CasADi Function is used: same numbers."""
+    from skills.kinematics import FastEval
+
+    ev = FastEval(C.spool_function(arm))
+    q = _random_q(arm, np.random.default_rng(10))
+    compiled = [o.copy() for o in ev(q.reshape(-1))]
+    ev.compiled = None  # force the VM path
+    vm = ev(q.reshape(-1))
+    for a, b in zip(compiled, vm):
+        np.testing.assert_allclose(a, b, atol=1e-9)
