@@ -133,14 +133,19 @@ class PackSim:
         t = self.shape.tension_n + self.tension_offset
         return np.where(self.snapped, 0.0, t)
 
-    def telemetry(self) -> P.Telemetry:
-        """The current telemetry frame (does not advance the sequence number)."""
+    def telemetry(self, seq: int | None = None) -> P.Telemetry:
+        """The current state as a telemetry frame (does not advance the sequence number).
+
+        Args:
+            seq: the frame's seq; default: that of the last frame published (what the
+                snapshot in an Ack repeats or updates).
+        """
         m = self.motors
         meas = m.measured()
         ferr = m.ref - meas
         return P.Telemetry(
             schema=P.SCHEMA,
-            seq=self.tel_seq,
+            seq=max(self.tel_seq - 1, 0) if seq is None else seq,
             sim_time_s=self.sim_time_s,
             state=self.state,
             faults=list(self.faults),
@@ -181,7 +186,7 @@ class PackSim:
             self.publish("telemetry", self._frozen)
             self.tel_seq += 1
             return
-        frame = _msgpack.encode(self.telemetry())
+        frame = _msgpack.encode(self.telemetry(self.tel_seq))
         self._frozen = frame
         self.publish("telemetry", frame)
         self.tel_seq += 1
