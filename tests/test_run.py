@@ -89,6 +89,8 @@ def test_run_succeeds_with_recording_journal_and_summary(tmp_path: Path) -> None
     recs = read_journal(jl[0])
     assert recs[-1]["kind"] == "outcome" and recs[-1]["outcome"] == "succeeded"
     assert 0.5 <= recs[-1]["sim_time_s"] <= 0.6
+    warnings = [r for r in recs if r["kind"] in ("warning", "error")]
+    assert not warnings, f"recorder, shape estimate and pack link ran without a problem: {warnings}"
     assert not _procs_with("okrun"), "the pack process was stopped"
 
 
@@ -166,3 +168,24 @@ def test_sigkill_of_the_executive_leaves_no_pack_behind(tmp_path: Path) -> None:
             proc.wait(10)
         for p in _procs_with("killed"):
             p.kill()
+
+
+@needs_catalogue
+def test_run_against_a_pack_behind_an_existing_router(tmp_path: Path) -> None:
+    from tests.packproc import start_pack, start_router
+
+    m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 0.2}}]}", name="ext")
+    port = free_port()
+    with start_router(port), start_pack(port, "r7") as pack:
+        proc = _start(
+            [str(m), "--headless", "--no-record", "--out", str(tmp_path / "runs"), "--connect", f"tcp/127.0.0.1:{port}", "--id", "r7"]
+        )
+        try:
+            code, stdout, stderr = _finish(proc)
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+                proc.wait(15)
+        assert code == 0 and "outcome   SUCCEEDED" in stdout, stderr
+        assert "embedded router" not in stderr and not list((tmp_path / "runs").glob("*.pack.log"))
+        assert pack.proc.poll() is None, "an external pack is left running"

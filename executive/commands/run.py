@@ -369,7 +369,8 @@ class _Progress:
         self._last = now
         tel = self.link.latest()
         feed = f"{tel.drum_feed_mm:7.1f} mm" if tel is not None else "   —   "
-        drift = st.blackboard.get("drift_mm", "—")
+        d = self.ex.metrics.get("drift_mm")
+        drift = f"{d:.2f}" if d is not None else "—"
         active = st.active_path[-1] if st.active_path else "—"
         self.live.update(
             f"[bold]{st.state}[/] {active:<24} insertion {feed}  drift {drift} mm  t {st.sim_time_s:7.2f} s  wall {now - self._t0:6.1f} s  tick {st.tick}"
