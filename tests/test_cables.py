@@ -241,3 +241,21 @@ def test_vm_fallback_matches_compiled(arm: Arm) -> None:
     vm = ev(q.reshape(-1))
     for a, b in zip(compiled, vm):
         np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+def test_round_trip_property() -> None:
+    """Hypothesis: any q inside the limits survives q -> spools -> q and q -> lengths -> q."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+    from hypothesis.extra.numpy import arrays
+
+    arm = Arm.default()
+    lim = float(arm.joint_limits_rad[0])
+
+    @settings(max_examples=25, deadline=None, derandomize=True)
+    @given(arrays(np.float64, (arm.n_sections, 2), elements=st.floats(-lim, lim, allow_nan=False)))
+    def check(q: np.ndarray) -> None:
+        assert np.max(np.abs(C.q_from_spools(arm, C.spool_positions(arm, q)) - q)) < 1e-9
+        assert np.max(np.abs(C.q_from_cable_lengths(arm, C.cable_lengths(arm, q)) - q)) < 1e-9
+
+    check()
