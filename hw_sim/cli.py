@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--watchdog-ms", type=float, default=200.0, help="hold the arm after this long without a command (sim time; 0 = off)"
     )
-    parser.add_argument("--payload-g", type=float, default=None, help="payload for the sag model (default: the end-effector's mass)")
+    parser.add_argument("--payload-g", type=float, default=0.0, help="payload at the TCP besides the end-effector, g (default 0)")
     parser.add_argument("--feed-mm", type=float, default=0.0, help="initial drum feed, mm (default 0: tip at the guide exit)")
     parser.add_argument(
         "--zenoh-config", metavar="FILE", help="zenoh JSON5 config to start from (TLS, credentials); endpoints still come from the options"

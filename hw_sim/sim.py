@@ -51,7 +51,8 @@ class PackSim:
     Args:
         arm: the robot.
         lockstep: True if time advances only by ``advance`` commands.
-        payload_g: payload at the tip for the sag model (default: the end-effector's mass).
+        payload_g: payload carried at the TCP besides the end-effector (whose own mass the
+            statics always include), g; it sags the arm and loads the cables.
         telemetry_hz: telemetry frames per second of simulated time.
         watchdog_s: hold the arm when no command or heartbeat came for this long (sim time);
             0 disables it.
@@ -69,7 +70,7 @@ class PackSim:
         arm: Arm,
         *,
         lockstep: bool = True,
-        payload_g: float | None = None,
+        payload_g: float = 0.0,
         telemetry_hz: float = 500.0,
         watchdog_s: float = 0.2,
         shape_hz: float = 50.0,
@@ -87,7 +88,9 @@ class PackSim:
             raise ValueError("telemetry and shape rates must be positive")
         self.arm = arm
         self.lockstep = lockstep
-        self.payload_g = float(arm.end_effector.mass_g if payload_g is None else payload_g)
+        if not 0.0 <= payload_g <= 10.0 * arm.payload_max_g:
+            raise ValueError(f"payload {payload_g} g outside 0..{10.0 * arm.payload_max_g:g} g")
+        self.payload_g = float(payload_g)
         self.period_ns = max(1, round(_NS / telemetry_hz))
         self.shape_period_ns = max(1, round(_NS / shape_hz))
         self.watchdog_ns = round(watchdog_s * _NS)

@@ -282,3 +282,20 @@ def test_resting_axes_skip_work_and_wake_on_a_change(arm: Arm) -> None:
     _cmd(sim, "setpoint", spools_mm=_sp(3.0, 4), drum_feed_mm=arm.total_length_mm)
     _cmd(sim, "advance", dt_s=0.1)
     assert m.pos[4] > 1.6
+
+
+def test_payload_sags_the_true_arm_as_in_table_iv(arm: Arm) -> None:
+    from skills import cables, statics
+
+    spools = cables.spool_positions(arm, statics.table_iv_q(arm)).tolist()
+    tcp = {}
+    for payload in (0.0, 200.0):
+        sim, _ = _sim(arm, payload_g=payload, watchdog_s=0.0)
+        assert _cmd(sim, "setpoint", spools_mm=spools, drum_feed_mm=arm.total_length_mm).ok
+        for _ in range(5):
+            _cmd(sim, "advance", dt_s=1.0)
+        assert sim.state == "ok" and sim.motors.resting
+        tcp[payload] = sim.shape.tcp_pose[:3, 3]
+    sag = tcp[200.0] - tcp[0.0]
+    assert np.linalg.norm(sag) == pytest.approx(21.1, rel=0.05)  # the paper's Table IV, 200 g
+    assert sag[2] < -15.0  # mostly downwards
