@@ -333,6 +333,13 @@ class Recorder:
 
     # -------------------------------------------------------------- setup
     def _spawn_viewer(self) -> str:
+        import os
+        import sys
+
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise RecordingError(
+                "no display for the live viewer (DISPLAY and WAYLAND_DISPLAY are unset); run headless and use `onwing replay` later"
+            )
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
             s.bind(("127.0.0.1", 0))
             port = int(s.getsockname()[1])
@@ -340,7 +347,9 @@ class Recorder:
             rr.spawn(port=port, connect=False, hide_welcome_screen=True, recording=self.rec)
         except Exception as exc:  # the bindings raise plain RuntimeError/OSError
             raise RecordingError(f"cannot start the Rerun viewer: {exc} (is a display available? run without --viewer)") from None
-        return f"rerun+http://127.0.0.1:{port}/proxy"
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        _check_reachable(url, timeout_s=2.0)
+        return url
 
     def __enter__(self) -> Recorder:
         return self

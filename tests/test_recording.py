@@ -395,3 +395,56 @@ def test_the_estimate_from_telemetry_shows_only_the_arm_out_of_the_guide(arm: Ar
     assert np.all(np.asarray(last)[:, 0] >= -1e-3)  # nothing drawn behind the exit
     n_frames = len(c.rows("world/arm/frames", "Arrows3D:vectors")[0][1])
     assert n_frames == 3 * (12 - len(hidden))
+
+
+def test_no_live_viewer_without_a_display(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RecordingError, match="no display for the live viewer"):
+        Recorder(tmp_path / "v.rrd", recording_name="v", spawn_viewer=True)
+
+
+def test_streams_to_a_running_viewer_and_still_writes_the_file(arm: Arm, tmp_path) -> None:
+    import shutil
+    import socket
+    import subprocess
+    import time
+
+    from tests.conftest import free_port
+
+    exe = shutil.which("rerun")
+    if exe is None:
+        pytest.skip("the rerun CLI is not on PATH")
+    port = free_port()
+    srv = subprocess.Popen(
+        [exe, "--serve-grpc", "--port", str(port), "--bind", "127.0.0.1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the rerun gRPC server did not start"
+                time.sleep(0.1)
+        rec = Recorder(tmp_path / "g.rrd", recording_name="g", connect_url=f"127.0.0.1:{port}")
+        assert rec.viewer_url == f"rerun+http://127.0.0.1:{port}/proxy"
+        rec.log_static(arm)
+        for i in range(10):
+            rec.begin_tick(i, 0.02 * i)
+            rec.log_metrics(drift_mm=0.1 * i)
+            time.sleep(0.012)
+        rec.close()
+        assert rec._blocking_flush, "the viewer did not keep up with 10 ticks"
+    finally:
+        srv.terminate()
+        try:
+            srv.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            srv.kill()
+            srv.wait(timeout=10)
+    assert read_recording(rec.path).ticks() == list(range(10))
