@@ -299,3 +299,22 @@ def test_payload_sags_the_true_arm_as_in_table_iv(arm: Arm) -> None:
     sag = tcp[200.0] - tcp[0.0]
     assert np.linalg.norm(sag) == pytest.approx(21.1, rel=0.05)  # the paper's Table IV, 200 g
     assert sag[2] < -15.0  # mostly downwards
+
+
+def test_true_shape_leaves_the_guide_with_the_drum_exit_error(arm: Arm) -> None:
+    from skills import drum, kinematics
+
+    feed = 300.0
+    sim, out = _sim(arm, feed0_mm=feed)
+    _cmd(sim, "advance", dt_s=0.02)
+    truth = P.decode_truth([b for k, b in out if k == "truth"][-1])
+    bb = np.array(truth.backbone_mm).reshape(-1, 3)
+    assert truth.feed_mm == pytest.approx(feed)
+    _idx, s = kinematics.backbone_layout(arm)
+    behind = arm.total_length_mm - feed
+    inside, outside = s < behind, s >= behind
+    assert np.all(bb[inside, 0] < 0) and np.allclose(bb[inside, 1:], 0.0)  # straight in the guide
+    dy, dz, _yaw, _pitch = drum.exit_error(arm, feed)
+    first_out = bb[np.flatnonzero(outside)[0]]
+    assert first_out[1] == pytest.approx(dy, abs=0.05) and first_out[2] == pytest.approx(dz, abs=0.05)
+    assert abs(dz) > 0.5  # the error the uncoil S-bend has to correct is there
