@@ -9,7 +9,7 @@ import py_trees
 
 from skills import blendplan as bp
 from skills.link import LinkError
-from skills.motion import Report, SteppedMotionSkill, StepResult, base_to_fk
+from skills.motion import Report, SteppedMotionSkill, StepResult, base_to_fk, tcp_pose_base
 from skills.registry import Param, register
 
 __all__ = ["Blend", "EdgeFrame", "edge_frame", "envelope_depth_mm"]
@@ -43,8 +43,9 @@ def edge_frame(defect: dict[str, Any], world: Any = None, arm: Any = None) -> Ed
     """The edge frame at the measured defect.
 
     Uses the measurement's own edge point and directions (``edge_point_mm``, ``span_dir``,
-    ``chord_dir`` in the base frame); else the world model's leading edge of the measured
-    blade at the measured span position (``World.edge_frame``).
+    ``chord_dir`` in the base frame); else the world model's leading-edge directions of the
+    measured blade at the measured span position (``World.edge_frame``) through the measured
+    centre of the notch on the undamaged edge (``centre_base_mm``).
 
     Raises:
         ValueError: neither the measurement nor the world says where the edge is.
@@ -53,7 +54,8 @@ def edge_frame(defect: dict[str, Any], world: Any = None, arm: Any = None) -> Ed
         return EdgeFrame(np.asarray(defect["edge_point_mm"]), np.asarray(defect["span_dir"]), np.asarray(defect["chord_dir"]))
     if world is not None and defect.get("blade"):
         T = np.asarray(world.edge_frame(str(defect["blade"]), float(defect["span_position"]), base=True), dtype=float)
-        return EdgeFrame(T[:3, 3], T[:3, 0], T[:3, 1])
+        origin = np.asarray(defect["centre_base_mm"], dtype=float) if defect.get("centre_base_mm") is not None else T[:3, 3]
+        return EdgeFrame(origin, T[:3, 0], T[:3, 1])
     raise ValueError("the defect record does not say where the edge is (edge_point_mm, span_dir, chord_dir, or a blade of the world model)")
 
 
@@ -104,6 +106,18 @@ def envelope_depth_mm(centres_uv: np.ndarray, radius_mm: float, u_mm: np.ndarray
         Param("rpm", float, "spindle speed while cutting, rpm", unit="rpm", default=8000.0, minimum=100.0, maximum=100000.0),
         Param("cut_speed_mm_s", float, "cutter speed along its path, mm/s", unit="mm/s", default=0.5, minimum=0.01, maximum=10.0),
         Param("approach_mm", float, "lead-in and lead-out clear of the edge, mm", unit="mm", default=0.5, minimum=0.0, maximum=10.0),
+        Param(
+            "approach_min_mm",
+            float,
+            "feed toward the edge first when the cutter's targets are further ahead than this, mm",
+            unit="mm",
+            default=0.5,
+            minimum=0.0,
+            maximum=100.0,
+        ),
+        Param("step_mm", float, "feed between tip-following solves on the approach, mm", unit="mm", default=1.0, minimum=0.2, maximum=20.0),
+        Param("drift_limit_mm", float, "drift bound on the approach, mm", unit="mm", default=10.0, minimum=0.1, maximum=100.0),
+        Param("tip_error_limit_mm", float, "tip error bound on the approach, mm", unit="mm", default=0.5, minimum=0.01, maximum=50.0),
         Param("path_step_mm", float, "spacing of the cutter's targets, mm", unit="mm", default=0.05, minimum=0.005, maximum=1.0),
         Param(
             "ik_tolerance_mm",
@@ -117,7 +131,7 @@ def envelope_depth_mm(centres_uv: np.ndarray, radius_mm: float, u_mm: np.ndarray
         Param("defect_key", str, "blackboard entry holding the measured defect", default="defect"),
     ),
     reads=("{defect_key}",),
-    writes=("blend_plan", "blend_result", "spindle_rpm", "q_cmd", "feed_cmd_mm"),
+    writes=("blend_plan", "blend_result", "spindle_rpm", "q_cmd", "feed_cmd_mm", "insertion_record"),
     example={"blend": {"ratio": 6, "limit_depth_mm": 1.5, "limit_length_mm": 12.0}},
 )
 class Blend(SteppedMotionSkill):
@@ -127,20 +141,24 @@ class Blend(SteppedMotionSkill):
     L = ratio x h (longer if the defect is longer), radius R = (L^2/4 + h^2)/(2h)
     (``skills.blendplan``). The plan is checked against the mission's blend limits before
     anything moves; outside them the skill refuses (the engine comes off the wing instead).
-    Then: spindle up, the passes (each a circular arc, deeper each time by at most
+    Then: if the cutter's targets lie ahead of the tool (the inspection stand-off), an approach
+    straight along the tool's heading with the tip-follower (recorded for ``retract``); spindle
+    up; the passes (each a circular arc, deeper each time by at most
     ``depth_per_pass_mm``) machined with the last three sections (``skills.solvers.machining
     .MachiningIK``) while the rest of the arm holds, back to the holding pose, spindle down.
 
     Reads: ``{defect_key}`` (default ``defect``), ``q_cmd``, ``feed_cmd_mm``.
-    Writes: ``blend_plan`` (depth_mm, length_mm, radius_mm, ratio, passes_mm, ...);
+    Writes: ``insertion_record`` (the approach), ``blend_plan`` (depth_mm, length_mm, radius_mm, ratio, passes_mm, ...);
     ``blend_result`` (the plan plus passes_done, the achieved profile predicted from the
     tracked cutter path: profile_u_mm, profile_depth_mm, predicted_error_mm); ``spindle_rpm``.
     Fails: no defect, a plan outside the limits (saying which), a cutter too big for the
-    arc, a target the arm cannot reach within ``ik_tolerance_mm``, the spindle not reaching
+    arc, an approach the tip-follower cannot make, a target the arm cannot reach within
+    ``ik_tolerance_mm``, the spindle not reaching
     speed, or any pack fault. The spindle is stopped whenever the skill ends or is halted.
     """
 
     lookahead = 3
+    records = True
 
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
@@ -149,6 +167,7 @@ class Blend(SteppedMotionSkill):
         self.bb.register_key(key=str(self.params["defect_key"]), access=py_trees.common.Access.READ)
         self.plan: bp.BlendPlan | None = None
         self.phase = ""
+        self._t_spin = 0.0
 
     # ---------------------------------------------------------------- planning
     def make_plan(self) -> tuple[bp.BlendPlan | None, str]:
@@ -194,18 +213,42 @@ class Blend(SteppedMotionSkill):
         self.plan = plan
         key = str(self.params["defect_key"])
         self.frame = edge_frame(self.bb.get(key), self.world, self.arm)
-        from skills.solvers.machining import MachiningIK
-
-        self._ik = MachiningIK(self.arm, q0)
         self._q_hold = q0.copy()
         self._feed = feed0_mm
         self._pass = 0
-        self._queue: list[tuple[np.ndarray, float]] = []
+        self._queue: list[tuple[np.ndarray, float, np.ndarray]] = []
         self._centres_done: list[np.ndarray] = []
         self._max_ik_err = 0.0
-        self._t_spin = self.now()
-        self._producing = False  # spin up first
-        self.phase = "spinup"
+        self._ik: Any = None
+        # approach: feed straight along the tool's heading until the cutter's first targets
+        # are level with the TCP (the last sections then reach them by bending)
+        T = tcp_pose_base(self.arm, q0, feed0_mm)
+        heading = T[:3, 0]
+        targets = self.frame.to_base(self._pass_targets(plan.passes_mm[0]))
+        ahead = float(np.mean((targets - T[:3, 3]) @ heading))
+        self._follower = None
+        if ahead > float(self.params["approach_min_mm"]):
+            from skills.tip_follow import make_follower
+
+            self._follower = make_follower(self)
+            self._follower.start(None, q0, feed0_mm)
+            self._follower.extend_straight(heading, ahead)
+            self.phase = "approach"
+            self.log("info", f"{self.name}: approaching {ahead:.2f} mm along the tool's heading")
+        else:
+            self._producing = False
+            self.phase = "approached"
+        self.log(
+            "info",
+            f"{self.name}: blend planned: depth {plan.depth_mm:.3f} mm, length {plan.length_mm:.3f} mm, R {plan.radius_mm:.3f} mm, {len(plan.passes_mm)} passes",
+        )
+        return ""
+
+    # the tip-follower's parameters for the approach (see tip_follow)
+    def recording_now(self) -> bool:
+        return self.phase == "approach"
+
+    def _start_spindle(self) -> str:
         try:
             ack = self.link.spindle(True, float(self.params["rpm"]))
         except LinkError as exc:
@@ -213,15 +256,13 @@ class Blend(SteppedMotionSkill):
         if ack is not None and not ack.ok:
             return f"the pack refused to start the spindle: {ack.error}"
         self.bb.set("spindle_rpm", float(self.params["rpm"]))
-        self.log(
-            "info",
-            f"{self.name}: blend planned: depth {plan.depth_mm:.3f} mm, length {plan.length_mm:.3f} mm, R {plan.radius_mm:.3f} mm, {len(plan.passes_mm)} passes",
-        )
+        self._t_spin = self.now()
+        self.phase = "spinup"
         return ""
 
     # ---------------------------------------------------------------- passes (off the tick)
     def _pass_targets(self, depth_mm: float) -> np.ndarray:
-        """Base-frame TCP targets of one pass: lead-in, the arc, lead-out."""
+        """Edge-frame (u, v) cutter-centre targets of one pass: lead-in, the arc, lead-out."""
         assert self.plan is not None
         uv = bp.cutter_centre_path(self.plan, depth_mm, step_mm=float(self.params["path_step_mm"]))
         a = float(self.params["approach_mm"])
@@ -231,30 +272,46 @@ class Blend(SteppedMotionSkill):
 
     def produce(self) -> StepResult | None:
         assert self.plan is not None
+        if self.phase == "approach":
+            fs = self._follower.next()
+            if fs is None:
+                return None
+            if not fs.ok:
+                return self.step_result(float(fs.insertion_mm), fs.q, f"approach to the edge failed: {fs.reason}")
+            self._q_hold = np.asarray(fs.q, dtype=float).reshape(self.arm.n_sections, 2)
+            self._feed = float(fs.insertion_mm)
+            return self.step_result(self._feed, self._q_hold, insertion_mm=self._feed)
         if not self._queue:
             if self._pass >= len(self.plan.passes_mm):
                 if self._pass == len(self.plan.passes_mm):  # back to the holding pose, cutter clear
                     self._pass += 1
                     return self.step_result(self._feed, self._q_hold, min_duration_s=1.0)
                 return None
+            if self._ik is None:
+                from skills.solvers.machining import MachiningIK
+
+                self._ik = MachiningIK(self.arm, self._q_hold)
             depth = self.plan.passes_mm[self._pass]
             uv = self._pass_targets(depth)
-            targets = base_to_fk(self.arm, self.frame.to_base(uv), self._feed)  # the solver works in the model's frame
-            qs = self._ik.track(targets)
-            qs = [np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2) for q in qs]
-            from skills.kinematics import forward_kinematics
-
-            err = max(float(np.linalg.norm(forward_kinematics(self.arm, q).tcp_pose[:3, 3] - t)) for q, t in zip(qs, targets, strict=True))
+            targets_base = self.frame.to_base(uv)
+            targets = base_to_fk(self.arm, targets_base, self._feed)  # the solver works in the model's frame
+            qs = [np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2) for q in self._ik.track(targets)]
+            err = max(
+                float(np.linalg.norm(tcp_pose_base(self.arm, q, self._feed)[:3, 3] - t)) for q, t in zip(qs, targets_base, strict=True)
+            )
             self._max_ik_err = max(self._max_ik_err, err)
             if err > float(self.params["ik_tolerance_mm"]):
                 return self.step_result(
                     self._feed,
                     qs[0],
-                    f"pass {self._pass + 1}: the arm cannot follow the cutter path within {self.params['ik_tolerance_mm']:g} mm (off by {err:.3f} mm)",
+                    f"pass {self._pass + 1}: the arm cannot follow the cutter path within {self.params['ik_tolerance_mm']:g} mm "
+                    f"(off by {err:.3f} mm)",
                 )
+            if self.events is not None:
+                self.events.points(f"blend/pass_{self._pass + 1:02d}", targets_base, static=True)
             speed = float(self.params["cut_speed_mm_s"])
             prev = None
-            for q, t, c in zip(qs, targets, uv, strict=True):
+            for q, t, c in zip(qs, targets_base, uv, strict=True):
                 dur = 0.0 if prev is None else float(np.linalg.norm(t - prev)) / speed
                 self._queue.append((q, dur, c))
                 prev = t
@@ -267,6 +324,19 @@ class Blend(SteppedMotionSkill):
     # ---------------------------------------------------------------- phases
     def motion_update(self) -> py_trees.common.Status:
         assert self.streamer is not None and self.plan is not None
+        if self.phase == "approach":
+            self.feedback_message = "approaching the edge"
+            if self._producing or self._future is not None or not self.streamer.idle:
+                return py_trees.common.Status.RUNNING
+            if self.settled() == py_trees.common.Status.RUNNING:
+                return py_trees.common.Status.RUNNING
+            self._settle_since = None
+            self.phase = "approached"
+        if self.phase == "approached":
+            why = self._start_spindle()
+            if why:
+                return self.fail(why)
+            return py_trees.common.Status.RUNNING
         if self.phase == "spinup":
             tel = self.link.latest()
             rpm = float(tel.spindle_rpm) if tel is not None else 0.0

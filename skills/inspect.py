@@ -14,12 +14,31 @@ from skills.link import LinkError
 from skills.motion import Report
 from skills.registry import Param, register
 
-__all__ = ["Inspect", "capture_pair", "defect_record"]
+__all__ = ["Inspect", "capture_pair", "defect_record", "measure"]
 
 
 def capture_pair(link: Any, left: str, right: str, timeout_s: float) -> tuple[Any, Any]:
     """Capture both cameras (blocking: run it off the tick)."""
     return link.capture(left, timeout_s), link.capture(right, timeout_s)
+
+
+def measure(left: Any, right: Any, world: Any, blade: str) -> Any:
+    """The world's stereo measurement of the blade's leading edge (``skills.world.measure_defect``).
+
+    Returns the measured defect, or None when the edge shows none.
+    """
+    try:
+        from skills.world import measure_defect
+    except ImportError:
+        from skills.world.measure import measure_defect
+    if world is None:
+        raise ValueError("no world model: the measurement needs the blade's nominal geometry (give the mission a world)")
+    if not blade:
+        raise ValueError("name the blade in view (blade: <row>/<index>)")
+    d = measure_defect(left, right, world=world, blade=blade)
+    if d is not None and not getattr(d, "found", True):
+        return None
+    return d
 
 
 def defect_record(d: Any, *, standoff_mm: float | None = None) -> dict[str, Any]:
@@ -30,7 +49,7 @@ def defect_record(d: Any, *, standoff_mm: float | None = None) -> dict[str, Any]
         "span_position": float(d.span_position),
         "uncertainty_mm": float(d.uncertainty_mm),
     }
-    for extra in ("blade", "edge_point_mm", "span_dir", "chord_dir", "normal", "span_length_mm"):
+    for extra in ("blade", "centre_base_mm", "edge_point_mm", "span_dir", "chord_dir", "span_length_mm", "shape"):
         v = getattr(d, extra, None)
         if v is not None:
             out[extra] = np.asarray(v, dtype=float).tolist() if isinstance(v, np.ndarray | list | tuple) else v
@@ -83,8 +102,9 @@ class Inspect(Skill):
     Reads: nothing (the pack's cameras).
     Writes: ``{defect_key}`` (default ``defect``): {depth_mm, length_mm, span_position,
     uncertainty_mm, standoff_mm, ...}; ``defect_found`` (bool).
-    Fails: a camera that does not answer (naming it), no defect in view (or shallower than
-    ``min_depth_mm``), or a measurement less certain than ``max_uncertainty_mm``.
+    Fails: a camera that does not answer (naming it), no world or no blade named, an edge
+    that is not in view, no defect in view (or shallower than ``min_depth_mm``), or a
+    measurement less certain than ``max_uncertainty_mm``.
     """
 
     def __init__(self, name: str, **params: Any) -> None:
@@ -96,11 +116,9 @@ class Inspect(Skill):
         self._future = self.submit(self._work)
 
     def _work(self) -> tuple[Any, Any, Any]:
-        from skills.world import measure_defect
-
         p = self.params
         left, right = capture_pair(self.link, str(p["left_camera"]), str(p["right_camera"]), float(p["capture_timeout_s"]))
-        return left, right, measure_defect(left, right, arm=self.arm, world=self.world)
+        return left, right, measure(left, right, self.world, str(p["blade"]))
 
     def update(self) -> py_trees.common.Status:
         fut = self._future
@@ -154,8 +172,10 @@ class Inspect(Skill):
 
 def _standoff_mm(frame: Any, d: Any) -> float | None:
     """Distance from the left camera to the measured edge point, when the measurement gives one."""
+    if getattr(d, "standoff_mm", None):
+        return float(d.standoff_mm)
     p = getattr(d, "edge_point_mm", None)
     if p is None or frame is None:
-        return getattr(d, "standoff_mm", None)
+        return None
     pose = np.asarray(frame.pose, dtype=float).reshape(4, 4)
     return float(np.linalg.norm(np.asarray(p, dtype=float) - pose[:3, 3]))

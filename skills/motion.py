@@ -45,6 +45,7 @@ __all__ = [
     "fk_to_base",
     "base_to_fk",
     "InsertionRecord",
+    "tcp_pose_base",
     "Report",
 ]
 
@@ -450,6 +451,10 @@ class SteppedMotionSkill(MotionSkill):
         """Compute the next step (off the tick). None: no more steps."""
         return None
 
+    def recording_now(self) -> bool:
+        """Whether the steps being taken go into ``insertion_record`` (when ``records``)."""
+        return True
+
     def step_result(self, feed_mm: float, q: np.ndarray, reason: str = "", *, min_duration_s: float = 0.0, **metrics: float) -> StepResult:
         """A :class:`StepResult` with its spool positions computed."""
         qq = np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2)
@@ -494,7 +499,7 @@ class SteppedMotionSkill(MotionSkill):
         assert self.streamer is not None
         self.streamer.push(Waypoint(res.feed_mm, res.q, res.spools_mm, res.min_duration_s))
         self.n_steps += 1
-        if self.records:
+        if self.records and self.recording_now():
             self.bb.get(RECORD_KEY).append((res.feed_mm, res.q.copy()))
         return ""
 
@@ -557,6 +562,15 @@ def base_to_fk(arm: Any, points_mm: np.ndarray, feed_mm: float, *, exit_error: b
         T = _exit_T(arm, feed_mm)
         p = (p - T[:3, 3]) @ T[:3, :3]
     return p + np.array([arm.total_length_mm - float(feed_mm), 0.0, 0.0])
+
+
+def tcp_pose_base(arm: Any, q: np.ndarray, feed_mm: float) -> np.ndarray:
+    """The TCP pose (4x4) in the base frame at the guide exit, for (q, feed)."""
+    from skills.kinematics import forward_kinematics
+
+    T = forward_kinematics(arm, np.asarray(q, dtype=float).reshape(arm.n_sections, 2)).tcp_pose.copy()
+    T[:3, 3] -= np.array([arm.total_length_mm - float(feed_mm), 0.0, 0.0])
+    return _exit_T(arm, feed_mm) @ T
 
 
 def exposed_backbone(arm: Any, q: np.ndarray, feed_mm: float, *, exit_transform: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -10,7 +10,7 @@ import py_trees
 
 from skills import blendplan as bp
 from skills.base import Skill
-from skills.inspect import capture_pair
+from skills.inspect import capture_pair, measure
 from skills.link import LinkError
 from skills.motion import Report
 from skills.registry import Param, register
@@ -35,15 +35,15 @@ def measured_profile(m: Any, plan: bp.BlendPlan, span_length_mm: float | None) -
     """(u mm from the blend's centre, depth mm) of a measurement that carries an edge profile.
 
     Accepts ``profile_u_mm``/``profile_depth_mm`` (edge frame of the blend), or
-    ``profile_span_mm``/``profile_depth_mm`` (mm from the hub, converted with the span's
-    length); None if the measurement gives no profile.
+    ``profile_w_mm``/``profile_depth_mm`` (mm from the hub, as ``skills.world.measure_defect``
+    gives it, converted with the span's length); None if the measurement gives no profile.
     """
     depth = getattr(m, "profile_depth_mm", None)
     if depth is None:
         return None
     u = getattr(m, "profile_u_mm", None)
     if u is None:
-        w = getattr(m, "profile_span_mm", None)
+        w = getattr(m, "profile_w_mm", getattr(m, "profile_span_mm", None))
         if w is None or not span_length_mm:
             return None
         u = np.asarray(w, dtype=float) - plan.span_position * float(span_length_mm)
@@ -93,14 +93,19 @@ class VerifyBlend(Skill):
 
     def initialise(self) -> None:
         self.failure_reason = ""
+        key = str(self.params["defect_key"])
+        self._defect = self.bb.get(key) if self.bb.exists(key) else None
         self._future = self.submit(self._work)
 
     def _work(self) -> tuple[Any, Any, Any]:
-        from skills.world import measure_defect
-
         p = self.params
+        key = str(p["defect_key"])
+        d = self._defect
+        blade = str(d.get("blade", "")) if isinstance(d, dict) else ""
         left, right = capture_pair(self.link, str(p["left_camera"]), str(p["right_camera"]), float(p["capture_timeout_s"]))
-        return left, right, measure_defect(left, right, arm=self.arm, world=self.world)
+        if not blade:
+            raise ValueError(f"{key!r} names no blade to re-measure")
+        return left, right, measure(left, right, self.world, blade)
 
     def update(self) -> py_trees.common.Status:
         if self._future is None:
@@ -125,6 +130,8 @@ class VerifyBlend(Skill):
         plan = plan_from_record(res)
         if m is None:
             return self.fail("no recess found on the edge where the blend should be")
+        if getattr(m, "profile_depth_mm", None) is not None and len(m.profile_depth_mm) == 0:
+            m = type("M", (), {"depth_mm": m.depth_mm, "length_mm": m.length_mm, "uncertainty_mm": m.uncertainty_mm})()
         key = str(self.params["defect_key"])
         d = self.bb.get(key) if self.bb.exists(key) else None
         span_len = (d or {}).get("span_length_mm") if isinstance(d, dict) else None

@@ -63,9 +63,12 @@ def _frame(camera: str, link: FakeLink) -> CameraFrame:
     )
 
 
-def _env(arm: Arm, capture: bool = True) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
+WORLD = object()  # the fake measurements below do not look at the world
+
+
+def _env(arm: Arm, capture: bool = True, world: object = None) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
     link, clock, events = FakeLink(capture_fn=_frame if capture else None), FakeClock(0.02), FakeEvents()
-    return link, clock, events, {"link": link, "clock": clock, "events": events, "arm": arm, "world": None, "executor": None}
+    return link, clock, events, {"link": link, "clock": clock, "events": events, "arm": arm, "world": world, "executor": None}
 
 
 def _bb(*keys: str) -> py_trees.blackboard.Client:
@@ -95,7 +98,7 @@ def test_inspect_measures_or_fails_clearly(
         return measured
 
     monkeypatch.setattr(skills.world, "measure_defect", measure_defect, raising=False)
-    link, clock, ev, kw = _env(arm)
+    link, clock, ev, kw = _env(arm, world=WORLD)
     sk = Inspect("inspect", blade="ipc_r1/00")
     sk.setup(**kw)
     status = tick_tree(sk, link, clock)
@@ -115,8 +118,8 @@ def test_inspect_measures_or_fails_clearly(
 
 def test_inspect_fails_when_a_camera_fails(arm: Arm, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(skills.world, "measure_defect", lambda *a, **k: FakeDefect(0.8, 3, 0.6, 0.01), raising=False)
-    link, clock, _ev, kw = _env(arm, capture=False)
-    sk = Inspect("inspect")
+    link, clock, _ev, kw = _env(arm, capture=False, world=WORLD)
+    sk = Inspect("inspect", blade="ipc_r1/00")
     sk.setup(**kw)
     assert tick_tree(sk, link, clock) == S.FAILURE
     assert sk.failure_reason.startswith("camera: camera 'left' did not answer")
@@ -191,14 +194,19 @@ def test_blend_refuses_outside_limits_before_moving(arm: Arm, machining: None) -
 def test_blend_machines_the_passes_and_stops_the_spindle(arm: Arm, machining: None) -> None:
     link, clock, ev, kw = _env(arm)
     q, feed, d = _pose_and_defect(arm)
-    b = _bb("defect", Q_KEY, FEED_KEY, "blend_result", "blend_plan")
+    b = _bb("defect", Q_KEY, FEED_KEY, "blend_result", "blend_plan", "insertion_record")
     b.set("defect", d)
     b.set(Q_KEY, q)
     b.set(FEED_KEY, feed)
     sk = Blend("blend", limit_depth_mm=1.5, limit_length_mm=10.0, depth_per_pass_mm=0.25, cut_speed_mm_s=2.0)
     sk.setup(**kw)
-    spindle_during: list[bool] = []
-    status = tick_tree(sk, link, clock, max_ticks=20000, on_tick=lambda i: spindle_during.append(link.spindle_on))
+    cutting: list[tuple[list[float], float]] = []
+
+    def watch(i: int) -> None:
+        if link.spindle_on and link.setpoints:
+            cutting.append((link.setpoints[-1][1], link.setpoints[-1][2]))
+
+    status = tick_tree(sk, link, clock, max_ticks=20000, on_tick=watch)
     assert status == S.SUCCESS, sk.failure_reason
     assert link.commands[0] == "spindle True 8000" and link.commands[-1] == "spindle False 0"
     res = b.get("blend_result")
@@ -207,10 +215,15 @@ def test_blend_machines_the_passes_and_stops_the_spindle(arm: Arm, machining: No
     assert res["passes_done"] == 2
     assert res["predicted_error_mm"] < 0.01
     assert res["max_ik_error_mm"] < 1e-3
-    # only the last three sections moved; the feed held
-    assert all(f == pytest.approx(feed) for _t, _s, f in link.setpoints)
-    sp = np.array([s for _t, s, _f in link.setpoints])
+    # the approach fed toward the edge (recorded for retract); while cutting the feed held and
+    # only the last three sections moved
+    rec = b.get("insertion_record")
+    assert cutting
+    feeds = {round(f, 9) for _s, f in cutting}
+    assert len(feeds) == 1 and next(iter(feeds)) > feed
+    sp = np.array([s for s, _f in cutting])
     assert np.ptp(sp[:, :18], axis=0).max() < 1e-9 and np.ptp(sp[:, 18:], axis=0).max() > 0.01
+    assert len(rec) >= 2 and rec[-1][0] == pytest.approx(next(iter(feeds)))
 
 
 def test_blend_halted_stops_the_spindle(arm: Arm, machining: None) -> None:
@@ -232,16 +245,27 @@ def test_blend_halted_stops_the_spindle(arm: Arm, machining: None) -> None:
 
 
 # --------------------------------------------------------------------- verify_blend
+def test_inspect_needs_a_world_and_a_blade(arm: Arm) -> None:
+    link, clock, _ev, kw = _env(arm)
+    sk = Inspect("inspect", blade="ipc_r1/00")
+    sk.setup(**kw)
+    assert tick_tree(sk, link, clock) == S.FAILURE and "no world model" in sk.failure_reason
+    link, clock, _ev, kw = _env(arm, world=WORLD)
+    sk = Inspect("inspect2")
+    sk.setup(**kw)
+    assert tick_tree(sk, link, clock) == S.FAILURE and "name the blade" in sk.failure_reason
+
+
 @pytest.mark.parametrize(("offset", "ok"), [(0.01, True), (0.05, False)])
 def test_verify_blend_against_the_plan(arm: Arm, monkeypatch: pytest.MonkeyPatch, offset: float, ok: bool) -> None:
     plan = bp.plan_blend(0.8, 3.0, 0.6, ratio=4.0, cleanup_margin_mm=0.1)
     u = np.linspace(-3.0, 3.0, 61)
     measured = FakeDefect(plan.depth_mm + offset, plan.length_mm, 0.6, 0.01, u, bp.arc_depth_mm(plan, u) + offset * (np.abs(u) < 1.0))
     monkeypatch.setattr(skills.world, "measure_defect", lambda *a, **k: measured, raising=False)
-    link, clock, _ev, kw = _env(arm)
+    link, clock, _ev, kw = _env(arm, world=WORLD)
     b = _bb("blend_result", "defect", "blend_verified", "blend_error_mm")
     b.set("blend_result", plan.as_dict())
-    b.set("defect", {"span_length_mm": 130.0})
+    b.set("defect", {"span_length_mm": 130.0, "blade": "ipc_r1/00"})
     sk = VerifyBlend("verify", max_error_mm=0.02)
     sk.setup(**kw)
     status = tick_tree(sk, link, clock)
