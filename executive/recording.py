@@ -319,6 +319,8 @@ class Recorder:
         self._est: list[tuple[int, np.ndarray, np.ndarray | None, float | None, np.ndarray | None]] = []
         self._truth: list[tuple[int, np.ndarray, np.ndarray, float | None]] = []
         self._contacts: str = ""
+        # ticks whose shape is estimated from telemetry at the flush unless log_estimate() gave one
+        self._auto_pending: list[tuple[int, Sequence[float], float]] = []
         self._tel: list[tuple[int, Sequence[float], Sequence[float], float, float]] = []
         self._scalars: dict[str, list[tuple[int, float]]] = {}
         self._trace: list[np.ndarray] = []
@@ -474,8 +476,8 @@ class Recorder:
             row = self._row()
             self._tel.append((row, telemetry.spool_pos_mm, telemetry.tension_n, telemetry.drum_feed_mm, telemetry.spindle_rpm))
             self._feed_mm = float(telemetry.drum_feed_mm)
-            if self.auto_estimate and self._arm is not None and not (self._est and self._est[-1][0] == row):
-                self._estimate_from(telemetry, row)
+            if self.auto_estimate and self._arm is not None:
+                self._auto_pending.append((row, telemetry.spool_pos_mm, float(telemetry.drum_feed_mm)))
             if telemetry.state != self._pack_state:
                 if self._pack_state is not None or telemetry.state != "ok":
                     level = "INFO" if telemetry.state == "ok" else ("WARN" if telemetry.state == "hold" else "ERROR")
@@ -522,21 +524,20 @@ class Recorder:
                 self._est.pop()
             self._est.append((row, bb, qa, behind, None))
 
-    def _estimate_from(self, telemetry: Telemetry, row: int) -> None:
+    def _estimate_from(self, spools_mm: Sequence[float], feed: float, row: int) -> None:
         """The shape the executive believes in: q from the measured spools, the insertion model, the exit transform."""
         from skills import cables, drum
         from skills.kinematics import forward_kinematics
 
         arm = self._arm
         try:
-            q = np.asarray(cables.q_from_spools(arm, np.asarray(telemetry.spool_pos_mm, dtype=float), q0=self._q_est), dtype=float)
+            q = np.asarray(cables.q_from_spools(arm, np.asarray(spools_mm, dtype=float), q0=self._q_est), dtype=float)
         except Exception as exc:  # noqa: BLE001 - a failed estimate must not stop the recording
             self.auto_estimate = False
             self._text("log", f"recording: no shape estimate from telemetry ({type(exc).__name__}: {exc})", "WARN")
             return
         q = q.reshape(arm.n_sections, 2)
         self._q_est = q
-        feed = float(telemetry.drum_feed_mm)
         behind = arm.total_length_mm - feed
         qd = q.copy()
         assert self._section_end_mm is not None and self._arc_mm is not None
@@ -733,6 +734,13 @@ class Recorder:
                 ]
             return cache[key]
 
+        if self._auto_pending:
+            given = {e[0] for e in self._est}
+            for row, spools, feed in self._auto_pending:
+                if row not in given and self.auto_estimate:
+                    self._estimate_from(spools, feed, row)
+            self._auto_pending.clear()
+            self._est.sort(key=lambda e: e[0])
         rec = self.rec
         send = rr.send_columns
         scal_desc, _t = _desc("Scalars:scalars")
