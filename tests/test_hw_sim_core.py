@@ -318,3 +318,16 @@ def test_true_shape_leaves_the_guide_with_the_drum_exit_error(arm: Arm) -> None:
     first_out = bb[np.flatnonzero(outside)[0]]
     assert first_out[1] == pytest.approx(dy, abs=0.05) and first_out[2] == pytest.approx(dz, abs=0.05)
     assert abs(dz) > 0.5  # the error the uncoil S-bend has to correct is there
+
+
+def test_bending_past_the_joint_limit_faults_and_stops(arm: Arm) -> None:
+    sim, _ = _sim(arm)
+    # 12 mm on a tip section's pair (5 mm pitch radius) asks for about 2.4 rad: beyond +-90 deg
+    _cmd(sim, "setpoint", spools_mm=_sp(12.0, 22), drum_feed_mm=arm.total_length_mm)
+    for _ in range(50):
+        _cmd(sim, "heartbeat")
+        _cmd(sim, "advance", dt_s=0.02)
+    assert sim.state == "fault" and any("joint limit" in f for f in sim.faults)
+    assert sim.telemetry().spool_pos_mm[22] < 11.5  # stopped short of the 12 mm asked for
+    ack = _cmd(sim, "reset")
+    assert not ack.ok and "joint limit" in ack.error  # still bent past it: the operator must unbend first
