@@ -131,3 +131,20 @@ def test_router_with_a_bad_config_exits_2(tmp_path: Path) -> None:
         [sys.executable, "-m", "executive.cli", "router", "--config", str(bad)], capture_output=True, text=True, cwd=str(REPO), timeout=30
     )
     assert proc.returncode == 2 and "invalid zenoh configuration" in proc.stderr
+
+
+def test_credentials_are_checked_by_a_router_with_a_user_dictionary(tmp_path: Path) -> None:
+    users = tmp_path / "users.txt"
+    users.write_text("pack:pack-pw\n")
+    port = free_port()
+    ep = nc.loopback_endpoint(port)
+    router = nc.router_config([ep], extra={"transport": {"auth": {"usrpwd": {"dictionary_file": str(users)}}}})
+    with zenoh.open(nc.zenoh_config(router)):
+        good = zenoh.open(nc.zenoh_config(nc.client_config([ep], user="pack", password="pack-pw")))
+        try:
+            assert len(good.info.routers_zid()) == 1
+        finally:
+            good.close()
+        for creds in ({"user": "pack", "password": "wrong"}, {}):
+            with pytest.raises(zenoh.ZError, match="Unable to connect"):
+                zenoh.open(nc.zenoh_config(nc.client_config([ep], connect_timeout_ms=500, **creds))).close()
