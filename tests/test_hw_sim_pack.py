@@ -55,6 +55,7 @@ def _sp(i: int | None = None, v: float = 0.0) -> list[float]:
 def test_commands_move_motors_within_their_limits(client: PackClient) -> None:
     arm = Arm.default()
     sub = client.subscribe("telemetry")
+    time.sleep(0.2)  # let the subscription reach the router
     start = client.state().spool_pos_mm
     target = list(start)
     target[2] = start[2] + 10.0
@@ -68,13 +69,13 @@ def test_commands_move_motors_within_their_limits(client: PackClient) -> None:
     assert tel is not None and tel.state == "ok", tel
     assert tel.spool_pos_mm[2] == pytest.approx(target[2], abs=2e-3)
     assert tel.spool_pos_mm[5] == pytest.approx(target[5], abs=2e-3)
-    n = 0
+    seqs = []
     while (s := sub.handler.try_recv()) is not None:
         t = P.decode_telemetry(s.payload.to_bytes())
         vmax = max(vmax, *map(abs, t.spool_vel_mm_s))
-        n += 1
+        seqs.append(t.seq)
     sub.undeclare()
-    assert n >= 400  # 500 Hz of sim time over 0.8 s
+    assert len(seqs) == 400 and seqs == list(range(seqs[0], seqs[0] + 400))  # 500 Hz of sim time over 0.8 s, none lost
     assert 0 < vmax <= arm.spool.max_speed_mm_s * 1.01
 
 
