@@ -589,15 +589,30 @@ class Recorder:
                 self.rec.log("tree/blackboard", rr.TextLog(f"{key} = {text}", level="DEBUG"))
 
     def _tree_markdown(self) -> str:
+        """Every node in tree order (parents first, siblings as given), the active path marked."""
+        paths = list(self._tree_nodes)
+        known = set(paths)
+        children: dict[str, list[str]] = {}
+        roots = []
+        for p in paths:
+            parent = p.rsplit("/", 1)[0] if "/" in p else None
+            if parent in known:
+                children.setdefault(parent, []).append(p)
+            else:
+                roots.append(p)
+        active = set(_active_paths(self._tree_active))
         lines = ["| node | status |", "|---|---|"]
-        active = set(self._tree_active)
-        for path, status in self._tree_nodes.items():
-            depth = path.count("/")
-            name = path.rsplit("/", 1)[-1]
-            mark = " **◀**" if path in active else ""
-            lines.append(f"| {'&nbsp;' * 4 * depth}{name}{mark} | {status} |")
+        stack = list(reversed(roots))
+        while stack:
+            p = stack.pop()
+            depth = p.count("/")
+            name = p.rsplit("/", 1)[-1]
+            shown = f"**{name}**" if p in active else name
+            lines.append(f"| {'&nbsp;' * 4 * depth}{shown} | {self._tree_nodes[p]} |")
+            stack.extend(reversed(children.get(p, [])))
         lines.append("")
-        lines.append("active: " + (" → ".join(p.rsplit("/", 1)[-1] for p in self._tree_active) or "-"))
+        names = [a.rsplit("/", 1)[-1] for a in self._tree_active]
+        lines.append("active: " + (" → ".join(names) or "-"))
         return "\n".join(lines)
 
     # -------------------------------------------------------------- EventSinkLike
@@ -888,6 +903,17 @@ class Recorder:
 
 
 # ------------------------------------------------------------------ helpers
+def _active_paths(active: Sequence[str]) -> list[str]:
+    """Node paths of an active path given as names from the root (``[main, t_fail]``) or as paths."""
+    if all(b.startswith(a + "/") for a, b in zip(active, active[1:], strict=False)):
+        return list(active)
+    out, acc = [], ""
+    for name in active:
+        acc = f"{acc}/{name}" if acc else name
+        out.append(acc)
+    return out
+
+
 def _as_markdown(text: str, lang: str) -> str:
     return f"```{lang}\n{text.rstrip()}\n```\n"
 

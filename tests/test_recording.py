@@ -217,6 +217,7 @@ def test_tree_state_matches_the_outcome(arm: Arm, tmp_path, outcome: str) -> Non
     status_docs = c.rows("tree/status", "TextDocument:text")
     last_doc = status_docs[-1][1][0]
     assert f"| mission | {outcome} |" in last_doc
+    assert last_doc.index("mission |") < last_doc.index("uncoil |") < last_doc.index("inspect |")  # tree order
     # the blackboard: one row per distinct value, not per tick
     bb_rows = [x for _t, row in c.rows("tree/blackboard", "TextLog:text") for x in row]
     assert bb_rows == [f"insertion_mm = {0.5 * k:.1f}" for k in range((n - 1) // 5 + 1)]
