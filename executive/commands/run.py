@@ -272,6 +272,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     if progress is not None:
         stack.push("progress", progress.stop)
         ex.listeners.append(progress.update)
+        prompt.progress = progress
     t0 = time.monotonic()
     result = ex.run(max_ticks=args.max_ticks)
     wall = time.monotonic() - t0
@@ -318,6 +319,7 @@ class _Prompt:
     def __init__(self, ex: Any) -> None:
         self.ex = ex
         self._asking = False
+        self.progress: _Progress | None = None
 
     def interrupt(self) -> None:
         if self._asking or not sys.stdin.isatty():  # a second Ctrl-C, or nobody to ask: abort (the arm is held)
@@ -328,9 +330,11 @@ class _Prompt:
         threading.Thread(target=self._ask, daemon=True).start()
 
     def _ask(self) -> None:
+        if self.progress is not None:
+            self.progress.suspend()
         try:
             while not self.ex.finished:
-                sys.stderr.write("\nonwing: paused (the pack holds). [r]esume or [a]bort? ")
+                sys.stderr.write("\nonwing: paused (the pack holds). Resume or abort? (r/a) ")
                 sys.stderr.flush()
                 line = sys.stdin.readline()
                 if not line:
@@ -345,6 +349,8 @@ class _Prompt:
                     return
         finally:
             self._asking = False
+            if self.progress is not None:
+                self.progress.unsuspend()
 
 
 class _Progress:
@@ -361,10 +367,11 @@ class _Progress:
         self._last = 0.0
         self._t0 = time.monotonic()
         self._stopped = False
+        self._suspended = False
 
     def update(self, st: Any) -> None:
         now = time.monotonic()
-        if self._stopped or now - self._last < 0.25:
+        if self._stopped or self._suspended or now - self._last < 0.25:
             return
         self._last = now
         tel = self.link.latest()
@@ -375,6 +382,17 @@ class _Progress:
         self.live.update(
             f"[bold]{st.state}[/] {active:<24} insertion {feed}  drift {drift} mm  t {st.sim_time_s:7.2f} s  wall {now - self._t0:6.1f} s  tick {st.tick}"
         )
+
+    def suspend(self) -> None:
+        """Take the live line off the terminal (while a prompt is shown)."""
+        self._suspended = True
+        self.live.stop()
+
+    def unsuspend(self) -> None:
+        """Show the live line again."""
+        if self._suspended and not self._stopped:
+            self._suspended = False
+            self.live.start()
 
     def stop(self) -> None:
         if not self._stopped:
