@@ -9,6 +9,7 @@ at that smallest radius within its legs is reported: it is a bend too tight for 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,19 +67,17 @@ def fillet_path(
     preferred_radius_mm: float = 250.0,
     radius_scale: np.ndarray | None = None,
     step_mm: float = 2.0,
-    end_legs_full: bool = True,
 ) -> FilletResult:
     """Round every corner of ``vertices_mm`` with a circular arc.
 
     Args:
-        vertices_mm: (K, 3) polyline; the first leg and the last leg are kept straight where
-            they meet the path's ends (the lead-out from the guide and the approach to the goal).
+        vertices_mm: (K, 3) polyline; its first and last legs (the lead-out from the guide and
+            the approach to the goal) belong wholly to their one corner.
         profile: the arm's curvature limits along the path.
         preferred_radius_mm: largest radius used.
         radius_scale: optional (K,) factor (0..1] on the radius of each corner (to tighten
             a corner that cuts too close to a surface).
         step_mm: spacing of the sampled arc points.
-        end_legs_full: the first and last legs may be used in full by their one corner.
 
     Returns:
         :class:`FilletResult` with densely sampled points (lines and arcs).
@@ -96,41 +95,60 @@ def fillet_path(
     legs = np.linalg.norm(np.diff(V, axis=0), axis=1)
     s_v = arc_lengths(V)
     scale = np.ones(K) if radius_scale is None else np.asarray(radius_scale, dtype=float)
+    theta = np.zeros(K)
+    rmin = np.zeros(K)
+    secs = np.zeros(K, dtype=int)
+    for i in range(1, K - 1):
+        a = _unit(V[i] - V[i - 1])
+        b = _unit(V[i + 1] - V[i])
+        theta[i] = float(np.arccos(np.clip(a @ b, -1.0, 1.0)))
+        # the arc starts before the vertex, where a longer (stiffer) section may pass: take the
+        # limit at the arc's start (two fixed-point passes on its tangent length)
+        r_i = 0.0
+        for _ in range(3):
+            arm_arc = profile.arm_arc_on_path(s_v[i] - r_i * math.tan(0.5 * theta[i]), total)
+            r_i = 1.0 / float(profile.curvature_limit_at(arm_arc))
+        rmin[i] = r_i
+        secs[i] = int(profile.section_at(arm_arc))
+    half = np.tan(0.5 * theta)
+    t_min = rmin * half
+    t_pref = np.maximum(preferred_radius_mm * scale * half, t_min)
+    # share each leg between its two corners: each gets its minimum first, the rest in
+    # proportion to what it would like beyond that (an end leg belongs to its one corner)
+    avail_left = np.full(K, np.inf)  # room corner i has on its incoming leg
+    avail_right = np.full(K, np.inf)  # ... on its outgoing leg
+    for j in range(K - 1):
+        i0, i1 = j, j + 1  # corners at the leg's ends (0 and K-1 are the path's ends)
+        w0 = t_pref[i0] if 0 < i0 < K - 1 else 0.0
+        w1 = t_pref[i1] if 0 < i1 < K - 1 else 0.0
+        m0 = t_min[i0] if 0 < i0 < K - 1 else 0.0
+        m1 = t_min[i1] if 0 < i1 < K - 1 else 0.0
+        if w0 + w1 <= legs[j]:
+            a0, a1 = w0, w1
+        elif m0 + m1 <= legs[j]:
+            rest = legs[j] - m0 - m1
+            e0, e1 = w0 - m0, w1 - m1
+            f = rest / max(e0 + e1, 1e-12)
+            a0, a1 = m0 + f * e0, m1 + f * e1
+        else:
+            f = legs[j] / max(m0 + m1, 1e-12)
+            a0, a1 = f * m0, f * m1
+        avail_right[i0] = a0
+        avail_left[i1] = a1
     tans = np.zeros(K)
     radii = np.zeros(K)
     corners: list[Corner] = []
     for i in range(1, K - 1):
-        a = _unit(V[i] - V[i - 1])
-        b = _unit(V[i + 1] - V[i])
-        th = float(np.arccos(np.clip(a @ b, -1.0, 1.0)))
-        arm_arc = profile.arm_arc_on_path(s_v[i], total)
-        kmax = float(profile.curvature_limit_at(arm_arc))
-        rmin = 1.0 / kmax
-        sec = int(profile.section_at(arm_arc))
+        th = float(theta[i])
         if th < 1e-6:
-            corners.append(Corner(i, th, 0.0, rmin, sec, float(s_v[i]), True))
+            corners.append(Corner(i, th, 0.0, float(rmin[i]), int(secs[i]), float(s_v[i]), True))
             continue
-        share_prev = 1.0 if (i == 1 and end_legs_full) else 0.5
-        share_next = 1.0 if (i == K - 2 and end_legs_full) else 0.5
-        t_max = min(share_prev * legs[i - 1], share_next * legs[i])
-        half = np.tan(0.5 * th)
-        r_fit = t_max / half
-        r = min(preferred_radius_mm * scale[i], r_fit)
-        ok = r >= rmin * (1.0 - 1e-9)
-        if not ok:
-            r = min(rmin, r_fit)
+        t_use = min(avail_left[i], avail_right[i], t_pref[i])
+        r = t_use / half[i]
+        ok = r >= rmin[i] * (1.0 - 1e-6)
         radii[i] = r
-        tans[i] = r * half
-        corners.append(Corner(i, th, float(r), rmin, sec, float(s_v[i]), bool(ok)))
-    # legs shared by two corners: shrink both if their tangents overlap
-    for j in range(K - 1):
-        need = tans[j] + tans[j + 1]
-        if need > legs[j] + 1e-9:
-            f = legs[j] / need
-            for i in (j, j + 1):
-                if 0 < i < K - 1 and tans[i] > 0:
-                    tans[i] *= f
-                    radii[i] *= f
+        tans[i] = t_use
+        corners.append(Corner(i, th, float(r), float(rmin[i]), int(secs[i]), float(s_v[i]), bool(ok)))
     out: list[np.ndarray] = [V[0]]
     for i in range(1, K - 1):
         a = _unit(V[i] - V[i - 1])
@@ -146,20 +164,4 @@ def fillet_path(
         for phi in np.linspace(0.0, th, m):
             out.append(centre - radii[i] * np.cos(phi) * nrm + radii[i] * np.sin(phi) * a)
     out.append(V[-1])
-    pts = np.array(out)
-    # refresh corners with the radii actually used after overlap shrinking
-    fixed = []
-    for c in corners:
-        r = float(radii[c.index])
-        fixed.append(
-            Corner(
-                c.index,
-                c.angle_rad,
-                r,
-                c.min_radius_mm,
-                c.section,
-                c.path_arc_mm,
-                bool(c.ok and (r >= c.min_radius_mm * 0.999 or c.angle_rad < 1e-6)),
-            )
-        )
-    return FilletResult(pts, fixed)
+    return FilletResult(np.array(out), corners)

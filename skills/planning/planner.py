@@ -77,6 +77,8 @@ class PlanOptions:
         follow_step_mm: tip-following step.
         drift_limit_mm: largest acceptable tip-following drift.
         max_goals: how many goal poses the search may aim for at once.
+        attempts: searches tried (each a fresh random tree) before giving up.
+        time_budget_s: no new search starts after this much planning time.
     """
 
     margin_mm: float = 2.0
@@ -85,14 +87,16 @@ class PlanOptions:
     lead_out_mm: float = 60.0
     planner: str = "rrtconnect"
     search_time_s: float = 3.0
-    bend_use: float = 0.8
+    bend_use: float = 0.9
     preferred_radius_mm: float = 600.0
     step_mm: float = 2.0
     smooth: bool = True
     follow: bool = True
     follow_step_mm: float = 2.0
     drift_limit_mm: float = 5.0
-    max_goals: int = 6
+    max_goals: int = 8
+    attempts: int = 4
+    time_budget_s: float = 9.0
 
 
 @dataclass
@@ -248,13 +252,16 @@ def insertion_clearance(
 
 
 def _classify_goal(dist: WorldDistance, cand: GoalCandidate, arm: Arm, opt: PlanOptions) -> tuple[bool, str, str, np.ndarray, np.ndarray]:
-    """Is the final pose feasible? Returns (ok, failure kind, reason, tip, approach start)."""
+    """Is the final pose feasible? Returns (ok, failure kind, reason, tip, approach start).
+
+    The approach is the longest of ``approach_mm``, half and a quarter of it that is clear.
+    """
     ee = arm.end_effector.length_mm
     tip = cand.tcp_mm - ee * cand.heading
-    pre = tip - opt.approach_mm * cand.heading
     need = float(arm.section_outer_radii_mm[-1]) + opt.margin_mm
     d_tcp, name_tcp = dist.nearest(cand.tcp_mm[None])
     if d_tcp[0] < 0:
+        pre = tip - opt.approach_mm * cand.heading
         if name_tcp[0].startswith("annulus"):
             return (
                 False,
@@ -264,18 +271,17 @@ def _classify_goal(dist: WorldDistance, cand: GoalCandidate, arm: Arm, opt: Plan
                 pre,
             )
         return False, "target_inside_material", f"the target is inside {name_tcp[0]} ({-d_tcp[0]:.1f} mm deep)", tip, pre
-    pts = np.vstack([_segment(pre, tip), _segment(tip, cand.tcp_mm)])
-    d, names = dist.nearest(pts)
-    j = int(np.argmin(d))
-    if d[j] < need:
-        return (
-            False,
-            "target_blocked",
-            f"no room for the tip at the target: {names[j]} is {max(d[j], 0.0):.1f} mm from the tip's centreline, which needs {need:.1f} mm",
-            tip,
-            pre,
-        )
-    return True, "", "", tip, pre
+    why = ""
+    for app in (opt.approach_mm, 0.5 * opt.approach_mm, 0.25 * opt.approach_mm):
+        pre = tip - app * cand.heading
+        pts = np.vstack([_segment(pre, tip), _segment(tip, cand.tcp_mm)])
+        d, names = dist.nearest(pts)
+        j = int(np.argmin(d))
+        if d[j] >= need:
+            return True, "", f"{d[j] - need:.6f}", tip, pre
+        if not why:
+            why = f"no room for the tip at the target: {names[j]} is {max(d[j], 0.0):.1f} mm from the tip's centreline, which needs {need:.1f} mm"
+    return False, "target_blocked", why, tip, pre
 
 
 # ----------------------------------------------------------------------------- the planner
@@ -312,10 +318,12 @@ def plan_path(
     kept: list[tuple[GoalCandidate, np.ndarray, np.ndarray]] = []
     rejected_goals: list[tuple[GoalCandidate, str]] = []
     first_fail: tuple[str, str] | None = None
+    rooms: list[float] = []
     for c in cands:
         ok, kind, why, tip, pre = _classify_goal(dist, c, arm, opt)
         if ok:
             kept.append((c, tip, pre))
+            rooms.append(float(why))
         else:
             rejected_goals.append((c, why))
             if first_fail is None:
@@ -329,8 +337,12 @@ def plan_path(
             rejected_goals=rejected_goals,
         )
 
+    # prefer poses with room to spare for tip-following's small deviations, then small tilts
+    order = sorted(range(len(kept)), key=lambda i: (rooms[i] < 1.0, kept[i][0].tilt_deg))
+    kept = [kept[i] for i in order]
+
     # 2. reach: the straight line from the exit is the shortest conceivable path
-    reach = [float(np.linalg.norm(pre) + opt.approach_mm) for _c, _t, pre in kept]
+    reach = [float(np.linalg.norm(pre) + np.linalg.norm(tip - pre)) for _c, tip, pre in kept]
     if min(reach) > L:
         why = f"the target is out of reach: the tip would need at least {min(reach):.0f} mm of arm (straight line from the exit), the arm is {L:.0f} mm"
         return PlanResult(PlanReport(False, "target_unreachable", why, desc, goals_tried=len(kept), plan_s=time.perf_counter() - t0))
@@ -339,6 +351,8 @@ def plan_path(
     r_tip = float(arm.section_outer_radii_mm[-1])
     cache = LipschitzCache(dist.distance, cell_mm=3.0)
     pres = np.array([pre for _c, _t, pre in kept])
+    apps = np.array([float(np.linalg.norm(tip - pre)) for _c, tip, pre in kept])
+    goal_list = [(tuple(float(v) for v in g), float(a)) for g, a in zip(pres, apps, strict=True)]
     allp = np.vstack([np.zeros((1, 3)), pres])
     low = allp.min(axis=0) - 200.0
     high = allp.max(axis=0) + 200.0
@@ -349,9 +363,8 @@ def plan_path(
             if thin:
                 need = r_tip + opt.margin_mm
             else:
-                p = np.array([x, y, z])
-                rem = 1.05 * float(np.min(np.linalg.norm(pres - p, axis=1))) + opt.approach_mm
-                need = float(profile.radius_at(L - rem)) + opt.margin_mm + extra
+                rem = min(1.05 * math.sqrt((x - g[0]) ** 2 + (y - g[1]) ** 2 + (z - g[2]) ** 2) + a for g, a in goal_list)
+                need = profile.radius_at1(L - rem) + opt.margin_mm + extra
             return cache.clear(x, y, z, need)
 
         return valid
@@ -359,7 +372,10 @@ def plan_path(
     last_fail: tuple[str, str] = ("no_gap", "")
     states = 0
     rejected_pts = np.zeros((0, 3))
-    for extra in (opt.search_extra_mm, opt.search_extra_mm + 2.0):
+    schedule = [opt.search_extra_mm] * opt.attempts + [opt.search_extra_mm + 2.0]
+    for attempt, extra in enumerate(schedule):
+        if attempt > 0 and time.perf_counter() - t0 > opt.time_budget_s - opt.search_time_s:
+            break
         valid = make_valid(extra, thin=False)
         lead = next((lo for lo in (opt.lead_out_mm, 30.0, 10.0) if all(valid(x, 0.0, 0.0) for x in np.arange(0.0, lo + 1e-9, 1.0))), None)
         if lead is None:
@@ -378,8 +394,6 @@ def plan_path(
         res = _round_and_check(dist, profile, opt, V, cand.heading)
         if res[0] is None:
             last_fail = res[1]
-            if last_fail[0] == "bend_too_tight":
-                break
             continue
         pts, clear_pts, n_corners, kratio = res[0]
         length = float(arc_lengths(pts)[-1])
@@ -408,7 +422,7 @@ def plan_path(
         result = PlanResult(report, pts, cand.tcp_mm, cand.heading, clear_pts, rejected_pts, rejected_goals)
         if opt.follow:
             _follow(result, dist, arm, opt)
-            if not result.report.ok and result.report.failure == "body_clearance" and extra == opt.search_extra_mm:
+            if not result.report.ok and result.report.failure == "body_clearance" and attempt < len(schedule) - 1:
                 last_fail = (result.report.failure, result.report.reason)
                 continue
         return result
@@ -446,7 +460,7 @@ def _diagnose_no_path(
         )
     V = np.vstack([np.zeros((1, 3)), sr.points_mm])
     pts = resample(V, 2.0)
-    P = float(arc_lengths(pts)[-1]) + opt.approach_mm
+    P = float(arc_lengths(pts)[-1]) + 0.5 * opt.approach_mm
     u = arc_lengths(pts)
     need = profile.required_distance(u, P, opt.margin_mm)
     d, names = dist.nearest(pts)
@@ -484,21 +498,21 @@ def _round_and_check(
         need = profile.required_distance(u, plen, opt.margin_mm)
         d = dist.distance(pts)
         slack = d - need
-        if opt.smooth:
-            from skills.planning.smooth import smooth_centreline
-
-            sm = smooth_centreline(pts, np.maximum(slack, 0.0), profile, heading)
-            if sm is not None:
-                u2 = arc_lengths(sm)
-                need2 = profile.required_distance(u2, float(u2[-1]), opt.margin_mm)
-                slack2 = dist.distance(sm) - need2
-                if slack2.min() >= min(0.0, slack.min()):
-                    pts, u, plen, need, slack = sm, u2, float(u2[-1]), need2, slack2
         if slack.min() >= 0.0:
+            if opt.smooth:
+                from skills.planning.smooth import smooth_centreline
+
+                sm = smooth_centreline(pts, slack, profile, heading)
+                if sm is not None:
+                    u2 = arc_lengths(sm)
+                    need2 = profile.required_distance(u2, float(u2[-1]), opt.margin_mm)
+                    slack2 = dist.distance(sm) - need2
+                    if slack2.min() >= 0.0:
+                        pts, u, plen, need, slack = sm, u2, float(u2[-1]), need2, slack2
             k = curvature(pts)
             lim = profile.curvature_limit_on_path(u, plen)
             kratio = float(np.max(k[1:-1] / lim[1:-1])) if len(pts) > 2 else 0.0
-            if kratio > 1.0 + 1e-3:
+            if kratio > 1.03:
                 j = int(np.argmax(k[1:-1] / lim[1:-1])) + 1
                 sec = int(profile.section_on_path(u[j : j + 1], plen)[0])
                 return None, (

@@ -14,7 +14,9 @@ the tip-following optimiser keeps some room.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -39,6 +41,24 @@ class ArmProfile:
     def length_mm(self) -> float:
         """Arm length from the base to the tip disk, mm."""
         return self.arm.total_length_mm
+
+    def section_at1(self, arc_mm: float) -> int:
+        """:meth:`section_at` for one arc length, without numpy (the planner's inner loop)."""
+        starts = self._starts
+        a = min(max(arc_mm, 0.0), self.length_mm)
+        return max(0, min(bisect.bisect_right(starts, a) - 1, len(starts) - 1))
+
+    def radius_at1(self, arc_mm: float) -> float:
+        """:meth:`radius_at` for one arc length, without numpy."""
+        return self._radii[self.section_at1(arc_mm)]
+
+    @cached_property
+    def _starts(self) -> list[float]:
+        return [float(v) for v in self.arm.section_starts_mm]
+
+    @cached_property
+    def _radii(self) -> list[float]:
+        return [float(v) for v in self.arm.section_outer_radii_mm]
 
     def section_at(self, arc_mm: np.ndarray | float) -> np.ndarray:
         """Index of the section holding arm arc length ``arc_mm`` (clipped to the arm)."""

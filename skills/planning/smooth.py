@@ -21,6 +21,7 @@ from the input (feasible), so IPOPT only improves it; on failure the caller keep
 from __future__ import annotations
 
 import os
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -29,6 +30,39 @@ from skills.planning.curves import arc_lengths, resample
 from skills.planning.profile import ArmProfile
 
 __all__ = ["smooth_centreline"]
+
+
+@lru_cache(maxsize=64)
+def _solver(n: int, max_cpu_s: float) -> ca.Function:
+    """The smoothing NLP for n+1 points (built once per size; data are parameters)."""
+    Y = ca.SX.sym("Y", n + 1, 3)
+    Cp = ca.reshape(ca.SX.sym("C", 3 * (n + 1)), n + 1, 3)
+    room2 = ca.SX.sym("room2", n + 1)
+    k2max = ca.SX.sym("k2max", n - 1)
+    wd3 = ca.SX.sym("w", n - 2)
+    D1 = Y[1:, :] - Y[:-1, :]
+    D2 = Y[2:, :] - 2 * Y[1:-1, :] + Y[:-2, :]
+    D3 = Y[3:, :] - 3 * Y[2:-1, :] + 3 * Y[1:-2, :] - Y[:-3, :]
+    g = ca.vertcat(ca.sum2(D1**2), ca.sum2(D2**2) - k2max, ca.sum2((Y - Cp) ** 2) - room2)
+    J = 1e4 * ca.sum1(wd3 * ca.sum2(D3**2)) + 1e-3 * ca.sum1(ca.sum2((Y - Cp) ** 2))
+    p = ca.vertcat(ca.vec(Cp), room2, k2max, wd3)
+    return ca.nlpsol(
+        "plan_smooth",
+        "ipopt",
+        {"x": ca.vec(Y), "f": J, "g": g, "p": p},
+        {
+            "print_time": False,
+            "ipopt": {
+                "print_level": int(os.environ.get("ONWING_PLAN_IPOPT_PRINT", "0")),
+                "sb": "yes",
+                "max_iter": 200,
+                "max_cpu_time": max_cpu_s,
+                "tol": 1e-6,
+                "acceptable_tol": 1e-4,
+                "acceptable_iter": 5,
+            },
+        },
+    )
 
 
 def smooth_centreline(
@@ -53,7 +87,8 @@ def smooth_centreline(
         max_cpu_s: IPOPT's time limit.
 
     Returns:
-        (M, 3) smoothed centreline sampled every ~2 mm, or None.
+        (n+1, 3) smoothed centreline at about ``step_mm`` spacing (resampling it linearly more
+        finely would concentrate its turning at these points), or None.
     """
     P = np.asarray(points_mm, dtype=float)
     s = arc_lengths(P)
@@ -73,35 +108,9 @@ def smooth_centreline(
     _ = heading_end
 
     Cs = C / h0  # work in units of the spacing: every term of order one
-    Y = ca.SX.sym("Y", n + 1, 3)
-    D1 = Y[1:, :] - Y[:-1, :]
-    D2 = Y[2:, :] - 2 * Y[1:-1, :] + Y[:-2, :]
-    D3 = Y[3:, :] - 3 * Y[2:-1, :] + 3 * Y[1:-2, :] - Y[:-3, :]
-    g = ca.vertcat(
-        ca.sum2(D1**2),
-        ca.sum2(D2**2) - ca.DM((0.9 * kmax[1:-1] * h0) ** 2),
-        ca.sum2((Y - ca.DM(Cs)) ** 2) - ca.DM((room / h0) ** 2),
-    )
-    wd3 = ca.DM(0.5 * (w[1:-2] + w[2:-1]))
-    J = 1e4 * ca.sum1(wd3 * ca.sum2(D3**2)) + 1e-3 * ca.sum1(ca.sum2((Y - ca.DM(Cs)) ** 2))
-    x = ca.vec(Y)
-    solver = ca.nlpsol(
-        "plan_smooth",
-        "ipopt",
-        {"x": x, "f": J, "g": g},
-        {
-            "print_time": False,
-            "ipopt": {
-                "print_level": int(os.environ.get("ONWING_PLAN_IPOPT_PRINT", "0")),
-                "sb": "yes",
-                "max_iter": 200,
-                "max_cpu_time": float(max_cpu_s),
-                "tol": 1e-6,
-                "acceptable_tol": 1e-4,
-                "acceptable_iter": 5,
-            },
-        },
-    )
+    solver = _solver(n, float(max_cpu_s))
+    wd3 = 0.5 * (w[1:-2] + w[2:-1])
+    par = np.concatenate([Cs.reshape(-1, order="F"), (room / h0) ** 2, (0.9 * kmax[1:-1] * h0) ** 2, wd3])
     lbg = np.concatenate([np.full(n, 0.81), np.full(n - 1, -np.inf), np.full(n + 1, -np.inf)])
     ubg = np.concatenate([np.full(n, 1.21), np.zeros(n - 1), np.zeros(n + 1)])
     x0 = Cs.reshape(-1, order="F")
@@ -112,11 +121,11 @@ def smooth_centreline(
         for k in range(3):
             lbx[k * (n + 1) + i] = ubx[k * (n + 1) + i] = Cs[i, k]
     try:
-        res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        res = solver(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     except RuntimeError:
         return None
     st = solver.stats()
     if not (st.get("success", False) or st.get("return_status") in ("Solved_To_Acceptable_Level",)):
         return None
     Yv = np.asarray(res["x"], dtype=float).reshape(n + 1, 3, order="F") * h0
-    return resample(Yv, 2.0)
+    return Yv

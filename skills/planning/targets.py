@@ -47,7 +47,7 @@ class BladeTarget:
     span_position: float | None = None
     standoff_mm: float = 15.0
     look: str = "edge"
-    cone_deg: float = 35.0
+    cone_deg: float = 55.0
 
     def describe(self) -> str:
         """One line for reports."""
@@ -161,7 +161,7 @@ def parse_target(text: str) -> Target:
     standoff = _number(kv.get("standoff_mm", "15"), "standoff_mm")
     if standoff <= 0:
         raise TargetError("standoff_mm must be > 0")
-    cone = _number(kv.get("cone_deg", "35"), "cone_deg")
+    cone = _number(kv.get("cone_deg", "55"), "cone_deg")
     if not 0.0 <= cone <= 80.0:
         raise TargetError("cone_deg must be within 0..80")
     return BladeTarget(blade, span, standoff, look, cone)
