@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pty
 import select
@@ -66,18 +67,17 @@ def test_ctrl_c_pauses_and_prompts_resume_then_abort(tmp_path: Path) -> None:
         assert _read_until(fd, buf, b"ABORTED", 20), buf.decode(errors="replace")[-2000:]
         _read_until(fd, buf, b"\x00never", 1.0)
     finally:
-        try:
-            _, status = os.waitpid(pid, os.WNOHANG)
-            if status == 0 and _ == 0:
+        with contextlib.suppress(ChildProcessError, ProcessLookupError):
+            done, _status = os.waitpid(pid, os.WNOHANG)
+            if done == 0:  # still running: SIGTERM aborts it cleanly, SIGKILL if it does not end
                 os.kill(pid, 15)
-                time.sleep(2)
-                os.kill(pid, 9)
-        except (ChildProcessError, ProcessLookupError):
-            pass
-        try:
-            os.waitpid(pid, 0)
-        except ChildProcessError:
-            pass
+                end = time.monotonic() + 10
+                while done == 0 and time.monotonic() < end:
+                    time.sleep(0.1)
+                    done, _status = os.waitpid(pid, os.WNOHANG)
+                if done == 0:
+                    os.kill(pid, 9)
+                    os.waitpid(pid, 0)
         os.close(fd)
     text = buf.decode(errors="replace")
     assert "outcome   ABORTED: aborted by console" in text
