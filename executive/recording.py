@@ -751,13 +751,13 @@ class Recorder:
 
         if self._auto_pending:
             given = {e[0] for e in self._est}
-            for row, spools, feed in self._auto_pending:
+            for row, sp, feed in self._auto_pending:
                 if row not in given and self.auto_estimate:
-                    self._estimate_from(spools, feed, row)
+                    self._estimate_from(sp, feed, row)
             self._auto_pending.clear()
             self._est.sort(key=lambda e: e[0])
         rec = self.rec
-        send = rr.send_columns
+        send: Any = rr.send_columns  # our _Column/_Index are ComponentColumn/TimeColumn look-alikes
         scal_desc, _t = _desc("Scalars:scalars")
         strip_desc, strip_t = _desc("LineStrips3D:strips")
 
@@ -801,8 +801,8 @@ class Recorder:
             idx = indexes(rows)
             segs = []
             for _r, bb, _tip, behind in self._truth:
-                m = self._exposed(behind) if len(bb) == self._n_backbone else None
-                segs.append(bb if m is None else bb[m])
+                mask = self._exposed(behind) if len(bb) == self._n_backbone else None
+                segs.append(bb if mask is None else bb[mask])
             send("world/truth/backbone", indexes=idx, columns=[strips_column(segs)], recording=rec)
             self._send_points("world/truth/tip", idx, np.stack([e[2] for e in self._truth]))
             self._truth.clear()
@@ -849,7 +849,8 @@ class Recorder:
     def _send_points(self, path: str, idx: list[_Index], pts: np.ndarray) -> None:
         desc, t = _desc("Points3D:positions")
         col = _Column(desc, pa.ListArray.from_arrays(pa.array(_unit_offsets(len(pts))), _vec3_array(pts, t)))
-        rr.send_columns(path, indexes=idx, columns=[col], recording=self.rec)
+        send: Any = rr.send_columns
+        send(path, indexes=idx, columns=[col], recording=self.rec)
 
     def _exposed(self, behind_mm: float | None) -> np.ndarray | None:
         """Mask of the backbone points out of the guide (None: all), with the base point of the exposed part."""
@@ -891,7 +892,8 @@ class Recorder:
             _Column(o_desc, pa.ListArray.from_arrays(offs, _vec3_array(np.concatenate(all_o), vt))),
             _Column(v_desc, pa.ListArray.from_arrays(offs, _vec3_array(np.concatenate(all_v), vt))),
         ]
-        rr.send_columns("world/arm/frames", indexes=idx, columns=cols, recording=self.rec)
+        send: Any = rr.send_columns
+        send("world/arm/frames", indexes=idx, columns=cols, recording=self.rec)
 
     def _extend_trace(self, tips: np.ndarray) -> None:
         for p in tips:
