@@ -1,0 +1,13 @@
+"""The engine mock-up: world geometry, clearance, tip cameras, defect measurement, material.
+
+``load_world(file) -> World`` (immutable geometry, ``World.meshes()`` for viewers and
+planners); ``Clearance(world, arm).check(backbone_mm, radii_mm)`` (per-section distance of the
+arm's tapered body to the walls and aerofoils); ``render_stereo(...)`` (the two tip cameras);
+``measure_defect(left, right, ...)`` (a leading-edge notch from the stereo pair);
+``BladeMaterial`` (the leading-edge profile the cutter removes). ``docs/world.md`` describes
+the world file and the frames.
+"""
+
+from skills.world.model import DEFAULT_WORLD, AccessPort, Aerofoil, Annulus, NotchSpec, Row, World, load_world, world_from_doc
+
+__all__ = ["DEFAULT_WORLD", "AccessPort", "Aerofoil", "Annulus", "NotchSpec", "Row", "World", "load_world", "world_from_doc"]

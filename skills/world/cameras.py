@@ -1,0 +1,360 @@
+"""The two tip cameras: a stereo pair rendered from the TCP pose by ray casting the mock-up.
+
+Camera frames (``skills.protocol.CameraFrame``): each camera looks along its +z, image x to the
+right, y down. On the end-effector both look along the TCP's +x (the arm's heading); image
+right is the TCP's -y and image down its -z; the left camera sits ``baseline/2`` along the
+TCP's +y, the right one ``baseline/2`` along -y. The pair is therefore rectified: a point at
+depth Z appears ``fx * baseline / Z`` pixels further right in the left image than in the right.
+
+Rendering casts rays (Intel Embree through ``embreex``, two threads) against the world's
+meshes in the engine frame: first at every other pixel in x and y; where those samples
+disagree (a change of surface or a depth step) at every pixel, elsewhere the shading is
+interpolated; then 8 more rays (n-rooks pattern) in each pixel that straddles an edge, so
+silhouettes are anti-aliased to a fraction of a pixel. Shading is Lambertian under a point light at the TCP with inverse-square
+fall-off (near surfaces bright, the far engine dark), plus sensor noise of about 1 grey level.
+Blades whose leading edge has been cut are meshed from their
+:class:`~skills.world.material.BladeMaterial`, so the cameras see notches and blends.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from skills.arm import Cameras
+from skills.world.material import BladeMaterial
+from skills.world.model import World
+
+__all__ = ["Intrinsics", "StereoPair", "Renderer", "camera_poses", "intrinsics", "render_stereo", "CAMERA_NAMES"]
+
+CAMERA_NAMES = ("left", "right")
+_EDGE_SAMPLES = np.array(
+    [
+        [0.0625, 0.5625],
+        [0.1875, 0.0625],
+        [0.3125, 0.8125],
+        [0.4375, 0.3125],
+        [0.5625, 0.9375],
+        [0.6875, 0.4375],
+        [0.8125, 0.6875],
+        [0.9375, 0.1875],
+    ]
+)  # n-rooks: 8 distinct columns and rows within the pixel (0..1)
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics in pixels (no distortion)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def matrix(self) -> np.ndarray:
+        """The 3x3 camera matrix K."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class StereoPair:
+    """Two rendered images with their poses (base frame, 4x4) and intrinsics."""
+
+    left: np.ndarray
+    right: np.ndarray
+    left_pose: np.ndarray
+    right_pose: np.ndarray
+    intrinsics: Intrinsics
+    baseline_mm: float
+
+
+def intrinsics(cameras: Cameras) -> Intrinsics:
+    """Intrinsics from the robot file's camera block (horizontal field of view, square pixels)."""
+    fx = 0.5 * cameras.width_px / math.tan(0.5 * cameras.fov_rad)
+    return Intrinsics(cameras.width_px, cameras.height_px, fx, fx, 0.5 * (cameras.width_px - 1), 0.5 * (cameras.height_px - 1))
+
+
+_R_TCP_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # columns: camera x, y, z in the TCP frame
+
+
+def camera_poses(tcp_pose_base: np.ndarray, cameras: Cameras) -> dict[str, np.ndarray]:
+    """Poses (base frame, 4x4) of the left and right cameras for a TCP pose."""
+    T = np.asarray(tcp_pose_base, dtype=float)
+    out = {}
+    for name, sign in (("left", 1.0), ("right", -1.0)):
+        C = np.eye(4)
+        C[:3, :3] = T[:3, :3] @ _R_TCP_CAM
+        C[:3, 3] = T[:3, 3] + sign * 0.5 * cameras.baseline_mm * T[:3, 1]
+        out[name] = C
+    return out
+
+
+class Renderer:
+    """Renders camera images of one world; the scene is built once and rebuilt only when a
+    blade's material changes.
+
+    Args:
+        world: the mock-up.
+        cameras: the robot file's camera block.
+        gain: brightness of a surface facing the light at 15 mm is about ``gain`` grey levels.
+        noise_dn: standard deviation of the sensor noise, grey levels.
+        threads: ray-casting threads.
+        range_mm: rays end here (the light has fallen off to darkness); only surfaces within
+            it are put in the scene.
+        gamma: the sensor's encoding, grey = 255 (E / E_max)^(1 / gamma).
+    """
+
+    def __init__(
+        self,
+        world: World,
+        cameras: Cameras,
+        gain: float = 200.0,
+        noise_dn: float = 1.0,
+        threads: int = 2,
+        range_mm: float = 250.0,
+        gamma: float = 2.2,
+    ) -> None:
+        try:
+            from embreex import rtcore_scene  # noqa: F401
+        except ImportError as exc:  # pragma: no cover - depends on the install
+            raise ImportError("the tip-camera renderer needs embreex (pip install embreex): Intel Embree ray casting") from exc
+        self.world = world
+        self.cameras = cameras
+        self.K = intrinsics(cameras)
+        self.gain = float(gain) * 15.0**2
+        self.noise_dn = float(noise_dn)
+        self._pool = ThreadPoolExecutor(max(1, threads)) if threads > 1 else None
+        self._threads = max(1, threads)
+        self.range_mm = float(range_mm)
+        self.gamma = float(gamma)
+        meshes = world.meshes()
+        self._tris: dict[str, np.ndarray] = {}
+        for n, m in meshes.items():
+            tri = np.asarray(m.triangles, dtype=np.float64)
+            if n.startswith("annulus/"):  # walls in angular sectors, so that only nearby ones are in the scene
+                c = tri.mean(axis=1)
+                sector = ((np.arctan2(-c[:, 1], c[:, 2]) + math.pi) / (2 * math.pi) * 36).astype(int) % 36
+                for k in range(36):
+                    self._tris[f"{n}#{k:02d}"] = tri[sector == k]
+            else:
+                self._tris[n] = tri
+        self._names = list(self._tris)
+        self._boxes: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._versions: dict[str, int] = {d.blade: -1 for d in world.defects}
+        self._materials: dict[str, BladeMaterial] = {}
+        self._scene = None
+        self._origin = np.zeros(3)
+        self._albedo = {
+            n: 0.55 if n.startswith("annulus") else (0.85 if world.row(n.split("/")[0]).kind == "blade" else 0.7) for n in self._names
+        }
+        self._selected: tuple[str, ...] = ()
+        H, W = self.K.height, self.K.width
+        yc, xc = np.arange(0, H, 2), np.arange(0, W, 2)
+        self._coarse_shape = (len(yc), len(xc))
+        v, u = np.meshgrid(yc, xc, indexing="ij")
+        self._coarse_pix = np.column_stack([u.ravel(), v.ravel()]).astype(np.float64)
+        my, mx = np.meshgrid(np.arange(H) / 2.0, np.arange(W) / 2.0, indexing="ij")
+        self._map_x, self._map_y = mx.astype(np.float32), my.astype(np.float32)
+        self.last_stats: dict[str, int] = {}
+
+    # ------------------------------------------------------------------ scene
+    def set_blade_state(self, blade_state: dict[str, BladeMaterial] | None) -> None:
+        """Use these blades' current material (re-meshed when their version changed)."""
+        from skills.world.meshes import aerofoil_mesh
+
+        for name, mat in (blade_state or {}).items():
+            self._materials[name] = mat
+        for name, mat in self._materials.items():
+            if self._versions.get(name) != mat.version or name not in self._versions:
+                row, k = self.world.blade(name)
+                self._tris[name] = np.asarray(aerofoil_mesh(self.world, row, k, mat).triangles, dtype=np.float64)
+                self._boxes.pop(name, None)
+                self._versions[name] = mat.version
+                if name in self._selected:
+                    self._scene = None
+
+    def _select(self, eye: np.ndarray) -> None:
+        """Put the surfaces within range of the eye in the scene (rebuilt when that set changes)."""
+        sel = []
+        for n in self._names:
+            if n not in self._boxes:
+                t = self._tris[n].reshape(-1, 3)
+                self._boxes[n] = (t.min(axis=0), t.max(axis=0)) if len(t) else (np.full(3, np.inf), np.full(3, -np.inf))
+            lo, hi = self._boxes[n]
+            if np.linalg.norm(np.maximum(np.maximum(lo - eye, eye - hi), 0.0)) < self.range_mm:
+                sel.append(n)
+        key = tuple(sel)
+        if key != self._selected:
+            self._selected = key
+            self._scene = None
+
+    def _build(self) -> None:
+        from embreex import rtcore_scene as rtcs
+        from embreex.mesh_construction import TriangleMesh
+
+        allt = [self._tris[n] for n in self._selected] or [np.full((1, 3, 3), 1e9)]
+        self._albedo_of = np.array([self._albedo[n] for n in self._selected] or [0.0])
+        self._offsets = np.cumsum([0] + [len(t) for t in allt])
+        T = np.concatenate(allt)
+        self._origin = T.reshape(-1, 3).mean(axis=0)
+        sc = rtcs.EmbreeScene()
+        TriangleMesh(sc, (T - self._origin).astype(np.float32))
+        self._scene = sc
+
+    def _cast(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._scene is None:
+            self._build()
+        sc = self._scene
+        o32 = np.ascontiguousarray(o - self._origin, dtype=np.float32)
+        d32 = np.ascontiguousarray(d, dtype=np.float32)
+        n = len(o32)
+        far = np.full(n, self.range_mm, dtype=np.float32)
+        if self._pool is not None and n > 20000:
+            chunks = np.array_split(np.arange(n), self._threads)
+            res = list(
+                self._pool.map(lambda c: sc.run(o32[c[0] : c[-1] + 1], d32[c[0] : c[-1] + 1], far[c[0] : c[-1] + 1], output=1), chunks)
+            )
+            t = np.concatenate([r["tfar"] for r in res])
+            prim = np.concatenate([r["primID"] for r in res])
+            ng = np.concatenate([r["Ng"] for r in res])
+        else:
+            r = sc.run(o32, d32, far, output=1)
+            t, prim, ng = r["tfar"], r["primID"], r["Ng"]
+        return t.astype(np.float64), prim, ng.astype(np.float64)
+
+    def _shade(self, o: np.ndarray, d: np.ndarray, light: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t, prim, ng = self._cast(o, d)
+        hit = (prim >= 0) & (t < self.range_mm)
+        val = np.zeros(len(o))
+        obj = np.full(len(o), -1)
+        if hit.any():
+            p = o[hit] + t[hit, None] * d[hit]
+            L = light - p
+            dl2 = np.einsum("ij,ij->i", L, L)
+            nrm = ng[hit] / np.maximum(np.linalg.norm(ng[hit], axis=1), 1e-30)[:, None]
+            cosl = np.abs(np.einsum("ij,ij->i", nrm, L)) / np.sqrt(dl2)
+            obj_h = np.searchsorted(self._offsets, prim[hit], side="right") - 1
+            val[hit] = self._albedo_of[obj_h] * cosl * self.gain / dl2
+            obj[hit] = obj_h
+        t = np.where(hit, t, np.inf)
+        return val, t, obj
+
+    # ------------------------------------------------------------------ render
+    def render(self, camera_pose_engine: np.ndarray, light_engine: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Render one camera (pose in the engine frame) lit from ``light_engine``.
+
+        Returns:
+            (image (H, W) uint8, depth along the ray (H, W) mm, inf where nothing is hit).
+        """
+        K = self.K
+        C = np.asarray(camera_pose_engine, dtype=float)
+        R, o = C[:3, :3], C[:3, 3]
+        self._select(o)
+        H, W = K.height, K.width
+
+        def rays(pix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            dc = np.column_stack([(pix[:, 0] - K.cx) / K.fx, (pix[:, 1] - K.cy) / K.fy, np.ones(len(pix))])
+            dw = dc @ R.T
+            dw /= np.linalg.norm(dw, axis=1)[:, None]
+            return np.broadcast_to(o, dw.shape), dw
+
+        def steps(ob: np.ndarray, tt: np.ndarray, rel: float) -> np.ndarray:
+            """Pixels next to a change of surface or a depth step larger than ``rel``."""
+            f = np.where(np.isfinite(tt), tt, 1e6)
+            e = np.zeros(ob.shape, dtype=bool)
+            for axis in (0, 1):
+                a = [slice(None), slice(None)]
+                b = [slice(None), slice(None)]
+                a[axis], b[axis] = slice(1, None), slice(None, -1)
+                fa, fb = f[tuple(a)], f[tuple(b)]
+                d = (ob[tuple(a)] != ob[tuple(b)]) | (np.abs(fa - fb) > rel * np.minimum(fa, fb))
+                e[tuple(a)] |= d
+                e[tuple(b)] |= d
+            return e
+
+        # 1. every other pixel in x and y
+        cv_, t_c, o_c = self._shade(*rays(self._coarse_pix), light_engine)
+        hc, wc = self._coarse_shape
+        cv_, t_c, o_c = cv_.reshape(hc, wc), t_c.reshape(hc, wc), o_c.reshape(hc, wc)
+        val = cv2.remap(cv_.astype(np.float32), self._map_x, self._map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(
+            np.float64
+        )
+        tt = cv2.remap(
+            np.where(np.isfinite(t_c), t_c, 1e6).astype(np.float32),
+            self._map_x,
+            self._map_y,
+            cv2.INTER_NEAREST,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        tt = tt.astype(np.float64)
+        ob = cv2.remap(o_c.astype(np.float32), self._map_x, self._map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE).astype(int)
+        # 2. full resolution where the coarse samples disagree (surface change, depth step)
+        unsafe_c = cv2.dilate(steps(o_c, t_c, 0.05).astype(np.uint8), np.ones((3, 3), np.uint8))
+        unsafe = cv2.resize(unsafe_c, (W, H), interpolation=cv2.INTER_NEAREST).astype(bool)
+        iy, ix = np.nonzero(unsafe)
+        if iy.size:
+            fv, ft, fo = self._shade(*rays(np.column_stack([ix, iy]).astype(np.float64)), light_engine)
+            val[iy, ix], tt[iy, ix], ob[iy, ix] = fv, ft, fo
+        # 3. anti-aliasing: 8 rays in each pixel on an edge
+        edge = steps(ob, tt, 0.05) & unsafe
+        iy, ix = np.nonzero(edge)
+        if iy.size:
+            base = np.column_stack([ix, iy]).astype(np.float64) - 0.5
+            sub = (base[:, None, :] + _EDGE_SAMPLES[None, :, :]).reshape(-1, 2)
+            sv, _st, _so = self._shade(*rays(sub), light_engine)
+            val[iy, ix] = sv.reshape(-1, len(_EDGE_SAMPLES)).mean(axis=1)
+        self.last_stats = {"coarse_rays": hc * wc, "full_rays": int(unsafe.sum()), "edge_pixels": int(iy.size)}
+        val = 255.0 * np.power(np.clip(val / 255.0, 0.0, 1.0), 1.0 / self.gamma)
+        if self.noise_dn > 0:
+            rng = np.random.default_rng(seed)
+            val = val + rng.normal(0.0, self.noise_dn, val.shape)
+        img = np.clip(np.rint(val), 0, 255).astype(np.uint8)
+        return img, tt
+
+    def render_stereo(self, tcp_pose_base: np.ndarray, blade_state: dict[str, BladeMaterial] | None = None, seed: int = 0) -> StereoPair:
+        """Both cameras for a TCP pose (base frame)."""
+        self.set_blade_state(blade_state)
+        poses = camera_poses(tcp_pose_base, self.cameras)
+        E = self.world.engine_from_base
+        light = (E @ np.append(np.asarray(tcp_pose_base, dtype=float)[:3, 3], 1.0))[:3]
+        imgs = {}
+        for i, name in enumerate(CAMERA_NAMES):
+            imgs[name], _ = self.render(E @ poses[name], light, seed=seed * 2 + i)
+        return StereoPair(imgs["left"], imgs["right"], poses["left"], poses["right"], self.K, self.cameras.baseline_mm)
+
+    def capture(
+        self, camera: str, tcp_pose_base: np.ndarray, blade_state: dict[str, BladeMaterial] | None = None, seed: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One camera's image and its pose (base frame)."""
+        if camera not in CAMERA_NAMES:
+            raise KeyError(f"no camera {camera!r}: the end-effector has {', '.join(CAMERA_NAMES)}")
+        self.set_blade_state(blade_state)
+        pose = camera_poses(tcp_pose_base, self.cameras)[camera]
+        E = self.world.engine_from_base
+        light = (E @ np.append(np.asarray(tcp_pose_base, dtype=float)[:3, 3], 1.0))[:3]
+        img, _ = self.render(E @ pose, light, seed=seed)
+        return img, pose
+
+
+_RENDERERS: dict[tuple[int, Cameras], Renderer] = {}
+
+
+def render_stereo(
+    world: World, tcp_pose_base: np.ndarray, cameras: Cameras, blade_state: dict[str, BladeMaterial] | None = None, seed: int = 0
+) -> StereoPair:
+    """Render the stereo pair for a TCP pose (base frame): two images, poses, intrinsics.
+
+    A renderer per (world, cameras) is kept, so the scene is built once.
+    """
+    key = (id(world), cameras)
+    r = _RENDERERS.get(key)
+    if r is None or r.world is not world:
+        r = Renderer(world, cameras)
+        _RENDERERS[key] = r
+    return r.render_stereo(tcp_pose_base, blade_state, seed=seed)

@@ -1,0 +1,390 @@
+"""Measuring a leading-edge notch from the tip cameras' stereo pair.
+
+The pair is rectified (parallel cameras, see ``skills.world.cameras``), so a point's two images
+lie on the same row. Along every row the blade's leading edge is the first clear step from the
+dark engine beyond to the near, brightly lit blade; it is located to a fraction of a
+pixel (the 50 % crossing of the step in linear intensity, after undoing the sensor's gamma),
+in both images, and triangulated. Each edge point is expressed in the blade's section
+coordinates (chordwise u, spanwise w) using the nominal blade geometry of the world model: the
+camera pose gives the orientation, the images give the position. A straight line fitted
+robustly to u(w) is the undamaged edge; the notch is where the edge is set back from it.
+
+On an undamaged, rounded edge lit from the camera the brightness falls off toward the
+silhouette, so the measured edge lies a little on the nose (``u_sil``, replayed in the section
+plane from the nominal section, the viewpoints and the shading model), while in the notch it is
+the sharp corner of the cut face; the set-back seen is ``max(depth(w) - u_sil, 0)``. A notch model (elliptical ``u`` or
+straight-flanked ``v``, whichever fits better) is fitted to the set-back with
+``scipy.optimize.least_squares``; the uncertainty is twice the standard error from the fit's
+covariance, combined with the pixel footprint and a share of the silhouette correction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+
+from skills.world.cameras import Intrinsics
+from skills.world.meshes import section_rings_un
+from skills.world.model import World
+
+__all__ = ["Defect", "MeasurementError", "measure_defect", "edge_points"]
+
+
+class MeasurementError(ValueError):
+    """The images do not show a measurable leading edge (says why)."""
+
+
+@dataclass(frozen=True)
+class Defect:
+    """A measured leading-edge notch.
+
+    Attributes:
+        depth_mm: depth into the chord.
+        length_mm: length along the edge (the notch's mouth).
+        span_position: centre along the span, 0 hub .. 1 tip.
+        uncertainty_mm: about 2 sigma, for depth and length.
+        found: False if no notch was seen (the other values are then 0).
+        shape: the model that fitted better, ``u`` or ``v``.
+        centre_base_mm: the notch's centre on the undamaged edge line, base frame.
+        standoff_mm: distance from the left camera to the centre.
+        rows: image rows that contributed.
+        profile_w_mm, profile_depth_mm: the measured set-back along the span (for plots).
+    """
+
+    depth_mm: float
+    length_mm: float
+    span_position: float
+    uncertainty_mm: float
+    found: bool = True
+    shape: str = ""
+    centre_base_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    standoff_mm: float = 0.0
+    rows: int = 0
+    profile_w_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    profile_depth_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+
+
+def _linear(img: np.ndarray, gamma: float) -> np.ndarray:
+    return 255.0 * np.power(np.asarray(img, dtype=np.float64) / 255.0, gamma)
+
+
+def _row_edges(E: np.ndarray, x_pred: np.ndarray, side: int, window_px: float) -> np.ndarray:
+    """Subpixel position of the first clear step (dark -> bright toward ``side``) in each row near
+    ``x_pred``; nan where none is clear."""
+    H, W = E.shape
+    g = cv2.Sobel(E, cv2.CV_64F, 1, 0, ksize=3) * side
+    out = np.full(H, np.nan)
+    levels = np.full((H, 2), np.nan)
+    for v in range(H):
+        lo = int(max(2, x_pred[v] - window_px))
+        hi = int(min(W - 3, x_pred[v] + window_px))
+        if hi - lo < 8:
+            continue
+        gw = g[v, lo:hi]
+        gmax = float(gw.max())
+        if gmax < 40.0:
+            continue
+        # the silhouette is the first clear step seen from the dark side (a dim cut face can
+        # follow it with a stronger step to the blade's side)
+        peaks = np.nonzero((gw[1:-1] >= gw[:-2]) & (gw[1:-1] >= gw[2:]) & (gw[1:-1] > 0.3 * gmax))[0] + 1
+        if peaks.size == 0:
+            continue
+        j = lo + int(peaks[0] if side > 0 else peaks[-1])
+        a0, a1 = (j - 9, j - 3) if side > 0 else (j + 4, j + 10)
+        b0, b1 = (j + 4, j + 10) if side > 0 else (j - 9, j - 3)
+        if min(a0, b0) < 0 or max(a1, b1) > W:
+            continue
+        dark = float(np.median(E[v, a0:a1]))
+        bright = float(np.median(E[v, b0:b1]))
+        if bright - dark < 20.0:
+            continue
+        mid = 0.5 * (dark + bright)
+        seg = E[v, j - 4 : j + 5] * side
+        xs = np.arange(j - 4, j + 5)
+        s = seg - mid * side
+        k = np.nonzero((s[:-1] < 0) & (s[1:] >= 0))[0]
+        if k.size == 0:
+            continue
+        kk = k[np.argmin(np.abs(k - 4))]
+        f = -s[kk] / (s[kk + 1] - s[kk])
+        out[v] = xs[kk] + f
+        levels[v] = (dark, bright)
+    return out, levels
+
+
+def edge_points(
+    left: np.ndarray,
+    right: np.ndarray,
+    K: Intrinsics,
+    baseline_mm: float,
+    x_pred: np.ndarray,
+    side: int,
+    disparity_pred: float,
+    gamma: float = 2.2,
+) -> np.ndarray:
+    """Triangulated leading-edge points, one per row, in the left camera's frame (N, 5):
+    (row, X, Y, Z mm, dark/bright ratio of the step in the left image)."""
+    EL, ER = _linear(left, gamma), _linear(right, gamma)
+    xl, lev = _row_edges(EL, x_pred, side, 60.0)
+    xr, _lev = _row_edges(ER, xl - disparity_pred, side, max(12.0, 0.15 * disparity_pred))
+    v = np.arange(len(xl), dtype=float)
+    ok = np.isfinite(xl) & np.isfinite(xr) & (xl - xr > 1.0)
+    d = xl[ok] - xr[ok]
+    Z = K.fx * baseline_mm / d
+    X = (xl[ok] - K.cx) * Z / K.fx
+    Y = (v[ok] - K.cy) * Z / K.fy
+    return np.column_stack([v[ok], X, Y, Z, lev[ok, 0] / lev[ok, 1]])
+
+
+def _shape_f(shape: str, x: np.ndarray) -> np.ndarray:
+    inside = np.abs(x) < 1.0
+    f = (1.0 - np.abs(x)) if shape == "v" else np.sqrt(np.clip(1.0 - x * x, 0.0, 1.0))
+    return np.where(inside, f, 0.0)
+
+
+def _ray_hits(e: np.ndarray, dirs: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First hit of 2-D rays from ``e`` along ``dirs`` (N, 2) with a closed outline: (distance
+    (N,) inf on a miss, edge index (N,))."""
+    a = ring
+    b = np.roll(ring, -1, axis=0)
+    ab = b - a
+    ea = a - e
+    den = dirs[:, 0:1] * ab[None, :, 1] - dirs[:, 1:2] * ab[None, :, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (ea[None, :, 0] * ab[None, :, 1] - ea[None, :, 1] * ab[None, :, 0]) / den
+        s = (ea[None, :, 0] * dirs[:, 1:2] - ea[None, :, 1] * dirs[:, 0:1]) / den
+    ok = (np.abs(den) > 1e-15) & (t > 0) & (s >= 0) & (s <= 1)
+    t = np.where(ok, t, np.inf)
+    j = np.argmin(t, axis=1)
+    return t[np.arange(len(t)), j], j
+
+
+def _edge_bias_u(
+    world: World,
+    blade: str,
+    eyes_engine: tuple[np.ndarray, np.ndarray],
+    light_engine: np.ndarray,
+    point_engine: np.ndarray,
+    fx: float,
+    dark_ratio: float,
+) -> float:
+    """Chordwise position at which the stereo pair places an undamaged leading edge.
+
+    On a rounded edge lit from the camera, brightness falls to nothing at the silhouette, so the
+    50 % crossing of the edge step lies a little on the nose. This replays the image step in
+    the section plane with the renderer's shading model (Lambert, inverse square, the meshed
+    nominal section, a 1-pixel box filter, the background at ``dark_ratio`` of the plateau),
+    finds the crossing for each camera and intersects the two rays, as the pair does.
+    """
+    row, _k = world.blade(blade)
+    ring = section_rings_un(row, np.zeros(1))[0]
+    nrm_edges = np.roll(ring, -1, axis=0) - ring
+    nrm_edges = np.column_stack([nrm_edges[:, 1], -nrm_edges[:, 0]])
+    nrm_edges /= np.maximum(np.linalg.norm(nrm_edges, axis=1), 1e-15)[:, None]
+    pts = world.point_to_blade_local(blade, np.vstack([eyes_engine[0], eyes_engine[1], light_engine, point_engine]))
+    lgt = pts[2, :2]
+    rays_out = []
+    step = 0.05 / fx  # 0.05 px in angle
+    for e in (pts[0, :2], pts[1, :2]):
+        d0 = -e / np.linalg.norm(e)
+        rel = ring - e
+        ang = np.arctan2(d0[0] * rel[:, 1] - d0[1] * rel[:, 0], rel @ d0)
+        cand = [(float(ang[int(np.argmax(ang))]), int(np.argmax(ang))), (float(ang[int(np.argmin(ang))]), int(np.argmin(ang)))]
+        th_sil, j_sil = min(cand, key=lambda c: ring[c[1], 0])
+        inward = -1.0 if th_sil == cand[0][0] else 1.0  # rotating this way from the silhouette hits the blade
+        th = th_sil + inward * np.arange(-6.0 / fx, 16.0 / fx, step)
+        c, s_ = np.cos(th), np.sin(th)
+        dirs = np.column_stack([c * d0[0] - s_ * d0[1], s_ * d0[0] + c * d0[1]])
+        dist, j = _ray_hits(e, dirs, ring)
+        hit = np.isfinite(dist)
+        p = e + np.where(hit, dist, 0.0)[:, None] * dirs
+        L = lgt - p
+        dl = np.linalg.norm(L, axis=1)
+        val = np.abs(np.einsum("ij,ij->i", nrm_edges[j], L)) / dl**3
+        n_box = int(round(1.0 / 0.05))
+        px = (th - th_sil) * inward * fx  # pixels from the silhouette, into the blade
+        bg = np.where(hit, val, 0.0)
+        box = np.convolve(bg, np.ones(n_box) / n_box, mode="same")
+        x_c = 0.0
+        for _ in range(3):  # the image step: dark before, the plateau 4..10 px after the crossing
+            win = (px > x_c + 4.0) & (px < x_c + 10.0)
+            ref = float(np.median(box[win])) if win.any() else float(box.max())
+            prof = np.convolve(np.where(hit, val, dark_ratio * ref), np.ones(n_box) / n_box, mode="same")
+            mid = 0.5 * (dark_ratio * ref + ref)
+            k = np.nonzero((prof[:-1] < mid) & (prof[1:] >= mid) & (px[:-1] > -3.0))[0]
+            if k.size == 0:
+                return 0.0
+            kk = k[0]
+            f = (mid - prof[kk]) / (prof[kk + 1] - prof[kk])
+            x_c = px[kk] + f * (px[kk + 1] - px[kk])
+        th_x = th_sil + inward * x_c / fx
+        rays_out.append((e, np.array([np.cos(th_x) * d0[0] - np.sin(th_x) * d0[1], np.sin(th_x) * d0[0] + np.cos(th_x) * d0[1]])))
+    (e1, d1), (e2, d2) = rays_out
+    A = np.column_stack([d1, -d2])
+    if abs(np.linalg.det(A)) < 1e-12:
+        return 0.0
+    s1, _t = np.linalg.solve(A, e2 - e1)
+    return float((e1 + s1 * d1)[0])
+
+
+def measure_defect(
+    left: object,
+    right: object,
+    *,
+    world: World,
+    blade: str,
+    left_pose: np.ndarray | None = None,
+    intrinsics: Intrinsics | None = None,
+    baseline_mm: float | None = None,
+    gamma: float = 2.2,
+) -> Defect:
+    """Find and measure the notch on a blade's leading edge from a stereo pair.
+
+    Args:
+        left, right: ``skills.protocol.CameraFrame`` (pose and intrinsics come with them) or
+            images (H, W) uint8 with ``left_pose``, ``intrinsics`` and ``baseline_mm``.
+        world: the world model (nominal blade geometry, engine_from_base).
+        blade: the blade looked at, ``<row>/<kk>``.
+        left_pose: left camera pose, base frame (4x4), for plain images.
+        intrinsics: for plain images.
+        baseline_mm: for plain images.
+        gamma: the sensor's encoding gamma.
+
+    Returns:
+        :class:`Defect` (``found`` False when the edge shows no notch).
+
+    Raises:
+        MeasurementError: the edge is not in view or too few rows could be triangulated.
+    """
+    from skills.protocol import CameraFrame
+
+    if isinstance(left, CameraFrame) and isinstance(right, CameraFrame):
+        imgL = np.frombuffer(left.pixels, dtype=np.uint8).reshape(left.height, left.width)
+        imgR = np.frombuffer(right.pixels, dtype=np.uint8).reshape(right.height, right.width)
+        Lp = np.array(left.pose, dtype=float).reshape(4, 4)
+        Rp = np.array(right.pose, dtype=float).reshape(4, 4)
+        K = Intrinsics(left.width, left.height, left.fx, left.fy, left.cx, left.cy)
+        B = float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3]))
+    else:
+        if left_pose is None or intrinsics is None or baseline_mm is None:
+            raise ValueError("plain images need left_pose, intrinsics and baseline_mm")
+        imgL, imgR = np.asarray(left), np.asarray(right)
+        Lp, K, B = np.asarray(left_pose, dtype=float), intrinsics, float(baseline_mm)
+    row, _k = world.blade(blade)
+    cam_e = world.engine_from_base @ Lp  # left camera in the engine frame
+    eye = cam_e[:3, 3]
+    # predicted edge in the image (nominal blade)
+    w_s = np.linspace(0.0, row.span_mm, 400)
+    le = world.blade_local_to_engine(blade, np.column_stack([np.zeros_like(w_s), np.zeros_like(w_s), w_s]))
+    le_c = (le - eye) @ cam_e[:3, :3]
+    front = le_c[:, 2] > 1.0
+    if front.sum() < 2:
+        raise MeasurementError(f"the leading edge of {blade} is not in front of the camera")
+    u_img = K.fx * le_c[front, 0] / le_c[front, 2] + K.cx
+    v_img = K.fy * le_c[front, 1] / le_c[front, 2] + K.cy
+    order = np.argsort(v_img)
+    rows_v = np.arange(K.height, dtype=float)
+    x_pred = np.interp(rows_v, v_img[order], u_img[order], left=np.nan, right=np.nan)
+    if not np.isfinite(x_pred).any():
+        raise MeasurementError(f"the leading edge of {blade} is not in the image")
+    x_pred = np.where(np.isfinite(x_pred), x_pred, -1e6)
+    z_mid = (
+        float(np.median(le_c[front, 2][(v_img >= 0) & (v_img < K.height)]))
+        if ((v_img >= 0) & (v_img < K.height)).any()
+        else float(le_c[front, 2].mean())
+    )
+    # which side of the edge the blade lies on, in the image
+    le_mid = world.blade_local_to_engine(blade, np.array([[0.0, 0.0, 0.5 * row.span_mm], [2.0, 0.0, 0.5 * row.span_mm]]))
+    c2 = (le_mid - eye) @ cam_e[:3, :3]
+    side = 1 if (c2[1, 0] / c2[1, 2] - c2[0, 0] / c2[0, 2]) > 0 else -1
+    pts = edge_points(imgL, imgR, K, B, x_pred, side, K.fx * B / max(z_mid, 1.0), gamma)
+    if len(pts) < 20:
+        raise MeasurementError(f"only {len(pts)} image rows show the leading edge in both cameras (need 20)")
+    P_e = pts[:, 1:4] @ cam_e[:3, :3].T + eye
+    unw = world.point_to_blade_local(blade, P_e)
+    u, w = unw[:, 0], unw[:, 2]
+    # undamaged edge: robust line u = a + b w
+    keep = np.ones(len(u), dtype=bool)
+    for _ in range(6):
+        A = np.column_stack([np.ones(keep.sum()), w[keep]])
+        coef, *_ = np.linalg.lstsq(A, u[keep], rcond=None)
+        res = u - (coef[0] + coef[1] * w)
+        sig = 1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))) + 1e-4
+        new_keep = res < max(3.0 * sig, 0.01)
+        if new_keep.sum() < 10 or np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+    res = u - (coef[0] + coef[1] * w)
+    sig = float(np.std(res[keep])) + 1e-4
+    dark_ratio = float(np.median(pts[keep, 4]))
+    px_mm = z_mid / K.fx
+    thr = max(5.0 * sig, 0.03)
+    notch = res > thr
+    w_sorted = np.argsort(w)
+    prof_w, prof_d = w[w_sorted], res[w_sorted]
+    if notch.sum() < 3:
+        return Defect(0.0, 0.0, 0.0, 4.0 * sig + px_mm, found=False, rows=len(u), profile_w_mm=prof_w, profile_depth_mm=prof_d)
+    # the notch: the longest run of set-back rows along the span
+    nz = notch[w_sorted]
+    best_run, cur, start, best = 0, 0, 0, (0, 0)
+    for i, f in enumerate(nz):
+        if f:
+            if cur == 0:
+                start = i
+            cur += 1
+            if cur > best_run:
+                best_run, best = cur, (start, i)
+        else:
+            cur = 0
+    i0, i1 = best
+    wc0 = 0.5 * (prof_w[i0] + prof_w[i1])
+    L0 = max(prof_w[i1] - prof_w[i0], 4 * px_mm)
+    D0 = float(prof_d[i0 : i1 + 1].max())
+    u_sil = _edge_bias_u(
+        world,
+        blade,
+        (eye, eye + B * cam_e[:3, 0]),
+        eye + 0.5 * B * cam_e[:3, 0],
+        world.blade_local_to_engine(blade, np.array([[0.0, 0.0, wc0]]))[0],
+        K.fx,
+        dark_ratio,
+    )
+    sel = (prof_w > wc0 - 1.5 * L0) & (prof_w < wc0 + 1.5 * L0)
+    ws, ds = prof_w[sel], prof_d[sel]
+    fits = []
+    for shape in ("u", "v"):
+
+        def model(p: np.ndarray, ws: np.ndarray = ws, shape: str = shape) -> np.ndarray:
+            return np.maximum(p[0] * _shape_f(shape, (ws - p[1]) / (0.5 * p[2])) - u_sil, 0.0)
+
+        r = least_squares(lambda p, model=model: model(p) - ds, x0=[D0 + u_sil, wc0, L0 * 1.05], x_scale=[0.1, 0.1, 0.1], method="lm")
+        fits.append((float(np.sum(r.fun**2)), shape, r))
+    cost, shape, r = min(fits, key=lambda f: f[0])
+    D, wc, L = (float(v) for v in r.x)
+    dof = max(1, len(ds) - 3)
+    s2 = cost / dof
+    try:
+        cov = np.linalg.inv(r.jac.T @ r.jac) * s2
+        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        se = np.full(3, px_mm)
+    unc = math.hypot(2.0 * float(max(se[0], se[2])), 0.25 * u_sil) + 0.1 * px_mm
+    centre_e = world.blade_local_to_engine(blade, np.array([[coef[0] + coef[1] * wc, 0.0, wc]]))[0]
+    centre_b = world.to_base(centre_e.reshape(1, 3))[0]
+    return Defect(
+        depth_mm=D,
+        length_mm=abs(L),
+        span_position=wc / row.span_mm,
+        uncertainty_mm=unc,
+        found=True,
+        shape=shape,
+        centre_base_mm=(float(centre_b[0]), float(centre_b[1]), float(centre_b[2])),
+        standoff_mm=float(np.linalg.norm(centre_e - eye)),
+        rows=int(len(u)),
+        profile_w_mm=prof_w,
+        profile_depth_mm=prof_d,
+    )

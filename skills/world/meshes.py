@@ -1,0 +1,128 @@
+"""Triangle meshes of the mock-up (trimesh, engine frame, mm): walls and aerofoils.
+
+Used by the tip-camera renderer, the Rerun recording and the path planner. Aerofoils are
+lofted through section outlines at span stations; an aerofoil whose leading edge has been cut
+(a notch, a blend) is lofted at the fine span stations of its
+:class:`~skills.world.material.BladeMaterial`, each outline cut flat at that station's depth.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+import trimesh
+
+from skills.world.model import Annulus, Row, World
+
+if TYPE_CHECKING:
+    from skills.world.material import BladeMaterial
+
+__all__ = ["RING_POINTS", "section_rings_un", "aerofoil_mesh", "wall_mesh", "world_meshes", "loft"]
+
+RING_POINTS = 32  # chordwise stations per side of an outline (clustered at the leading edge)
+
+
+def section_rings_un(row: Row, u_start_mm: np.ndarray, m: int = RING_POINTS) -> np.ndarray:
+    """Outlines (S, 2m, 2) in (u, n), one per station, each cut flat at ``u_start_mm[s]``."""
+    foil = row.aerofoil
+    us = np.asarray(u_start_mm, dtype=float)[:, None]
+    s = np.power(0.5 * (1.0 - np.cos(np.linspace(0.0, math.pi, m))), 1.4)[None, :]  # first stations ~0.02, 0.1, 0.3 mm
+    u = us + (foil.chord_mm - us) * s
+    c = foil.camber_n(u)
+    h = foil.half_thickness(u)
+    upper = np.stack([u, c + h], axis=-1)
+    lower = np.stack([u, c - h], axis=-1)[:, ::-1]
+    return np.concatenate([upper, lower], axis=1)
+
+
+def loft(rings: np.ndarray, cap: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of a loft through closed rings (S, M, 3) of equal size.
+
+    Rings of 2m points (+n side, then -n side reversed) are capped by pairing the two sides.
+    """
+    S, M, _ = rings.shape
+    V = rings.reshape(-1, 3)
+    i = np.arange(S - 1)[:, None] * M
+    j = np.arange(M)[None, :]
+    jn = (j + 1) % M
+    a, b, c, d = i + j, i + jn, i + M + jn, i + M + j
+    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    if cap and M % 2 == 0:
+        m = M // 2
+        k = np.arange(m - 1)
+        caps = []
+        for base, flip in ((0, False), ((S - 1) * M, True)):
+            up0, up1 = base + k, base + k + 1
+            lo0, lo1 = base + M - 1 - k, base + M - 2 - k
+            t1 = np.stack([up0, lo0, up1], -1)
+            t2 = np.stack([up1, lo0, lo1], -1)
+            t = np.concatenate([t1, t2])
+            caps.append(t[:, ::-1] if flip else t)
+        F = np.concatenate([F, *caps])
+    return V, F
+
+
+def _rings_engine(world: World, row: Row, k: int, w_mm: np.ndarray, u_start_mm: np.ndarray, m: int) -> np.ndarray:
+    un = section_rings_un(row, u_start_mm, m)
+    at = row.aerofoil.to_at(un)
+    r = (row.hub_radius_mm + np.asarray(w_mm, dtype=float))[:, None]
+    phi = row.angle_of(k) + at[..., 1] / r
+    x = row.axial_position_mm + at[..., 0]
+    return np.stack([x, -r * np.sin(phi), r * np.cos(phi)], axis=-1)
+
+
+def aerofoil_mesh(world: World, row: Row, k: int, material: BladeMaterial | None = None, n_span: int = 6) -> trimesh.Trimesh:
+    """Mesh of aerofoil k of a row; cut to ``material``'s leading-edge profile if given."""
+    if material is None:
+        w = np.linspace(-2.0, row.span_mm, n_span)  # 2 mm into the hub
+        u0 = np.zeros_like(w)
+    else:
+        w, u0 = material.mesh_stations()
+    rings = _rings_engine(world, row, k, w, u0, RING_POINTS)
+    V, F = loft(rings)
+    return trimesh.Trimesh(vertices=V, faces=F, process=False)
+
+
+def wall_mesh(annulus: Annulus, which: str, n_theta: int = 360, dx_mm: float = 20.0) -> trimesh.Trimesh:
+    """Surface of revolution of the hub (``inner``) or casing (``outer``), normals into the gas path."""
+    xs = [annulus.x_mm[0]]
+    for x0, x1 in zip(annulus.x_mm[:-1], annulus.x_mm[1:]):
+        n = max(1, int(math.ceil((x1 - x0) / dx_mm)))
+        xs.extend(np.linspace(x0, x1, n + 1)[1:])
+    x = np.array(xs)
+    r = annulus.inner_at(x) if which == "inner" else annulus.outer_at(x)
+    th = np.linspace(0.0, 2.0 * math.pi, n_theta, endpoint=False)
+    rings = np.stack(
+        [np.broadcast_to(x[:, None], (len(x), n_theta)), -r[:, None] * np.sin(th)[None, :], r[:, None] * np.cos(th)[None, :]], -1
+    )
+    V, F = loft(rings, cap=False)
+    mesh = trimesh.Trimesh(vertices=V, faces=F, process=False)
+    # orient normals toward the gas path: outward on the hub, inward on the casing
+    c = mesh.triangles_center
+    radial = np.column_stack([np.zeros(len(c)), c[:, 1], c[:, 2]])
+    s = np.einsum("ij,ij->i", mesh.face_normals, radial)
+    want_out = which == "inner"
+    if (np.median(s) > 0) != want_out:
+        mesh.faces = mesh.faces[:, ::-1]
+    return mesh
+
+
+def world_meshes(world: World, blade_state: dict[str, BladeMaterial] | None = None) -> dict[str, trimesh.Trimesh]:
+    """Every surface of the world by name (see :meth:`World.meshes`)."""
+    from skills.world.material import BladeMaterial
+
+    state = dict(blade_state or {})
+    for d in world.defects:
+        if d.blade not in state:
+            state[d.blade] = BladeMaterial(world, d.blade)
+    out: dict[str, trimesh.Trimesh] = {
+        "annulus/inner": wall_mesh(world.annulus, "inner"),
+        "annulus/outer": wall_mesh(world.annulus, "outer"),
+    }
+    for row in world.rows:
+        for k in range(row.count):
+            name = row.blade_name(k)
+            out[name] = aerofoil_mesh(world, row, k, state.get(name))
+    return out
