@@ -233,6 +233,12 @@ class PackNode:
 
     # ------------------------------------------------------------------ cameras
     def _camera_worker(self) -> None:
+        env = self.sim.env
+        if env is not None and hasattr(type(env), "renderer"):
+            try:  # build the camera scene now, not on the first capture (it takes seconds)
+                _ = env.renderer
+            except Exception as exc:
+                log.warning("camera scene could not be built: %s", exc)
         while True:
             q = self.camera_inbox.get()
             if q is None or self._stop.is_set():

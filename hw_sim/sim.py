@@ -96,7 +96,7 @@ class PackSim:
         self.watchdog_ns = round(watchdog_s * _NS)
         self.fault_injection = fault_injection
         self.env = env
-        self.env_lock = threading.Lock()
+        self.env_lock = threading.Lock()  # held while the blades change (cutting) or are rendered
         self.publish = publish or (lambda kind, payload: None)
         self.motors = Motors(arm, feed0_mm)
         self.spindle = Spindle(arm)
@@ -235,16 +235,21 @@ class PackSim:
         if self.env is not None:
             dt_env = (self.t_ns - self._last_env_ns) / _NS
             self._last_env_ns = self.t_ns
-            with self.env_lock:
-                if self.spindle.rpm > 0.0 and dt_env > 0:
+            # every shape: the environment follows the cutter even with the spindle stopped;
+            # only a turning cutter changes the blades, and only then may a capture (which
+            # reads them) make the loop wait
+            if self.spindle.rpm > 0.0:
+                with self.env_lock:
                     self.env.step(self.shape.tcp_pose, self.spindle.rpm, dt_env)
-                if self.t_ns - self._last_contact_ns >= self.contact_period_ns:
-                    self._last_contact_ns = self.t_ns
-                    try:
-                        res = self.env.clearance(self.shape.backbone_mm)
-                        self.contacts = _contact_strings(res)
-                    except Exception as exc:  # the environment's problem must not stop the pack
-                        log.warning("clearance check failed: %s", exc)
+            else:
+                self.env.step(self.shape.tcp_pose, 0.0, dt_env)
+            if self.t_ns - self._last_contact_ns >= self.contact_period_ns:
+                self._last_contact_ns = self.t_ns
+                try:
+                    res = self.env.clearance(self.shape.backbone_mm)
+                    self.contacts = _contact_strings(res)
+                except Exception as exc:  # the environment's problem must not stop the pack
+                    log.warning("clearance check failed: %s", exc)
         self.publish("truth", _msgpack.encode(self.truth()))
         self.truth_seq += 1
         self.stats_shape_s += time.process_time() - c0

@@ -56,7 +56,7 @@ class FakeEnv:
         self.steps.append((spindle_rpm, dt_s))
 
     def clearance(self, backbone_mm: np.ndarray) -> list[tuple[int, str]]:
-        return [(11, "row1/03")] if self.steps else []
+        return [(11, "row1/03")] if any(rpm > 0 for rpm, _dt in self.steps) else []
 
 
 @contextmanager
@@ -103,8 +103,9 @@ def test_capture_and_material_removal_through_the_environment() -> None:
         sub = s.declare_subscriber(k.truth, zenoh.handlers.FifoChannel(100))
         time.sleep(0.1)
         assert _ack(s, k.pack_cmd("advance"), P.Advance(schema=1, seq=3, dt_s=0.1)).ok
-        assert env.steps and all(rpm > 0 for rpm, _dt in env.steps)
-        assert sum(dt for _rpm, dt in env.steps) == pytest.approx(0.1, abs=1e-9)  # the whole interval, in shape steps
+        cutting = env.steps[-5:]  # one step per shape, i.e. per 20 ms of the advance
+        assert len(cutting) == 5 and all(rpm > 0 for rpm, _dt in cutting)
+        assert sum(dt for _rpm, dt in cutting) == pytest.approx(0.1, abs=1e-9)
         truth = P.decode_truth(sub.handler.recv().payload.to_bytes())
         sub.undeclare()
         assert truth.contacts == ["section 11: row1/03"]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import signal
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -196,3 +197,21 @@ def test_no_fault_key_without_the_flag_and_liveliness_gone_within_100ms_of_sigki
 def test_a_pack_that_cannot_start_reports_why(router_port: int) -> None:
     with pytest.raises(ProcessError, match="clock"), start_pack(router_port, "bad", clock="sideways", timeout_s=10):
         pass
+
+
+def test_with_a_world_the_pack_serves_cameras_and_reports_contacts(router_port: int) -> None:
+    world = Path(__file__).resolve().parents[1] / "missions" / "worlds" / "trent_ipc_mockup.yaml"
+    with start_pack(router_port, "w1", world=world, extra_args=["--feed-mm", "600"]), PackClient(router_port, "w1") as c:
+        sub = c.subscribe("truth")
+        time.sleep(0.2)
+        assert c.advance(0.1).ok
+        frame = P.decode_camera_frame(c.send_raw(c.keys.camera("left"), P.encode(P.CameraRequest(schema=1, seq=1)), timeout_s=60.0))
+        arm = Arm.default()
+        assert (frame.camera, frame.width, frame.height) == ("left", arm.end_effector.cameras.width_px, arm.end_effector.cameras.height_px)
+        assert frame.sim_time_s == pytest.approx(0.1)
+        truths = []
+        while (s := sub.handler.try_recv()) is not None:
+            truths.append(P.decode_truth(s.payload.to_bytes()))
+        sub.undeclare()
+        # the straight arm pushed 600 mm out runs into the mock-up: the truth says where
+        assert truths and any(t.contacts for t in truths)
