@@ -231,6 +231,13 @@ class PackLink:
                 return (self._pack_time_s or 0.0) - self._latest_pub.sim_time_s
             return time.monotonic() - self._latest_pub_wall
 
+    def telemetry_sim_lag(self) -> float | None:
+        """Pack time (the newest of acks and frames) minus the newest published frame's time, s."""
+        with self._lock:
+            if self._latest_pub is None:
+                return None
+            return (self._pack_time_s or 0.0) - self._latest_pub.sim_time_s
+
     # ------------------------------------------------------------------ commands
     def _next_seq(self) -> int:
         with self._lock:

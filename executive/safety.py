@@ -6,9 +6,9 @@ to stop, or None:
 - pack gone: its liveliness token is absent (the process died or the network dropped);
 - pack fault or e-stop: the pack's state says so (with the pack's own reasons);
 - a cable's tension over the robot file's ``cable.tension_limit_n``;
-- telemetry stale: frames stopped (or lag) while the link stays up. In lockstep the lag is
-  measured on simulated time (the pack time of the last ``advance`` minus the newest frame's
-  time), otherwise on the wall clock scaled by the speed factor.
+- telemetry stale: frames stopped (or lag) while the link stays up. The lag is measured on
+  simulated time (the pack time of the last ack, e.g. ``advance`` or a heartbeat, minus the
+  newest frame's time); in realtime/xN also on the wall clock (frames stopped altogether).
 
 What happens then (halt the tree, spindle off, hold the arm, end the run with the reason)
 is the tick loop's job (:mod:`executive.runner`); this module only decides.
@@ -29,12 +29,14 @@ class SafetyLimits:
     Attributes:
         tension_limit_n: highest cable tension allowed, N (None: not checked).
         stale_after_s: telemetry older than this (mission seconds) stops the run.
-        min_stale_wall_s: floor on the wall-clock staleness threshold (realtime/xN), s.
+        min_stale_wall_s: floor on the wall-clock threshold (realtime/xN), s: it catches a pack
+            whose every message stopped (frozen process) on a loaded machine without false
+            alarms; telemetry that stops while the pack still answers is caught on sim time.
     """
 
     tension_limit_n: float | None = None
     stale_after_s: float = 0.2
-    min_stale_wall_s: float = 0.05
+    min_stale_wall_s: float = 0.25
 
 
 class SafetyMonitor:
@@ -74,6 +76,10 @@ class SafetyMonitor:
                 if lag > self.limits.stale_after_s:
                     return f"telemetry stale: the newest frame is {lag * 1000:.0f} ms of sim time old while the link is up"
             else:
+                sim_fn = getattr(link, "telemetry_sim_lag", None)
+                sim_lag = sim_fn() if sim_fn is not None else None
+                if sim_lag is not None and sim_lag > self.limits.stale_after_s:
+                    return f"telemetry stale: the pack's clock is {sim_lag * 1000:.0f} ms ahead of its newest frame while the link is up"
                 thr = max(self.limits.stale_after_s / self.factor, self.limits.min_stale_wall_s)
                 if lag > thr:
                     return f"telemetry stale: no frame for {lag * 1000:.0f} ms (wall) while the link is up"

@@ -92,3 +92,27 @@ def test_stale_telemetry_while_link_up_is_detected(kind: str) -> None:
             assert link.alive(), "the link itself stayed up"
         finally:
             link.close()
+
+
+def test_frozen_telemetry_detected_in_realtime_on_the_packs_clock() -> None:
+    port = free_port()
+    with start_router(port), start_pack(port, "r1", clock="realtime", fault_injection=True):
+        link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
+        safety = SafetyMonitor(SafetyLimits(stale_after_s=0.2), lockstep=False, factor=1.0)
+        try:
+            assert link.wait_alive(5.0)
+            link.heartbeat()
+            time.sleep(0.2)
+            assert safety.check(link) is None
+            link.inject_fault("freeze_telemetry", duration_s=10.0)
+            t0 = link.pack_time_s()
+            reason = None
+            deadline = time.monotonic() + 5.0
+            while reason is None and time.monotonic() < deadline and link.pack_time_s() - t0 < 2.0:
+                link.heartbeat()  # the pack keeps answering: only its telemetry is frozen
+                time.sleep(0.02)
+                reason = safety.check(link)
+            assert reason is not None and reason.startswith("telemetry stale"), reason
+            assert link.pack_time_s() - t0 <= 0.2 + 0.1, "caught within 200 ms of the pack's clock (+ one heartbeat)"
+        finally:
+            link.close()

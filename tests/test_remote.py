@@ -119,8 +119,9 @@ def test_remote_client_in_another_process_pauses_resumes_aborts(tmp_path: Path) 
         assert tel.state == "hold", "the arm holds after an abort"
 
 
-def test_malformed_and_unknown_commands_change_nothing(tmp_path: Path) -> None:
-    with running(tmp_path, "sequence: {children: [{t_forever: {}}]}") as r:
+def test_malformed_and_unknown_commands_change_nothing_and_nudge_reaches_the_skill(tmp_path: Path) -> None:
+    tree = "sequence: {children: [{parallel: {policy: success_on_one, children: [{t_forever: {}}, {t_endoscope: {}}]}}]}"
+    with running(tmp_path, tree) as r:
         ex, link = r["ex"], r["link"]
         assert wait_for(lambda: ex.tick_count > 5)
         keys = P.Keys("r1")
@@ -136,8 +137,14 @@ def test_malformed_and_unknown_commands_change_nothing(tmp_path: Path) -> None:
             ack = P.decode_ack(replies[0].err.payload.to_bytes())
             assert not ack.ok and ack.error, key
             assert ex.state == "running", f"{key} with {payload!r} changed the state"
-        nudge = send_command(link.session, "r1", "nudge", yaw_rad=0.05)
-        assert nudge is not None and not nudge.ok and "endoscope" in nudge.error
+        big = send_command(link.session, "r1", "nudge", yaw_rad=0.9)
+        assert big is not None and not big.ok and "exceeds" in big.error
+        n = remote(r["port"], "nudge", "--yaw-deg", "3", "--pitch-deg", "-1.5", "--operator", "dave")
+        assert n.returncode == 0, n.stderr
+        endo = T.node_paths(ex.root)["sequence/parallel/t_endoscope"]
+        assert wait_for(lambda: len(endo.got) == 1)
+        got = endo.got[0]
+        assert got["yaw_rad"] == pytest.approx(0.05235988, abs=1e-7) and got["pitch_rad"] == pytest.approx(-0.02617994, abs=1e-7)
         status = send_command(link.session, "r1", "status")
         assert status is not None and status.ok and status.status.state == "running"
 
