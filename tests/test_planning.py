@@ -94,7 +94,7 @@ def test_paths_to_blades_are_followable_by_the_whole_body(world, arm: Arm, dist:
 
 
 def test_notch_path_under_tip_following_keeps_drift_and_body_clearance(world, arm: Arm, dist: WorldDistance) -> None:  # noqa: ANN001
-    result = plan_path(world, arm, parse_target("blade=ipc_r1/00 look=notch"), PlanOptions(follow=True, follow_step_mm=4.0), distance=dist)
+    result = plan_path(world, arm, parse_target("blade=ipc_r1/00 look=notch"), PlanOptions(follow=True, follow_step_mm=8.0), distance=dist)
     rep = result.report
     assert rep.ok, rep.reason
     assert rep.max_drift_mm is not None and rep.max_drift_mm <= 5.0

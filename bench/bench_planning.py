@@ -1,0 +1,137 @@
+"""Benchmark of the path planner on the shipped Trent mock-up.
+
+For each target (the notched blade, three other stage-1 blades, two stage-2 blades, and the
+three kinds of impossible target) it plans ``--repeat`` times without tip-following and prints
+the median planning time (wall and CPU: the machine is shared), the path length and the
+smallest clearance of the tapered body beyond its radius over the insertion. Then, once per
+reachable target, it runs tip-following (``skills.solvers.tip_follow.TipFollower``, 2 mm steps)
+on the plan and prints the largest drift and the actual body's smallest clearance.
+
+Baseline, measured in the same run: the same search answering every validity question with
+an exact distance query instead of the Lipschitz grid cache (``--no-baseline`` skips it).
+
+    python bench/bench_planning.py [--repeat 3] [--no-follow] [--no-baseline]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from skills.arm import Arm
+from skills.planning import PlanOptions, PoseTarget, parse_target, plan_path
+from skills.planning import field as field_mod
+from skills.planning.field import WorldDistance
+from skills.world import load_world
+
+REACHABLE = [
+    ("notched blade (stage 1)", "blade=ipc_r1/00 look=notch"),
+    ("stage 1 blade 01", "blade=ipc_r1/01 span=60%"),
+    ("stage 1 blade 35", "blade=ipc_r1/35 span=60%"),
+    ("stage 1 blade 34", "blade=ipc_r1/34 span=50%"),
+    ("stage 2 blade 36", "blade=ipc_r2/36 span=80%"),
+    ("stage 2 blade 00", "blade=ipc_r2/00 span=80%"),
+]
+
+
+def _impossible(world: object) -> list[tuple[str, object]]:
+    row = world.row("igv")  # type: ignore[attr-defined]
+    mid = np.array([[21.0, float(row.aerofoil.camber_n(np.array([21.0]))[0]), 0.5 * row.span_mm]])
+    in_vane = world.to_base(world.blade_local_to_engine("igv/00", mid))[0]  # type: ignore[attr-defined]
+    behind = world.to_base(np.array([[1090.0, 0.0, 520.0]]))[0]  # type: ignore[attr-defined]
+    return [
+        ("inside a vane", PoseTarget(tuple(in_vane), (1.0, 0.0, 0.0))),
+        ("behind the annulus wall", PoseTarget(tuple(behind), (1.0, 0.0, 0.0))),
+        ("past the arm's length", parse_target("blade=ipc_r2/06 span=50%")),
+    ]
+
+
+class _Uncached:
+    """LipschitzCache stand-in that asks the exact distance every time (the baseline)."""
+
+    def __init__(self, distance, cell_mm: float = 3.0, block: int = 8) -> None:  # noqa: ANN001
+        self._f = distance
+        self.exact_calls = 0
+
+    def clear(self, x: float, y: float, z: float, r: float) -> bool:
+        self.exact_calls += 1
+        return float(self._f(np.array([[x, y, z]]))[0]) >= r
+
+
+def _run(world, arm, dist, target, repeat: int) -> tuple[list[float], list[float], object]:  # noqa: ANN001
+    walls, cpus, last = [], [], None
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        last = plan_path(world, arm, target, PlanOptions(follow=False), distance=dist)
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return walls, cpus, last
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-follow", action="store_true")
+    ap.add_argument("--no-baseline", action="store_true")
+    args = ap.parse_args()
+    arm, world = Arm.default(), load_world()
+    dist = WorldDistance(world, arm)
+    plan_path(world, arm, parse_target(REACHABLE[0][1]), PlanOptions(follow=False), distance=dist)  # warm-up (imports, NLP build)
+
+    print(f"planning, median of {args.repeat} (wall s | CPU s), planner rrtconnect, margin 2 mm beyond each section's radius")
+    print(f"{'target':28s} {'ok':>3s} {'wall':>6s} {'cpu':>6s} {'length':>8s} {'clear':>6s}  where / why")
+    plans = []
+    for label, text in REACHABLE:
+        walls, cpus, res = _run(world, arm, dist, parse_target(text), args.repeat)
+        rep = res.report
+        plans.append((label, res))
+        where = rep.min_clearance_at if rep.ok else rep.reason
+        print(
+            f"{label:28s} {'yes' if rep.ok else 'no':>3s} {statistics.median(walls):6.2f} {statistics.median(cpus):6.2f} {rep.length_mm:8.1f} {rep.min_clearance_mm:6.2f}  {where}"
+        )
+    for label, target in _impossible(world):
+        walls, cpus, res = _run(world, arm, dist, target, args.repeat)
+        rep = res.report
+        print(
+            f"{label:28s} {'no' if not rep.ok else 'YES':>3s} {statistics.median(walls):6.2f} {statistics.median(cpus):6.2f} {'':8s} {'':6s}  {rep.failure}: {rep.reason}"
+        )
+
+    if not args.no_baseline:
+        print("\nbaseline: the same search with an exact distance query per validity check (no grid cache)")
+        text = REACHABLE[0][1]
+        walls_c, cpus_c, _ = _run(world, arm, dist, parse_target(text), args.repeat)
+        orig = field_mod.LipschitzCache
+        import skills.planning.planner as planner_mod
+
+        planner_mod.LipschitzCache = _Uncached  # type: ignore[misc,assignment]
+        try:
+            walls_b, cpus_b, _ = _run(world, arm, dist, parse_target(text), args.repeat)
+        finally:
+            planner_mod.LipschitzCache = orig  # type: ignore[misc]
+        mc, mb = statistics.median(cpus_c), statistics.median(cpus_b)
+        print(f"  {REACHABLE[0][0]}: cached {mc:.2f} s CPU, exact {mb:.2f} s CPU: ratio {mb / max(mc, 1e-9):.1f}x")
+
+    if not args.no_follow:
+        from skills.solvers.tip_follow import TipFollower
+        from skills.world.clearance import Clearance
+
+        print("\ntip-following on each plan (2 mm steps): drift and the actual body's clearance")
+        print(f"{'target':28s} {'steps':>5s} {'drift':>6s} {'tip err':>7s} {'clear':>6s} {'wall s':>7s}")
+        cl = Clearance(world, arm)
+        for label, res in plans:
+            if not res.report.ok:
+                continue
+            w0 = time.perf_counter()
+            steps = TipFollower(arm, step_mm=2.0, drift_limit_mm=15.0).plan(res.points_mm)
+            wall = time.perf_counter() - w0
+            drift = max(s.drift_mm for s in steps)
+            terr = max(s.tip_error_mm for s in steps)
+            clear = min(cl.check(s.backbone_mm).min_mm for s in steps if s.backbone_mm is not None)
+            print(f"{label:28s} {len(steps):5d} {drift:6.2f} {terr:7.3f} {clear:6.2f} {wall:7.1f}")
+
+
+if __name__ == "__main__":
+    main()
