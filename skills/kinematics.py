@@ -40,6 +40,9 @@ __all__ = [
     "chain",
     "fk_function",
     "jacobian_function",
+    "jacobian_function_ad",
+    "jacobian_generic",
+    "half_tan_ratio_dphi",
     "half_tan_ratio",
     "q_from_bend",
     "bend_from_q",
@@ -108,15 +111,31 @@ class _CA:
 def half_tan_ratio(xp: Any, phi: Any) -> Any:
     """tan(phi/2) / (phi/2), smooth through phi = 0.
 
-    Below |phi/2| = 0.2 it uses the Taylor series to order u^10 (error < 1e-13), where the
+    Below |phi/2| = 0.2 it uses the Taylor series to order u^12 (error < 3e-13), where the
     closed form's derivatives are poor; above, the closed form.
     """
     u = 0.5 * phi
     u2 = u * u
-    series = 1.0 + u2 * (1.0 / 3.0 + u2 * (2.0 / 15.0 + u2 * (17.0 / 315.0 + u2 * (62.0 / 2835.0 + u2 * (1382.0 / 155925.0)))))
+    series = 1.0 + u2 * (
+        1.0 / 3.0 + u2 * (2.0 / 15.0 + u2 * (17.0 / 315.0 + u2 * (62.0 / 2835.0 + u2 * (1382.0 / 155925.0 + u2 * (21844.0 / 6081075.0)))))
+    )
     safe_u = xp.where(xp.fabs(u) < 0.2, 0.2 + 0.0 * u, u)
     closed = xp.tan(safe_u) / safe_u
     return xp.where(xp.fabs(u) < 0.2, series, closed)
+
+
+def half_tan_ratio_dphi(xp: Any, phi: Any) -> Any:
+    """d/dphi of :func:`half_tan_ratio`, smooth through phi = 0 (series below |phi/2| = 0.2)."""
+    u = 0.5 * phi
+    u2 = u * u
+    series = u * (
+        2.0 / 3.0
+        + u2 * (8.0 / 15.0 + u2 * (102.0 / 315.0 + u2 * (496.0 / 2835.0 + u2 * (13820.0 / 155925.0 + u2 * (262128.0 / 6081075.0)))))
+    )
+    safe_u = xp.where(xp.fabs(u) < 0.2, 0.2 + 0.0 * u, u)
+    c = xp.cos(safe_u)
+    closed = (safe_u / (c * c) - xp.tan(safe_u)) / (safe_u * safe_u)
+    return 0.5 * xp.where(xp.fabs(u) < 0.2, series, closed)
 
 
 def backbone_layout(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
@@ -138,7 +157,9 @@ def backbone_layout(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
     return np.array(idx), np.array(s)
 
 
-def chain(arm: Arm, q: Any, xp: Any = _NP, base: tuple[Any, Any] | None = None) -> tuple[list[Any], list[Any], Any, Any]:
+def chain(
+    arm: Arm, q: Any, xp: Any = _NP, base: tuple[Any, Any] | None = None, joints: list[Any] | None = None
+) -> tuple[list[Any], list[Any], Any, Any]:
     """The twin-pivot chain, written once for numpy and CasADi.
 
     Args:
@@ -146,6 +167,9 @@ def chain(arm: Arm, q: Any, xp: Any = _NP, base: tuple[Any, Any] | None = None) 
         q: configuration indexable as ``q[k, 0]``, ``q[k, 1]`` (numpy (12, 2) or CasADi 12x2).
         xp: namespace adapter (``_NP`` or ``_CA``).
         base: optional (R, p) of the base, R as three column vectors and p a 3-vector.
+        joints: if given, one record per joint is appended: (dof index 2k or 2k+1, pivot,
+            rotation axis (world, signed so that the joint turns by +phi about it), x before
+            the joint, x after it, da/dphi of its two pieces).
 
     Returns:
         (points, section_ends, R_tip_columns, p_tip): points are 3-vectors (list), section_ends
@@ -175,17 +199,26 @@ def chain(arm: Arm, q: Any, xp: Any = _NP, base: tuple[Any, Any] | None = None) 
         a_b = 0.5 * lj * half_tan_ratio(xp, phi_b)
         ca_, sa_ = xp.cos(phi_a), xp.sin(phi_a)
         cb_, sb_ = xp.cos(phi_b), xp.sin(phi_b)
+        if joints is not None:
+            da_a = 0.5 * lj * half_tan_ratio_dphi(xp, phi_a)
+            da_b = 0.5 * lj * half_tan_ratio_dphi(xp, phi_b)
         for _ in range(n):
             # gap 1: bend toward local +z by phi_a (rotation about local y by -phi_a)
             p = add(p, cx, a_a)
             points.append(p)
+            x_before = cx
             cx, cz = lin(ca_, cx, sa_, cz), lin(-sa_, cx, ca_, cz)
+            if joints is not None:
+                joints.append((2 * k, p, [-cy[0], -cy[1], -cy[2]], x_before, cx, da_a))
             p = add(p, cx, a_a + ld)
             points.append(p)
             # gap 2: bend toward local +y by phi_b (rotation about local z by +phi_b)
             p = add(p, cx, a_b)
             points.append(p)
+            x_before = cx
             cx, cy = lin(cb_, cx, sb_, cy), lin(-sb_, cx, cb_, cy)
+            if joints is not None:
+                joints.append((2 * k + 1, p, cz, x_before, cx, da_b))
             p = add(p, cx, a_b + ld)
             points.append(p)
         ends.append(((cx, cy, cz), p))
@@ -245,10 +278,50 @@ def fk_function(arm: Arm) -> ca.Function:
     return ca.Function("fk", [qs], [F, bb, tip], ["q"], ["frames", "backbone", "tip"])
 
 
+def jacobian_generic(arm: Arm, q: Any, xp: Any = _NP, tcp: bool = False) -> list[list[Any]]:
+    """The 6x24 tip (or TCP) Jacobian in closed form, for numpy and CasADi alike.
+
+    Each joint of DoF i turns by dq_i / n about its axis at its pivot, and lengthens its two
+    pieces by da/dphi dq_i / n (tangent construction), which carries everything distal along:
+    ``v_i = sum_j (w_j x (p_end - p_j) + da/dphi (x_before_j + x_after_j)) / n`` and
+    ``w_i = sum_j w_j / n``.
+
+    Returns:
+        6 rows of 24 expressions (rows v_x, v_y, v_z in mm/rad, w_x, w_y, w_z in rad/rad).
+    """
+    recs: list[Any] = []
+    _points, _ends, (cx, _cy, _cz), p_end = chain(arm, q, xp, joints=recs)
+    if tcp:
+        p_end = [p_end[i] + arm.end_effector.length_mm * cx[i] for i in range(3)]
+    cols: list[list[Any]] = [[0.0] * 6 for _ in range(arm.n_dof)]
+    for dof, pv, w, xb, xa, da in recs:
+        r = [p_end[0] - pv[0], p_end[1] - pv[1], p_end[2] - pv[2]]
+        inv_n = 1.0 / arm.sections[dof // 2].n_segments
+        v = [w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0]]
+        c = cols[dof]
+        for i in range(3):
+            c[i] = c[i] + inv_n * (v[i] + da * (xb[i] + xa[i]))
+            c[3 + i] = c[3 + i] + inv_n * w[i]
+    return [[cols[j][i] for j in range(arm.n_dof)] for i in range(6)]
+
+
 @lru_cache(maxsize=8)
 def jacobian_function(arm: Arm, tcp: bool = False) -> ca.Function:
     """CasADi Function ``jac(q[24]) -> J (6x24)``: rows (v_x, v_y, v_z) in mm/rad and
-    (w_x, w_y, w_z) in rad/rad, base frame, of the tip (or the TCP)."""
+    (w_x, w_y, w_z) in rad/rad, base frame, of the tip (or the TCP).
+
+    Built from the closed form (:func:`jacobian_generic`), which is equal to automatic
+    differentiation of the chain and a fraction of its size (quick to compile).
+    """
+    qs = ca.SX.sym("q", arm.n_dof)
+    Q = ca.reshape(qs, 2, arm.n_sections).T
+    rows = jacobian_generic(arm, Q, _CA, tcp)
+    J = ca.vertcat(*[ca.horzcat(*row) for row in rows])
+    return ca.Function("tip_jac" if not tcp else "tcp_jac", [qs], [J], ["q"], ["J"])
+
+
+def jacobian_function_ad(arm: Arm, tcp: bool = False) -> ca.Function:
+    """The same Jacobian by CasADi's automatic differentiation of the chain (reference for tests)."""
     qs = ca.SX.sym("q", arm.n_dof)
     _F, _bb, tip = _sx_outputs(arm, qs)
     R = ca.horzcat(tip[0:3], tip[3:6], tip[6:9])
@@ -262,7 +335,7 @@ def jacobian_function(arm: Arm, tcp: bool = False) -> ca.Function:
         W = dR @ R.T
         cols.append(ca.vertcat(W[2, 1], W[0, 2], W[1, 0]))
     Jw = ca.horzcat(*cols)
-    return ca.Function("tip_jac" if not tcp else "tcp_jac", [qs], [ca.vertcat(Jv, Jw)], ["q"], ["J"])
+    return ca.Function("tip_jac_ad" if not tcp else "tcp_jac_ad", [qs], [ca.vertcat(Jv, Jw)], ["q"], ["J"])
 
 
 def _frames_to_np(Fm: np.ndarray) -> np.ndarray:

@@ -222,3 +222,28 @@ def test_bad_q_shape(arm: Arm) -> None:
     # flattened section-major q is accepted
     q = _random_q(arm, np.random.default_rng(7))
     np.testing.assert_allclose(K.forward_kinematics(arm, q.reshape(-1)).tip_pose, K.forward_kinematics(arm, q).tip_pose)
+
+
+@pytest.mark.parametrize("tcp", [False, True])
+def test_closed_form_jacobian_equals_automatic_differentiation(arm: Arm, tcp: bool) -> None:
+    rng = np.random.default_rng(8)
+    f_ad = K.jacobian_function_ad(arm, tcp)
+    for q in (arm.zero_q(), _random_q(arm, rng), np.full((arm.n_sections, 2), 0.05)):
+        ad = np.asarray(f_ad(q.reshape(-1)))
+        np.testing.assert_allclose(K.tip_jacobian(arm, q, tcp=tcp), ad, atol=1e-9)
+        np.testing.assert_allclose(np.array(K.jacobian_generic(arm, q, K._NP, tcp), dtype=float), ad, atol=1e-9)
+
+
+def test_half_tan_ratio_and_derivative_across_the_series_switch() -> None:
+    """Series and closed form agree at the switch (|phi/2| = 0.2): no jump in value or slope."""
+    u = np.array([0.2 - 1e-12, 0.2 + 1e-12, -0.2 + 1e-12, -0.2 - 1e-12])
+    r = K.half_tan_ratio(K._NP, 2 * u)
+    assert abs(r[0] - r[1]) < 1e-12 and abs(r[2] - r[3]) < 1e-12
+    d = K.half_tan_ratio_dphi(K._NP, 2 * u)
+    assert abs(d[0] - d[1]) < 1e-10 and abs(d[2] - d[3]) < 1e-10
+    phis = np.array([-0.7, -0.39, -0.1, 0.0, 1e-6, 0.2, 0.39, 0.41, 1.3])
+    h = 1e-6
+    fd = (K.half_tan_ratio(K._NP, phis + h) - K.half_tan_ratio(K._NP, phis - h)) / (2 * h)
+    np.testing.assert_allclose(K.half_tan_ratio_dphi(K._NP, phis), fd, atol=1e-8)
+    big = np.array([0.5, 1.0, 2.0])
+    np.testing.assert_allclose(K.half_tan_ratio(K._NP, big), np.tan(big / 2) / (big / 2), rtol=1e-14)
