@@ -25,12 +25,15 @@ import numpy as np
 
 from skills.arm import Arm
 
-__all__ = ["Motors", "Spindle", "N_AXES", "DRUM", "SERVO_TAU_S", "STALL_TIME_S"]
+__all__ = ["Motors", "Spindle", "N_AXES", "DRUM", "SERVO_TAU_S", "STALL_TIME_S", "MOTOR_SPEED_FACTOR"]
 
 N_AXES = 25
 DRUM = 24
 #: Servo lag of the spool loops and of the drum loop (s). CHOICE: a stiff position loop.
 SERVO_TAU_S = np.array([0.010] * 24 + [0.050])
+#: The motors' top speed as a multiple of the profile's speed limit (what the servo can do
+#: when it has to catch up, e.g. after an encoder jump). CHOICE.
+MOTOR_SPEED_FACTOR = 1.5
 #: An axis commanded to move whose true position does not move for this long is stalled (s).
 STALL_TIME_S = 0.10
 
@@ -59,6 +62,7 @@ class Motors:
         self.lower = np.array([-sp.stroke_mm] * 24 + [0.0])
         self.upper = np.array([sp.stroke_mm] * 24 + [arm.total_length_mm])
         self.tau = SERVO_TAU_S.copy()
+        self.vmotor = MOTOR_SPEED_FACTOR * self.vmax
         self.backlash_mm = float(dr.backlash_rad * dr.coil_radius_mm)
         z = np.zeros(N_AXES)
         self.target = z.copy()
@@ -74,6 +78,8 @@ class Motors:
             a[DRUM] = feed0_mm
         self.feed_out_mm = float(feed0_mm)
         self.resting = False
+        self.brake_pending = False
+        self.braked = False
         self._quiet = False
         self._lo = self.lower - 1e-6
         self._hi = self.upper + 1e-6
@@ -85,10 +91,17 @@ class Motors:
         self.target[DRUM] = drum_feed_mm
         self.resting = False
 
-    def stop(self) -> None:
-        """Controlled stop: each axis' target becomes where its reference can stop at full deceleration."""
+    def stop(self, brake: bool = False) -> None:
+        """Controlled stop: each axis' target becomes where its reference can stop at full deceleration.
+
+        Args:
+            brake: then power off (stop category 1): once every reference has stopped, the
+                servos stop correcting and the brakes hold the true positions, until
+                :meth:`hold_here`.
+        """
         stop_dist = self.ref_vel * np.abs(self.ref_vel) / (2.0 * self.amax)
         self.target[:] = np.clip(self.ref + stop_dist, self.lower, self.upper)
+        self.brake_pending = self.brake_pending or brake
         self.resting = False
 
     def hold_here(self) -> None:
@@ -97,6 +110,7 @@ class Motors:
         self.target[:] = np.clip(meas, self.lower, self.upper)
         self.ref[:] = self.target
         self.ref_vel[:] = 0.0
+        self.brake_pending = self.braked = False
         self.resting = False
 
     # ------------------------------------------------------------------ stepping
@@ -132,9 +146,15 @@ class Motors:
             v_new[arrived] = 0.0
         self.ref = ref
         self.ref_vel = v_new
-        # servo: first-order lag closed on the measured position (exact discretisation)
         old = self.pos
-        new = old + (ref - (old + self.enc_offset)) * alpha
+        if self.braked or (self.brake_pending and not v_new.any() and (ref == self.target).all()):
+            self.braked = True  # powered off: the brakes hold the true positions
+            self.vel = np.zeros(N_AXES)
+            self.resting = True
+            return
+        # servo: first-order lag closed on the measured position (exact discretisation)
+        step = (ref - (old + self.enc_offset)) * alpha
+        new = old + np.clip(step, -self.vmotor * dt, self.vmotor * dt)  # the motor's own top speed
         if self.any_stalled:
             new = np.where(self.stalled, old, new)
             moving = (np.abs(v_new) > 0.02 * self.vmax) & (np.abs(new - old) < 1e-9 * dt)

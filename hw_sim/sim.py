@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -217,13 +218,14 @@ class PackSim:
                 self._publish_telemetry()
 
     def _update_shape(self) -> None:
-        import time
-
         c0 = time.process_time()
         m = self.motors
-        self.shape = self.model.compute(m.true_spools_mm(), m.feed_out_mm)
         self._last_shape_ns = self.t_ns
-        faults = list(self.shape.faults)
+        try:
+            self.shape = self.model.compute(m.true_spools_mm(), m.feed_out_mm)
+            faults = list(self.shape.faults)
+        except Exception as exc:  # e.g. spools outside the reachable set: the arm model has no answer
+            faults = [f"arm model: {exc} (spools at {np.round(m.true_spools_mm(), 2).tolist()} mm)"]
         tens = self.tension_n()
         lim = self.arm.cable.tension_limit_n
         if np.any(self.tension_offset > 0):
@@ -271,7 +273,7 @@ class PackSim:
             log.error("fault: %s", r)
         if self.state != "estop":
             self.state = "fault"
-        self.motors.stop()
+        self.motors.stop(brake=True)
         self.spindle.command(False, 0.0)
 
     def _check_watchdog(self) -> None:
@@ -378,7 +380,7 @@ class PackSim:
         if isinstance(msg, P.EStop):
             log.error("e-stop%s", f": {msg.reason}" if msg.reason else "")
             self.state = "estop"
-            self.motors.stop()
+            self.motors.stop(brake=True)
             self.spindle.command(False, 0.0)
             return self._ack(msg.seq)
         if isinstance(msg, P.Reset):

@@ -331,3 +331,25 @@ def test_bending_past_the_joint_limit_faults_and_stops(arm: Arm) -> None:
     assert sim.telemetry().spool_pos_mm[22] < 11.5  # stopped short of the 12 mm asked for
     ack = _cmd(sim, "reset")
     assert not ack.ok and "joint limit" in ack.error  # still bent past it: the operator must unbend first
+
+
+def test_a_huge_encoder_jump_faults_and_the_brakes_stop_the_runaway(arm: Arm) -> None:
+    sim, _ = _sim(arm, fault_injection=True)
+    _cmd(sim, "fault", kind="encoder_jump", index=22, value=150.0)
+    _cmd(sim, "heartbeat")
+    _cmd(sim, "advance", dt_s=0.02)
+    assert sim.state == "fault" and any("following error" in f for f in sim.faults)
+    # the loop chases the wrong reading, no faster than the motor can go...
+    assert abs(sim.motors.pos[22]) <= 1.5 * arm.spool.max_speed_mm_s * 0.02 + 1e-9
+    for _ in range(50):
+        _cmd(sim, "heartbeat")
+        assert _cmd(sim, "advance", dt_s=0.02).ok
+    # ...until the controlled stop ends and the drives are powered off (category 1)
+    assert sim.motors.braked and abs(sim.motors.pos[22]) < 5.0
+    # a reset takes the (wrong) reading as the truth, as real firmware would: nothing runs away after it
+    held = float(sim.motors.pos[22])
+    assert _cmd(sim, "reset").ok
+    _cmd(sim, "heartbeat")
+    _cmd(sim, "advance", dt_s=0.5)
+    assert sim.state == "hold" and sim.motors.pos[22] == pytest.approx(held, abs=1e-6)
+    assert sim.telemetry().spool_pos_mm[22] == pytest.approx(held + 150.0, abs=1e-3)
