@@ -174,7 +174,7 @@ def test_jacobian_matches_finite_differences(arm: Arm, tcp: bool) -> None:
     h = 1e-6
 
     def pose(qq: np.ndarray) -> np.ndarray:
-        fk = K.forward_kinematics_reference(arm, qq)
+        fk = K.forward_kinematics(arm, qq)  # equal to the numpy reference to 1e-9 (tested above)
         return fk.tcp_pose if tcp else fk.tip_pose
 
     T0 = pose(q)

@@ -17,6 +17,9 @@
 #   90 deg over 10 segments = 9 deg per joint). Disk thickness = (S/n - 2 l_j) / 2.
 # - Tip rods are 2.5 mm long (paper); 0.75 mm of each end sits in its disk, leaving a free
 #   joint length of 1.0 mm. Middle and base lamellae are 1.5 mm long (paper), all free.
+#   (With flat faces, the rim of a 40 mm disk would close a 1.5 mm gap at 4.3 deg per joint,
+#   half the 9 deg the +-90 deg limit needs: the real disks' faces must be chamfered. The
+#   models ignore disk contact; the cable model stays smooth through it, see skills/cables.py.)
 # - Cable pitch-circle radii r, their increment per disk dr, cable angles and masses are not
 #   given in the paper: estimates from the stated diameters (cables 1.5 mm inside the rim,
 #   dr from the <= 0.5 deg taper).
