@@ -101,9 +101,11 @@ def test_distance_to_an_aerofoil_matches_the_exact_outline(world, arm, clearance
     pe = np.column_stack([row.axial_position_mm + a, -r * np.sin(phi), r * np.cos(phi)])
     d1, c1 = clearance.distances(world.to_base(pe))
     d2, c2 = exact.distances(world.to_base(pe))
-    near = np.abs(d2) < 20.0
-    assert near.sum() > 50
-    assert np.max(np.abs(d1[near] - d2[near])) < 0.08
+    near = np.abs(d2) < 5.0
+    far = (np.abs(d2) >= 5.0) & (np.abs(d2) < 20.0)
+    assert near.sum() > 20 and far.sum() > 20
+    assert np.max(np.abs(d1[near] - d2[near])) < 0.05  # exact nodes near the surface
+    assert np.max(np.abs(d1[far] - d2[far])) < 0.25  # raster farther out
     # a point on the vane's pressure side, 2 mm off its surface at mid-chord
     foil = row.aerofoil
     u = 0.5 * foil.chord_mm

@@ -162,6 +162,7 @@ class Renderer:
         my, mx = np.meshgrid(np.arange(H) / 2.0, np.arange(W) / 2.0, indexing="ij")
         self._map_x, self._map_y = mx.astype(np.float32), my.astype(np.float32)
         self.last_stats: dict[str, int] = {}
+        self.last_surfaces = np.zeros((H, W), dtype=int)
 
     # ------------------------------------------------------------------ scene
     def set_blade_state(self, blade_state: dict[str, BladeMaterial] | None) -> None:
@@ -245,6 +246,11 @@ class Renderer:
         t = np.where(hit, t, np.inf)
         return val, t, obj
 
+    def surface_name(self, index: int) -> str:
+        """Name of a surface index of :attr:`last_surfaces` (-1: nothing hit); walls are split
+        into angular sectors (``annulus/outer#07``)."""
+        return "" if index < 0 else self._selected[index]
+
     # ------------------------------------------------------------------ render
     def render(self, camera_pose_engine: np.ndarray, light_engine: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Render one camera (pose in the engine frame) lit from ``light_engine``.
@@ -310,6 +316,7 @@ class Renderer:
             sv, _st, _so = self._shade(*rays(sub), light_engine)
             val[iy, ix] = sv.reshape(-1, len(_EDGE_SAMPLES)).mean(axis=1)
         self.last_stats = {"coarse_rays": hc * wc, "full_rays": int(unsafe.sum()), "edge_pixels": int(iy.size)}
+        self.last_surfaces = ob
         val = 255.0 * np.power(np.clip(val / 255.0, 0.0, 1.0), 1.0 / self.gamma)
         if self.noise_dn > 0:
             rng = np.random.default_rng(seed)

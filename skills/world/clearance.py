@@ -10,7 +10,7 @@ and at the midpoint of every segment between two of them. Distances come from th
   the section outline in the row's (a, t) plane at the point's radius (t is arc length; the
   metric error is of order (t/r)^2, under 1 % within a pitch), combined with the radial
   distance beyond the blade's tip. The 2-D distance is a signed distance field per row,
-  precomputed on a 0.25 mm grid (:class:`SectionField`, within a few hundredths of a mm of
+  precomputed on a 0.25 mm grid (:class:`SectionField`, within 0.1 mm of
   the exact polygon distance, which ``exact=True`` uses instead).
 
 Only the two aerofoils of a row either side of a point are examined, and a row only for points
@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from skills.arm import Arm
@@ -38,10 +39,10 @@ __all__ = ["Clearance", "ClearanceResult", "Contact", "body_radii", "SectionFiel
 class SectionField:
     """Signed distance to one aerofoil outline in its (a, t) plane, sampled on a grid.
 
-    The exact polygon distance is evaluated once per row at the grid's nodes and queried by
-    bilinear interpolation (within a few hundredths of a mm of the exact distance). Farther
-    than ``margin_mm`` from the outline it is the distance to the outline's bounding box (a
-    lower bound).
+    Built once per row: the exact polygon distance at the grid's nodes within 6 mm of the
+    outline (within 0.1 mm after bilinear interpolation), OpenCV's distance
+    transform of the rasterised outline farther out (within about 0.2 mm). Farther than
+    ``margin_mm`` it is the distance to the outline's bounding box (a lower bound).
     """
 
     def __init__(self, outline_at: np.ndarray, resolution_mm: float = 0.25, margin_mm: float = 25.0) -> None:
@@ -52,11 +53,24 @@ class SectionField:
         self.lo = lo
         n = np.ceil((hi - lo) / self.res).astype(int) + 1
         self.shape = (int(n[1]), int(n[0]))  # rows: t, cols: a
-        ii, jj = np.mgrid[0 : self.shape[0], 0 : self.shape[1]]
-        nodes = lo + np.column_stack([jj.ravel(), ii.ravel()]) * self.res
-        vals = np.empty(len(nodes))
+        # a raster distance transform everywhere, then the exact polygon distance near the outline
+        mask = np.zeros(self.shape, dtype=np.uint8)
+        pts = np.round((self.outline - lo) / self.res * 16.0).astype(np.int32)
+        cv2.fillPoly(mask, [pts.reshape(-1, 1, 2)], 1, lineType=cv2.LINE_8, shift=4)
+        d_out = cv2.distanceTransform((mask == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        d_in = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        vals = (np.where(mask == 0, d_out, -d_in) * self.res).astype(np.float64).ravel()
+        near = np.nonzero(np.abs(vals) < 6.0)[0]
+        ii, jj = np.divmod(near, self.shape[1])
+        nodes = lo + np.column_stack([jj, ii]) * self.res
+        exact = np.empty(len(near))
         for c in range(0, len(nodes), 8192):
-            vals[c : c + 8192] = signed_distance_polygon(nodes[c : c + 8192], self.outline)[0]
+            exact[c : c + 8192] = signed_distance_polygon(nodes[c : c + 8192], self.outline)[0]
+        ring = (vals[near] > 4.0) & (vals[near] < 6.0)
+        if ring.any():  # the raster's bias, measured where both are known, taken off farther out
+            far = np.abs(vals) >= 6.0
+            vals[far] += float(np.median(exact[ring] - vals[near][ring])) * np.sign(vals[far])
+        vals[near] = exact
         self.grid = vals.reshape(self.shape)
         self.box = (self.outline.min(axis=0), self.outline.max(axis=0))
 

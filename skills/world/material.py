@@ -2,10 +2,13 @@
 
 A blade keeps, at fine span stations (default every 0.02 mm over a working window around its
 defects), the depth into the chord by which its leading edge has been cut back: the world's
-notches as built, then every blend. The cutter is a ball of the cutter's radius at the TCP;
-where it reaches the blade's camber surface it removes the full thickness back to the ball's
-edge (a blend is cut through the edge), so the profile stays a function of the span. The
-renderer lofts the blade through these stations, so the cameras see the cut edge.
+notches as built, then every blend. The renderer lofts the blade through these stations, so
+the cameras see the cut edge.
+
+The cutter is a ball of the cutter's radius at the TCP; wherever it is beside the blade (its
+centre within the blade's half thickness plus its radius of the camber line) it cuts the
+edge back, through the full thickness, to its own edge in the section plane: the envelope of
+its path in the edge frame, as ``skills.blendplan`` plans it.
 """
 
 from __future__ import annotations
@@ -98,15 +101,15 @@ class BladeMaterial:
                 self.outside_window_cuts += 1
             return 0.0
         w = self.w_mm[lo:hi]
-        rho2 = radius_mm**2 - (w - w_c) ** 2
+        rho = np.sqrt(np.clip(radius_mm**2 - (w - w_c) ** 2, 0.0, None))
         foil = self.row.aerofoil
-        u_guess = np.maximum(self._depth[lo:hi], u_c)
-        dn = n_c - foil.camber_n(u_guess)
-        reach2 = rho2 - dn * dn
-        ok = reach2 > 0.0
+        reach = u_c + rho
+        # the cutter must be beside the blade (not above or below it) to cut through the edge
+        uu = np.clip(reach, 0.0, foil.chord_mm)
+        ok = (rho > 0.0) & (np.abs(n_c - foil.camber_n(uu)) <= foil.half_thickness(uu) + radius_mm)
         if not ok.any():
             return 0.0
-        new = np.where(ok, u_c + np.sqrt(np.where(ok, reach2, 0.0)), 0.0)
+        new = np.where(ok, reach, 0.0)
         old = self._depth[lo:hi]
         upd = np.maximum(old, np.minimum(new, foil.chord_mm))
         inc = float((upd - old).max())
@@ -142,7 +145,7 @@ class BladeMaterial:
                 pts.append(P[i] + t * (P[i + 1] - P[i]))
             P = np.vstack(pts)
         local = self.world.point_to_blade_local(self.blade, P)
-        inc = 0.0
+        before = self._depth.copy()
         for q in local:
-            inc = max(inc, self._cut_local(q, radius_mm))
-        return inc
+            self._cut_local(q, radius_mm)
+        return float((self._depth - before).max())

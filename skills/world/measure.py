@@ -12,8 +12,8 @@ robustly to u(w) is the undamaged edge; the notch is where the edge is set back 
 On an undamaged, rounded edge lit from the camera the brightness falls off toward the
 silhouette, so the measured edge lies a little on the nose (``u_sil``, replayed in the section
 plane from the nominal section, the viewpoints and the shading model), while in the notch it is
-the sharp corner of the cut face; the set-back seen is ``max(depth(w) - u_sil, 0)``. A notch model (elliptical ``u`` or
-straight-flanked ``v``, whichever fits better) is fitted to the set-back with
+the sharp corner of the cut face; the set-back seen is ``max(depth(w) - u_sil, 0)``. A notch model (elliptical ``u``,
+straight-flanked ``v`` or the circular ``arc`` of a blend, whichever fits best) is fitted to the set-back with
 ``scipy.optimize.least_squares``; the uncertainty is twice the standard error from the fit's
 covariance, combined with the pixel footprint and a share of the silhouette correction.
 """
@@ -48,7 +48,9 @@ class Defect:
         span_position: centre along the span, 0 hub .. 1 tip.
         uncertainty_mm: about 2 sigma, for depth and length.
         found: False if no notch was seen (the other values are then 0).
-        shape: the model that fitted better, ``u`` or ``v``.
+        shape: the model that fitted best: ``u`` (elliptical notch), ``v`` (straight flanks) or
+            ``arc`` (a circular blend).
+        edge_offset_mm: where the undamaged edge's silhouette was taken to lie (u_sil).
         centre_base_mm: the notch's centre on the undamaged edge line, base frame.
         standoff_mm: distance from the left camera to the centre.
         rows: image rows that contributed.
@@ -66,6 +68,7 @@ class Defect:
     rows: int = 0
     profile_w_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     profile_depth_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    edge_offset_mm: float = 0.0
 
 
 def _linear(img: np.ndarray, gamma: float) -> np.ndarray:
@@ -140,10 +143,19 @@ def edge_points(
     return np.column_stack([v[ok], X, Y, Z, lev[ok, 0] / lev[ok, 1]])
 
 
-def _shape_f(shape: str, x: np.ndarray) -> np.ndarray:
+def _shape_f(shape: str, x: np.ndarray, depth_over_length: float = 0.25) -> np.ndarray:
+    """Depth over maximum depth at x = (w - centre) / (length / 2): ``u`` an ellipse, ``v``
+    straight flanks, ``arc`` the circular arc of a blend (its radius set by depth and length)."""
     inside = np.abs(x) < 1.0
-    f = (1.0 - np.abs(x)) if shape == "v" else np.sqrt(np.clip(1.0 - x * x, 0.0, 1.0))
-    return np.where(inside, f, 0.0)
+    if shape == "v":
+        f = 1.0 - np.abs(x)
+    elif shape == "arc":
+        h = max(depth_over_length, 1e-6)  # depth in units of the length
+        R = (0.25 + h * h) / (2.0 * h)
+        f = (np.sqrt(np.clip(R * R - (0.5 * x) ** 2, 0.0, None)) - (R - h)) / h
+    else:
+        f = np.sqrt(np.clip(1.0 - x * x, 0.0, 1.0))
+    return np.where(inside, np.clip(f, 0.0, None), 0.0)
 
 
 def _ray_hits(e: np.ndarray, dirs: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -356,10 +368,10 @@ def measure_defect(
     sel = (prof_w > wc0 - 1.5 * L0) & (prof_w < wc0 + 1.5 * L0)
     ws, ds = prof_w[sel], prof_d[sel]
     fits = []
-    for shape in ("u", "v"):
+    for shape in ("u", "v", "arc"):
 
         def model(p: np.ndarray, ws: np.ndarray = ws, shape: str = shape) -> np.ndarray:
-            return np.maximum(p[0] * _shape_f(shape, (ws - p[1]) / (0.5 * p[2])) - u_sil, 0.0)
+            return np.maximum(p[0] * _shape_f(shape, (ws - p[1]) / (0.5 * p[2]), p[0] / max(abs(p[2]), 1e-6)) - u_sil, 0.0)
 
         r = least_squares(lambda p, model=model: model(p) - ds, x0=[D0 + u_sil, wc0, L0 * 1.05], x_scale=[0.1, 0.1, 0.1], method="lm")
         fits.append((float(np.sum(r.fun**2)), shape, r))
@@ -387,4 +399,5 @@ def measure_defect(
         rows=int(len(u)),
         profile_w_mm=prof_w,
         profile_depth_mm=prof_d,
+        edge_offset_mm=u_sil,
     )

@@ -1,0 +1,185 @@
+"""Tip cameras: the stereo pair's geometry and content, and measuring the notch from it at
+several stand-offs and viewing angles (goal: 0.05 mm at 15 mm, growing at most as the square of
+the distance)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skills.arm import Arm
+from skills.protocol import CameraFrame
+from skills.world import load_world
+from skills.world.cameras import Renderer, camera_poses, intrinsics
+from skills.world.design import load_paper_path, path_frames
+from skills.world.material import BladeMaterial
+from skills.world.measure import MeasurementError, measure_defect
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return Arm.default()
+
+
+@pytest.fixture(scope="module")
+def world():
+    return load_world()
+
+
+@pytest.fixture(scope="module")
+def renderer(world, arm):
+    return Renderer(world, arm.end_effector.cameras)
+
+
+def _rot(ax: np.ndarray, a: float) -> np.ndarray:
+    ax = ax / np.linalg.norm(ax)
+    K = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
+    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+
+
+def tcp_looking_at_notch(world, standoff_mm: float, yaw_deg: float = 0.0, pitch_deg: float = 0.0) -> np.ndarray:
+    """TCP pose (base frame) looking at the notch from ``standoff_mm``: the view turned from the
+    engine axis by yaw (about the radial) and pitch (toward the radial), image y along the span."""
+    (d,) = world.defects
+    E = world.edge_frame(d.blade, d.span_position, base=False)
+    e_r = E[:3, 0]
+    v = _rot(e_r, math.radians(yaw_deg)) @ np.array([1.0, 0.0, 0.0])
+    v = _rot(np.cross(v, e_r), math.radians(pitch_deg)) @ v
+    z = e_r - (e_r @ v) * v
+    z /= np.linalg.norm(z)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = v, np.cross(z, v), z, E[:3, 3] - standoff_mm * v
+    return world.base_from_engine @ T
+
+
+def test_camera_poses_and_intrinsics_follow_the_robot_file(arm):
+    cams = arm.end_effector.cameras
+    K = intrinsics(cams)
+    assert (K.width, K.height) == (640, 480)
+    assert math.isclose(2 * math.degrees(math.atan(0.5 * K.width / K.fx)), 70.0, rel_tol=1e-9)
+    tcp = np.eye(4)
+    tcp[:3, 3] = [100.0, 5.0, -2.0]
+    P = camera_poses(tcp, cams)
+    assert np.allclose(P["left"][:3, 2], [1, 0, 0]) and np.allclose(P["right"][:3, 2], [1, 0, 0])  # look along the TCP's +x
+    assert np.allclose(P["left"][:3, 1], [0, 0, -1])  # image down = TCP -z
+    assert math.isclose(np.linalg.norm(P["left"][:3, 3] - P["right"][:3, 3]), cams.baseline_mm)
+    # the right camera is to the right (+x of the camera frame)
+    assert (P["right"][:3, 3] - P["left"][:3, 3]) @ P["left"][:3, 0] > 0
+
+
+def test_at_the_end_of_the_path_the_cameras_see_the_notched_edge_and_the_vanes(world, arm, renderer):
+    path = load_paper_path(1.0)
+    F = path_frames(path)[-1]
+    tcp = np.eye(4)
+    tcp[:3, :3] = F
+    tcp[:3, 3] = path[-1] + arm.end_effector.length_mm * F[:, 0]
+    sp = renderer.render_stereo(tcp)
+    assert sp.left.shape == (480, 640) and sp.left.dtype == np.uint8
+    names = {renderer.surface_name(int(i)) for i in np.unique(renderer.last_surfaces)}
+    assert "ipc_r1/00" in names and any(n.startswith("ipc_s1/") for n in names)  # the blade and the stator behind it
+    # the notched blade fills the image centre and is the brightest thing (lit from the tip)
+    centre = renderer.surface_name(int(renderer.last_surfaces[240, 340]))
+    assert centre == "ipc_r1/00"
+    vane_px = np.array([renderer.surface_name(int(i)).startswith("ipc_s1/") for i in renderer.last_surfaces.ravel()]).reshape(480, 640)
+    assert sp.right[vane_px].mean() > 15  # visible, though dimmer than the blade at 15 mm
+    assert sp.right[renderer.last_surfaces == renderer.last_surfaces[240, 340]].mean() > 2 * sp.right[vane_px].mean()
+    m = measure_defect(
+        sp.left, sp.right, world=world, blade="ipc_r1/00", left_pose=sp.left_pose, intrinsics=sp.intrinsics, baseline_mm=sp.baseline_mm
+    )
+    assert m.found and abs(m.depth_mm - 0.8) < 0.05 and abs(m.length_mm - 3.0) < 0.05 and abs(m.standoff_mm - 15.0) < 1.0
+
+
+def test_the_pair_is_rectified_a_point_appears_on_the_same_row(world, arm, renderer):
+    tcp = tcp_looking_at_notch(world, 15.0)
+    sp = renderer.render_stereo(tcp)
+    (d,) = world.defects
+    p = world.edge_frame(d.blade, 0.45, base=True)[:3, 3]  # an undamaged point on the edge
+    rows = []
+    for pose in (sp.left_pose, sp.right_pose):
+        c = np.linalg.inv(pose) @ np.append(p, 1.0)
+        rows.append(sp.intrinsics.fy * c[1] / c[2] + sp.intrinsics.cy)
+    assert abs(rows[0] - rows[1]) < 1e-6
+
+
+@pytest.mark.parametrize(
+    ("standoff_mm", "yaw_deg", "pitch_deg"),
+    [
+        (10.0, 0.0, 0.0),
+        (15.0, 0.0, 0.0),
+        (15.0, -12.0, 0.0),
+        (15.0, 12.0, 10.0),
+        (22.0, 12.0, 0.0),
+        (22.0, -12.0, 10.0),
+        (30.0, 0.0, 10.0),
+        (30.0, -12.0, 0.0),
+    ],
+)
+def test_notch_measured_within_the_stereo_error_budget(world, renderer, standoff_mm, yaw_deg, pitch_deg):
+    (d,) = world.defects
+    row = world.row("ipc_r1")
+    sp = renderer.render_stereo(tcp_looking_at_notch(world, standoff_mm, yaw_deg, pitch_deg), seed=int(standoff_mm * 10 + yaw_deg))
+    m = measure_defect(
+        sp.left, sp.right, world=world, blade=d.blade, left_pose=sp.left_pose, intrinsics=sp.intrinsics, baseline_mm=sp.baseline_mm
+    )
+    budget = 0.05 * max(1.0, (standoff_mm / 15.0) ** 2)
+    assert m.found and m.shape == "u"
+    assert abs(m.depth_mm - d.depth_mm) <= budget
+    assert abs(m.length_mm - d.width_mm) <= budget
+    assert abs(m.span_position - d.span_position) * row.span_mm <= budget
+    assert abs(m.standoff_mm - standoff_mm) < 0.5
+    assert 0.0 < m.uncertainty_mm < 4 * budget
+
+
+def test_an_undamaged_blade_shows_no_notch_and_a_blend_is_seen_after_cutting(world, arm, renderer):
+    (d,) = world.defects
+    tcp = tcp_looking_at_notch(world, 15.0)
+    # an undamaged part of the edge: look 10 mm further toward the tip
+    E = world.edge_frame(d.blade, d.span_position + 10.0 / world.row("ipc_r1").span_mm, base=True)
+    tcp2 = tcp.copy()
+    tcp2[:3, 3] += E[:3, 3] - world.edge_frame(d.blade, d.span_position, base=True)[:3, 3]
+    sp = renderer.render_stereo(tcp2)
+    m = measure_defect(
+        sp.left, sp.right, world=world, blade=d.blade, left_pose=sp.left_pose, intrinsics=sp.intrinsics, baseline_mm=sp.baseline_mm
+    )
+    assert not m.found
+    # blend: cut the notch out with a wider, deeper circular scallop (depth 1.0 mm, 6 mm long)
+    mat = BladeMaterial(world, d.blade)
+    Eb = world.edge_frame(d.blade, d.span_position, base=False)
+    h, L, rc = 1.0, 6.0, 0.5
+    R = (L * L / 4 + h * h) / (2 * h)
+    th = np.linspace(-math.asin(0.5 * L / R), math.asin(0.5 * L / R), 400)
+    uv = np.column_stack([(R - rc) * np.sin(th), h - R + (R - rc) * np.cos(th)])
+    path_e = Eb[:3, 3] + uv[:, :1] * Eb[:3, 0] + uv[:, 1:2] * Eb[:3, 1]
+    mat.remove(path_e, rc)
+    sp2 = renderer.render_stereo(tcp, blade_state={d.blade: mat})
+    m2 = measure_defect(
+        sp2.left, sp2.right, world=world, blade=d.blade, left_pose=sp2.left_pose, intrinsics=sp2.intrinsics, baseline_mm=sp2.baseline_mm
+    )
+    assert m2.found and m2.shape == "arc"
+    assert abs(m2.depth_mm - h) < 0.06 and abs(m2.length_mm - L) < 0.1  # the cameras see the blended edge
+    # and the measured edge profile follows the material's
+    w_true, dep_true = mat.profile()
+    seen = m2.profile_depth_mm + m2.edge_offset_mm
+    true_at = np.interp(m2.profile_w_mm, w_true, dep_true)
+    deep = true_at > 0.3
+    assert deep.sum() > 50 and np.max(np.abs(seen[deep] - true_at[deep])) < 0.06
+    renderer.set_blade_state({d.blade: BladeMaterial(world, d.blade)})  # back to as-built for other tests
+
+
+def test_camera_frames_are_accepted_and_a_blade_out_of_view_is_an_error(world, arm, renderer):
+    from hw_sim.environment import SimEnvironment
+
+    env = SimEnvironment(world, arm)
+    env._renderer = renderer
+    tcp = tcp_looking_at_notch(world, 15.0)
+    fl = env.capture("left", tcp, 1.0)
+    fr = env.capture("right", tcp, 1.0)
+    assert isinstance(fl, CameraFrame) and fl.width == 640 and len(fl.pixels) == 640 * 480 and len(fl.pose) == 16
+    m = measure_defect(fl, fr, world=world, blade="ipc_r1/00")
+    assert m.found and abs(m.depth_mm - 0.8) < 0.05
+    with pytest.raises(MeasurementError):
+        measure_defect(fl, fr, world=world, blade="ipc_r1/18")  # the blade at the bottom of the engine
+    with pytest.raises(KeyError, match="left, right"):
+        env.capture("middle", tcp, 1.0)
