@@ -259,3 +259,27 @@ def test_round_trip_property() -> None:
         assert np.max(np.abs(C.q_from_cable_lengths(arm, C.cable_lengths(arm, q)) - q)) < 1e-9
 
     check()
+
+
+def test_tapered_section_spool_is_eq9_difference(arm: Arm) -> None:
+    """A tapered section bent alone: spool = 2n * mean radius * tan(beta/2n) * cos(cable angle).
+
+    This is the pair difference of the paper's eq. (9) (the radii at the gap-1 joints' faces
+    averaged, the taper terms of opposite cables cancelling), exactly.
+    """
+    k = arm.n_sections - 1
+    sec = arm.sections[k]
+    n = sec.n_segments
+    assert sec.cable_radius_step_mm > 0
+    r, dr = sec.cable_radius_mm, sec.cable_radius_step_mm
+    after = [r + dr * (2 * n - 1 - i) for i in range(2 * n)]  # disk i of the section
+    before = [arm.sections[k - 1].cable_radius_mm, *after[:-1]]
+    for axis in (0, 1):
+        faces = [before[i] + after[i] for i in range(axis, 2 * n, 2)]  # the joints of this axis
+        mean_r = sum(faces) / (2 * n)
+        for beta in (0.4, -1.3):
+            q = arm.zero_q()
+            q[k, axis] = beta
+            s = C.spool_positions(arm, q)[2 * k + axis]
+            want = 2 * n * mean_r * math.tan(beta / (2 * n)) * math.cos(sec.cable_angle_rad)
+            assert s == pytest.approx(want, abs=1e-9)
