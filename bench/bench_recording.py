@@ -77,14 +77,17 @@ def _tree(i: int) -> tuple[dict[str, str], list[str], dict[str, str]]:
     return nodes, ["root", "root/seq", names[running]], bb
 
 
-def bench_recorder(arm: Arm, frames, folder: Path) -> np.ndarray:
-    rec = Recorder(folder / "bench.rrd", recording_name="bench")
+def bench_recorder(arm: Arm, frames, folder: Path, channel_entities: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    rec = Recorder(folder / "bench.rrd", recording_name="bench", channel_entities=channel_entities)
     rec.log_static(arm, robot_text="bench", mission_text="bench")
     costs = []
+    flushed = []
     t_next = time.perf_counter()
     for i, (_q, _bb, tel, tru) in enumerate(frames):
+        sent = rec._sent_tick
         t0 = time.perf_counter()
         rec.begin_tick(i, i * TICK_PERIOD_S)
+        flushed.append(rec._sent_tick != sent)
         rec.log_telemetry(tel)
         rec.log_truth(tru)  # the estimate comes from the telemetry (q_from_spools + FK), as in onwing run
         rec.log_metrics(drift_mm=0.1 * i, tip_error_mm=0.2, clearance_mm=3.0, insertion_mm=0.5 * i, solve_ms=1.0)
@@ -97,7 +100,7 @@ def bench_recorder(arm: Arm, frames, folder: Path) -> np.ndarray:
     rec.close()
     close_s = time.perf_counter() - t0
     print(f"  close (final flush, footer): {close_s * 1e3:.1f} ms")
-    return np.array(costs)
+    return np.array(costs), np.array(flushed)
 
 
 def bench_naive(arm: Arm, frames, folder: Path) -> np.ndarray:
@@ -144,12 +147,20 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         folder = Path(d)
         print(f"{args.ticks} ticks at {TICK_PERIOD_S * 1e3:.0f} ms (481-point backbone, 24 spools, 48 tensions, 20-node tree)")
-        c = bench_recorder(arm, frames, folder)
-        _report("Recorder          ", c)
+        for label, per_channel in (("Recorder          ", False), ("Recorder, 1 entity per spool/cable", True)):
+            c, fl = bench_recorder(arm, frames, folder, channel_entities=per_channel)
+            _report(label, c)
+            print(
+                f"  ticks without a flush: median {np.median(c[~fl]) * 1e6:.1f} us; ticks with the 0.1 s flush ({fl.mean() * 100:.0f} %):"
+                f" median {np.median(c[fl]) * 1e3:.2f} ms = {np.median(c[fl]) / TICK_PERIOD_S * 100:.1f} % of that tick"
+            )
+            if not per_channel:
+                size_mb = (folder / "bench.rrd").stat().st_size / 1e6
+                base = c
         b = bench_naive(arm, frames, folder)
         _report("naive rr.log/tick ", b)
-        print(f"Recorder mean / naive mean: {c.mean() / b.mean():.2f}")
-        print(f"file size: {(folder / 'bench.rrd').stat().st_size / 1e6:.1f} MB for {args.ticks} ticks")
+        print(f"Recorder mean / naive mean: {base.mean() / b.mean():.2f}")
+        print(f"file size: {size_mb:.1f} MB for {args.ticks} ticks")
 
 
 if __name__ == "__main__":

@@ -12,8 +12,10 @@ their ``events`` sink (:class:`skills.link.EventSinkLike`). Entity paths read li
     world/truth/backbone, tip      the simulator's true shape (simulation only)
     world/plan/desired_path        the path to follow (static); world/plan/<name>: points()
     world/cameras/<cam>/image      pinhole model and image of each capture
-    pack/spool_07/position         spool positions (mm), pack/cable_13/tension (N),
-    pack/drum/feed_mm, pack/spindle/rpm, pack/state
+    pack/spools/position           24 spool positions (mm, series spool_01..24), pack/cables/tension
+                                   48 tensions (N); or pack/spool_07/position, pack/cable_13/tension
+                                   with channel_entities=True
+    pack/drum/feed_mm, pack/spindle/rpm, pack/state, pack/faults
     metrics/<name>                 drift_mm, tip_error_mm, clearance_mm, ... and scalar()
     tree/status, tree/changes, tree/blackboard   behaviour tree state, on change only
     log                            log lines and faults (TextLog with levels)
@@ -62,6 +64,7 @@ __all__ = [
 APPLICATION_ID = "onwing"
 DEFAULT_CAMERAS = ("left", "right")
 FLUSH_INTERVAL_S = 0.1
+FLUSH_WAIT_S = 0.005  # longest a periodic flush waits for the file on the tick thread
 _TRACE_MIN_STEP_MM = 0.5
 _TRACE_MAX_POINTS = 4000
 
@@ -95,6 +98,10 @@ def section_path(k: int) -> str:
     return f"world/arm/section_{k + 1:02d}"
 
 
+SPOOLS_ENTITY = "pack/spools/position"
+CABLES_ENTITY = "pack/cables/tension"
+
+
 def spool_path(i: int) -> str:
     """Entity of spool ``i`` (0-based, 2k first pair of section k): ``pack/spool_01/position`` for i = 0."""
     return f"pack/spool_{i + 1:02d}/position"
@@ -117,12 +124,16 @@ def _clean_name(name: str, what: str) -> str:
 
 
 # ------------------------------------------------------------------ blueprint
-def default_blueprint(cameras: Sequence[str] = DEFAULT_CAMERAS) -> rrb.Blueprint:
+def default_blueprint(cameras: Sequence[str] = DEFAULT_CAMERAS, *, channel_entities: bool = False) -> rrb.Blueprint:
     """The layout a recording opens with: engine and arm in 3-D, cameras, time series, tree and log.
 
     Args:
         cameras: camera names; each gets a 2-D view of ``world/cameras/<name>/image``.
+        channel_entities: spools and cables are one entity each (``pack/spool_07/position``)
+            rather than two entities of 24 and 48 series.
     """
+    cables = [cable_path(i) for i in range(N_CABLES)] if channel_entities else [CABLES_ENTITY]
+    spools = [spool_path(i) for i in range(N_SPOOLS)] if channel_entities else [SPOOLS_ENTITY]
     cams = [rrb.Spatial2DView(name=f"camera {c}", origin=f"world/cameras/{c}/image") for c in cameras]
     left = rrb.Vertical(
         rrb.Spatial3DView(name="Engine and arm", origin="world"),
@@ -137,8 +148,8 @@ def default_blueprint(cameras: Sequence[str] = DEFAULT_CAMERAS) -> rrb.Blueprint
         ),
         rrb.TimeSeriesView(name="Clearance (mm)", origin="metrics", contents=["metrics/clearance_mm"]),
         rrb.Tabs(
-            rrb.TimeSeriesView(name="Cable tensions (N)", origin="pack", contents=[cable_path(i) for i in range(N_CABLES)]),
-            rrb.TimeSeriesView(name="Spool positions (mm)", origin="pack", contents=[spool_path(i) for i in range(N_SPOOLS)]),
+            rrb.TimeSeriesView(name="Cable tensions (N)", origin="pack", contents=cables),
+            rrb.TimeSeriesView(name="Spool positions (mm)", origin="pack", contents=spools),
             rrb.TimeSeriesView(
                 name="Drum and spindle",
                 origin="pack",
@@ -246,6 +257,9 @@ class Recorder:
             or ``HOST:PORT``).
         cameras: camera names given their own 2-D view in the blueprint.
         flush_interval_s: wall time between flushes of buffered ticks to the file (<= 0.1 s).
+        channel_entities: one entity per spool and per cable (``pack/spool_07/position``,
+            ``pack/cable_13/tension``) instead of ``pack/spools/position`` (24 series) and
+            ``pack/cables/tension`` (48 series); 72 more chunks per flush (see docs/recording.md).
 
     Raises:
         RecordingError: the file cannot be written, the viewer cannot be started or reached.
@@ -260,6 +274,7 @@ class Recorder:
         connect_url: str | None = None,
         cameras: Sequence[str] = DEFAULT_CAMERAS,
         flush_interval_s: float = FLUSH_INTERVAL_S,
+        channel_entities: bool = False,
     ) -> None:
         if not 0.0 < flush_interval_s <= FLUSH_INTERVAL_S:
             raise ValueError(f"flush_interval_s = {flush_interval_s} out of range (0, {FLUSH_INTERVAL_S}] s")
@@ -273,6 +288,7 @@ class Recorder:
         self.recording_name = recording_name
         self.flush_interval_s = float(flush_interval_s)
         self._cameras = list(dict.fromkeys(str(c) for c in cameras))
+        self.channel_entities = bool(channel_entities)
         self._lock = threading.RLock()
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=True)
         self.rec.set_log_time_enabled(False)  # we log our own wall_time timeline
@@ -289,9 +305,12 @@ class Recorder:
             self.viewer_url = self.viewer_url or url
         self._network = len(sinks) > 1
         self._blocking_flush = True
-        self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(self._cameras))
+        self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(self._cameras, channel_entities=self.channel_entities))
         self.rec.send_recording_name(recording_name)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        if not self.channel_entities:
+            self.rec.log(SPOOLS_ENTITY, rr.SeriesLines(names=[f"spool_{i + 1:02d}" for i in range(N_SPOOLS)]), static=True)
+            self.rec.log(CABLES_ENTITY, rr.SeriesLines(names=[f"cable_{i + 1:02d}" for i in range(N_CABLES)]), static=True)
 
         # per-run state
         self._arm: Any = None
@@ -307,7 +326,10 @@ class Recorder:
         self._wall_ns = time.time_ns()
         self._last_flush = time.monotonic()
         self.ticks_logged = 0
+        #: the last tick the file is known to hold (a SIGKILL after this keeps every tick up to it)
         self.last_flushed_tick: int | None = None
+        self._sent_tick: int | None = None
+        self._flush_timeouts = 0
         self.images_logged: dict[str, int] = {}
         self.events_logged = 0
         self._closed = False
@@ -653,7 +675,9 @@ class Recorder:
             self.images_logged[cam] = self.images_logged.get(cam, 0) + 1
             if cam not in self._cameras:
                 self._cameras.append(cam)
-                self.rec.send_blueprint(default_blueprint(self._cameras), make_active=False, make_default=True)
+                self.rec.send_blueprint(
+                    default_blueprint(self._cameras, channel_entities=self.channel_entities), make_active=False, make_default=True
+                )
 
     def points(self, name: str, points_mm: np.ndarray, *, static: bool = False) -> None:
         """A named polyline / point set in the base frame -> ``world/plan/<name>`` (a plan, a cutter path, a profile)."""
@@ -674,13 +698,13 @@ class Recorder:
             self._scalars.setdefault(path, []).append((self._row(), float(value)))
 
     # -------------------------------------------------------------- flush / close
-    def flush(self) -> None:
-        """Send every buffered tick and wait until the file holds it."""
+    def flush(self, timeout_s: float = 2.0) -> None:
+        """Send every buffered tick and wait (at most ``timeout_s``) until the file holds it."""
         with self._lock:
             if self._closed:
                 return
             self._send_buffered()
-            self._flush_sinks()
+            self._flush_sinks(wait_s=timeout_s)
             self._last_flush = time.monotonic()
 
     def close(self) -> None:
@@ -716,18 +740,26 @@ class Recorder:
             comps.append(rr.LineStrips3D([pts], radii=0.25, colors=[rgb]))
         self.rec.log(path, *comps, static=static)
 
-    def _flush_sinks(self, final: bool = False) -> None:
-        if not self._network:
-            self.rec.flush(timeout_sec=10.0 if final else 2.0)
-            return
-        # a viewer that is slow or gone must not stall the tick loop: wait briefly once,
-        # then only start flushes (the file sink still writes them)
+    def _flush_sinks(self, final: bool = False, wait_s: float = FLUSH_WAIT_S) -> None:
+        """Push what was sent to the file (and viewer); wait at most ``wait_s`` so a busy machine never stalls a tick.
+
+        ``last_flushed_tick`` moves only when the wait confirms the data is written; a flush
+        that times out keeps going in the background and is confirmed by a later one.
+        """
+        wait = 10.0 if final else wait_s
+        if self._network and not self._blocking_flush and not final:
+            wait = 0.0  # a viewer that does not keep up: start flushes, never wait
         try:
-            self.rec.flush(timeout_sec=(2.0 if final else 0.05) if self._blocking_flush else 0.0)
+            self.rec.flush(timeout_sec=wait)
         except RuntimeError:
-            if self._blocking_flush:
+            self._flush_timeouts += 1
+            if self._network and self._blocking_flush and self._flush_timeouts >= 20:
                 self._blocking_flush = False
                 self._text("log", f"recording: the viewer at {self.viewer_url} is not keeping up; streaming without waiting", "WARN")
+            return
+        if wait > 0.0:
+            self._flush_timeouts = 0
+            self.last_flushed_tick = self._sent_tick
 
     def _send_buffered(self) -> None:
         n = len(self._rows_tick)
@@ -814,16 +846,21 @@ class Recorder:
             idx = indexes(rows)
             m = len(rows)
             row_offs = pa.array(_unit_offsets(m))
+            if not self.channel_entities:  # one chunk each: (rows, 24) and (rows, 48) series
+                for path, series in ((SPOOLS_ENTITY, spools), (CABLES_ENTITY, tensions)):
+                    offs = pa.array(_unit_offsets(m, series.shape[1]))
+                    col = _Column(scal_desc, pa.ListArray.from_arrays(offs, pa.array(series.reshape(-1))))
+                    send(path, indexes=idx, columns=[col], recording=rec)
             flat_s = pa.array(np.ascontiguousarray(spools.T).reshape(-1))
             flat_t = pa.array(np.ascontiguousarray(tensions.T).reshape(-1))
-            for i in range(spools.shape[1]):
+            for i in range(spools.shape[1] if self.channel_entities else 0):
                 send(
                     spool_path(i),
                     indexes=idx,
                     columns=[_Column(scal_desc, pa.ListArray.from_arrays(row_offs, flat_s.slice(i * m, m)))],
                     recording=rec,
                 )
-            for i in range(tensions.shape[1]):
+            for i in range(tensions.shape[1] if self.channel_entities else 0):
                 send(
                     cable_path(i),
                     indexes=idx,
@@ -841,7 +878,7 @@ class Recorder:
             self._set_times()
             rec.log("world/arm/tip_trace", rr.LineStrips3D([np.asarray(self._trace)], radii=0.3, colors=[_TRACE_RGB]))
             self._trace_dirty = False
-        self.last_flushed_tick = int(ticks[-1])
+        self._sent_tick = int(ticks[-1])
         self._rows_tick.clear()
         self._rows_sim.clear()
         self._rows_wall.clear()

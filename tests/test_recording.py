@@ -7,6 +7,8 @@ import pytest
 import trimesh
 
 from executive.recording import (
+    CABLES_ENTITY,
+    SPOOLS_ENTITY,
     Recorder,
     RecordingError,
     cable_path,
@@ -91,9 +93,11 @@ def frame(camera: str, value: int) -> CameraFrame:
     )
 
 
-def run_fake_mission(arm: Arm, path, n_ticks: int, outcome: str = "SUCCESS", captures: int = 2, world=None) -> Recorder:
+def run_fake_mission(
+    arm: Arm, path, n_ticks: int, outcome: str = "SUCCESS", captures: int = 2, world=None, channel_entities: bool = False
+) -> Recorder:
     """A small run: uncoil then inspect, with telemetry, truth and estimate every tick."""
-    rec = Recorder(path, recording_name="fake-mission", flush_interval_s=0.05)
+    rec = Recorder(path, recording_name="fake-mission", flush_interval_s=0.05, channel_entities=channel_entities)
     path_pts = np.column_stack([np.linspace(0, 300, 20), np.zeros(20), np.linspace(0, 30, 20)])
     rec.log_static(arm, world or FakeWorld(), mission_text="mission: fake\n", robot_text="name: slender_25dof\n", path_points_mm=path_pts)
     half = n_ticks // 2
@@ -136,8 +140,7 @@ def test_recording_holds_every_entity_tick_and_capture(arm: Arm, tmp_path) -> No
     assert c.n_blueprints == 1  # the default blueprint is saved in the file
     want = (
         {f"/{section_path(k)}" for k in range(12)}
-        | {f"/{spool_path(i)}" for i in range(24)}
-        | {f"/{cable_path(i)}" for i in range(48)}
+        | {f"/{SPOOLS_ENTITY}", f"/{CABLES_ENTITY}"}
         | {
             "/world/arm/frames",
             "/world/arm/tip",
@@ -172,14 +175,16 @@ def test_recording_holds_every_entity_tick_and_capture(arm: Arm, tmp_path) -> No
     assert "/metrics/unused" not in c.entities
     # every tick, in order, on both timelines
     assert c.ticks() == list(range(n))
-    for entity in (section_path(0), section_path(11), spool_path(6), cable_path(47), "metrics/drift_mm", "world/truth/backbone"):
+    for entity in (section_path(0), section_path(11), SPOOLS_ENTITY, CABLES_ENTITY, "metrics/drift_mm", "world/truth/backbone"):
         ticks = [t for t, _v in c.rows(entity, entity_component(entity))]
         assert ticks == list(range(n)), entity
     sims = [t for t, _v in c.rows("exec/sim_time_s", "Scalars:scalars", sort_by="sim_time")]
     assert len(sims) == n and sims[-1] == round(0.02 * (n - 1) * 1e9)
-    # values survive: spool 7 (index 6) at the last tick, tension of cable 13
-    assert c.rows(spool_path(6), "Scalars:scalars")[-1][1] == [pytest.approx(0.01 * (n - 1) + 6)]
-    assert c.rows(cable_path(12), "Scalars:scalars")[0][1] == [pytest.approx(5.0 + 1.2)]
+    # values survive: spool 7 (index 6) at the last tick, tension of cable 13; series named spool_01..
+    assert c.rows(SPOOLS_ENTITY, "Scalars:scalars")[-1][1][6] == pytest.approx(0.01 * (n - 1) + 6)
+    assert c.rows(CABLES_ENTITY, "Scalars:scalars")[0][1][12] == pytest.approx(5.0 + 1.2)
+    assert len(c.rows(CABLES_ENTITY, "Scalars:scalars")[0][1]) == 48
+    assert c.column(SPOOLS_ENTITY, "SeriesLines:names")[0][6] == "spool_07"
     # the tapered tube: section radii static, 41 points per section strip
     assert c.column(section_path(0), "LineStrips3D:radii")[0] == [pytest.approx(20.0)]
     assert c.column(section_path(11), "LineStrips3D:radii")[0] == [pytest.approx(6.5)]
@@ -449,3 +454,14 @@ def test_streams_to_a_running_viewer_and_still_writes_the_file(arm: Arm, tmp_pat
             srv.kill()
             srv.wait(timeout=10)
     assert read_recording(rec.path).ticks() == list(range(10))
+
+
+def test_one_entity_per_spool_and_cable_on_request(arm: Arm, tmp_path) -> None:
+    n = 8
+    rec = run_fake_mission(arm, tmp_path / "ch.rrd", n, captures=0, channel_entities=True)
+    c = read_recording(rec.path)
+    assert {f"/{spool_path(i)}" for i in range(24)} | {f"/{cable_path(i)}" for i in range(48)} <= c.entities
+    assert f"/{SPOOLS_ENTITY}" not in c.entities
+    assert [t for t, _v in c.rows(spool_path(6), "Scalars:scalars")] == list(range(n))
+    assert c.rows(spool_path(6), "Scalars:scalars")[-1][1] == [pytest.approx(0.01 * (n - 1) + 6)]
+    assert c.rows(cable_path(12), "Scalars:scalars")[0][1] == [pytest.approx(5.0 + 1.2)]

@@ -51,7 +51,7 @@ def test_ticks_and_tree_state_of_a_run(tmp_path: Path, tree: str, outcome: str, 
     assert f"| main | {root_status} |" in last_doc or f"| **main** | {root_status} |" in last_doc
     assert last_doc.index("main") < last_doc.index("t_ok")  # parents first
     # the telemetry of every tick reached the pack entities, with the shape estimate from it
-    assert len(c.rows("pack/spool_07/position", "Scalars:scalars")) >= len(ticks) - 1
+    assert len(c.rows("pack/spools/position", "Scalars:scalars")) >= len(ticks) - 1
     assert len(c.rows("world/arm/tip", "Points3D:positions")) >= len(ticks) - 1
     log = [x for _t, row in c.rows("log", "TextLog:text", sort_by="wall_time") for x in row]
     assert any(f"mission {outcome}" in line for line in log)
