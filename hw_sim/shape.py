@@ -14,7 +14,9 @@ shape is returned as it is:
 4. the part out of the guide leaves it with the drum's coil exit error
    (``drum.exit_transform``), which the uncoil S-bend has to correct;
 5. each cable's tension comes from the statics (``statics.cable_tensions_n``: pretension,
-   actuation and the stretch from pair mismatch and spool error);
+   holding pull and the stretch from pair mismatch and spool error), corrected for the
+   sections the guide holds (no holding pull there; the stretch of cables whose section the
+   spools try to bend inside the guide);
 6. joint limits and tension limits are checked.
 """
 
@@ -68,8 +70,9 @@ class ShapeModel:
             return self._last  # nothing moved: the same shape, exactly
         q_sp = np.asarray(cables.q_from_spools(arm, spools, q0=self._q_prev), dtype=float).reshape(arm.n_sections, 2)
         self._q_prev = q_sp
-        q = np.array(statics.payload_sag_q(arm, q_sp, self.payload_g), dtype=float).reshape(arm.n_sections, 2)
+        q_free = np.array(statics.payload_sag_q(arm, q_sp, self.payload_g), dtype=float).reshape(arm.n_sections, 2)
         behind_mm = arm.total_length_mm - float(feed_mm)
+        q = q_free.copy()
         q[self._section_end <= behind_mm + 1e-9] = 0.0
         fk = kinematics.forward_kinematics(arm, q)
         T_exit = np.asarray(drum.exit_transform(arm, float(feed_mm)), dtype=float)
@@ -83,6 +86,9 @@ class ShapeModel:
         tip = T @ fk.tip_pose
         tcp = T @ fk.tcp_pose
         tension = np.asarray(statics.cable_tensions_n(arm, q, spools, self.payload_g), dtype=float).reshape(-1)
+        held = self._section_end <= behind_mm + 1e-9
+        if held.any():
+            tension = self._guide_held_tensions(tension, q, q_free, spools, held)
         faults: list[str] = []
         over = np.abs(q) > self._limits[:, None] + 1e-9
         for k, j in zip(*np.nonzero(over)):
@@ -105,3 +111,26 @@ class ShapeModel:
             faults=tuple(faults),
         )
         return self._last
+
+    def _guide_held_tensions(
+        self, tension: np.ndarray, q: np.ndarray, q_free: np.ndarray, spools: np.ndarray, held: np.ndarray
+    ) -> np.ndarray:
+        """Tensions when the guide holds sections straight (``held``, (12,) bool).
+
+        Two corrections to the free arm's statics: (1) the guide, not the cables, carries the
+        weight of the arm out of it at the sections inside it, so their cables lose their
+        holding pull (pretension + stretch remain); (2) where the spools bend a held section,
+        the guide keeps it straight and the cables stretch (or slacken) by the difference of
+        their paths at the held and at the free shape (coupling included): pulling a coiled
+        section's cables raises their tension until the tension limit faults.
+        """
+        arm = self.arm
+        t = tension.copy()
+        pulls = np.asarray(statics.holding_pulls_n(arm, q, self.payload_g), dtype=float).reshape(-1)
+        pairs = np.flatnonzero(np.repeat(held, 2))
+        t[2 * pairs] -= np.maximum(pulls[pairs], 0.0)
+        t[2 * pairs + 1] -= np.maximum(-pulls[pairs], 0.0)
+        if np.any(q != q_free):
+            kc = statics.cable_stiffness_n_per_mm(arm)
+            t += kc * (cables.cable_stretch_mm(arm, q, spools) - cables.cable_stretch_mm(arm, q_free, spools))
+        return np.maximum(t, 0.0)

@@ -353,3 +353,18 @@ def test_a_huge_encoder_jump_faults_and_the_brakes_stop_the_runaway(arm: Arm) ->
     _cmd(sim, "advance", dt_s=0.5)
     assert sim.state == "hold" and sim.motors.pos[22] == pytest.approx(held, abs=1e-6)
     assert sim.telemetry().spool_pos_mm[22] == pytest.approx(held + 150.0, abs=1e-3)
+
+
+def test_the_guide_holds_coiled_sections_and_bending_them_stretches_their_cables(arm: Arm) -> None:
+    sim, _ = _sim(arm, feed0_mm=0.0)
+    # all coiled: the guide carries the arm, the cables only their pretension
+    assert np.allclose(sim.shape.tension_n, arm.cable.pretension_n)
+    free, _ = _sim(arm)  # all out: the base cables hold the cantilever
+    assert free.shape.tension_n[0] > arm.cable.pretension_n + 10.0
+    # pulling a coiled section's pair cannot bend it: its cable stretches until the limit faults
+    _cmd(sim, "setpoint", spools_mm=_sp(1.0, 2), drum_feed_mm=0.0)
+    for _ in range(20):
+        _cmd(sim, "heartbeat")
+        _cmd(sim, "advance", dt_s=0.02)
+    assert sim.state == "fault" and any(f.startswith("cable 4: tension") for f in sim.faults)
+    assert np.allclose(np.array(P.decode_truth(P.encode_msgpack(sim.truth())).q_rad), 0.0)

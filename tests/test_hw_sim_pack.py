@@ -137,7 +137,7 @@ def test_lockstep_is_deterministic_across_processes(router_port: int) -> None:
     def run(c: PackClient) -> list[tuple[float, list[float], list[float]]]:
         out = []
         for i in range(25):
-            c.setpoint(_sp(0, 0.4 * i), 700.0 + 0.5 * i)
+            c.setpoint(_sp(20, 0.2 * i), 700.0 + 0.5 * i)
             t = c.advance(0.02).telemetry
             assert t is not None
             out.append((t.sim_time_s, t.spool_pos_mm, t.tension_n))
