@@ -283,3 +283,14 @@ def test_tapered_section_spool_is_eq9_difference(arm: Arm) -> None:
             s = C.spool_positions(arm, q)[2 * k + axis]
             want = 2 * n * mean_r * math.tan(beta / (2 * n)) * math.cos(sec.cable_angle_rad)
             assert s == pytest.approx(want, abs=1e-9)
+
+
+def test_lengths_inverse_is_the_least_squares_fit(arm: Arm) -> None:
+    rng = np.random.default_rng(12)
+    q = _random_q(arm, rng)
+    noisy = C.cable_lengths(arm, q) + rng.normal(0.0, 0.02, 48)
+    fit = C.q_from_cable_lengths(arm, noisy, q0=q)
+    assert np.linalg.norm(C.cable_lengths(arm, fit) - noisy) <= np.linalg.norm(C.cable_lengths(arm, q) - noisy)
+    assert np.max(np.abs(fit - q)) < 0.02  # 20 um of noise moves q by milliradians
+    # the pair mismatch is even in q (both cables of a pair lengthen alike)
+    np.testing.assert_allclose(C.pair_mismatch_mm(arm, -q), C.pair_mismatch_mm(arm, q), atol=1e-12)
