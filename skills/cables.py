@@ -54,6 +54,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from skills.arm import Arm
 from skills.kinematics import _CA, _NP, FastEval, half_tan_ratio
@@ -314,7 +315,14 @@ def _newton(
         out = f(x)
         r = out[0][:, 0] - target
         J = out[1]
-        dx = np.linalg.solve(J.T @ J, J.T @ r) if least_squares else np.linalg.solve(J, r)
+        if least_squares:
+            A = J.T @ J
+            r = J.T @ r
+        else:
+            A = J if f.compiled is not None else np.asfortranarray(J)  # the buffer: free to overwrite
+        _lu, _piv, dx, info = _dgesv(A, r, overwrite_a=1, overwrite_b=1)
+        if info != 0:
+            raise ConvergenceError(f"{what}: singular Jacobian at q = {np.round(x, 4).tolist()} (the cables cannot set this configuration)")
         step = float(np.max(np.abs(dx)))
         if step > max_step:
             dx *= max_step / step
