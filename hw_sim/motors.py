@@ -80,6 +80,7 @@ class Motors:
         self.resting = False
         self.brake_pending = False
         self.braked = False
+        self._stall_watch = False  # stall detection runs only while an axis is (or was) stalled
         self._quiet = False
         self._lo = self.lower - 1e-6
         self._hi = self.upper + 1e-6
@@ -127,6 +128,7 @@ class Motors:
     def wake(self) -> None:
         """Leave the resting fast path (call after changing targets, offsets or stalls)."""
         self.resting = False
+        self._stall_watch = bool(self.stalled.any() or self.stall_time.any())
 
     def step(self, dt: float) -> None:
         """Advance every axis by ``dt`` seconds."""
@@ -138,7 +140,7 @@ class Motors:
         # the fastest speed from which a stop at full deceleration, in steps of dt, ends on the target
         v_stop = self.amax * (np.sqrt(dt2q + two_over_a * ae) - 0.5 * dt)
         v_des = np.copysign(np.minimum(np.minimum(self.vmax, v_stop), ae / dt), e)
-        v_new = np.clip(v_des, self.ref_vel - adt, self.ref_vel + adt)
+        v_new = np.minimum(np.maximum(v_des, self.ref_vel - adt), self.ref_vel + adt)
         ref = self.ref + v_new * dt
         arrived = (np.abs(self.target - ref) < 1e-9) & (np.abs(v_new) <= adt)
         if arrived.any():
@@ -154,13 +156,15 @@ class Motors:
             return
         # servo: first-order lag closed on the measured position (exact discretisation)
         step = (ref - (old + self.enc_offset)) * alpha
-        new = old + np.clip(step, -self.vmotor * dt, self.vmotor * dt)  # the motor's own top speed
-        if self.any_stalled:
+        vm = self.vmotor * dt
+        new = old + np.minimum(np.maximum(step, -vm), vm)  # the motor's own top speed
+        if self._stall_watch:
             new = np.where(self.stalled, old, new)
             moving = (np.abs(v_new) > 0.02 * self.vmax) & (np.abs(new - old) < 1e-9 * dt)
             self.stall_time = np.where(moving, self.stall_time + dt, 0.0)
+            self._stall_watch = bool(self.stalled.any() or self.stall_time.any())
         self.vel = (new - old) / dt
-        self.resting = bool((new == old).all() and (v_new == 0.0).all() and (ref == self.target).all())
+        self.resting = not v_new.any() and bool((new == old).all() and (ref == self.target).all())
         self.pos = new
         # drum backlash dead band between motor-side feed and true feed
         half = 0.5 * self.backlash_mm
@@ -169,11 +173,6 @@ class Motors:
             self.feed_out_mm = m - half
         elif self.feed_out_mm > m + half:
             self.feed_out_mm = m + half
-
-    @property
-    def any_stalled(self) -> bool:
-        """True if an axis is stalled or was (stall detection runs only then)."""
-        return bool(self.stalled.any() or self.stall_time.any())
 
     def at_rest(self) -> bool:
         """True if every axis has reached its target and stopped (to within an encoder count)."""

@@ -118,19 +118,18 @@ class ShapeModel:
         """Tensions when the guide holds sections straight (``held``, (12,) bool).
 
         Two corrections to the free arm's statics: (1) the guide, not the cables, carries the
-        weight of the arm out of it at the sections inside it, so their cables lose their
-        holding pull (pretension + stretch remain); (2) where the spools bend a held section,
-        the guide keeps it straight and the cables stretch (or slacken) by the difference of
-        their paths at the held and at the free shape (coupling included): pulling a coiled
-        section's cables raises their tension until the tension limit faults.
+        weight of the arm at the sections inside it, so their cables hold no load: pretension
+        plus their stretch at the held shape; (2) where the spools bend a held section, the
+        guide keeps it straight, so every cable's path differs from the free shape's (coupling
+        included): pulling a coiled section's cables raises their tension until the tension
+        limit faults.
         """
         arm = self.arm
+        kc = statics.cable_stiffness_n_per_mm(arm)
+        stretch = cables.cable_stretch_mm(arm, q, spools)
         t = tension.copy()
-        pulls = np.asarray(statics.holding_pulls_n(arm, q, self.payload_g), dtype=float).reshape(-1)
-        pairs = np.flatnonzero(np.repeat(held, 2))
-        t[2 * pairs] -= np.maximum(pulls[pairs], 0.0)
-        t[2 * pairs + 1] -= np.maximum(-pulls[pairs], 0.0)
         if np.any(q != q_free):
-            kc = statics.cable_stiffness_n_per_mm(arm)
-            t += kc * (cables.cable_stretch_mm(arm, q, spools) - cables.cable_stretch_mm(arm, q_free, spools))
+            t += kc * (stretch - cables.cable_stretch_mm(arm, q_free, spools))
+        cab = np.repeat(held, 4)
+        t[cab] = arm.cable.pretension_n + kc[cab] * stretch[cab]
         return np.maximum(t, 0.0)

@@ -433,17 +433,20 @@ class PackSim:
         if kind in ("snap_cable", "over_tension") and not 0 <= i < P.N_CABLES:
             raise P.ProtocolError(f"cable index {i} out of range 0..{P.N_CABLES - 1}")
         log.warning("fault injection: %s index %d value %g duration %g s", kind, i, msg.value, msg.duration_s)
+        self._apply_injection(kind, i, msg.value, until)
         self.motors.wake()
+
+    def _apply_injection(self, kind: str, i: int, value: float, until: int) -> None:
         if kind == "stall":
             self._set_stall(i, True)
             self.stall_until[i] = until
         elif kind == "encoder_jump":
-            self.motors.enc_offset[i] += msg.value
+            self.motors.enc_offset[i] += value
         elif kind == "snap_cable":
             self.snapped[i] = True
             self._fault([f"cable {i}: snapped (tension reads 0 N)"])
         elif kind == "over_tension":
-            self.tension_offset[i] += msg.value
+            self.tension_offset[i] += value
             self.over_until[i] = until
             tens = self.tension_n()
             lim = self.arm.cable.tension_limit_n

@@ -84,6 +84,7 @@ def test_drum_feeds_at_its_speed_and_backlash_hides_from_the_encoder(arm: Arm) -
 def test_stalled_spool_faults(arm: Arm) -> None:
     m = Motors(arm)
     m.stalled[5] = True
+    m.wake()
     m.set_targets(np.full(24, 20.0), 0.0)
     found: list[str] = []
     for _ in range(200):
