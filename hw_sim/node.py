@@ -28,6 +28,7 @@ import zenoh
 
 from hw_sim.sim import PackSim
 from skills import protocol as P
+from skills.netconfig import zenoh_error_text
 
 __all__ = ["PackNode", "ClockSpec", "parse_clock"]
 
@@ -120,7 +121,7 @@ class PackNode:
         try:
             session = zenoh.open(self.config)
         except zenoh.ZError as exc:
-            log.error("cannot open the Zenoh session: %s (is the router running at the --connect endpoint?)", exc)
+            log.error("cannot open the Zenoh session: %s (is the router running at the --connect endpoint?)", zenoh_error_text(exc))
             return 2
         cam_thread: threading.Thread | None = None
         token = None

@@ -42,6 +42,7 @@ __all__ = [
     "check_endpoint",
     "loopback_endpoint",
     "zenoh_config",
+    "zenoh_error_text",
 ]
 
 #: The router's default endpoint (zenoh's usual port, loopback only).
@@ -230,4 +231,9 @@ def zenoh_config(cfg: Mapping[str, Any], base_file: str | None = None) -> Any:
         return conf
     except zenoh.ZError as exc:
         where = f" (file {base_file})" if base_file else ""
-        raise ValueError(f"invalid zenoh configuration{where}: {exc}") from None
+        raise ValueError(f"invalid zenoh configuration{where}: {zenoh_error_text(exc)}") from None
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """A zenoh error's message without the Rust source location zenoh appends (`` at /path/x.rs:12.``)."""
+    return re.sub(r"\s+at\s+\S+?\.rs:\d+\.?", "", str(exc)).strip()

@@ -148,3 +148,16 @@ def test_credentials_are_checked_by_a_router_with_a_user_dictionary(tmp_path: Pa
         for creds in ({"user": "pack", "password": "wrong"}, {}):
             with pytest.raises(zenoh.ZError, match="Unable to connect"):
                 zenoh.open(nc.zenoh_config(nc.client_config([ep], connect_timeout_ms=500, **creds))).close()
+
+
+def test_a_busy_port_is_reported_without_rust_source_paths() -> None:
+    port = free_port()
+    with start_router(port):
+        proc = subprocess.run(
+            [sys.executable, "-m", "executive.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
+            capture_output=True,
+            text=True,
+            cwd=str(REPO),
+            timeout=30,
+        )
+    assert proc.returncode == 2 and "Address already in use" in proc.stderr and ".rs:" not in proc.stderr

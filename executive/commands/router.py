@@ -62,7 +62,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:
-        print(f"onwing router: cannot start: {exc} (is the port already in use?)", file=sys.stderr)
+        print(f"onwing router: cannot start: {netconfig.zenoh_error_text(exc)} (is the port already in use?)", file=sys.stderr)
         return 2
     try:
         listen = conf.get_json("listen/endpoints")
