@@ -14,30 +14,37 @@ from tests.conftest import free_port
 from tests.packproc import start_pack, start_router
 
 
-def test_commands_telemetry_and_lockstep_time() -> None:
+@pytest.fixture(scope="module")
+def lockstep_pack():  # type: ignore[no-untyped-def]
+    """One router and lockstep pack (with fault injection) shared by this module's tests; yields the port."""
     port = free_port()
-    with start_router(port), start_pack(port, "r1"):
-        link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
-        try:
-            assert link.wait_alive(5.0) and link.alive()
-            ack = link.state()
-            assert ack.ok and ack.telemetry is not None and link.latest() is not None
-            t0 = link.pack_time_s()
-            assert link.heartbeat().ok
-            assert link.setpoint([0.0] * 24, 1.0).ok
-            for _ in range(10):
-                link.advance(0.02)
-            assert link.pack_time_s() == pytest.approx(t0 + 0.2, abs=1e-6)
-            deadline = time.monotonic() + 2.0
-            while (link.latest().sim_time_s < t0 + 0.2 - 1e-6) and time.monotonic() < deadline:
-                time.sleep(0.01)
-            assert link.latest().sim_time_s == pytest.approx(t0 + 0.2, abs=2.5e-3)
-            assert link.health.frames >= 50 and link.health.seq_gaps == 0 and link.health.bad_frames == 0
-            assert link.telemetry_lag(lockstep=True) < 0.01
-            with pytest.raises(LinkError, match="refused"):
-                link.spindle(True, 1e9)  # beyond the spindle's range
-        finally:
-            link.close()
+    with start_router(port), start_pack(port, "r1", fault_injection=True):
+        yield port
+
+
+def test_commands_telemetry_and_lockstep_time(lockstep_pack: int) -> None:
+    port = lockstep_pack
+    link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
+    try:
+        assert link.wait_alive(5.0) and link.alive()
+        ack = link.state()
+        assert ack.ok and ack.telemetry is not None and link.latest() is not None
+        t0 = link.pack_time_s()
+        assert link.heartbeat().ok
+        assert link.setpoint([0.0] * 24, 1.0).ok
+        for _ in range(10):
+            link.advance(0.02)
+        assert link.pack_time_s() == pytest.approx(t0 + 0.2, abs=1e-6)
+        deadline = time.monotonic() + 2.0
+        while (link.latest().sim_time_s < t0 + 0.2 - 1e-6) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert link.latest().sim_time_s == pytest.approx(t0 + 0.2, abs=2.5e-3)
+        assert link.health.frames >= 50 and link.health.seq_gaps == 0 and link.health.bad_frames == 0
+        assert link.telemetry_lag(lockstep=True) < 0.01
+        with pytest.raises(LinkError, match="refused"):
+            link.spindle(True, 1e9)  # beyond the spindle's range
+    finally:
+        link.close()
 
 
 def test_refuses_to_send_without_a_pack_and_sees_it_die() -> None:
@@ -65,33 +72,36 @@ def test_refuses_to_send_without_a_pack_and_sees_it_die() -> None:
 
 
 @pytest.mark.parametrize("kind", ["freeze_telemetry", "drop_telemetry"])
-def test_stale_telemetry_while_link_up_is_detected(kind: str) -> None:
-    port = free_port()
-    with start_router(port), start_pack(port, "r1", fault_injection=True):
-        link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
-        safety = SafetyMonitor(SafetyLimits(stale_after_s=0.2), lockstep=True)
-        try:
-            assert link.wait_alive(5.0)
-            link.state()
+def test_stale_telemetry_while_link_up_is_detected(lockstep_pack: int, kind: str) -> None:
+    port = lockstep_pack
+    link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
+    safety = SafetyMonitor(SafetyLimits(stale_after_s=0.2), lockstep=True)
+    try:
+        assert link.wait_alive(5.0)
+        link.state()
+        link.heartbeat()
+        for _ in range(5):
+            link.advance(0.02)
+        time.sleep(0.05)
+        assert safety.check(link) is None
+        link.inject_fault(kind, duration_s=10.0)
+        reason = None
+        steps = 0
+        while reason is None and steps < 50:
+            link.advance(0.02)
             link.heartbeat()
-            for _ in range(5):
-                link.advance(0.02)
-            time.sleep(0.05)
-            assert safety.check(link) is None
-            link.inject_fault(kind, duration_s=10.0)
-            reason = None
-            steps = 0
-            while reason is None and steps < 50:
-                link.advance(0.02)
-                link.heartbeat()
-                steps += 1
-                time.sleep(0.002)
-                reason = safety.check(link)
-            assert reason is not None and reason.startswith("telemetry stale"), reason
-            assert steps * 0.02 <= 0.2 + 0.04, f"detected after {steps * 20} ms of sim time"
-            assert link.alive(), "the link itself stayed up"
-        finally:
-            link.close()
+            steps += 1
+            time.sleep(0.002)
+            reason = safety.check(link)
+        assert reason is not None and reason.startswith("telemetry stale"), reason
+        assert steps * 0.02 <= 0.2 + 0.04, f"detected after {steps * 20} ms of sim time"
+        assert link.alive(), "the link itself stayed up"
+        link.inject_fault("clear")
+        link.advance(0.02)
+        time.sleep(0.05)
+        assert safety.check(link) is None, "fresh frames again once the fault is cleared"
+    finally:
+        link.close()
 
 
 def test_frozen_telemetry_detected_in_realtime_on_the_packs_clock() -> None:

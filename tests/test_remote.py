@@ -33,13 +33,23 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @contextlib.contextmanager
-def running(
-    tmp: Path, tree: str, *, clock: str = "lockstep", robot_id: str = "r1", fault_injection: bool = False
-) -> Iterator[dict[str, Any]]:
-    """Router + pack subprocesses, an in-process executive running ``tree`` in a thread, with remote control."""
+def _pack(port: int | None, pack: Any, robot_id: str, clock: str) -> Iterator[tuple[int, Any]]:
+    if port is not None:
+        yield port, pack
+        return
     port = free_port()
+    with start_router(port), start_pack(port, robot_id, clock=clock) as p:
+        yield port, p
+
+
+@contextlib.contextmanager
+def running(
+    tmp: Path, tree: str, *, clock: str = "lockstep", robot_id: str = "r1", shared: tuple[int, Any] | None = None
+) -> Iterator[dict[str, Any]]:
+    """An in-process executive running ``tree`` in a thread, with remote control, against a pack
+    subprocess: the ``shared`` (port, pack) one, or a new router + pack."""
     m = load_mission(write_mission(tmp, tree), load_models=False)
-    with start_router(port), start_pack(port, robot_id, clock=clock, fault_injection=fault_injection) as pack:
+    with _pack(*(shared or (None, None)), robot_id, clock) as (port, pack):
         link = PackLink(f"tcp/127.0.0.1:{port}", robot_id)
         server = None
         thread = None
@@ -72,6 +82,14 @@ def running(
             link.close()
 
 
+@pytest.fixture(scope="module")
+def shared_pack() -> Iterator[tuple[int, Any]]:
+    """One router and lockstep pack for this module's tests (each runs its own executive on it)."""
+    port = free_port()
+    with start_router(port), start_pack(port, "r1") as pack:
+        yield port, pack
+
+
 def remote(port: int, *args: str) -> subprocess.CompletedProcess[str]:
     cmd = [sys.executable, "-m", "executive.cli", "remote", "--connect", f"tcp/127.0.0.1:{port}", *args]
     return subprocess.run(cmd, capture_output=True, text=True, cwd=str(REPO), timeout=60)
@@ -86,8 +104,8 @@ def wait_for(pred: Any, timeout_s: float = 10.0) -> bool:
     return False
 
 
-def test_remote_client_in_another_process_pauses_resumes_aborts(tmp_path: Path) -> None:
-    with running(tmp_path, "sequence: {name: main, children: [{t_move: {duration_s: 1000.0}}]}") as r:
+def test_remote_client_in_another_process_pauses_resumes_aborts(tmp_path: Path, shared_pack: tuple[int, Any]) -> None:
+    with running(tmp_path, "sequence: {name: main, children: [{t_move: {duration_s: 1000.0}}]}", shared=shared_pack) as r:
         ex, port = r["ex"], r["port"]
         assert wait_for(lambda: ex.tick_count > 20)
         p = remote(port, "pause", "--operator", "carol")
@@ -119,9 +137,9 @@ def test_remote_client_in_another_process_pauses_resumes_aborts(tmp_path: Path) 
         assert tel.state == "hold", "the arm holds after an abort"
 
 
-def test_malformed_and_unknown_commands_change_nothing_and_nudge_reaches_the_skill(tmp_path: Path) -> None:
+def test_malformed_and_unknown_commands_change_nothing_and_nudge_reaches_the_skill(tmp_path: Path, shared_pack: tuple[int, Any]) -> None:
     tree = "sequence: {children: [{parallel: {policy: success_on_one, children: [{t_forever: {}}, {t_endoscope: {}}]}}]}"
-    with running(tmp_path, tree) as r:
+    with running(tmp_path, tree, shared=shared_pack) as r:
         ex, link = r["ex"], r["link"]
         assert wait_for(lambda: ex.tick_count > 5)
         keys = P.Keys("r1")
@@ -149,8 +167,8 @@ def test_malformed_and_unknown_commands_change_nothing_and_nudge_reaches_the_ski
         assert status is not None and status.ok and status.status.state == "running"
 
 
-def test_status_is_published_and_liveliness_declared(tmp_path: Path) -> None:
-    with running(tmp_path, "sequence: {children: [{t_forever: {}}]}") as r:
+def test_status_is_published_and_liveliness_declared(tmp_path: Path, shared_pack: tuple[int, Any]) -> None:
+    with running(tmp_path, "sequence: {children: [{t_forever: {}}]}", shared=shared_pack) as r:
         link = r["link"]
         keys = P.Keys("r1")
         got: list[P.ExecStatus] = []
@@ -166,8 +184,6 @@ def test_status_is_published_and_liveliness_declared(tmp_path: Path) -> None:
             sub.undeclare()
 
 
-def test_no_executive_answering_is_exit_2() -> None:
-    port = free_port()
-    with start_router(port):
-        r = remote(port, "status", "--id", "nobody")
-        assert r.returncode == 2 and "no executive answered" in r.stderr
+def test_no_executive_answering_is_exit_2(shared_pack: tuple[int, Any]) -> None:
+    r = remote(shared_pack[0], "status", "--id", "nobody")
+    assert r.returncode == 2 and "no executive answered" in r.stderr

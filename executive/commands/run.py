@@ -273,6 +273,11 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
         stack.push("progress", progress.stop)
         ex.listeners.append(progress.update)
         prompt.progress = progress
+    t_setup = time.monotonic()
+    if ex.setup():
+        took = time.monotonic() - t_setup
+        if took > 2.0:
+            _say(f"onwing run: skills set up in {took:.1f} s (solvers compiled on a first run are cached for the next)")
     t0 = time.monotonic()
     result = ex.run(max_ticks=args.max_ticks)
     wall = time.monotonic() - t0
