@@ -136,7 +136,12 @@ def default_blueprint(cameras: Sequence[str] = DEFAULT_CAMERAS, *, channel_entit
     spools = [spool_path(i) for i in range(N_SPOOLS)] if channel_entities else [SPOOLS_ENTITY]
     cams = [rrb.Spatial2DView(name=f"camera {c}", origin=f"world/cameras/{c}/image") for c in cameras]
     left = rrb.Vertical(
-        rrb.Spatial3DView(name="Engine and arm", origin="world"),
+        rrb.Spatial3DView(
+            name="Engine and arm",
+            origin="world",
+            # from above and behind the guide exit, looking along the insertion (+x)
+            eye_controls=rrb.EyeControls3D(position=(-350.0, -420.0, 320.0), look_target=(450.0, 0.0, 0.0), eye_up=(0.0, 0.0, 1.0)),
+        ),
         rrb.Horizontal(*cams) if cams else rrb.TextDocumentView(name="no cameras", origin="mission/file"),
         row_shares=[3, 1],
     )
