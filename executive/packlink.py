@@ -62,6 +62,8 @@ class TelemetryHealth:
 
 
 _truth_decoder = msgspec.msgpack.Decoder(P.Truth)
+#: clock plumbing, journaled only when it fails
+_QUIET_COMMANDS = frozenset({"advance", "heartbeat", "state"})
 _frame_decoder = msgspec.msgpack.Decoder(P.CameraFrame)
 
 
@@ -117,6 +119,9 @@ class PackLink:
         self._last_heartbeat_wall = 0.0
         self._last_heartbeat_sim = -1e9
         self._closed = False
+        #: called as on_command(name, fields, ack or None, error) after every command except
+        #: successful advance/heartbeat/state (the executive journals them)
+        self.on_command: Any = None
         self._subs: list[Any] = []
         try:
             self._subs.append(self.session.declare_subscriber(self.keys.telemetry, self._on_telemetry))
@@ -270,12 +275,17 @@ class PackLink:
         Raises:
             LinkError: no pack listening, no reply in time, or ``ok`` false (the pack's reason).
         """
-        name = type(cmd).__struct_config__.tag
-        raw = self._query(self.keys.pack_cmd(str(name)), P.encode(cmd), timeout_s or self.command_timeout_s, str(name))
+        name = str(type(cmd).__struct_config__.tag)
         try:
-            ack = P.decode_ack(raw)
-        except P.ProtocolError as exc:
-            raise LinkError(f"{name}: {exc}") from None
+            raw = self._query(self.keys.pack_cmd(name), P.encode(cmd), timeout_s or self.command_timeout_s, name)
+            try:
+                ack = P.decode_ack(raw)
+            except P.ProtocolError as exc:
+                raise LinkError(f"{name}: {exc}") from None
+        except LinkError as exc:
+            self._journal_cmd(name, cmd, None, str(exc))
+            raise
+        self._journal_cmd(name, cmd, ack, "")
         now = time.monotonic()
         with self._lock:
             self.last_ack = ack
@@ -286,6 +296,14 @@ class PackLink:
         if not ack.ok:
             raise LinkError(f"pack refused {name}: {ack.error}")
         return ack
+
+    def _journal_cmd(self, name: str, cmd: P.Command, ack: P.Ack | None, error: str) -> None:
+        fn = self.on_command
+        if fn is None or (name in _QUIET_COMMANDS and ack is not None and ack.ok):
+            return
+        fields = {f: getattr(cmd, f) for f in cmd.__struct_fields__ if f not in ("schema",)}
+        with contextlib.suppress(Exception):  # journaling must never break a command
+            fn(name, fields, ack, error)
 
     def setpoint(self, spools_mm: Sequence[float], drum_feed_mm: float) -> P.Ack:
         """Position targets for the 24 spools (mm) and the drum feed (mm)."""

@@ -204,6 +204,14 @@ class Executive:
             self._bb.register_key(key=k, access=py_trees.common.Access.WRITE)
             self._bb.set(k, v, overwrite=True)
         self._initial_bb = self._blackboard()
+        if hasattr(link, "on_command"):
+            link.on_command = self._journal_command
+
+    def _journal_command(self, name: str, fields: dict[str, Any], ack: P.Ack | None, error: str) -> None:
+        if ack is not None:
+            self.journal.write("cmd", command=name, **fields, ok=ack.ok, ack_state=ack.state, ack_time_s=ack.sim_time_s, error=ack.error)
+        else:
+            self.journal.write("cmd", command=name, **fields, ok=False, error=error)
 
     # ------------------------------------------------------------------ recorder guard
     def _recorder_error(self, method: str, exc: Exception) -> None:

@@ -135,6 +135,12 @@ def test_remote_client_in_another_process_pauses_resumes_aborts(tmp_path: Path, 
         assert res.outcome == "aborted" and res.reason == "aborted by carol"
         tel = r["link"].state().telemetry
         assert tel.state == "hold", "the arm holds after an abort"
+        cmds = [rec for rec in ex.journal.records if rec["kind"] == "cmd"]
+        sp = [c for c in cmds if c["command"] == "setpoint"]
+        assert len(sp) >= 20 and all(c["ok"] and len(c["spools_mm"]) == 24 and "drum_feed_mm" in c for c in sp), (
+            "setpoints and acks journaled"
+        )
+        assert [c["command"] for c in cmds if c["command"] != "setpoint"][:1] == ["hold"], "the pause's hold is journaled"
 
 
 def test_malformed_and_unknown_commands_change_nothing_and_nudge_reaches_the_skill(tmp_path: Path, shared_pack: tuple[int, Any]) -> None:

@@ -89,6 +89,8 @@ def test_run_succeeds_with_recording_journal_and_summary(tmp_path: Path) -> None
     recs = read_journal(jl[0])
     assert recs[-1]["kind"] == "outcome" and recs[-1]["outcome"] == "succeeded"
     assert 0.5 <= recs[-1]["sim_time_s"] <= 0.6
+    sent = [r for r in recs if r["kind"] == "cmd"]
+    assert [r["command"] for r in sent[-2:]] == ["spindle", "hold"] and all(r["ok"] for r in sent[-2:]), "the end is journaled"
     warnings = [r for r in recs if r["kind"] in ("warning", "error")]
     assert not warnings, f"recorder, shape estimate and pack link ran without a problem: {warnings}"
     assert not _procs_with("okrun"), "the pack process was stopped"
