@@ -11,7 +11,8 @@ meshes in the engine frame: first at every other pixel in x and y; where those s
 disagree (a change of surface or a depth step) at every pixel, elsewhere the shading is
 interpolated; then 8 more rays (n-rooks pattern) in each pixel that straddles an edge, so
 silhouettes are anti-aliased to a fraction of a pixel. Shading is Lambertian under a point light at the TCP with inverse-square
-fall-off (near surfaces bright, the far engine dark), plus sensor noise of about 1 grey level.
+fall-off (near surfaces bright, the far engine dim), encoded with gamma 2.2, plus sensor noise
+of about 1 grey level (one of a fixed bank of noise frames, chosen per frame).
 Blades whose leading edge has been cut are meshed from their
 :class:`~skills.world.material.BladeMaterial`, so the cameras see notches and blends.
 """
@@ -159,10 +160,15 @@ class Renderer:
         self._coarse_shape = (len(yc), len(xc))
         v, u = np.meshgrid(yc, xc, indexing="ij")
         self._coarse_pix = np.column_stack([u.ravel(), v.ravel()]).astype(np.float64)
+        dc = np.column_stack([(u.ravel() - self.K.cx) / self.K.fx, (v.ravel() - self.K.cy) / self.K.fy, np.ones(u.size)])
+        self._coarse_dirs = (dc / np.linalg.norm(dc, axis=1)[:, None]).astype(np.float32)
         my, mx = np.meshgrid(np.arange(H) / 2.0, np.arange(W) / 2.0, indexing="ij")
         self._map_x, self._map_y = mx.astype(np.float32), my.astype(np.float32)
         self.last_stats: dict[str, int] = {}
         self.last_surfaces = np.zeros((H, W), dtype=int)
+        self._gamma_lut = (255.0 * np.power(np.arange(4096) / 16.0 / 255.0, 1.0 / self.gamma)).astype(np.float32)
+        bank = np.random.default_rng(12345)
+        self._noise_bank = [bank.normal(0.0, self.noise_dn, (H, W)).astype(np.float32) for _ in range(4)]
 
     # ------------------------------------------------------------------ scene
     def set_blade_state(self, blade_state: dict[str, BladeMaterial] | None) -> None:
@@ -182,14 +188,16 @@ class Renderer:
 
     def _select(self, eye: np.ndarray) -> None:
         """Put the surfaces within range of the eye in the scene (rebuilt when that set changes)."""
-        sel = []
-        for n in self._names:
-            if n not in self._boxes:
-                t = self._tris[n].reshape(-1, 3)
-                self._boxes[n] = (t.min(axis=0), t.max(axis=0)) if len(t) else (np.full(3, np.inf), np.full(3, -np.inf))
-            lo, hi = self._boxes[n]
-            if np.linalg.norm(np.maximum(np.maximum(lo - eye, eye - hi), 0.0)) < self.range_mm:
-                sel.append(n)
+        if len(self._boxes) != len(self._names):
+            for n in self._names:
+                if n not in self._boxes:
+                    t = self._tris[n].reshape(-1, 3)
+                    self._boxes[n] = (t.min(axis=0), t.max(axis=0)) if len(t) else (np.full(3, np.inf), np.full(3, -np.inf))
+            self._box_lo = np.array([self._boxes[n][0] for n in self._names])
+            self._box_hi = np.array([self._boxes[n][1] for n in self._names])
+        gap = np.maximum(np.maximum(self._box_lo - eye, eye - self._box_hi), 0.0)
+        near = np.einsum("ij,ij->i", gap, gap) < self.range_mm**2
+        sel = [n for n, f in zip(self._names, near) if f]
         key = tuple(sel)
         if key != self._selected:
             self._selected = key
@@ -206,20 +214,27 @@ class Renderer:
         self._origin = T.reshape(-1, 3).mean(axis=0)
         sc = rtcs.EmbreeScene()
         TriangleMesh(sc, (T - self._origin).astype(np.float32))
+        self._prim_obj = np.repeat(np.arange(len(allt)), np.diff(self._offsets))
+        self._albedo_of = self._albedo_of.astype(np.float32)
         self._scene = sc
 
-    def _cast(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _cast(self, o: np.ndarray, d32: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rays from one origin ``o`` (engine frame) along unit ``d32`` (N, 3) float32: hit
+        distance (inf on a miss), primitive (-1 on a miss), geometric normal."""
         if self._scene is None:
             self._build()
         sc = self._scene
-        o32 = np.ascontiguousarray(o - self._origin, dtype=np.float32)
-        d32 = np.ascontiguousarray(d, dtype=np.float32)
-        n = len(o32)
+        n = len(d32)
+        o32 = np.empty((n, 3), dtype=np.float32)
+        o32[:] = (o - self._origin).astype(np.float32)
         far = np.full(n, self.range_mm, dtype=np.float32)
         if self._pool is not None and n > 20000:
-            chunks = np.array_split(np.arange(n), self._threads)
+            cuts = np.linspace(0, n, self._threads + 1).astype(int)
             res = list(
-                self._pool.map(lambda c: sc.run(o32[c[0] : c[-1] + 1], d32[c[0] : c[-1] + 1], far[c[0] : c[-1] + 1], output=1), chunks)
+                self._pool.map(
+                    lambda k: sc.run(o32[cuts[k] : cuts[k + 1]], d32[cuts[k] : cuts[k + 1]], far[cuts[k] : cuts[k + 1]], output=1),
+                    range(self._threads),
+                )
             )
             t = np.concatenate([r["tfar"] for r in res])
             prim = np.concatenate([r["primID"] for r in res])
@@ -227,23 +242,26 @@ class Renderer:
         else:
             r = sc.run(o32, d32, far, output=1)
             t, prim, ng = r["tfar"], r["primID"], r["Ng"]
-        return t.astype(np.float64), prim, ng.astype(np.float64)
+        return t, prim, ng
 
-    def _shade(self, o: np.ndarray, d: np.ndarray, light: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        t, prim, ng = self._cast(o, d)
+    def _shade(self, o: np.ndarray, d32: np.ndarray, light: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Shade rays from ``o``: (linear value (N,), distance (N,) inf on a miss, surface (N,))."""
+        t, prim, ng = self._cast(o, d32)
         hit = (prim >= 0) & (t < self.range_mm)
-        val = np.zeros(len(o))
-        obj = np.full(len(o), -1)
-        if hit.any():
-            p = o[hit] + t[hit, None] * d[hit]
-            L = light - p
-            dl2 = np.einsum("ij,ij->i", L, L)
-            nrm = ng[hit] / np.maximum(np.linalg.norm(ng[hit], axis=1), 1e-30)[:, None]
-            cosl = np.abs(np.einsum("ij,ij->i", nrm, L)) / np.sqrt(dl2)
-            obj_h = np.searchsorted(self._offsets, prim[hit], side="right") - 1
-            val[hit] = self._albedo_of[obj_h] * cosl * self.gain / dl2
-            obj[hit] = obj_h
-        t = np.where(hit, t, np.inf)
+        n = len(d32)
+        val = np.zeros(n, dtype=np.float32)
+        obj = np.full(n, -1)
+        h = np.nonzero(hit)[0]
+        if h.size:
+            th = t[h]
+            L = (light - o).astype(np.float32) - th[:, None] * d32[h]  # light minus the hit point
+            dl2 = (L * L).sum(axis=1)
+            g = ng[h]
+            cosl = np.abs((g * L).sum(axis=1)) / np.sqrt(np.maximum((g * g).sum(axis=1) * dl2, 1e-30))
+            pobj = self._prim_obj[prim[h]]
+            val[h] = self._albedo_of[pobj] * cosl * (self.gain / dl2)
+            obj[h] = pobj
+        t = np.where(hit, t, np.float32(np.inf))
         return val, t, obj
 
     def surface_name(self, index: int) -> str:
@@ -264,11 +282,15 @@ class Renderer:
         self._select(o)
         H, W = K.height, K.width
 
+        R32 = R.T.astype(np.float32)
+
         def rays(pix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            dc = np.column_stack([(pix[:, 0] - K.cx) / K.fx, (pix[:, 1] - K.cy) / K.fy, np.ones(len(pix))])
-            dw = dc @ R.T
-            dw /= np.linalg.norm(dw, axis=1)[:, None]
-            return np.broadcast_to(o, dw.shape), dw
+            dc = np.empty((len(pix), 3), dtype=np.float32)
+            dc[:, 0] = (pix[:, 0] - K.cx) / K.fx
+            dc[:, 1] = (pix[:, 1] - K.cy) / K.fy
+            dc[:, 2] = 1.0
+            dc /= np.sqrt((dc * dc).sum(axis=1))[:, None]
+            return o, dc @ R32
 
         def steps(ob: np.ndarray, tt: np.ndarray, rel: float) -> np.ndarray:
             """Pixels next to a change of surface or a depth step larger than ``rel``."""
@@ -285,7 +307,7 @@ class Renderer:
             return e
 
         # 1. every other pixel in x and y
-        cv_, t_c, o_c = self._shade(*rays(self._coarse_pix), light_engine)
+        cv_, t_c, o_c = self._shade(o, self._coarse_dirs @ R32, light_engine)
         hc, wc = self._coarse_shape
         cv_, t_c, o_c = cv_.reshape(hc, wc), t_c.reshape(hc, wc), o_c.reshape(hc, wc)
         val = cv2.remap(cv_.astype(np.float32), self._map_x, self._map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(
@@ -307,9 +329,16 @@ class Renderer:
         if iy.size:
             fv, ft, fo = self._shade(*rays(np.column_stack([ix, iy]).astype(np.float64)), light_engine)
             val[iy, ix], tt[iy, ix], ob[iy, ix] = fv, ft, fo
-        # 3. anti-aliasing: 8 rays in each pixel on an edge
-        edge = steps(ob, tt, 0.05) & unsafe
-        iy, ix = np.nonzero(edge)
+        # 3. anti-aliasing: 8 rays in each pixel on an edge (among the full-resolution pixels)
+        uy, ux = np.nonzero(unsafe)
+        e = np.zeros(uy.size, dtype=bool)
+        fin = np.where(np.isfinite(tt), tt, 1e6)
+        o0, t0 = ob[uy, ux], fin[uy, ux]
+        for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            ny, nx = np.clip(uy + dy, 0, H - 1), np.clip(ux + dx, 0, W - 1)
+            t1 = fin[ny, nx]
+            e |= (ob[ny, nx] != o0) | (np.abs(t1 - t0) > 0.05 * np.minimum(t0, t1))
+        iy, ix = uy[e], ux[e]
         if iy.size:
             base = np.column_stack([ix, iy]).astype(np.float64) - 0.5
             sub = (base[:, None, :] + _EDGE_SAMPLES[None, :, :]).reshape(-1, 2)
@@ -317,10 +346,12 @@ class Renderer:
             val[iy, ix] = sv.reshape(-1, len(_EDGE_SAMPLES)).mean(axis=1)
         self.last_stats = {"coarse_rays": hc * wc, "full_rays": int(unsafe.sum()), "edge_pixels": int(iy.size)}
         self.last_surfaces = ob
-        val = 255.0 * np.power(np.clip(val / 255.0, 0.0, 1.0), 1.0 / self.gamma)
+        q = np.clip(val * 16.0, 0, 4095).astype(np.int32)  # gamma by table at 1/16 grey level
+        val = self._gamma_lut[q]
         if self.noise_dn > 0:
             rng = np.random.default_rng(seed)
-            val = val + rng.normal(0.0, self.noise_dn, val.shape)
+            k = int(rng.integers(2 * len(self._noise_bank)))
+            val = val + (1.0 if k % 2 else -1.0) * self._noise_bank[k // 2]
         img = np.clip(np.rint(val), 0, 255).astype(np.uint8)
         return img, tt
 

@@ -13,7 +13,7 @@ On an undamaged, rounded edge lit from the camera the brightness falls off towar
 silhouette, so the measured edge lies a little on the nose (``u_sil``, replayed in the section
 plane from the nominal section, the viewpoints and the shading model), while in the notch it is
 the sharp corner of the cut face; the set-back seen is ``max(depth(w) - u_sil, 0)``. A notch model (elliptical ``u``,
-straight-flanked ``v`` or the circular ``arc`` of a blend, whichever fits best) is fitted to the set-back with
+straight-flanked ``v``, or the circular ``arc`` of a blend where that fits clearly better) is fitted to the set-back with
 ``scipy.optimize.least_squares``; the uncertainty is twice the standard error from the fit's
 covariance, combined with the pixel footprint and a share of the silhouette correction.
 """
@@ -80,6 +80,8 @@ def _row_edges(E: np.ndarray, x_pred: np.ndarray, side: int, window_px: float) -
     ``x_pred``; nan where none is clear."""
     H, W = E.shape
     g = cv2.Sobel(E, cv2.CV_64F, 1, 0, ksize=3) * side
+    scale = max(float(np.percentile(E, 99.5)), 1.0)  # exposure: thresholds are relative to it
+    g_min, step_min = 0.4 * scale, 0.06 * scale
     out = np.full(H, np.nan)
     levels = np.full((H, 2), np.nan)
     for v in range(H):
@@ -89,7 +91,7 @@ def _row_edges(E: np.ndarray, x_pred: np.ndarray, side: int, window_px: float) -
             continue
         gw = g[v, lo:hi]
         gmax = float(gw.max())
-        if gmax < 40.0:
+        if gmax < g_min:
             continue
         # the silhouette is the first clear step seen from the dark side (a dim cut face can
         # follow it with a stronger step to the blade's side)
@@ -103,7 +105,7 @@ def _row_edges(E: np.ndarray, x_pred: np.ndarray, side: int, window_px: float) -
             continue
         dark = float(np.median(E[v, a0:a1]))
         bright = float(np.median(E[v, b0:b1]))
-        if bright - dark < 20.0:
+        if bright - dark < step_min:
             continue
         mid = 0.5 * (dark + bright)
         seg = E[v, j - 4 : j + 5] * side
@@ -375,7 +377,9 @@ def measure_defect(
 
         r = least_squares(lambda p, model=model: model(p) - ds, x0=[D0 + u_sil, wc0, L0 * 1.05], x_scale=[0.1, 0.1, 0.1], method="lm")
         fits.append((float(np.sum(r.fun**2)), shape, r))
-    cost, shape, r = min(fits, key=lambda f: f[0])
+    cost, shape, r = min(fits[:2], key=lambda f: f[0])
+    if fits[2][0] < 0.5 * cost:  # a blend's arc only when it is clearly the better fit
+        cost, shape, r = fits[2]
     D, wc, L = (float(v) for v in r.x)
     dof = max(1, len(ds) - 3)
     s2 = cost / dof

@@ -1,0 +1,153 @@
+"""Benchmarks of the engine mock-up: clearance check, tip-camera render, notch measurement.
+
+Run: ``python bench/bench_world.py`` (about a minute). Prints medians, and the clearance check
+against a python-fcl baseline (capsules vs the world's BVH meshes) measured in the same run.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from skills.arm import Arm  # noqa: E402
+from skills.world import load_world  # noqa: E402
+from skills.world.cameras import Renderer  # noqa: E402
+from skills.world.clearance import Clearance, body_radii  # noqa: E402
+from skills.world.design import follow_the_leader_body, load_paper_path, path_frames  # noqa: E402
+from skills.world.measure import measure_defect  # noqa: E402
+
+
+def _median_s(f, n: int) -> float:
+    ts = []
+    for _ in range(n):
+        t = time.perf_counter()
+        f()
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts)
+
+
+def _fcl_baseline(world, pts: np.ndarray, rad: np.ndarray, sec: np.ndarray, n_sections: int):
+    """Per-section minimum distance with python-fcl: one capsule per backbone segment against a
+    broad-phase manager of the world's meshes (BVH)."""
+    import fcl
+
+    meshes = world.meshes()
+    objs = []
+    for m in meshes.values():
+        bvh = fcl.BVHModel()
+        bvh.beginModel(len(m.vertices), len(m.faces))
+        bvh.addSubModel(np.asarray(m.vertices), np.asarray(m.faces))
+        bvh.endModel()
+        objs.append(fcl.CollisionObject(bvh, fcl.Transform()))
+    mgr = fcl.DynamicAABBTreeCollisionManager()
+    mgr.registerObjects(objs)
+    mgr.setup()
+    P = world.to_engine(pts)
+    caps = []
+    for i in range(len(P) - 1):
+        a, b = P[i], P[i + 1]
+        L = float(np.linalg.norm(b - a))
+        if L < 1e-9:
+            continue
+        z = (b - a) / L
+        x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+        x /= np.linalg.norm(x)
+        R = np.column_stack([x, np.cross(z, x), z])
+        caps.append((int(sec[i + 1]), fcl.CollisionObject(fcl.Capsule(float(rad[i + 1]), L), fcl.Transform(R, 0.5 * (a + b)))))
+
+    def run() -> np.ndarray:
+        mins = np.full(n_sections, np.inf)
+        for s, co in caps:
+            data = fcl.DistanceData()
+            mgr.distance(co, data, fcl.defaultDistanceCallback)
+            mins[s] = min(mins[s], data.result.min_distance)
+        return mins
+
+    return run, len(caps)
+
+
+def main() -> int:
+    arm = Arm.default()
+    world = load_world()
+    path = load_paper_path(1.0)
+    t0 = time.perf_counter()
+    cl = Clearance(world, arm)
+    t_build = time.perf_counter() - t0
+    feed = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    # the arm at the end of the insertion, sampled like the FK backbone (481 points)
+    idx, _r = body_radii(arm)
+    pts, rad, sec = follow_the_leader_body(
+        path, feed, arm.total_length_mm, arm.section_starts_mm, arm.section_outer_radii_mm, arm.end_effector.length_mm, step_mm=2.64
+    )
+    n = len(pts)
+    cl.check(pts, rad, sec)
+    t_check = _median_s(lambda: cl.check(pts, rad, sec), 300)
+    res = cl.check(pts, rad, sec)
+    print(f"clearance: {n}-point arm, world fields built in {t_build * 1e3:.0f} ms")
+    print(
+        f"  Clearance.check median {t_check * 1e3:.3f} ms (min clearance {res.min_mm:.2f} mm to {res.nearest_surface[int(np.argmin(res.min_distance_mm))]})"
+    )
+    try:
+        run, ncap = _fcl_baseline(world, pts, rad, sec, arm.n_sections)
+        t_fcl = _median_s(run, 3)
+        print(
+            f"  python-fcl baseline ({ncap} capsules vs BVH meshes, broad phase) median {t_fcl * 1e3:.1f} ms: ratio {t_fcl / t_check:.0f}x"
+        )
+    except Exception as exc:  # pragma: no cover - only if fcl is missing
+        print(f"  python-fcl baseline not run: {exc}")
+
+    # render
+    r = Renderer(world, arm.end_effector.cameras)
+    F = path_frames(path)[-1]
+    tcp = np.eye(4)
+    tcp[:3, :3] = F
+    tcp[:3, 3] = path[-1] + arm.end_effector.length_mm * F[:, 0]
+    r.render_stereo(tcp)
+    E = world.engine_from_base
+    from skills.world.cameras import camera_poses
+
+    C = E @ camera_poses(tcp, arm.end_effector.cameras)["left"]
+    light = (E @ np.append(tcp[:3, 3], 1.0))[:3]
+    t_frame = _median_s(lambda: r.render(C, light), 15)
+    print(f"render: 640x480 frame median {t_frame * 1e3:.1f} ms ({r.last_stats})")
+
+    # measurement error vs stand-off
+    (d,) = world.defects
+    span = world.row(d.blade.split("/")[0]).span_mm
+    Eb = world.edge_frame(d.blade, d.span_position, base=False)
+    print(f"measurement of the notch (true depth {d.depth_mm:.3f} mm, length {d.width_mm:.3f} mm):")
+    print("  stand-off  yaw   |depth err|  |length err|  |span err|  uncertainty  budget   (mm)")
+    t_meas = []
+    for so in (10.0, 15.0, 20.0, 25.0, 30.0, 40.0):
+        for yaw in (0.0, 12.0):
+            a = math.radians(yaw)
+            e_r = Eb[:3, 0]
+            v = math.cos(a) * np.array([1.0, 0.0, 0.0]) + math.sin(a) * np.cross(e_r, [1.0, 0.0, 0.0])
+            z = e_r - (e_r @ v) * v
+            z /= np.linalg.norm(z)
+            T = np.eye(4)
+            T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = v, np.cross(z, v), z, Eb[:3, 3] - so * v
+            sp = r.render_stereo(world.base_from_engine @ T, seed=int(so))
+            t = time.perf_counter()
+            m = measure_defect(
+                sp.left, sp.right, world=world, blade=d.blade, left_pose=sp.left_pose, intrinsics=sp.intrinsics, baseline_mm=sp.baseline_mm
+            )
+            t_meas.append(time.perf_counter() - t)
+            budget = 0.05 * max(1.0, (so / 15.0) ** 2)
+            print(
+                f"  {so:7.1f}  {yaw:5.1f}   {abs(m.depth_mm - d.depth_mm):9.3f}  {abs(m.length_mm - d.width_mm):11.3f}"
+                f"  {abs(m.span_position - d.span_position) * span:10.3f}  {m.uncertainty_mm:11.3f}  {budget:6.3f}"
+            )
+    print(f"  measure_defect median {statistics.median(t_meas) * 1e3:.0f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
