@@ -17,6 +17,7 @@ their ``events`` sink (:class:`skills.link.EventSinkLike`). Entity paths read li
                                    with channel_entities=True
     pack/drum/feed_mm, pack/spindle/rpm, pack/state, pack/faults
     metrics/<name>                 drift_mm, tip_error_mm, clearance_mm, ... and scalar()
+    plan/<name>/<series>           log_plan(): a whole plan's predicted values on ``plan_step``
     tree/status, tree/changes, tree/blackboard   behaviour tree state, on change only
     log                            log lines and faults (TextLog with levels)
     robot/description, mission/file   the robot and mission text (static)
@@ -161,6 +162,7 @@ def default_blueprint(cameras: Sequence[str] = DEFAULT_CAMERAS, *, channel_entit
                 contents=["pack/drum/feed_mm", "pack/spindle/rpm"],
             ),
             rrb.TimeSeriesView(name="All metrics", origin="metrics"),
+            rrb.TimeSeriesView(name="Plans (per step)", origin="plan"),
         ),
         row_shares=[1, 1, 1],
     )
@@ -701,6 +703,29 @@ class Recorder:
                 self.rec.log(path, rr.Scalars(float(value)))
                 return
             self._scalars.setdefault(path, []).append((self._row(), float(value)))
+
+    def log_plan(self, name: str, **series: Sequence[float] | np.ndarray) -> None:
+        """A whole plan known in advance, in one columnar send per series: ``plan/<name>/<series>``.
+
+        Each series is one value per planned step, on the ``plan_step`` timeline (e.g. the drift,
+        tip error and insertion a tip-following plan predicts, step by step). All series of one
+        plan must have the same length.
+        """
+        plan = _clean_name(name, "plan")
+        arrays = {k: np.asarray(v, dtype=np.float64).reshape(-1) for k, v in series.items()}
+        lengths = {len(a) for a in arrays.values()}
+        if len(lengths) > 1:
+            raise ValueError(f"recording: plan {name!r} series have different lengths {sorted(lengths)}; give one value per step")
+        if not arrays:
+            return
+        n = lengths.pop()
+        steps = [_Index("plan_step", pa.array(np.arange(n, dtype=np.int64)))]
+        desc, _t = _desc("Scalars:scalars")
+        send: Any = rr.send_columns
+        with self._lock:
+            for key, values in arrays.items():
+                col = _Column(desc, pa.ListArray.from_arrays(pa.array(_unit_offsets(n)), pa.array(values)))
+                send(f"plan/{plan}/{_clean_name(key, 'series')}", indexes=steps, columns=[col], recording=self.rec)
 
     # -------------------------------------------------------------- flush / close
     def flush(self, timeout_s: float = 2.0) -> None:

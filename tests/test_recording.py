@@ -465,3 +465,18 @@ def test_one_entity_per_spool_and_cable_on_request(arm: Arm, tmp_path) -> None:
     assert [t for t, _v in c.rows(spool_path(6), "Scalars:scalars")] == list(range(n))
     assert c.rows(spool_path(6), "Scalars:scalars")[-1][1] == [pytest.approx(0.01 * (n - 1) + 6)]
     assert c.rows(cable_path(12), "Scalars:scalars")[0][1] == [pytest.approx(5.0 + 1.2)]
+
+
+def test_a_plan_known_in_advance_is_sent_as_columns(tmp_path) -> None:
+    rec = Recorder(tmp_path / "plan.rrd", recording_name="plan")
+    drift = np.linspace(0.0, 1.5, 40)
+    rec.log_plan("tip_follow", drift_mm=drift, insertion_mm=np.arange(40) * 2.0)
+    with pytest.raises(ValueError, match="different lengths"):
+        rec.log_plan("bad", a=[1.0, 2.0], b=[1.0])
+    rec.close()
+    c = read_recording(rec.path)
+    rows = c.rows("plan/tip_follow/drift_mm", "Scalars:scalars", sort_by="plan_step")
+    assert [s for s, _v in rows] == list(range(40))
+    assert np.allclose([v[0] for _s, v in rows], drift)
+    assert len(c.temporal["/plan/tip_follow/drift_mm"]) == 1  # one chunk for the whole plan
+    assert c.rows("plan/tip_follow/insertion_mm", "Scalars:scalars", sort_by="plan_step")[-1][1] == [78.0]
