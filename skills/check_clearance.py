@@ -8,7 +8,7 @@ import numpy as np
 import py_trees
 
 from skills.base import Skill
-from skills.motion import FEED_KEY, Q_KEY, ClearanceGuard
+from skills.motion import FEED_KEY, Q_KEY, ClearanceGuard, clearance_guard
 from skills.registry import Param, register
 
 __all__ = ["CheckClearance"]
@@ -55,7 +55,7 @@ class CheckClearance(Skill):
     def update(self) -> py_trees.common.Status:
         try:
             if self._guard is None:
-                self._guard = ClearanceGuard(self.world, self.arm)
+                self._guard = clearance_guard(self.world, self.arm)
             if self.bb.exists(Q_KEY) and self.bb.exists(FEED_KEY) and self.bb.get(Q_KEY) is not None:
                 q = np.asarray(self.bb.get(Q_KEY), dtype=float)
                 feed = float(self.bb.get(FEED_KEY))

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import py_trees
 
-from skills.motion import ClearanceGuard, StepResult
+from skills.motion import StepResult, clearance_guard
 from skills.registry import Param, register
 from skills.tip_follow import HEADING_KEY, TipFollow, make_follower
 
@@ -121,7 +121,7 @@ class Endoscope(TipFollow):
     def start_motion(self, q0: np.ndarray, feed0_mm: float) -> str:
         from skills.kinematics import forward_kinematics
 
-        self._guard = ClearanceGuard(self.world, self.arm)
+        self._guard = clearance_guard(self.world, self.arm)
         self._stats = {"steps": 0, "feed_mm": feed0_mm, "max_drift_mm": 0.0, "max_tip_error_mm": 0.0, "min_clearance_mm": math.inf}
         if self.bb.exists(HEADING_KEY) and self.bb.get(HEADING_KEY) is not None:
             h = np.asarray(self.bb.get(HEADING_KEY), dtype=float).reshape(3)

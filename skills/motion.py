@@ -46,6 +46,7 @@ __all__ = [
     "base_to_fk",
     "InsertionRecord",
     "tcp_pose_base",
+    "clearance_guard",
     "Report",
 ]
 
@@ -633,6 +634,21 @@ class ClearanceGuard:
         res = self._checker.check(pts, radii, np.clip(sec, 0, self.arm.n_sections - 1))
         self.last_result = res
         return _min_clearance(res)
+
+
+_GUARDS: dict[tuple[int, int], ClearanceGuard] = {}
+
+
+def clearance_guard(world: Any, arm: Any) -> ClearanceGuard:
+    """A :class:`ClearanceGuard` shared per (world, arm), built and warmed once (about 1 s)."""
+    key = (id(world), id(arm))
+    g = _GUARDS.get(key)
+    if g is None or g.world is not world or g.arm is not arm:
+        g = ClearanceGuard(world, arm)
+        if world is not None:
+            g.check(arm.zero_q(), min(10.0, arm.total_length_mm))
+        _GUARDS[key] = g
+    return g
 
 
 def _min_clearance(res: Any) -> tuple[float, str]:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from skills.motion import ClearanceGuard, Report, SteppedMotionSkill, StepResult, as_q
+from skills.motion import Report, SteppedMotionSkill, StepResult, as_q, clearance_guard
 from skills.registry import Param, register
 
 __all__ = ["TipFollow", "HEADING_KEY", "make_follower"]
@@ -88,6 +88,8 @@ class TipFollow(SteppedMotionSkill):
     """
 
     records = True
+    #: steps solved ahead of the pack (the solver shares the GIL with the tick loop)
+    lookahead = 4
 
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
@@ -103,6 +105,7 @@ class TipFollow(SteppedMotionSkill):
         if self.arm is not None:
             with contextlib.suppress(ImportError):
                 make_follower(self)
+            clearance_guard(self.world, self.arm)
 
     def streamer_options(self) -> dict[str, Any]:
         v = float(self.params["feed_speed_mm_s"])
@@ -140,7 +143,7 @@ class TipFollow(SteppedMotionSkill):
     def start_motion(self, q0: np.ndarray, feed0_mm: float) -> str:
         self._q0 = q0
         self._feed0 = feed0_mm
-        self._guard = ClearanceGuard(self.world, self.arm)
+        self._guard = clearance_guard(self.world, self.arm)
         self._stats = {"steps": 0, "feed_mm": feed0_mm, "max_drift_mm": 0.0, "max_tip_error_mm": 0.0, "min_clearance_mm": math.inf}
         pts, why = self._path_points(q0, feed0_mm)
         if why:

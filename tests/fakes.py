@@ -21,7 +21,7 @@ import py_trees
 from skills.link import LinkError
 from skills.protocol import N_CABLES, N_SPOOLS, SCHEMA, Ack, CameraFrame, Telemetry
 
-__all__ = ["FakeLink", "FakeClock", "FakeEvents", "InlineExecutor", "tick_tree", "setup_tree"]
+__all__ = ["FakeLink", "SimFakeLink", "FakeClock", "FakeEvents", "InlineExecutor", "tick_tree", "setup_tree"]
 
 
 class FakeClock:
@@ -236,3 +236,47 @@ def tick_tree(
         link.advance(clock.tick_period_s)
         clock.t += clock.tick_period_s
     return status
+
+
+class SimFakeLink(FakeLink):
+    """A :class:`FakeLink` with the engine around it: cameras and material removal.
+
+    The arm's true shape is the model's at the tracked spools and feed (``q_from_spools``, the
+    insertion model and the coil's exit transform): no sag, no backlash. Captures render the
+    world from that TCP (``hw_sim.environment.SimEnvironment``); while the spindle turns the
+    cutter removes material along it.
+
+    Args:
+        arm: the robot.
+        world: the mock-up.
+        fail_camera: a camera name whose capture fails (fault injection).
+    """
+
+    def __init__(self, arm: Any, world: Any, *, fail_camera: str = "", **kw: Any) -> None:
+        from hw_sim.environment import SimEnvironment
+
+        super().__init__(
+            capture_fn=self._capture, spool_speed_mm_s=arm.spool.max_speed_mm_s, drum_speed_mm_s=arm.drum.feed_speed_mm_s, **kw
+        )
+        self.arm = arm
+        self.env = SimEnvironment(world, arm, noise_dn=1.0)
+        self.fail_camera = fail_camera
+        self._q = arm.zero_q()
+
+    def tcp_pose(self) -> np.ndarray:
+        """The TCP pose (base frame) of the tracked spools and feed."""
+        from skills.cables import q_from_spools
+        from skills.motion import tcp_pose_base
+
+        self._q = q_from_spools(self.arm, self.spools, self._q)
+        return tcp_pose_base(self.arm, self._q, self.feed)
+
+    def _capture(self, camera: str, _link: FakeLink) -> CameraFrame:
+        if camera == self.fail_camera:
+            raise LinkError(f"capture {camera}: the camera did not answer within 5 s")
+        return self.env.capture(camera, self.tcp_pose(), self.t)
+
+    def advance(self, dt_s: float) -> None:
+        super().advance(dt_s)
+        if self.spindle_rpm > 100.0:
+            self.env.step(self.tcp_pose(), self.spindle_rpm, dt_s)

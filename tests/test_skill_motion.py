@@ -232,7 +232,7 @@ def test_tip_follow_streams_one_step_at_a_time(arm: Arm, fake_solvers: types.Sim
     pending: list[int] = []
     status = tick_tree(t, link, clock, on_tick=lambda i: pending.append(t.streamer.pending if t.streamer else 0))
     assert status == S.SUCCESS, t.failure_reason
-    assert max(pending) <= 2  # never planned far ahead: one step computed at a time
+    assert max(pending) <= TipFollow.lookahead  # one step computed at a time, a few ahead at most
     f = FakeFollower.instances[-1]
     assert f.calls == 20
     b = _bb()
