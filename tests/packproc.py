@@ -31,11 +31,22 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+import numpy as np
 
 from skills import netconfig
 from skills import protocol as P
 
-__all__ = ["start_router", "start_pack", "PackProcess", "PackClient", "wait_port", "stop_process", "ProcessError"]
+__all__ = [
+    "start_router",
+    "start_pack",
+    "PackProcess",
+    "PackClient",
+    "wait_port",
+    "wait_alive",
+    "warm_models",
+    "stop_process",
+    "ProcessError",
+]
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -136,6 +147,24 @@ def wait_alive(session: Any, robot_id: str, timeout_s: float, proc: subprocess.P
     return False
 
 
+_WARM: set[str] = set()
+
+
+def warm_models(robot_file: str | None = None) -> None:
+    """Compute one arm shape in this process, once: it compiles the models' C code into the
+    disk cache (``$ONWING_CACHE``) if it is not there yet, which on a fresh machine takes
+    longer than a pack's start-up should; pack subprocesses then only load it."""
+    key = robot_file or ""
+    if key in _WARM:
+        return
+    from hw_sim.shape import ShapeModel
+    from skills.arm import Arm
+
+    arm = Arm.load(robot_file) if robot_file else Arm.default()
+    ShapeModel(arm, 0.0).compute(np.zeros(arm.n_dof), arm.total_length_mm * 0.5)
+    _WARM.add(key)
+
+
 @contextlib.contextmanager
 def start_pack(
     connect_port: int,
@@ -145,10 +174,15 @@ def start_pack(
     fault_injection: bool = False,
     extra_args: Sequence[str] = (),
     *,
-    timeout_s: float = 20.0,
+    timeout_s: float = 60.0,
 ) -> Iterator[PackProcess]:
     """Run ``python -m hw_sim`` as a client of the router on ``connect_port``; wait (with a
-    timeout) until its liveliness token is seen; kill and reap it when the block ends."""
+    timeout) until its liveliness token is seen; kill and reap it when the block ends.
+
+    The models' compiled code is warmed in this process first (:func:`warm_models`).
+    """
+    robot = next((extra_args[i + 1] for i, a in enumerate(extra_args[:-1]) if a == "--robot"), None)
+    warm_models(robot)
     cmd = [sys.executable, "-m", "hw_sim", "--id", robot_id, "--connect", f"tcp/127.0.0.1:{connect_port}", "--clock", clock]
     if world is not None:
         cmd += ["--world", str(world)]
