@@ -215,3 +215,54 @@ def test_cli_validate_and_run_exit_2_without_starting_anything(tmp_path: Path) -
     r = _cli("run", str(bad), "--headless", "--out", str(out), cwd=REPO)
     assert r.returncode == 2 and "nothing was started" in r.stderr, r.stderr
     assert not out.exists(), "a bad mission must not start a pack, a recording or a journal"
+
+
+# --------------------------------------------------------------------- robustness
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_names = st.sampled_from(
+    [
+        "sequence",
+        "selector",
+        "parallel",
+        "retry",
+        "timeout",
+        "repeat",
+        "invert",
+        "guard",
+        "check",
+        "set",
+        "include",
+        "t_ok",
+        "t_params",
+        "t_read",
+        "children",
+        "child",
+        "name",
+        "attempts",
+        "seconds",
+        "expression",
+        "file",
+        "x",
+    ]
+)
+_scalars = st.one_of(
+    st.none(), st.booleans(), st.integers(-(10**12), 10**12), st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8)
+)
+_values = st.recursive(
+    _scalars, lambda inner: st.one_of(st.lists(inner, max_size=3), st.dictionaries(_names, inner, max_size=3)), max_leaves=12
+)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(tree=_values)
+def test_any_tree_gets_errors_never_a_traceback(tmp_path: Path, tree: object) -> None:
+    import yaml
+
+    p = tmp_path / "fuzz.yaml"
+    p.write_text(yaml.safe_dump({"robot": str(ROBOT), "tree": tree}))
+    mission, errors = check_mission(p, load_models=False)
+    assert (mission is None) == bool(errors)
+    for e in errors:
+        assert str(e).startswith(str(p)) and e.message
