@@ -19,12 +19,14 @@ NUDGE_KEY = "endoscope_nudge"
 
 
 def apply_nudge(heading: np.ndarray, yaw_rad: float, pitch_rad: float) -> np.ndarray:
-    """Turn a unit heading by ``yaw_rad`` about the base +z, then ``pitch_rad`` up (toward +z)."""
+    """Turn a unit heading by ``yaw_rad`` about the base +z, then ``pitch_rad`` about its own
+    horizontal axis z x heading (the base +y when looking along +x; right-handed, so a
+    positive pitch turns a +x heading toward -z, as ``onwing remote nudge --pitch-deg``)."""
     h = np.asarray(heading, dtype=float)
     h = h / np.linalg.norm(h)
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     h = np.array([c * h[0] - s * h[1], s * h[0] + c * h[1], h[2]])
-    k = np.cross(h, [0.0, 0.0, 1.0])
+    k = np.cross([0.0, 0.0, 1.0], h)
     if np.linalg.norm(k) < 1e-9:  # looking straight up or down: pitch about base y
         k = np.array([0.0, 1.0, 0.0])
     k = k / np.linalg.norm(k)
@@ -98,7 +100,8 @@ class Endoscope(TipFollow):
     the current heading (initially the tip's own heading); the tip-following solver makes the
     body follow the tip's path. An operator's ``onwing remote nudge --yaw-deg .. --pitch-deg ..``
     reaches the blackboard as ``endoscope_nudge``; the skill consumes it (sets it back to
-    None), turns the heading (yaw about the base +z, pitch up) and the next straight piece
+    None), turns the heading (yaw about the base +z, pitch about its horizontal axis, as
+    ``apply_nudge`` says) and the next straight piece
     follows it. The same guards as ``tip_follow`` apply to every step.
 
     Reads: ``q_cmd``, ``feed_cmd_mm``, ``endoscope_nudge``, ``endoscope_heading`` (if set,

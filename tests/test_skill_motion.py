@@ -347,7 +347,7 @@ def test_apply_nudge_turns_the_heading() -> None:
     h = apply_nudge(np.array([1.0, 0.0, 0.0]), np.radians(90.0), 0.0)
     assert h == pytest.approx([0.0, 1.0, 0.0], abs=1e-12)
     h = apply_nudge(np.array([1.0, 0.0, 0.0]), 0.0, np.radians(30.0))
-    assert h == pytest.approx([np.cos(np.radians(30)), 0.0, 0.5], abs=1e-12)
+    assert h == pytest.approx([np.cos(np.radians(30)), 0.0, -0.5], abs=1e-12)
 
 
 def test_endoscope_consumes_nudges_and_advances(arm: Arm, fake_solvers: types.SimpleNamespace, monkeypatch: pytest.MonkeyPatch) -> None:

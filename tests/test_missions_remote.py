@@ -1,0 +1,62 @@
+"""The endoscope survey run by ``onwing run`` (router + simulated pack subprocesses), steered by
+``onwing remote nudge`` from another process, as an operator would."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import free_port
+from tests.packproc import stop_process
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _remote(port: int, *args: str) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "executive.cli", "remote", "--connect", f"tcp/127.0.0.1:{port}", "--id", "r1", "--timeout", "3", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=30, cwd=str(REPO))
+
+
+@pytest.mark.timeout(400)
+def test_endoscope_survey_steered_from_another_process(tmp_path: Path) -> None:
+    port = free_port()
+    cmd = [
+        sys.executable,
+        "-m",
+        "executive.cli",
+        "run",
+        str(REPO / "missions" / "endoscope_survey.yaml"),
+        "--headless",
+        "--listen",
+        f"tcp/127.0.0.1:{port}",
+        "--out",
+        str(tmp_path),
+    ]
+    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=str(REPO))
+    nudged = False
+    try:
+        end = time.monotonic() + 300
+        while time.monotonic() < end and run.poll() is None:
+            st = _remote(port, "status", "--json")
+            if st.returncode == 0 and st.stdout.strip():
+                status = json.loads(st.stdout)
+                if any("endoscope" in p for p in status.get("active_path", [])):
+                    r = _remote(port, "nudge", "--yaw-deg", "8", "--pitch-deg", "-3", "--operator", "test")
+                    assert r.returncode == 0, r.stdout + r.stderr
+                    nudged = True
+                    break
+            time.sleep(0.5)
+        out, _ = run.communicate(timeout=300)
+    finally:
+        stop_process(run)
+    assert nudged, "the endoscope never became active"
+    assert run.returncode == 0, out
+    assert "SUCCEEDED" in out
+    # the nudge reached the skill: the heading it ended with is yawed by 8 deg
+    head = next(ln for ln in out.splitlines() if "endoscope_heading" in ln)
+    assert "[1.,0.,0.]" not in head.replace(" ", ""), head
