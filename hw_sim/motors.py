@@ -233,6 +233,8 @@ class Spindle:
         self.on = False
         self.target_rpm = 0.0
         self.rpm = 0.0
+        self.stalled = False  # fault injection: the spindle cannot turn
+        self.stall_time = 0.0
 
     def command(self, on: bool, rpm: float) -> None:
         """Switch on at ``rpm`` (callers check 0..max) or off."""
@@ -241,6 +243,10 @@ class Spindle:
 
     def step(self, dt: float) -> None:
         """Advance the spin-up or spin-down by ``dt`` seconds."""
+        if self.stalled:
+            self.rpm = 0.0
+            self.stall_time = self.stall_time + dt if self.target_rpm > 0.0 else 0.0
+            return
         d = self.target_rpm - self.rpm
         lim = self.rate_rpm_s * dt
         self.rpm = self.target_rpm if abs(d) <= lim else self.rpm + (lim if d > 0 else -lim)

@@ -23,7 +23,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from hw_sim.motors import DRUM, Motors, Spindle
+from hw_sim.motors import DRUM, STALL_TIME_S, Motors, Spindle
 from skills import protocol as P
 from skills.arm import Arm
 
@@ -260,6 +260,8 @@ class PackSim:
         if self.state in ("fault", "estop") and self.faults:
             return
         f = self.motors.faults()
+        if self.spindle.stall_time >= STALL_TIME_S:
+            f.append(f"spindle: stalled (on at {self.spindle.target_rpm:.0f} rpm, not turning for {self.spindle.stall_time:.2f} s)")
         if f:
             self._fault(f)
 
@@ -301,6 +303,10 @@ class PackSim:
                     del self.over_until[i]
 
     def _set_stall(self, i: int, on: bool) -> None:
+        if i == 25:
+            self.spindle.stalled = on
+            self.spindle.stall_time = 0.0
+            return
         self.motors.stalled[i] = on
         self.motors.wake()
 
@@ -414,7 +420,8 @@ class PackSim:
     def _causes(self) -> list[str]:
         """Fault causes that are still present (a reset is refused while there are any)."""
         out = [f"cable {int(i)} is snapped: replace it" for i in np.flatnonzero(self.snapped)]
-        out += [f"spool {i} is stalled" for i in np.flatnonzero(self.motors.stalled)]
+        out += [f"{'spool ' + str(i) if i < 24 else 'the drum'} is stalled" for i in np.flatnonzero(self.motors.stalled)]
+        out += ["the spindle is stalled"] if self.spindle.stalled else []
         lim = self.arm.cable.tension_limit_n
         tens = self.tension_n()
         out += [f"cable {int(i)}: tension {tens[i]:.1f} N is over {lim:g} N" for i in np.flatnonzero(tens > lim)]
@@ -428,7 +435,9 @@ class PackSim:
         until = self.t_ns + round(msg.duration_s * _NS) if msg.duration_s > 0 else -1
         if kind not in FAULT_KINDS:
             raise P.ProtocolError(f"unknown fault kind {kind!r}: use one of {', '.join(FAULT_KINDS)}")
-        if kind in ("stall", "encoder_jump") and not 0 <= i < 25:
+        if kind == "stall" and not 0 <= i < P.N_MOTORS:
+            raise P.ProtocolError(f"motor index {i} out of range 0..{P.N_MOTORS - 1} (spools 0..23, drum 24, spindle 25)")
+        if kind == "encoder_jump" and not 0 <= i < 25:
             raise P.ProtocolError(f"motor index {i} out of range 0..24 (spools 0..23, drum 24)")
         if kind in ("snap_cable", "over_tension") and not 0 <= i < P.N_CABLES:
             raise P.ProtocolError(f"cable index {i} out of range 0..{P.N_CABLES - 1}")
@@ -458,6 +467,8 @@ class PackSim:
             self.drop_until = until if until >= 0 else 2**62
         elif kind == "clear":
             self.motors.stalled[:] = False
+            self.spindle.stalled = False
+            self.spindle.stall_time = 0.0
             self.stall_until.clear()
             self.motors.enc_offset[:] = 0.0
             self.snapped[:] = False

@@ -369,3 +369,16 @@ def test_the_guide_holds_coiled_sections_and_bending_them_stretches_their_cables
         _cmd(sim, "advance", dt_s=0.02)
     assert sim.state == "fault" and any(f.startswith("cable 4: tension") for f in sim.faults)
     assert np.allclose(np.array(P.decode_truth(P.encode_msgpack(sim.truth())).q_rad), 0.0)
+
+
+def test_a_stalled_spindle_faults(arm: Arm) -> None:
+    sim, _ = _sim(arm, fault_injection=True)
+    assert _cmd(sim, "fault", kind="stall", index=25).ok
+    _cmd(sim, "spindle", on=True, rpm=6000.0)
+    _cmd(sim, "advance", dt_s=0.2)
+    tel = sim.telemetry()
+    assert tel.state == "fault" and tel.spindle_rpm == 0.0 and any(f.startswith("spindle: stalled") for f in tel.faults)
+    assert not _cmd(sim, "reset").ok
+    _cmd(sim, "fault", kind="clear")
+    assert _cmd(sim, "reset").ok
+    assert not _cmd(sim, "fault", kind="stall", index=26).ok
