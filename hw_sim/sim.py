@@ -8,8 +8,9 @@ nanoseconds of simulated time, so a lockstep run is bit-for-bit reproducible.
 
 States (``Telemetry.state``): ``hold`` (motors hold where they are: at start, after the
 watchdog, a ``hold`` command or a reset), ``ok`` (tracking setpoints), ``fault`` (a limit was
-hit: motion stopped, latched until ``reset`` once the cause is gone), ``estop`` (latched until
-``reset``).
+hit: controlled stop, then the drives are powered off; latched until ``reset`` once the cause
+is gone), ``estop`` (the same stop, latched until ``reset``). The watchdog runs on simulated
+time; ``docs/protocol.md`` has the whole contract.
 """
 
 from __future__ import annotations
