@@ -297,7 +297,9 @@ class Recorder:
         self._cameras = list(dict.fromkeys(str(c) for c in cameras))
         self.channel_entities = bool(channel_entities)
         self._lock = threading.RLock()
-        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=True)
+        # Rerun's own batcher pushes whatever is logged directly (events, images) at least every 50 ms
+        batcher = rr.ChunkBatcherConfig(flush_tick=0.05)
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=True, batcher_config=batcher)
         self.rec.set_log_time_enabled(False)  # we log our own wall_time timeline
         sinks: list[Any] = [rr.FileSink(self.path)]
         self.viewer_url: str | None = None
@@ -361,6 +363,10 @@ class Recorder:
         self._pack_state: str | None = None
         self._pack_faults: set[str] = set()
         self._plan_colors: dict[str, tuple[int, int, int]] = {}
+        # flushes buffered ticks when the tick loop stops ticking (paused, blocked) for longer than the interval
+        self._stop = threading.Event()
+        self._watchdog = threading.Thread(target=self._watch, name="recorder-flush", daemon=True)
+        self._watchdog.start()
 
     # -------------------------------------------------------------- setup
     def _spawn_viewer(self) -> str:
@@ -733,12 +739,23 @@ class Recorder:
         with self._lock:
             if self._closed:
                 return
-            self._send_buffered()
+            self._send_buffered(between_ticks=False)
             self._flush_sinks(wait_s=timeout_s)
             self._last_flush = time.monotonic()
 
+    def _watch(self) -> None:
+        while not self._stop.wait(self.flush_interval_s / 2):
+            with self._lock:
+                if self._closed:
+                    return
+                if self._has_buffered() and time.monotonic() - self._last_flush >= self.flush_interval_s:
+                    self._send_buffered(between_ticks=False)
+                    self._flush_sinks()
+                    self._last_flush = time.monotonic()
+
     def close(self) -> None:
         """Flush and finalise the file (and stop streaming). Safe to call twice."""
+        self._stop.set()
         with self._lock:
             if self._closed:
                 return
@@ -791,9 +808,12 @@ class Recorder:
             self._flush_timeouts = 0
             self.last_flushed_tick = self._sent_tick
 
-    def _send_buffered(self) -> None:
+    def _has_buffered(self) -> bool:
+        return bool(self._est or self._truth or self._tel or self._auto_pending or self._trace_dirty or any(self._scalars.values()))
+
+    def _send_buffered(self, between_ticks: bool = True) -> None:
         n = len(self._rows_tick)
-        if n == 0:
+        if n == 0 or not self._has_buffered():
             return
         ticks = np.asarray(self._rows_tick, dtype=np.int64)
         sims = np.asarray(self._rows_sim, dtype=np.int64)
@@ -908,10 +928,11 @@ class Recorder:
             self._set_times()
             rec.log("world/arm/tip_trace", rr.LineStrips3D([np.asarray(self._trace)], radii=0.3, colors=[_TRACE_RGB]))
             self._trace_dirty = False
-        self._sent_tick = int(ticks[-1])
-        self._rows_tick.clear()
-        self._rows_sim.clear()
-        self._rows_wall.clear()
+        # every tick before the current one is complete; the current one is too when the flush
+        # comes from begin_tick (before the next tick's row) rather than from the watchdog
+        self._sent_tick = int(ticks[-1]) if between_ticks else int(ticks[-1]) - 1
+        # keep the current tick's row: data logged later in this tick still needs its times
+        del self._rows_tick[:-1], self._rows_sim[:-1], self._rows_wall[:-1]
 
     def _send_points(self, path: str, idx: list[_Index], pts: np.ndarray) -> None:
         desc, t = _desc("Points3D:positions")

@@ -480,3 +480,24 @@ def test_a_plan_known_in_advance_is_sent_as_columns(tmp_path) -> None:
     assert np.allclose([v[0] for _s, v in rows], drift)
     assert len(c.temporal["/plan/tip_follow/drift_mm"]) == 1  # one chunk for the whole plan
     assert c.rows("plan/tip_follow/insertion_mm", "Scalars:scalars", sort_by="plan_step")[-1][1] == [78.0]
+
+
+def test_buffered_ticks_are_flushed_while_the_loop_does_not_tick(arm: Arm, tmp_path) -> None:
+    import time
+
+    rec = Recorder(tmp_path / "w.rrd", recording_name="w", flush_interval_s=0.05)
+    rec.log_static(arm)
+    for i in range(3):
+        rec.begin_tick(i, 0.02 * i)
+        rec.log_metrics(drift_mm=0.1 * i)
+    deadline = time.monotonic() + 5.0
+    while rec.last_flushed_tick is None or rec.last_flushed_tick < 1:
+        assert time.monotonic() < deadline, "the watchdog did not flush the paused run"
+        time.sleep(0.01)
+    # the current tick's row survives a flush in the middle of the tick
+    rec.log_metrics(tip_error_mm=0.5)
+    rec.close()
+    c = read_recording(rec.path)
+    assert c.ticks() == [0, 1, 2]
+    assert [t for t, _v in c.rows("metrics/tip_error_mm", "Scalars:scalars")] == [2]
+    assert [t for t, _v in c.rows("metrics/drift_mm", "Scalars:scalars")] == [0, 1, 2]
