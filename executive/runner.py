@@ -49,6 +49,9 @@ __all__ = ["Executive", "RunResult", "RunEvents", "summarise", "EXIT_CODES", "MA
 #: outcome -> exit code of ``onwing run``
 EXIT_CODES = {"succeeded": 0, "failed": 1, "aborted": 1, "halted": 1}
 
+#: blackboard changes are journaled at every tree transition and otherwise every this many ticks
+BLACKBOARD_JOURNAL_TICKS = 25
+
 #: largest single nudge, rad (about 20 deg): bigger steps are refused
 MAX_NUDGE_RAD = 0.35
 
@@ -190,6 +193,7 @@ class Executive:
         self._paused_nodes: list[Skill] = []
         self._prev_status: dict[str, str] = {}
         self._prev_bb: dict[str, str] = {}
+        self._pending_bb: dict[str, str] = {}
         self._status_lock = threading.Lock()
         self._status: P.ExecStatus = self._make_status()
         self.listeners: list[Callable[[P.ExecStatus], None]] = []
@@ -208,6 +212,7 @@ class Executive:
             link.on_command = self._journal_command
 
     def _journal_command(self, name: str, fields: dict[str, Any], ack: P.Ack | None, error: str) -> None:
+        fields = {k: [round(x, 5) for x in v] if isinstance(v, list) else v for k, v in fields.items()}  # 10 nm: below any encoder
         if ack is not None:
             self.journal.write("cmd", command=name, **fields, ok=ack.ok, ack_state=ack.state, ack_time_s=ack.sim_time_s, error=ack.error)
         else:
@@ -509,8 +514,11 @@ class Executive:
         self._prev_status = nodes
         bb = self._blackboard()
         bb_changes = {k: v for k, v in bb.items() if self._prev_bb.get(k) != v}
-        if bb_changes:
-            self.journal.write("blackboard", changes=bb_changes)
+        self._pending_bb.update(bb_changes)
+        if self._pending_bb and (changes or self.tick_count % BLACKBOARD_JOURNAL_TICKS == 0):
+            # journal entries that change every tick (q_cmd...) at most every few ticks, and at every transition
+            self.journal.write("blackboard", changes=self._pending_bb)
+            self._pending_bb = {}
         self._prev_bb = bb
         active = T.active_path(self.root)
         self._rec("log_tree", nodes, active, bb_changes)
@@ -595,6 +603,9 @@ class Executive:
         results = {k: v for k, v in bb.items() if k not in EXEC_PROVIDED_KEYS and self._initial_bb.get(k) != v}
         self.result = RunResult(outcome, reason, self.tick_count, self.clock.now(), results, tree_text)
         self.events.event("info" if outcome == "succeeded" else "error", f"mission {outcome}" + (f": {reason}" if reason else ""))
+        if self._pending_bb:
+            self.journal.write("blackboard", changes=self._pending_bb)
+            self._pending_bb = {}
         self.journal.write("outcome", outcome=outcome, reason=reason, results=results)
         self.journal.flush()
         self._publish(force=True)
