@@ -19,11 +19,11 @@ case "$NAME" in
   *[!0-9.]*) SAN="DNS:$NAME,DNS:localhost,IP:127.0.0.1" ;;
   *) SAN="IP:$NAME,DNS:localhost,IP:127.0.0.1" ;;
 esac
-openssl req -x509 -newkey rsa:2048 -nodes -days "$DAYS" -subj "/CN=onwing-ca" \
+openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -days "$DAYS" -subj "/CN=onwing-ca" \
   -keyout "$OUT/ca-key.pem" -out "$OUT/ca.pem" \
   -addext "basicConstraints=critical,CA:TRUE" -addext "keyUsage=critical,keyCertSign,cRLSign" 2>/dev/null
-openssl req -newkey rsa:2048 -nodes -subj "/CN=$NAME" -keyout "$OUT/router-key.pem" -out "$OUT/router.csr" 2>/dev/null
-printf 'subjectAltName=%s\nbasicConstraints=critical,CA:FALSE\nkeyUsage=critical,digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth,clientAuth\n' "$SAN" > "$OUT/router.ext"
+openssl req -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -subj "/CN=$NAME" -keyout "$OUT/router-key.pem" -out "$OUT/router.csr" 2>/dev/null
+printf 'subjectAltName=%s\nbasicConstraints=critical,CA:FALSE\nkeyUsage=critical,digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\n' "$SAN" > "$OUT/router.ext"
 openssl x509 -req -in "$OUT/router.csr" -CA "$OUT/ca.pem" -CAkey "$OUT/ca-key.pem" -CAcreateserial \
   -days "$DAYS" -extfile "$OUT/router.ext" -out "$OUT/router.pem" 2>/dev/null
 rm -f "$OUT/router.csr" "$OUT/router.ext" "$OUT/ca.srl"
