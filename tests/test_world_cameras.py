@@ -89,6 +89,10 @@ def test_at_the_end_of_the_path_the_cameras_see_the_notched_edge_and_the_vanes(w
         sp.left, sp.right, world=world, blade="ipc_r1/00", left_pose=sp.left_pose, intrinsics=sp.intrinsics, baseline_mm=sp.baseline_mm
     )
     assert m.found and abs(m.depth_mm - 0.8) < 0.05 and abs(m.length_mm - 3.0) < 0.05 and abs(m.standoff_mm - 15.0) < 1.0
+    assert m.blade == "ipc_r1/00" and math.isclose(m.span_length_mm, world.row("ipc_r1").span_mm)
+    E = world.edge_frame("ipc_r1/00", m.span_position, base=True)
+    assert np.allclose(m.span_dir, E[:3, 0]) and np.allclose(m.chord_dir, E[:3, 1])
+    assert np.linalg.norm(np.array(m.edge_point_mm) - E[:3, 3]) < 0.1  # the camera pose is exact here
 
 
 def test_the_pair_is_rectified_a_point_appears_on_the_same_row(world, arm, renderer):
@@ -161,7 +165,7 @@ def test_an_undamaged_blade_shows_no_notch_and_a_blend_is_seen_after_cutting(wor
     assert abs(m2.depth_mm - h) < 0.06 and abs(m2.length_mm - L) < 0.1  # the cameras see the blended edge
     # and the measured edge profile follows the material's
     w_true, dep_true = mat.profile()
-    seen = m2.profile_depth_mm + m2.edge_offset_mm
+    seen = m2.profile_depth_mm
     true_at = np.interp(m2.profile_w_mm, w_true, dep_true)
     deep = true_at > 0.3
     assert deep.sum() > 50 and np.max(np.abs(seen[deep] - true_at[deep])) < 0.06

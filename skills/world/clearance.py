@@ -30,7 +30,7 @@ import numpy as np
 
 from skills.arm import Arm
 from skills.kinematics import backbone_layout
-from skills.world.geom2d import points_to_polyline, signed_distance_polygon
+from skills.world.geom2d import signed_distance_polygon
 from skills.world.model import World
 
 __all__ = ["Clearance", "ClearanceResult", "Contact", "body_radii", "SectionField"]
@@ -183,6 +183,9 @@ class Clearance:
         self._inner = np.column_stack([an.x_mm, an.inner_radius_mm])
         self._outer = np.column_stack([an.x_mm, an.outer_radius_mm])
         self._x_range = (float(an.x_mm[0]), float(an.x_mm[-1]))
+        segs_a = np.vstack([self._inner[:-1], self._outer[:-1]])
+        segs_ab = np.vstack([np.diff(self._inner, axis=0), np.diff(self._outer, axis=0)])
+        self._wall_segs = (segs_a, segs_ab, np.maximum((segs_ab**2).sum(axis=1), 1e-300), len(self._inner) - 1)
         self._rows = []
         for row in world.rows:
             a0, a1 = row.aerofoil.axial_extent_mm
@@ -205,6 +208,16 @@ class Clearance:
         self._section_radii = np.asarray(arm.section_outer_radii_mm)
 
     # ------------------------------------------------------------------ core
+    def _wall_distances(self, xr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unsigned distance of (x, r) points to the hub and casing profiles (one pass over both)."""
+        a, ab, L2, k = self._wall_segs
+        px, py = xr[:, 0:1], xr[:, 1:2]
+        dx, dy = px - a[:, 0], py - a[:, 1]
+        t = np.clip((dx * ab[:, 0] + dy * ab[:, 1]) / L2, 0.0, 1.0)
+        ex, ey = dx - t * ab[:, 0], dy - t * ab[:, 1]
+        d2 = ex * ex + ey * ey
+        return np.sqrt(d2[:, :k].min(axis=1)), np.sqrt(d2[:, k:].min(axis=1))
+
     def distances(self, points_base_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Centreline distance of points (N, 3, base frame) to the world and the surface code.
 
@@ -216,8 +229,7 @@ class Clearance:
         x = P[:, 0]
         rho = np.hypot(P[:, 1], P[:, 2])
         xr = np.column_stack([x, rho])
-        d_in, _ = points_to_polyline(xr, self._inner)
-        d_out, _ = points_to_polyline(xr, self._outer)
+        d_in, d_out = self._wall_distances(xr)
         within = (x >= self._x_range[0]) & (x <= self._x_range[1])
         r_in = np.interp(x, self._inner[:, 0], self._inner[:, 1])
         r_out = np.interp(x, self._outer[:, 0], self._outer[:, 1])

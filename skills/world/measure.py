@@ -54,7 +54,12 @@ class Defect:
         centre_base_mm: the notch's centre on the undamaged edge line, base frame.
         standoff_mm: distance from the left camera to the centre.
         rows: image rows that contributed.
-        profile_w_mm, profile_depth_mm: the measured set-back along the span (for plots).
+        profile_w_mm, profile_depth_mm: the measured depth of the edge along the span (mm from
+            the hub; where the edge is set back, the set-back plus ``edge_offset_mm``).
+        blade, span_length_mm: the blade measured and its span.
+        edge_point_mm: the centre on the undamaged edge line, base frame (= centre_base_mm).
+        span_dir, chord_dir: unit vectors along the edge (toward the tip) and into the chord
+            at the centre, base frame.
     """
 
     depth_mm: float
@@ -69,6 +74,11 @@ class Defect:
     profile_w_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     profile_depth_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     edge_offset_mm: float = 0.0
+    blade: str = ""
+    span_length_mm: float = 0.0
+    edge_point_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    span_dir: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    chord_dir: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
 
 def _linear(img: np.ndarray, gamma: float) -> np.ndarray:
@@ -341,7 +351,18 @@ def measure_defect(
     w_sorted = np.argsort(w)
     prof_w, prof_d = w[w_sorted], res[w_sorted]
     if notch.sum() < 3:
-        return Defect(0.0, 0.0, 0.0, 4.0 * sig + px_mm, found=False, rows=len(u), profile_w_mm=prof_w, profile_depth_mm=prof_d)
+        return Defect(
+            0.0,
+            0.0,
+            0.0,
+            4.0 * sig + px_mm,
+            found=False,
+            rows=len(u),
+            profile_w_mm=prof_w,
+            profile_depth_mm=prof_d,
+            blade=blade,
+            span_length_mm=row.span_mm,
+        )
     # the notch: the longest run of set-back rows along the span
     nz = notch[w_sorted]
     best_run, cur, start, best = 0, 0, 0, (0, 0)
@@ -391,6 +412,8 @@ def measure_defect(
     unc = math.hypot(2.0 * float(max(se[0], se[2])), 0.25 * u_sil) + 0.1 * px_mm
     centre_e = world.blade_local_to_engine(blade, np.array([[coef[0] + coef[1] * wc, 0.0, wc]]))[0]
     centre_b = world.to_base(centre_e.reshape(1, 3))[0]
+    Efr = world.edge_frame(blade, wc / row.span_mm, base=True)
+    prof_d = np.where(prof_d > thr, prof_d + u_sil, prof_d)
     return Defect(
         depth_mm=D,
         length_mm=abs(L),
@@ -404,4 +427,9 @@ def measure_defect(
         profile_w_mm=prof_w,
         profile_depth_mm=prof_d,
         edge_offset_mm=u_sil,
+        blade=blade,
+        span_length_mm=row.span_mm,
+        edge_point_mm=(float(centre_b[0]), float(centre_b[1]), float(centre_b[2])),
+        span_dir=tuple(float(v) for v in Efr[:3, 0]),  # type: ignore[arg-type]
+        chord_dir=tuple(float(v) for v in Efr[:3, 1]),  # type: ignore[arg-type]
     )
