@@ -65,9 +65,11 @@ class Uncoil(SteppedMotionSkill):
     """Feed the arm out of the drum to ``feed_mm`` of the drum with the S-bend correction of the coil's exit error.
 
     Every ``step_mm`` of feed, the uncoil solver (``skills.solvers.uncoil.solve_sbend``)
-    gives the configuration whose S-bend cancels the exit error the drum model predicts
-    (``skills.drum``); the step is sent only if its residuals are inside the tolerances.
-    Steps are solved off the tick while the drum moves.
+    gives the configuration whose S-bend (the first two sections wholly out of the guide)
+    cancels the exit error the drum model predicts (``skills.drum``); the step is sent only if
+    its residuals are inside the tolerances. Until two sections are out (100 mm with the
+    shipped arm) nothing can bend and the arm feeds straight. Steps are solved off the tick
+    while the drum moves.
 
     Reads: ``q_cmd``, ``feed_cmd_mm`` (else the pack's telemetry).
     Writes: ``q_cmd``, ``feed_cmd_mm``, appends each step to ``insertion_record``.
@@ -91,24 +93,43 @@ class Uncoil(SteppedMotionSkill):
             return f"a feed of {self._target:g} mm would pass the arm's length of {self.arm.total_length_mm:g} mm"
         if self._target < feed0_mm - 1e-6:
             return f"the arm is already out {feed0_mm:.1f} mm, past the {self._target:g} mm asked (uncoil only feeds out; use retract)"
-        from skills.solvers.uncoil import solve_sbend
+        from skills.solvers.uncoil import sbend_sections, solve_sbend
 
         self._solve = solve_sbend
+        if sbend_sections(self.arm, self._target) is None:
+            self.log(
+                "info", f"{self.name}: fewer than two sections out of the guide up to {self._target:g} mm: feeding straight (no S-bend yet)"
+            )
         return ""
 
+    def _behind(self, feed_mm: float) -> np.ndarray:
+        """Sections not wholly out of the guide at a feed (held straight)."""
+        starts = np.asarray(self.arm.section_starts_mm)
+        return starts < self.arm.total_length_mm - feed_mm - 1e-9
+
     def produce(self) -> StepResult | None:
+        from skills.solvers.uncoil import sbend_sections
+
         step = float(self.params["step_mm"])
         if self._feed0 + self._k * step >= self._target - 1e-9:
             return None
         self._k += 1
         feed = min(self._feed0 + self._k * step, self._target)
+        metrics: dict[str, float] = {"insertion_mm": feed}
+        if sbend_sections(self.arm, feed) is None:
+            # fewer than two sections out of the guide: nothing can bend yet; feed straight
+            # (tip-following, given the same exit model, corrects the error from there on)
+            q = self._q.copy()
+            q[self._behind(feed)] = 0.0
+            self._q = q
+            return self.step_result(feed, q, **metrics)
         q, residuals = self._solve(self.arm, feed, self._q)
         q = np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2)
-        why = residual_problem(
-            dict(residuals), float(self.params["exit_tolerance_mm"]), math.radians(float(self.params["exit_tolerance_deg"]))
-        )
-        metrics = {f"uncoil/{k}": float(v) for k, v in dict(residuals).items() if isinstance(v, (int, float))}
-        metrics["insertion_mm"] = feed
+        residuals = dict(residuals)
+        metrics.update({f"uncoil/{k}": float(v) for k, v in residuals.items() if isinstance(v, int | float) and not isinstance(v, bool)})
+        if residuals.get("ok") is False:
+            return self.step_result(feed, q, f"uncoil at {feed:.1f} mm: {residuals.get('reason') or 'the S-bend solver failed'}", **metrics)
+        why = residual_problem(residuals, float(self.params["exit_tolerance_mm"]), math.radians(float(self.params["exit_tolerance_deg"])))
         if why:
             return self.step_result(feed, q, f"uncoil at {feed:.1f} mm: {why}", **metrics)
         self._q = q

@@ -179,6 +179,7 @@ def fake_solvers(monkeypatch: pytest.MonkeyPatch, tmp_path: object) -> types.Sim
         return q, {"exit_position_mm": 0.01, "exit_angle_rad": 1e-4 if feed_mm < 900 else 0.1}
 
     un.solve_sbend = solve_sbend  # type: ignore[attr-defined]
+    un.sbend_sections = lambda arm, feed_mm: (0, 1)  # type: ignore[attr-defined]
     pk = types.ModuleType("skills.solvers")
     pk.__path__ = []  # type: ignore[attr-defined]
     paths = types.ModuleType("skills.paths")
@@ -393,3 +394,23 @@ def test_endoscope_rejects_a_malformed_nudge(arm: Arm, fake_solvers: types.Simpl
     e.setup(**kw)
     assert tick_tree(e, link, clock) == S.FAILURE
     assert "yaw_rad and pitch_rad numbers" in e.failure_reason
+
+
+def test_uncoil_with_the_real_sbend_solver(arm: Arm) -> None:
+    """Straight until two sections are out of the guide, then the S-bend cancels the exit error."""
+    from skills.drum import exit_error
+    from skills.solvers.uncoil import exit_residuals, sbend_sections
+
+    link, clock, _ev, kw = _env(arm)
+    u = Uncoil("uncoil", feed_mm=120.0, step_mm=10.0)
+    u.setup(**kw)
+    assert tick_tree(u, link, clock, max_ticks=20000) == S.SUCCESS, u.failure_reason
+    b = _bb()
+    rec = b.get(RECORD_KEY)
+    straight = [q for f, q in rec if f < 100.0 - 1e-9]
+    assert all(np.allclose(q, 0.0) for q in straight)
+    q_end = b.get(Q_KEY)
+    assert np.abs(q_end).max() > 1e-4  # the S-bend is there
+    res = exit_residuals(arm, 120.0, q_end, sbend_sections(arm, 120.0)[1])
+    before = exit_error(arm, 120.0)
+    assert max(res["dx_mm"], res["dz_mm"]) < 0.05 < max(abs(before.dy_mm), abs(before.dz_mm))
