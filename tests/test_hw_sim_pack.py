@@ -155,14 +155,19 @@ def test_lockstep_is_deterministic_across_processes(router_port: int) -> None:
 
 def test_watchdog_holds_in_realtime_and_sigterm_stops_within_1s(router_port: int) -> None:
     with start_pack(router_port, "rt1", clock="realtime", extra_args=FULL) as pack, PackClient(router_port, "rt1") as c:
-        assert c.setpoint(_sp(1, 150.0), L).state == "ok"
-        time.sleep(0.1)
-        assert c.state().state == "ok"
-        time.sleep(0.3)  # > 200 ms without a command
+        ack = c.setpoint(_sp(1, 150.0), L)
+        assert ack.state == "ok"
         tel = c.state()
+        end = time.monotonic() + 5.0
+        while tel.state != "hold" and time.monotonic() < end:
+            time.sleep(0.02)
+            tel = c.state()
+        # held once 200 ms of the pack's time passed without a command, not before
         assert tel.state == "hold" and not tel.watchdog_ok
-        held = tel.spool_pos_mm[1]
-        assert 0.0 < held < 30.0
+        assert tel.sim_time_s - ack.sim_time_s >= 0.2
+        time.sleep(0.3)  # the controlled stop takes 0.1 s at 400 mm/s^2
+        held = c.state().spool_pos_mm[1]
+        assert 0.0 < held < 30.0  # stopped well short of 150 mm
         time.sleep(0.2)
         assert c.state().spool_pos_mm[1] == pytest.approx(held, abs=1e-3)
         assert c.send("advance", dt_s=0.02).error.startswith("advance is for the lockstep clock")
