@@ -124,7 +124,7 @@ def envelope_depth_mm(centres_uv: np.ndarray, radius_mm: float, u_mm: np.ndarray
             float,
             "fail if the arm's model cannot reach a cutter target this closely, mm",
             unit="mm",
-            default=0.01,
+            default=0.02,
             minimum=0.0001,
             maximum=1.0,
         ),

@@ -41,11 +41,13 @@ def reverse_record(record: list[tuple[float, np.ndarray]], feed_now_mm: float, t
 class Retract(SteppedMotionSkill):
     """Switch the spindle off and back the arm out along the recorded insertion.
 
-    Each (feed, q) that ``uncoil`` and ``tip_follow`` recorded is visited in reverse, so the
-    body retraces the shapes it took on the way in (through ``skills.solvers.retract``
-    when it is installed, else the record itself). The record is trimmed as the arm
-    backs out, so a retract that is interrupted and run again starts where it stopped.
-    Works from wherever the arm is along the record (after a failure part-way in too).
+    Each (feed, q) that ``uncoil``, ``tip_follow``, ``endoscope`` and ``blend`` recorded is
+    visited in reverse, so the body retraces exactly the shapes it took on the way in (each
+    of which passed the clearance and drift guards then); the first move goes from the
+    present shape to the last recorded one at the same feed (after machining: the tool
+    sections back to their holding pose). The record is trimmed as the arm backs out, so a
+    retract that is interrupted and run again starts where it stopped. Works from wherever
+    the arm is along the record (after a failure part-way in too).
 
     Reads: ``q_cmd``, ``feed_cmd_mm``, ``insertion_record``.
     Writes: ``q_cmd``, ``feed_cmd_mm``, ``insertion_record`` (trimmed), ``spindle_rpm`` (0).
@@ -76,16 +78,7 @@ class Retract(SteppedMotionSkill):
             if np.max(np.abs(q0)) > 1e-6 and feed0_mm > to:
                 return "no insertion record and the arm is bent: nothing safe to retrace (recover along the journal)"
             record = [(to, np.zeros_like(q0))]
-        steps = reverse_record(list(record), feed0_mm, to)
-        try:
-            from skills.solvers.retract import retract_steps
-        except ImportError:
-            retract_steps = None
-        if retract_steps is not None and steps:
-            fsteps = retract_steps(self.arm, [(f, q) for f, q in reversed(steps)] + [(feed0_mm, q0)])
-            self._queue = [(float(s.insertion_mm), np.asarray(s.q, dtype=float)) for s in fsteps if float(s.insertion_mm) < feed0_mm - 1e-9]
-        else:
-            self._queue = steps
+        self._queue = reverse_record(list(record), feed0_mm, to)
         if not self._queue or self._queue[-1][0] > to + 1e-6:
             self._queue.append((to, self._queue[-1][1] if self._queue else q0))
         self._i = 0
