@@ -5,7 +5,8 @@ three kinds of impossible target) it plans ``--repeat`` times without tip-follow
 the median planning time (wall and CPU: the machine is shared), the path length and the
 smallest clearance of the tapered body beyond its radius over the insertion. Then, once per
 reachable target, it runs tip-following (``skills.solvers.tip_follow.TipFollower``, 2 mm steps)
-on the plan and prints the largest drift and the actual body's smallest clearance.
+on the plan (replanning when the actual body comes within the margin) and prints the largest
+drift and the actual body's smallest clearance.
 
 Baseline, measured in the same run: the same search answering every validity question with
 an exact distance query instead of the Lipschitz grid cache (``--no-baseline`` skips it).
@@ -115,22 +116,18 @@ def main() -> None:
         print(f"  {REACHABLE[0][0]}: cached {mc:.2f} s CPU, exact {mb:.2f} s CPU: ratio {mb / max(mc, 1e-9):.1f}x")
 
     if not args.no_follow:
-        from skills.solvers.tip_follow import TipFollower
-        from skills.world.clearance import Clearance
-
-        print("\ntip-following on each plan (2 mm steps): drift and the actual body's clearance")
-        print(f"{'target':28s} {'steps':>5s} {'drift':>6s} {'tip err':>7s} {'clear':>6s} {'wall s':>7s}")
-        cl = Clearance(world, arm)
-        for label, res in plans:
-            if not res.report.ok:
-                continue
-            w0 = time.perf_counter()
-            steps = TipFollower(arm, step_mm=2.0, drift_limit_mm=15.0).plan(res.points_mm)
-            wall = time.perf_counter() - w0
-            drift = max(s.drift_mm for s in steps)
-            terr = max(s.tip_error_mm for s in steps)
-            clear = min(cl.check(s.backbone_mm).min_mm for s in steps if s.backbone_mm is not None)
-            print(f"{label:28s} {len(steps):5d} {drift:6.2f} {terr:7.3f} {clear:6.2f} {wall:7.1f}")
+        print("\nwith the tip-following check (TipFollower, 2 mm steps; a plan whose actual body comes within the margin is replanned)")
+        print(f"{'target':28s} {'ok':>3s} {'plan s':>6s} {'follow s':>8s} {'length':>8s} {'drift':>6s} {'tip err':>7s} {'clear':>6s}  why")
+        for label, text in REACHABLE:
+            res = plan_path(world, arm, parse_target(text), PlanOptions(follow=True), distance=dist)
+            rep = res.report
+            drift = float("nan") if rep.max_drift_mm is None else rep.max_drift_mm
+            terr = float("nan") if rep.max_tip_error_mm is None else rep.max_tip_error_mm
+            clear = float("nan") if rep.follow_min_clearance_mm is None else rep.follow_min_clearance_mm
+            print(
+                f"{label:28s} {'yes' if rep.ok else 'no':>3s} {rep.plan_s:6.2f} {rep.follow_s:8.1f} {rep.length_mm:8.1f} "
+                f"{drift:6.2f} {terr:7.3f} {clear:6.2f}  {rep.reason}"
+            )
 
 
 if __name__ == "__main__":

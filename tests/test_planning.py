@@ -21,7 +21,7 @@ from skills.world.model import world_from_doc
 from skills.yamlio import parse_yaml
 
 MARGIN = 2.0
-FAST = PlanOptions(follow=False)
+FAST = PlanOptions(follow=False, time_budget_s=60.0)  # all attempts even on a loaded machine (speed is for bench/)
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +78,7 @@ def _check_followable(world, arm: Arm, result, margin: float = MARGIN) -> None: 
         "blade=ipc_r1/35 span=60%",
         "blade=ipc_r1/34 span=50%",
         "blade=ipc_r2/36 span=80%",  # stage 2
+        "blade=ipc_r2/00 span=80%",
     ],
 )
 def test_paths_to_blades_are_followable_by_the_whole_body(world, arm: Arm, dist: WorldDistance, text: str) -> None:  # noqa: ANN001

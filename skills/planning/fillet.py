@@ -67,6 +67,7 @@ def fillet_path(
     preferred_radius_mm: float = 250.0,
     radius_scale: np.ndarray | None = None,
     step_mm: float = 2.0,
+    end_straight_mm: float = 8.0,
 ) -> FilletResult:
     """Round every corner of ``vertices_mm`` with a circular arc.
 
@@ -78,6 +79,9 @@ def fillet_path(
         radius_scale: optional (K,) factor (0..1] on the radius of each corner (to tighten
             a corner that cuts too close to a surface).
         step_mm: spacing of the sampled arc points.
+        end_straight_mm: straight length kept at the start of the lead-out and the end of the
+            approach (at most 40 % of those legs), so the path leaves the guide and reaches the
+            goal along their headings.
 
     Returns:
         :class:`FilletResult` with densely sampled points (lines and arcs).
@@ -119,19 +123,22 @@ def fillet_path(
     avail_right = np.full(K, np.inf)  # ... on its outgoing leg
     for j in range(K - 1):
         i0, i1 = j, j + 1  # corners at the leg's ends (0 and K-1 are the path's ends)
+        leg = legs[j]
+        if j == 0 or j == K - 2:  # keep the lead-out and the approach partly straight
+            leg = leg - min(0.4 * leg, end_straight_mm)
         w0 = t_pref[i0] if 0 < i0 < K - 1 else 0.0
         w1 = t_pref[i1] if 0 < i1 < K - 1 else 0.0
         m0 = t_min[i0] if 0 < i0 < K - 1 else 0.0
         m1 = t_min[i1] if 0 < i1 < K - 1 else 0.0
-        if w0 + w1 <= legs[j]:
+        if w0 + w1 <= leg:
             a0, a1 = w0, w1
-        elif m0 + m1 <= legs[j]:
-            rest = legs[j] - m0 - m1
+        elif m0 + m1 <= leg:
+            rest = leg - m0 - m1
             e0, e1 = w0 - m0, w1 - m1
             f = rest / max(e0 + e1, 1e-12)
             a0, a1 = m0 + f * e0, m1 + f * e1
         else:
-            f = legs[j] / max(m0 + m1, 1e-12)
+            f = leg / max(m0 + m1, 1e-12)
             a0, a1 = f * m0, f * m1
         avail_right[i0] = a0
         avail_left[i1] = a1

@@ -121,8 +121,9 @@ class PlanReport:
         goals_tried: goal poses kept for the search; goals_rejected: rejected ones.
         corners: number of rounded corners.
         planner: OMPL planner used; states_checked: validity checks it made.
-        plan_s: time to plan (goals, search, rounding, smoothing, checks), s.
-        follow_s: time spent tip-following, s.
+        plan_s: time to plan (goals, search, rounding, smoothing, checks), without
+            tip-following, s.
+        follow_s: time spent tip-following (over every attempt), s.
     """
 
     ok: bool
@@ -373,8 +374,11 @@ def plan_path(
     states = 0
     rejected_pts = np.zeros((0, 3))
     schedule = [opt.search_extra_mm] * opt.attempts + [opt.search_extra_mm + 2.0]
-    for attempt, extra in enumerate(schedule):
-        if attempt > 0 and time.perf_counter() - t0 > opt.time_budget_s - opt.search_time_s:
+    boost = 0.0  # more room asked after the actual body came too close under tip-following
+    follow_time = 0.0
+    for attempt, extra0 in enumerate(schedule):
+        extra = extra0 + boost
+        if attempt > 0 and time.perf_counter() - t0 - follow_time > opt.time_budget_s - opt.search_time_s:
             break
         valid = make_valid(extra, thin=False)
         lead = next((lo for lo in (opt.lead_out_mm, 30.0, 10.0) if all(valid(x, 0.0, 0.0) for x in np.arange(0.0, lo + 1e-9, 1.0))), None)
@@ -418,12 +422,15 @@ def plan_path(
         if cmin < opt.margin_mm - 1e-6:
             last_fail = ("body_clearance", f"the body comes within {cmin:.2f} mm of a surface during insertion ({cwhere})")
             continue
-        report.plan_s = time.perf_counter() - t0
+        report.plan_s = time.perf_counter() - t0 - follow_time
         result = PlanResult(report, pts, cand.tcp_mm, cand.heading, clear_pts, rejected_pts, rejected_goals)
         if opt.follow:
             _follow(result, dist, arm, opt)
+            follow_time += result.report.follow_s
+            result.report.follow_s = follow_time
             if not result.report.ok and result.report.failure == "body_clearance" and attempt < len(schedule) - 1:
                 last_fail = (result.report.failure, result.report.reason)
+                boost += 1.5
                 continue
         return result
     kind, why = last_fail
@@ -437,7 +444,8 @@ def plan_path(
             goals_rejected=len(rejected_goals),
             planner=opt.planner,
             states_checked=states,
-            plan_s=time.perf_counter() - t0,
+            plan_s=time.perf_counter() - t0 - follow_time,
+            follow_s=follow_time,
         ),
         rejected_mm=rejected_pts,
         rejected_goals=rejected_goals,
@@ -507,7 +515,7 @@ def _round_and_check(
                     u2 = arc_lengths(sm)
                     need2 = profile.required_distance(u2, float(u2[-1]), opt.margin_mm)
                     slack2 = dist.distance(sm) - need2
-                    if slack2.min() >= 0.0:
+                    if slack2.min() >= 0.0 and u2[-1] <= profile.length_mm:
                         pts, u, plen, need, slack = sm, u2, float(u2[-1]), need2, slack2
             k = curvature(pts)
             lim = profile.curvature_limit_on_path(u, plen)
