@@ -623,7 +623,9 @@ def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Missio
         except FileError as exc:
             ctx.errors.append(exc)
         except Exception as exc:  # noqa: BLE001 - a model bug must still read as an error, not a traceback
-            ctx.errors.append(FileError(vals["robot"], 0, 0, "", f"cannot load the robot file: {type(exc).__name__}: {exc}", "check the robot file"))
+            ctx.errors.append(
+                FileError(vals["robot"], 0, 0, "", f"cannot load the robot file: {type(exc).__name__}: {exc}", "check the robot file")
+            )
     if load_models and vals.get("world") and importlib.util.find_spec("skills.world") is not None:
         try:
             from skills.world import load_world  # type: ignore[import-not-found]
@@ -632,7 +634,9 @@ def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Missio
         except FileError as exc:
             ctx.errors.append(exc)
         except Exception as exc:  # noqa: BLE001
-            ctx.errors.append(FileError(vals["world"], 0, 0, "", f"cannot load the world file: {type(exc).__name__}: {exc}", "check the world file"))
+            ctx.errors.append(
+                FileError(vals["world"], 0, 0, "", f"cannot load the world file: {type(exc).__name__}: {exc}", "check the world file")
+            )
     if ctx.errors or root is None:
         return None, _dedupe(ctx.errors)
     mission = Mission(

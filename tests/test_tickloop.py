@@ -237,3 +237,44 @@ def test_journal_records_transitions_commands_and_outcome(tmp_path: Path) -> Non
     assert any(r["changes"].get("main/t_move") == "SUCCESS" for r in trans)
     assert all(b["tick"] >= a["tick"] for a, b in zip(recs, recs[1:]))
     assert any(r["kind"] == "blackboard" and "moved_s" in r["changes"] for r in recs)
+
+
+class _Recorder:
+    """Records the calls the tick loop makes; can be told to break."""
+
+    def __init__(self, break_on: str | None = None) -> None:
+        self.calls: list[str] = []
+        self.break_on = break_on
+
+    def __getattr__(self, name: str):  # noqa: ANN204
+        def call(*args: object, **kwargs: object) -> None:
+            self.calls.append(name)
+            if name == self.break_on:
+                raise RuntimeError("disk full")
+
+        return call
+
+
+def test_recorder_gets_ticks_tree_and_telemetry(tmp_path: Path) -> None:
+    m = load_mission(write_mission(tmp_path, MOVE), load_models=False)
+    link = FakeLink()
+    rec = _Recorder()
+    ex = Executive(T.build_tree(m.root), link, MissionClock("lockstep", 50, source=link.pack_time_s), recorder=rec)
+    r = ex.run(max_ticks=100)
+    assert r.outcome == "succeeded"
+    assert rec.calls.count("begin_tick") == r.ticks
+    assert rec.calls.count("log_tree") == r.ticks and rec.calls.count("log_telemetry") >= r.ticks - 1
+    assert rec.calls.index("begin_tick") < rec.calls.index("log_tree")
+    assert "event" in rec.calls, "the outcome goes to the recording's log"
+
+
+def test_a_failing_recorder_never_stops_the_run(tmp_path: Path) -> None:
+    m = load_mission(write_mission(tmp_path, MOVE), load_models=False)
+    link = FakeLink()
+    rec = _Recorder(break_on="log_tree")
+    ex = Executive(T.build_tree(m.root), link, MissionClock("lockstep", 50, source=link.pack_time_s), recorder=rec)
+    r = ex.run(max_ticks=100)
+    assert r.outcome == "succeeded" and r.ticks == 51
+    assert rec.calls.count("log_tree") == 1, "the recorder is dropped after its first failure"
+    warn = [x for x in ex.journal.records if x["kind"] == "warning"]
+    assert len(warn) == 1 and "disk full" in warn[0]["text"]
