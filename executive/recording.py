@@ -65,7 +65,7 @@ __all__ = [
 APPLICATION_ID = "onwing"
 DEFAULT_CAMERAS = ("left", "right")
 FLUSH_INTERVAL_S = 0.1
-FLUSH_WAIT_S = 0.005  # longest a periodic flush waits for the file on the tick thread
+FLUSH_CONFIRM_S = 0.002  # longest a periodic flush waits, on the tick thread, to confirm the previous batch
 _TRACE_MIN_STEP_MM = 0.5
 _TRACE_MAX_POINTS = 4000
 
@@ -338,6 +338,7 @@ class Recorder:
         #: the last tick the file is known to hold (a SIGKILL after this keeps every tick up to it)
         self.last_flushed_tick: int | None = None
         self._sent_tick: int | None = None
+        self._pending_tick: int | None = None  # sent, flush started, not yet confirmed
         self._flush_timeouts = 0
         self.images_logged: dict[str, int] = {}
         self.events_logged = 0
@@ -488,8 +489,7 @@ class Recorder:
                 raise RecordingError(f"recording {self.path} is closed; cannot begin tick {tick}")
             now = time.monotonic()
             if now - self._last_flush >= self.flush_interval_s:
-                self._send_buffered()
-                self._flush_sinks()
+                self._periodic_flush(between_ticks=True)
                 self._last_flush = now
             self._tick = int(tick)
             self._sim_ns = int(round(sim_time_s * 1e9))
@@ -740,7 +740,9 @@ class Recorder:
             if self._closed:
                 return
             self._send_buffered(between_ticks=False)
-            self._flush_sinks(wait_s=timeout_s)
+            if self._flush_sinks(wait_s=timeout_s):
+                self.last_flushed_tick = self._sent_tick
+            self._pending_tick = None
             self._last_flush = time.monotonic()
 
     def _watch(self) -> None:
@@ -748,10 +750,14 @@ class Recorder:
             with self._lock:
                 if self._closed:
                     return
-                if self._has_buffered() and time.monotonic() - self._last_flush >= self.flush_interval_s:
-                    self._send_buffered(between_ticks=False)
-                    self._flush_sinks()
+                if time.monotonic() - self._last_flush < self.flush_interval_s:
+                    continue
+                if self._has_buffered():
+                    self._periodic_flush(between_ticks=False)
                     self._last_flush = time.monotonic()
+                elif self._pending_tick is not None and self._flush_sinks(wait_s=FLUSH_CONFIRM_S):
+                    self.last_flushed_tick = self._pending_tick
+                    self._pending_tick = None
 
     def close(self) -> None:
         """Flush and finalise the file (and stop streaming). Safe to call twice."""
@@ -760,7 +766,8 @@ class Recorder:
             if self._closed:
                 return
             self._send_buffered()
-            self._flush_sinks(final=True)
+            if self._flush_sinks(final=True):
+                self.last_flushed_tick = self._sent_tick
             self._closed = True
             self.rec.disconnect()
 
@@ -787,11 +794,23 @@ class Recorder:
             comps.append(rr.LineStrips3D([pts], radii=0.25, colors=[rgb]))
         self.rec.log(path, *comps, static=static)
 
-    def _flush_sinks(self, final: bool = False, wait_s: float = FLUSH_WAIT_S) -> None:
-        """Push what was sent to the file (and viewer); wait at most ``wait_s`` so a busy machine never stalls a tick.
+    def _periodic_flush(self, between_ticks: bool) -> None:
+        """Confirm the previous batch (it had a whole interval to reach the file), send the new one, start its flush.
 
-        ``last_flushed_tick`` moves only when the wait confirms the data is written; a flush
-        that times out keeps going in the background and is confirmed by a later one.
+        The tick thread never waits for the batch it has just sent: ``last_flushed_tick`` lags
+        one interval (<= 0.1 s) behind what is already on its way to the file.
+        """
+        if self._pending_tick is not None and self._flush_sinks(wait_s=FLUSH_CONFIRM_S):
+            self.last_flushed_tick = self._pending_tick
+        self._send_buffered(between_ticks)
+        self._flush_sinks(wait_s=0.0)
+        self._pending_tick = self._sent_tick
+
+    def _flush_sinks(self, final: bool = False, wait_s: float = 2.0) -> bool:
+        """Push what was sent to the file (and viewer), waiting at most ``wait_s`` (0: only start it).
+
+        Returns:
+            True when the wait confirmed that everything sent so far is written.
         """
         wait = 10.0 if final else wait_s
         if self._network and not self._blocking_flush and not final:
@@ -803,10 +822,11 @@ class Recorder:
             if self._network and self._blocking_flush and self._flush_timeouts >= 20:
                 self._blocking_flush = False
                 self._text("log", f"recording: the viewer at {self.viewer_url} is not keeping up; streaming without waiting", "WARN")
-            return
-        if wait > 0.0:
-            self._flush_timeouts = 0
-            self.last_flushed_tick = self._sent_tick
+            return False
+        if wait <= 0.0:
+            return False
+        self._flush_timeouts = 0
+        return True
 
     def _has_buffered(self) -> bool:
         return bool(self._est or self._truth or self._tel or self._auto_pending or self._trace_dirty or any(self._scalars.values()))
