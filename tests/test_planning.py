@@ -154,3 +154,14 @@ def test_path_file_loads_with_the_solvers_reader(world, arm: Arm, dist: WorldDis
     spec = load_path(f)
     assert spec.length_mm == pytest.approx(res.report.length_mm, abs=1.0)
     assert np.linalg.norm(spec.points_mm(2.0)[-1] - res.points_mm[-1]) < 0.5
+
+
+def test_tool_pose_target_in_the_engine_frame(world, arm: Arm, dist: WorldDistance) -> None:  # noqa: ANN001
+    # the camera pose in front of blade 34's edge, given as a tool pose in the engine frame
+    edge = world.edge_frame("ipc_r1/34", 0.5, base=False)
+    axis = np.array([1.0, 0.0, 0.0])
+    tcp_e = edge[:3, 3] - 15.0 * axis
+    res = plan_path(world, arm, PoseTarget(tuple(tcp_e), tuple(axis), frame="engine"), FAST, distance=dist)
+    _check_followable(world, arm, res)
+    assert np.allclose(res.tcp_mm, world.to_base(tcp_e[None])[0], atol=1e-6)
+    assert np.allclose(res.heading, world.base_from_engine[:3, :3] @ axis, atol=1e-9)
