@@ -109,6 +109,8 @@ class Renderer:
         range_mm: rays end here (the light has fallen off to darkness); only surfaces within
             it are put in the scene.
         gamma: the sensor's encoding, grey = 255 (E / E_max)^(1 / gamma).
+        detail_mm: edges nearer than this are rendered at full resolution and anti-aliased;
+            farther ones (dim) keep the half-resolution samples.
     """
 
     def __init__(
@@ -120,6 +122,7 @@ class Renderer:
         threads: int = 2,
         range_mm: float = 250.0,
         gamma: float = 2.2,
+        detail_mm: float = 80.0,
     ) -> None:
         try:
             from embreex import rtcore_scene  # noqa: F401
@@ -133,6 +136,7 @@ class Renderer:
         self._pool = ThreadPoolExecutor(max(1, threads)) if threads > 1 else None
         self._threads = max(1, threads)
         self.range_mm = float(range_mm)
+        self.detail_mm = float(detail_mm)
         self.gamma = float(gamma)
         meshes = world.meshes()
         self._tris: dict[str, np.ndarray] = {}
@@ -323,7 +327,9 @@ class Renderer:
         tt = tt.astype(np.float64)
         ob = cv2.remap(o_c.astype(np.float32), self._map_x, self._map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE).astype(int)
         # 2. full resolution where the coarse samples disagree (surface change, depth step)
-        unsafe_c = cv2.dilate(steps(o_c, t_c, 0.05).astype(np.uint8), np.ones((3, 3), np.uint8))
+        # (only near surfaces: beyond ``detail_mm`` the dim far engine keeps the coarse samples)
+        near_c = cv2.erode(np.where(np.isfinite(t_c), t_c, 1e6).astype(np.float32), np.ones((3, 3), np.uint8)) < self.detail_mm
+        unsafe_c = cv2.dilate((steps(o_c, t_c, 0.05) & near_c).astype(np.uint8), np.ones((3, 3), np.uint8))
         unsafe = cv2.resize(unsafe_c, (W, H), interpolation=cv2.INTER_NEAREST).astype(bool)
         iy, ix = np.nonzero(unsafe)
         if iy.size:
