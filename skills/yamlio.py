@@ -9,6 +9,7 @@ bad input files; its message reads ``file:line:col: field: what is wrong (what t
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -150,7 +151,67 @@ def _convert(node: yaml.Node, path: Key, marks: dict[Key, tuple[int, int]], file
         return out
     if isinstance(node, yaml.SequenceNode):
         return [_convert(v, (*path, i), marks, file) for i, v in enumerate(node.value)]
-    return yaml.SafeLoader.construct_object(_LOADER, node, deep=True)  # type: ignore[arg-type]
+    value = yaml.SafeLoader.construct_object(_LOADER, node, deep=True)  # type: ignore[arg-type]
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > sys.float_info.max:
+        raise FileError(
+            file, node.start_mark.line + 1, node.start_mark.column + 1, dotted(path), "number too large", "write a number below 1e308"
+        )
+    return value
+
+
+#: Limits on a document's shape: deeper nesting or more values (aliases expanded) are refused
+#: before the document is built, so that no file can exhaust the stack or the memory.
+MAX_DEPTH = 100
+MAX_VALUES = 1_000_000
+
+
+def _check_shape(text: str, file: str) -> None:
+    """Refuse documents nested deeper than MAX_DEPTH, with more than MAX_VALUES values once
+    aliases are expanded ("billion laughs"), or with an alias inside its own anchor."""
+    depth = 0
+    count = 0
+    sizes: dict[str, int] = {}
+    open_: list[tuple[str | None, int]] = []
+    for ev in yaml.parse(text, Loader=yaml.SafeLoader):
+        mark = ev.start_mark
+        if isinstance(ev, yaml.MappingStartEvent | yaml.SequenceStartEvent):
+            depth += 1
+            count += 1
+            if depth > MAX_DEPTH:
+                raise FileError(
+                    file,
+                    mark.line + 1,
+                    mark.column + 1,
+                    "",
+                    f"nested more than {MAX_DEPTH} levels deep",
+                    "flatten it; a mission can use include",
+                )
+            open_.append((ev.anchor, count))
+        elif isinstance(ev, yaml.MappingEndEvent | yaml.SequenceEndEvent):
+            depth -= 1
+            anchor, start = open_.pop()
+            if anchor is not None:
+                sizes[anchor] = count - start + 1
+        elif isinstance(ev, yaml.ScalarEvent):
+            count += 1
+            if ev.anchor is not None:
+                sizes[ev.anchor] = 1
+        elif isinstance(ev, yaml.AliasEvent):
+            if ev.anchor in sizes:
+                count += sizes[ev.anchor]
+            elif any(a == ev.anchor for a, _ in open_):
+                raise FileError(
+                    file,
+                    mark.line + 1,
+                    mark.column + 1,
+                    "",
+                    f"alias *{ev.anchor} is inside its own anchor",
+                    "a document must not contain itself",
+                )
+        if count > MAX_VALUES:
+            raise FileError(
+                file, mark.line + 1, mark.column + 1, "", f"more than {MAX_VALUES} values (aliases expanded)", "make the document smaller"
+            )
 
 
 class _Loader(yaml.SafeLoader):
@@ -167,6 +228,7 @@ def parse_yaml(text: str, file: str = "<string>") -> Doc:
         FileError: on a syntax error (with its line and column), or an empty document.
     """
     try:
+        _check_shape(text, file)
         node = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
