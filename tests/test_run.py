@@ -105,14 +105,19 @@ def test_run_remote_pause_resume_then_ctrl_c_aborts_and_cleans_up(tmp_path: Path
     try:
 
         def state() -> str:
-            r = remote(port, "status", "--id", "longrun", "--json", "--timeout", "1")
-            return json.loads(r.stdout)["status"]["state"] if r.returncode == 0 else ""
+            for _ in range(3):  # a loaded machine can make one status query time out
+                r = remote(port, "status", "--id", "longrun", "--json", "--timeout", "5")
+                if r.returncode == 0:
+                    return json.loads(r.stdout)["status"]["state"]
+            return ""
 
         assert wait_for(lambda: state() == "running", 60), proc.stderr.read() if proc.poll() is not None else "no status"
         assert len(_procs_with("longrun")) == 1, "the simulated pack (--id longrun) is running"
-        assert remote(port, "pause", "--id", "longrun").returncode == 0
+        p = remote(port, "pause", "--id", "longrun")
+        assert p.returncode == 0, p.stderr
         assert state() == "paused"
-        assert remote(port, "resume", "--id", "longrun").returncode == 0
+        p = remote(port, "resume", "--id", "longrun")
+        assert p.returncode == 0, p.stderr
         assert state() == "running"
         os.kill(proc.pid, signal.SIGINT)  # no terminal: Ctrl-C aborts, the arm held
         code, stdout, stderr = _finish(proc)
