@@ -588,8 +588,15 @@ class Executive:
         if self.root.status == Status.RUNNING:
             try:
                 self.root.stop(Status.INVALID)
-            except Exception:  # noqa: BLE001 - a terminate hook failed: keep making the pack safe
+            except Exception:  # noqa: BLE001 - a terminate hook failed: halt the rest one by one
                 self.journal.write("error", text="halting the tree raised", traceback=traceback.format_exc())
+                for b in list(self.root.iterate()):
+                    if b.status == Status.RUNNING:
+                        try:
+                            b.stop(Status.INVALID)
+                        except Exception:  # noqa: BLE001
+                            self.journal.write("error", text=f"halting {b.name} raised", traceback=traceback.format_exc())
+                            b.status = Status.INVALID
         tree_text = T.render(self.root)
         try:
             if self.link.alive():

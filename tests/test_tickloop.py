@@ -278,3 +278,20 @@ def test_a_failing_recorder_never_stops_the_run(tmp_path: Path) -> None:
     assert rec.calls.count("log_tree") == 1, "the recorder is dropped after its first failure"
     warn = [x for x in ex.journal.records if x["kind"] == "warning"]
     assert len(warn) == 1 and "disk full" in warn[0]["text"]
+
+
+def test_a_terminate_hook_that_raises_does_not_stop_the_others_halting(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    ex, link = make(tmp_path, "parallel: {children: [{t_move: {duration_s: 100}}, {t_forever: {}}]}")
+    for _ in range(3):
+        ex.iterate()
+
+    def bad_terminate(self: TMove, new_status: Status) -> None:
+        raise RuntimeError("cannot stop")
+
+    monkeypatch.setattr(TMove, "terminate", bad_terminate)
+    ex.post("abort")
+    r = ex.run()
+    assert r.outcome == "aborted"
+    f = node(ex, "parallel/t_forever")
+    assert f.terminated == Status.INVALID, "the other running skill was halted too"
+    assert link.names()[-2:] == ["spindle", "hold"], "and the pack made safe"
