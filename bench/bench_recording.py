@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from executive.recording import Recorder, cable_path, section_path, spool_path
+from executive.recording import CABLES_ENTITY, SPOOLS_ENTITY, Recorder, section_path
 from skills import cables, kinematics
 from skills.arm import Arm
 from skills.protocol import SCHEMA, Telemetry, Truth
@@ -81,10 +81,13 @@ def bench_recorder(arm: Arm, frames, folder: Path, channel_entities: bool = Fals
     rec = Recorder(folder / "bench.rrd", recording_name="bench", channel_entities=channel_entities)
     rec.log_static(arm, robot_text="bench", mission_text="bench")
     costs = []
+    cpu = []
     flushed = []
     t_next = time.perf_counter()
+    p0 = time.process_time()
     for i, (_q, _bb, tel, tru) in enumerate(frames):
         sent = rec._sent_tick
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         rec.begin_tick(i, i * TICK_PERIOD_S)
         flushed.append(rec._sent_tick != sent)
@@ -93,18 +96,26 @@ def bench_recorder(arm: Arm, frames, folder: Path, channel_entities: bool = Fals
         rec.log_metrics(drift_mm=0.1 * i, tip_error_mm=0.2, clearance_mm=3.0, insertion_mm=0.5 * i, solve_ms=1.0)
         rec.log_tree(*_tree(i))
         costs.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         # pace like the tick loop so the 0.1 s flush falls every ~5 ticks
         t_next += TICK_PERIOD_S
         time.sleep(max(0.0, t_next - time.perf_counter()))
     t0 = time.perf_counter()
     rec.close()
     close_s = time.perf_counter() - t0
+    proc_cpu = time.process_time() - p0  # every thread of the process, Rerun's own included
+    c = np.array(cpu)
+    print(
+        f"  CPU of the tick thread per tick: median {np.median(c) * 1e6:.1f} us, mean {c.mean() * 1e6:.1f} us"
+        f" ({c.mean() / TICK_PERIOD_S * 100:.2f} % of the tick period); whole process incl. Rerun's threads:"
+        f" {proc_cpu / len(frames) * 1e6:.1f} us per tick ({proc_cpu / len(frames) / TICK_PERIOD_S * 100:.2f} %)"
+    )
     print(f"  close (final flush, footer): {close_s * 1e3:.1f} ms")
     return np.array(costs), np.array(flushed)
 
 
 def bench_naive(arm: Arm, frames, folder: Path) -> np.ndarray:
-    """Baseline: the same frame with one rr.log per entity per tick."""
+    """Baseline: the same entities (no shape estimate, no tree) with one rr.log per entity per tick."""
     s = rr.RecordingStream("onwing-bench", recording_id=uuid.uuid4())
     s.save(folder / "naive.rrd")
     idx, _ = kinematics.backbone_layout(arm)
@@ -117,10 +128,10 @@ def bench_naive(arm: Arm, frames, folder: Path) -> np.ndarray:
         for k in range(12):
             s.log(section_path(k), rr.LineStrips3D([bb[max(40 * k, 0) : 40 * k + 41]]))
         s.log("world/truth/backbone", rr.LineStrips3D([np.asarray(tru.backbone_mm).reshape(-1, 3)]))
-        for j, v in enumerate(tel.spool_pos_mm):
-            s.log(spool_path(j), rr.Scalars(v))
-        for j, v in enumerate(tel.tension_n):
-            s.log(cable_path(j), rr.Scalars(v))
+        s.log(SPOOLS_ENTITY, rr.Scalars(tel.spool_pos_mm))
+        s.log(CABLES_ENTITY, rr.Scalars(tel.tension_n))
+        s.log("pack/drum/feed_mm", rr.Scalars(tel.drum_feed_mm))
+        s.log("pack/spindle/rpm", rr.Scalars(tel.spindle_rpm))
         for name in ("drift_mm", "tip_error_mm", "clearance_mm", "insertion_mm", "solve_ms"):
             s.log(f"metrics/{name}", rr.Scalars(1.0))
         costs.append(time.perf_counter() - t0)
