@@ -303,15 +303,19 @@ class Recorder:
         self.rec.set_log_time_enabled(False)  # we log our own wall_time timeline
         sinks: list[Any] = [rr.FileSink(self.path)]
         self.viewer_url: str | None = None
-        if spawn_viewer:
-            self.viewer_url = self._spawn_viewer()
-            sinks.append(rr.GrpcSink(self.viewer_url))
-        if connect_url:
-            url = normalise_viewer_url(connect_url)
-            _check_reachable(url)
-            if url != self.viewer_url:
-                sinks.append(rr.GrpcSink(url))
-            self.viewer_url = self.viewer_url or url
+        try:
+            if spawn_viewer:
+                self.viewer_url = self._spawn_viewer()
+                sinks.append(rr.GrpcSink(self.viewer_url))
+            if connect_url:
+                url = normalise_viewer_url(connect_url)
+                _check_reachable(url)
+                if url != self.viewer_url:
+                    sinks.append(rr.GrpcSink(url))
+                self.viewer_url = self.viewer_url or url
+        except RecordingError:
+            self.path.unlink(missing_ok=True)  # no half-made recording left behind
+            raise
         self._network = len(sinks) > 1
         self._blocking_flush = True
         self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(self._cameras, channel_entities=self.channel_entities))

@@ -301,6 +301,7 @@ def test_errors_say_what_to_do(tmp_path) -> None:
 
     with pytest.raises(RecordingError, match="no Rerun viewer at"):
         Recorder(tmp_path / "c.rrd", recording_name="c", connect_url=f"127.0.0.1:{free_port()}")
+    assert not (tmp_path / "c.rrd").exists()
     (tmp_path / "blocker").write_text("a file, not a folder")
     with pytest.raises(RecordingError, match="cannot write the recording"):
         Recorder(tmp_path / "blocker" / "x.rrd", recording_name="c")
