@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
+import threading
 from typing import Any
 
 __all__ = ["add_arguments", "main"]
@@ -47,9 +49,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run the pack until SIGTERM or SIGINT."""
+    """Run the pack until SIGTERM or SIGINT.
+
+    The signal handlers are installed first thing, so a stop asked for during start-up is
+    honoured as soon as the node exists. Once the node has closed its Zenoh session the
+    process leaves at once (``os._exit`` after flushing): the interpreter's teardown of the
+    numerical libraries would otherwise take a few hundred ms more than the 1 s budget allows
+    on a busy machine.
+    """
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s hw_sim %(levelname)s %(message)s", stream=sys.stderr)
     log = logging.getLogger("hw_sim")
+    stop_requested = threading.Event()
+    holder: list[Any] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        log.info("signal %d: stopping", signum)
+        stop_requested.set()
+        if holder:
+            holder[0].stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    code = _run(args, log, stop_requested, holder)
+    if holder:  # the node ran and closed its session: nothing is left that needs a teardown
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threading.Event, holder: list[Any]) -> int:
     from hw_sim.node import PackNode, parse_clock
     from skills import netconfig
     from skills.arm import Arm
@@ -107,11 +137,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"onwing sim: {exc}", file=sys.stderr)
         return 2
     node = PackNode(sim, args.robot_id, zconf, clock)
-
-    def on_signal(signum: int, _frame: object) -> None:
-        log.info("signal %d: stopping", signum)
-        node.stop()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    holder.append(node)
+    if stop_requested.is_set():
+        return 0
     return node.run()
