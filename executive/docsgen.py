@@ -193,6 +193,8 @@ def missions_markdown() -> str:
         "  **Nudge** (endoscope mode) adds a yaw/pitch change to `endoscope_nudge`. A malformed, unknown or",
         "  impossible command gets an error reply with the reason and changes nothing.",
         "- Ctrl-C pauses and asks whether to resume or abort (a second Ctrl-C, or no terminal, aborts).",
+        "- After a crash, `onwing recover --journal runs/<mission>-<time>.jsonl [--yes]` attaches to the pack,",
+        "  shows where the arm is against the journal and retracts along the recorded setpoints in reverse.",
         "- Remote keys: `onwing/@v1/<id>/exec/cmd/{status,pause,resume,abort,step,nudge}` (queryables, JSON",
         "  `ExecCommand`; replies `Ack` or `ExecStatus`), `onwing/@v1/<id>/exec/status` (published JSON",
         "  `ExecStatus`: mission, state, tick, time, active path, every node's status, blackboard summary),",
