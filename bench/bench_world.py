@@ -2,6 +2,8 @@
 
 Run: ``python bench/bench_world.py`` (about a minute). Prints medians, and the clearance check
 against a python-fcl baseline (capsules vs the world's BVH meshes) measured in the same run.
+Wall times depend on what else the machine runs; the render's CPU time (both threads) does
+much less.
 """
 
 from __future__ import annotations
@@ -89,10 +91,14 @@ def main() -> int:
     n = len(pts)
     cl.check(pts, rad, sec)
     t_check = _median_s(lambda: cl.check(pts, rad, sec), 300)
+    c0 = time.process_time()
+    for _ in range(300):
+        cl.check(pts, rad, sec)
+    cpu_check = (time.process_time() - c0) / 300
     res = cl.check(pts, rad, sec)
     print(f"clearance: {n}-point arm, world fields built in {t_build * 1e3:.0f} ms")
     print(
-        f"  Clearance.check median {t_check * 1e3:.3f} ms (min clearance {res.min_mm:.2f} mm to {res.nearest_surface[int(np.argmin(res.min_distance_mm))]})"
+        f"  Clearance.check median {t_check * 1e3:.3f} ms wall, {cpu_check * 1e3:.3f} ms CPU (min clearance {res.min_mm:.2f} mm to {res.nearest_surface[int(np.argmin(res.min_distance_mm))]})"
     )
     try:
         run, ncap = _fcl_baseline(world, pts, rad, sec, arm.n_sections)
@@ -116,7 +122,14 @@ def main() -> int:
     C = E @ camera_poses(tcp, arm.end_effector.cameras)["left"]
     light = (E @ np.append(tcp[:3, 3], 1.0))[:3]
     t_frame = _median_s(lambda: r.render(C, light), 15)
-    print(f"render: 640x480 frame median {t_frame * 1e3:.1f} ms ({r.last_stats})")
+    cpu = []
+    for _ in range(15):
+        c0 = time.process_time()
+        r.render(C, light)
+        cpu.append(time.process_time() - c0)
+    print(
+        f"render: 640x480 frame median {t_frame * 1e3:.1f} ms wall, {statistics.median(cpu) * 1e3:.1f} ms CPU over both threads ({r.last_stats})"
+    )
 
     # measurement error vs stand-off
     (d,) = world.defects

@@ -250,18 +250,22 @@ class Clearance:
             t_mid = np.clip(a, a0, a1) * tan_st
             rel = ps - row.phase_rad - t_mid / rs
             kf = np.floor(rel / row.pitch_rad)
-            best_s = np.full(sel.size, np.inf)
-            best_k = np.zeros(sel.size, dtype=int)
-            for dk in (0.0, 1.0):
-                k = (kf + dk).astype(int) % row.count
-                dphi = (ps - (row.phase_rad + k * row.pitch_rad) + math.pi) % (2.0 * math.pi) - math.pi
-                at = np.column_stack([a, rs * dphi])
-                d2 = fld(at) if fld is not None else signed_distance_polygon(at, poly)[0]
-                excess = np.maximum.reduce([rs - row.tip_radius_mm, row.hub_radius_mm - rs, np.zeros_like(rs)])
-                d = np.where(excess > 0.0, np.where(d2 > 0.0, np.hypot(d2, excess), excess), d2)
-                better = d < best_s
-                best_s = np.where(better, d, best_s)
-                best_k = np.where(better, k, best_k)
+            n_s = sel.size
+            k = (np.concatenate([kf, kf + 1.0]).astype(int)) % row.count  # the aerofoils either side
+            ps2 = np.concatenate([ps, ps])
+            rs2 = np.concatenate([rs, rs])
+            dphi = (ps2 - (row.phase_rad + k * row.pitch_rad) + math.pi) % (2.0 * math.pi) - math.pi
+            at = np.empty((2 * n_s, 2))
+            at[:n_s, 0] = a
+            at[n_s:, 0] = a
+            at[:, 1] = rs2 * dphi
+            d2 = fld(at) if fld is not None else signed_distance_polygon(at, poly)[0]
+            excess = np.maximum(np.maximum(rs2 - row.tip_radius_mm, row.hub_radius_mm - rs2), 0.0)
+            if excess.any():
+                d2 = np.where(excess > 0.0, np.where(d2 > 0.0, np.hypot(d2, excess), excess), d2)
+            second = d2[n_s:] < d2[:n_s]
+            best_s = np.where(second, d2[n_s:], d2[:n_s])
+            best_k = np.where(second, k[n_s:], k[:n_s])
             upd = best_s < best[sel]
             best[sel[upd]] = best_s[upd]
             code[sel[upd]] = 1000 * ri + best_k[upd]

@@ -373,11 +373,20 @@ class World:
 
         Names: ``annulus/inner``, ``annulus/outer`` and ``<row>/<kk>`` for every aerofoil.
         ``blade_state`` maps blade names to :class:`~skills.world.material.BladeMaterial` for
-        blades whose leading edge has changed (default: the world's defects as built).
+        blades whose leading edge has changed (default: the world's defects as built). The
+        default set is built once per world and shared: do not modify its meshes.
         """
         from skills.world.meshes import world_meshes
 
-        return world_meshes(self, blade_state)
+        if blade_state:
+            return world_meshes(self, blade_state)
+        return dict(self._default_meshes)
+
+    @cached_property
+    def _default_meshes(self) -> dict:
+        from skills.world.meshes import world_meshes
+
+        return world_meshes(self, None)
 
 
 # ---------------------------------------------------------------------- loading
