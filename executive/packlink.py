@@ -36,17 +36,25 @@ from skills.link import LinkError
 __all__ = ["PackLink", "TelemetryHealth", "open_session", "LinkError"]
 
 
-def open_session(config: dict[str, Any]) -> zenoh.Session:
-    """Open a Zenoh session from a :mod:`skills.netconfig` dict.
+def open_session(config: dict[str, Any], config_file: str | None = None) -> zenoh.Session:
+    """Open a Zenoh session from a :mod:`skills.netconfig` dict, optionally over a JSON5 file.
+
+    ``config_file`` (zenoh's format, e.g. ``deploy/secure/clients/executive.json5``) carries the
+    credentials, TLS and the like; the dict's endpoints are set over it.
 
     Raises:
-        LinkError: the session cannot be opened (e.g. nothing listens at the endpoint).
+        LinkError: the file is invalid, or the session cannot be opened (nothing listens at
+            the endpoint, credentials refused).
     """
     try:
-        return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+        conf = netconfig.zenoh_config(config, base_file=config_file) if config_file else zenoh.Config.from_json5(json.dumps(config))
+    except ValueError as exc:
+        raise LinkError(str(exc)) from None
+    try:
+        return zenoh.open(conf)
     except Exception as exc:  # noqa: BLE001 - zenoh raises a plain ZError
         eps = config.get("connect", {}).get("endpoints") or config.get("listen", {}).get("endpoints")
-        raise LinkError(f"cannot open a Zenoh session ({config.get('mode')} {eps}): {exc}") from None
+        raise LinkError(f"cannot open a Zenoh session ({config.get('mode')} {eps}): {netconfig.zenoh_error_text(exc)}") from None
 
 
 @dataclass
@@ -76,6 +84,7 @@ class PackLink:
         command_timeout_s: how long a command waits for its reply.
         advance_timeout_s: how long a lockstep ``advance`` may take.
         session: an already open session to use instead (not closed by :meth:`close`).
+        zenoh_config_file: a zenoh JSON5 client config (credentials, TLS) the endpoints are set over.
 
     Raises:
         LinkError: the session cannot be opened.
@@ -89,6 +98,7 @@ class PackLink:
         command_timeout_s: float = 2.0,
         advance_timeout_s: float = 10.0,
         session: zenoh.Session | None = None,
+        zenoh_config_file: str | None = None,
     ) -> None:
         self.robot_id = robot_id
         self.keys = P.Keys(robot_id)
@@ -98,7 +108,7 @@ class PackLink:
         if session is None:
             if connect is None:
                 raise LinkError("no endpoint to connect to")
-            self.session = open_session(netconfig.client_config(connect))
+            self.session = open_session(netconfig.client_config(connect), zenoh_config_file)
         else:
             self.session = session
         self._lock = threading.Lock()

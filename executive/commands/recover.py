@@ -26,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clock", default=None, help="lockstep, realtime or xN (default: the journal's)")
     parser.add_argument("--yes", action="store_true", help="retract without asking")
     parser.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the pack")
+    parser.add_argument("--zenoh-config", default=None, metavar="FILE", help="zenoh JSON5 client config (credentials, TLS)")
 
 
 def _say(text: str) -> None:
@@ -91,7 +92,7 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
         _say(f"onwing recover: {args.journal} holds no accepted setpoint: nothing to retract along")
         return 1
     try:
-        link = PackLink(connect, robot_id)
+        link = PackLink(connect, robot_id, zenoh_config_file=args.zenoh_config)
     except (LinkError, ValueError) as exc:
         _say(f"onwing recover: cannot connect to {connect}: {exc}")
         return 1

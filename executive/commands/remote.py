@@ -25,6 +25,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--operator", default="", help="name recorded in the journal")
     parser.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the reply")
     parser.add_argument("--json", action="store_true", help="print the reply as JSON")
+    parser.add_argument(
+        "--zenoh-config",
+        default=None,
+        metavar="FILE",
+        help="zenoh JSON5 client config (credentials, TLS), e.g. deploy/secure/clients/operator.json5",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -47,7 +53,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     operator = args.operator or getpass.getuser()
     try:
-        session = open_session(netconfig.client_config([args.connect]))
+        session = open_session(netconfig.client_config([args.connect]), args.zenoh_config)
     except (LinkError, ValueError) as exc:
         print(f"onwing remote: {exc}", file=sys.stderr)
         return 2

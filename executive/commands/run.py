@@ -38,6 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--id", default=None, dest="robot_id", help="robot id (default: the mission's pack.robot_id, r1)")
     parser.add_argument("--tick-hz", type=float, default=None, help="tick rate on the mission clock (default: the mission's tick_hz, 50)")
     parser.add_argument("--out", type=Path, default=Path("runs"), help="folder for the recording, journal and pack log (default runs/)")
+    parser.add_argument(
+        "--zenoh-config",
+        default=None,
+        metavar="FILE",
+        help="zenoh JSON5 client config (credentials, TLS), e.g. deploy/secure/clients/executive.json5",
+    )
     parser.add_argument("--listen", default=None, metavar="ENDPOINT", help="embedded router endpoint (default tcp/127.0.0.1:<free port>)")
     parser.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
     parser.add_argument("--fault-injection", action="store_true", help="start the embedded pack with fault injection (tests)")
@@ -207,7 +213,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
         connect = endpoint
         _say(f"onwing run: embedded router on {endpoint}; simulated pack {robot_id!r} starting (log {pack_log})")
     try:
-        link = PackLink(connect, robot_id)
+        link = PackLink(connect, robot_id, zenoh_config_file=args.zenoh_config)
     except (LinkError, ValueError) as exc:
         _say(f"onwing run: cannot connect to the router at {connect}: {exc}")
         return 1
