@@ -535,13 +535,13 @@ class TipFollower:
         ok, reason = True, ""
         k = self.steps_taken + 1
         qq = q.reshape(self.arm.n_sections, 2)
-        at_lim = np.abs(qq) >= np.repeat(self.arm.joint_limits_rad[:, None], 2, 1) * (1 - 1e-6)
+        at_lim = np.abs(qq) >= np.repeat(self.arm.joint_limits_rad[:, None], 2, 1) * 0.9
         if tip_err > self.tip_tolerance_mm:
             ok = False
             if at_lim.any():
                 sec = int(np.argwhere(at_lim)[0][0])
                 lim_deg = math.degrees(self.arm.joint_limits_rad[sec])
-                reason = f"step {k} (insertion {feed:.1f} mm): the path needs section {sec + 1} to bend beyond its {lim_deg:.0f} deg limit (tip error {tip_err:.2f} mm)"
+                reason = f"step {k} (insertion {feed:.1f} mm): the path needs section {sec + 1} to bend to its {lim_deg:.0f} deg limit and beyond (tip error {tip_err:.2f} mm)"
             elif not conv:
                 reason = f"step {k} (insertion {feed:.1f} mm): the solver did not converge (tip error {tip_err:.2f} mm)"
             else:
