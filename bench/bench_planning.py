@@ -35,6 +35,7 @@ REACHABLE = [
     ("stage 1 blade 34", "blade=ipc_r1/34 span=50%"),
     ("stage 2 blade 36", "blade=ipc_r2/36 span=80%"),
     ("stage 2 blade 00", "blade=ipc_r2/00 span=80%"),
+    ("stage 2 blade 35", "blade=ipc_r2/35 span=80%"),
 ]
 
 

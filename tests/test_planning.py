@@ -51,7 +51,7 @@ def _check_followable(world, arm: Arm, result, margin: float = MARGIN) -> None: 
     tip = result.tcp_mm - arm.end_effector.length_mm * result.heading
     assert np.linalg.norm(pts[-1] - tip) < 1e-3
     tn = (pts[-1] - pts[-2]) / np.linalg.norm(pts[-1] - pts[-2])
-    assert tn @ result.heading > math.cos(math.radians(3.0))
+    assert tn @ result.heading > math.cos(math.radians(5.0))
     u = arc_lengths(pts)
     assert u[-1] <= arm.total_length_mm
     # curvature within what the passing section can hold

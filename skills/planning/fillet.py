@@ -67,7 +67,7 @@ def fillet_path(
     preferred_radius_mm: float = 250.0,
     radius_scale: np.ndarray | None = None,
     step_mm: float = 2.0,
-    end_straight_mm: float = 8.0,
+    end_straight_mm: float = 4.0,
 ) -> FilletResult:
     """Round every corner of ``vertices_mm`` with a circular arc.
 

@@ -217,8 +217,9 @@ def insertion_clearance(
 
     At feed f the arm's centreline is the path from the exit to arc length f, the part at path
     arc u being the arm's arc u + L - f (its radius); the end-effector continues straight with
-    the tip's radius. Returns (smallest clearance beyond the radius, "section k / surface",
-    feed at which it occurs).
+    the tip's radius. Checked with the world's :class:`~skills.world.clearance.Clearance`
+    (which also tests segment midpoints near a surface). Returns (smallest clearance beyond
+    the radius, "section k / surface", feed at which it occurs).
     """
     arm = profile.arm
     P = np.asarray(points_mm, dtype=float)
@@ -244,11 +245,10 @@ def insertion_clearance(
         allp = np.vstack([pts, tail])
         allr = np.concatenate([rad, np.full(len(tail), arm.section_outer_radii_mm[-1])])
         alls = np.concatenate([sec, np.full(len(tail), arm.n_sections - 1)])
-        d, names = dist.nearest(allp)
-        c = d - allr
-        j = int(np.argmin(c))
-        if c[j] < best[0]:
-            best = (float(c[j]), f"section {int(alls[j]) + 1} / {names[j]}", f)
+        res = dist.clearance.check(allp, allr, alls)
+        k = int(np.argmin(res.min_distance_mm))
+        if res.min_distance_mm[k] < best[0]:
+            best = (float(res.min_distance_mm[k]), f"section {k + 1} / {res.nearest_surface[k]}", f)
     return best
 
 
