@@ -1,0 +1,70 @@
+"""Machining IK: the TCP tracks lines, arcs and splines within 0.02 mm at 100 Hz updates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skills import kinematics
+from skills.arm import Arm
+from skills.solvers.machining import MachiningIK, arc_path, line_path, spline_path
+
+
+@pytest.fixture(scope="module")
+def arm() -> Arm:
+    return Arm.default()
+
+
+@pytest.fixture(scope="module")
+def q_work(arm: Arm) -> np.ndarray:
+    q = arm.zero_q()
+    q[1] = [0.3, 0.1]
+    q[5] = [0.2, -0.4]
+    q[9] = [0.4, 0.2]
+    q[10] = [0.3, 0.3]
+    q[11] = [0.2, -0.1]
+    return q
+
+
+def _check(arm: Arm, ik: MachiningIK, q_hold: np.ndarray, targets: np.ndarray) -> None:
+    r = ik.track(targets)
+    assert r.ok, r.reason
+    err = np.linalg.norm(r.tcp_mm - targets, axis=1)  # model space: FK of the returned q
+    assert err.max() <= 0.02
+    for q in r[:: max(len(r) // 10, 1)]:
+        np.testing.assert_allclose(q[:9], q_hold[:9])  # the other sections are held
+        assert np.all(np.abs(q) <= arm.joint_limits_rad[:, None])
+
+
+def test_arc_line_and_spline(arm: Arm, q_work: np.ndarray) -> None:
+    ik = MachiningIK(arm, q_work)
+    tip = kinematics.forward_kinematics(arm, q_work).tip_pose
+    p0 = ik.tcp_start_mm
+    arc = arc_path(p0 + 5.0 * tip[:3, 1], p0, tip[:3, 0], 2 * np.pi, speed_mm_s=1.0, rate_hz=100.0)
+    assert np.linalg.norm(np.diff(arc, axis=0), axis=1).max() == pytest.approx(0.01, rel=1e-3)
+    _check(arm, ik, q_work, arc)
+    ik = MachiningIK(arm, q_work)
+    _check(arm, ik, q_work, line_path(p0, p0 + [3.0, 2.0, -4.0], 2.0, 100.0))
+    ik = MachiningIK(arm, q_work)
+    _check(arm, ik, q_work, spline_path(np.array([p0, p0 + [0, 2, 1], p0 + [0, 4, -1], p0 + [-1, 5, 0]]), 1.0, 100.0))
+
+
+def test_behaves_near_the_straight_singular_pose(arm: Arm) -> None:
+    ik = MachiningIK(arm, arm.zero_q())
+    p0 = ik.tcp_start_mm
+    line = line_path(p0, p0 + [-2.0, 3.0, 1.0], 1.0, 100.0)  # partly along the arm's axis
+    r = ik.track(line)
+    qs = np.array(r)
+    assert np.isfinite(qs).all()
+    assert np.abs(np.diff(qs, axis=0)).max() < 0.02  # no jumps at the singularity
+    assert r.errors_mm.max() < 0.05
+    assert (r.errors_mm[20:] <= 0.02).all()  # and it settles onto the path
+
+
+def test_unreachable_target_is_reported(arm: Arm, q_work: np.ndarray) -> None:
+    ik = MachiningIK(arm, q_work)
+    far = ik.tcp_start_mm + [0.0, 500.0, 0.0]
+    r = ik.track(line_path(ik.tcp_start_mm, far, 1000.0, 100.0))
+    assert not r.ok and r.reason.startswith("target ")
+    with pytest.raises(ValueError):
+        ik.track(np.array([[np.nan, 0, 0]]))
