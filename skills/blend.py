@@ -59,6 +59,12 @@ def edge_frame(defect: dict[str, Any], world: Any = None, arm: Any = None) -> Ed
     raise ValueError("the defect record does not say where the edge is (edge_point_mm, span_dir, chord_dir, or a blade of the world model)")
 
 
+def _line(a: np.ndarray, b: np.ndarray, step_mm: float) -> np.ndarray:
+    """Points from a to b (both included) at most ``step_mm`` apart."""
+    n = max(1, int(np.ceil(float(np.linalg.norm(b - a)) / step_mm)))
+    return a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)
+
+
 def envelope_depth_mm(centres_uv: np.ndarray, radius_mm: float, u_mm: np.ndarray) -> np.ndarray:
     """Depth below the original edge cut by a round cutter whose centre visited ``centres_uv``."""
     c = np.asarray(centres_uv, dtype=float).reshape(-1, 2)
@@ -225,7 +231,13 @@ class Blend(SteppedMotionSkill):
         T = tcp_pose_base(self.arm, q0, feed0_mm)
         heading = T[:3, 0]
         targets = self.frame.to_base(self._pass_targets(plan.passes_mm[0]))
-        ahead = float(np.mean((targets - T[:3, 3]) @ heading))
+        # the approach ends with the cutter clear of the edge: its centre at v = -(r_c + clearance)
+        rc = 0.5 * plan.cutter_diameter_mm
+        clear_v = -(rc + float(self.params["approach_mm"]) + 0.2)
+        hv = float(heading @ self.frame.v)
+        v_now = float((T[:3, 3] - self.frame.origin) @ self.frame.v)
+        # (a tool that does not look into the chord comes level with the cutter's nearest target)
+        ahead = (clear_v - v_now) / hv if hv > 0.2 else float(np.min((targets - T[:3, 3]) @ heading))
         self._follower = None
         if ahead > float(self.params["approach_min_mm"]):
             from skills.tip_follow import make_follower
@@ -282,18 +294,23 @@ class Blend(SteppedMotionSkill):
             self._feed = float(fs.insertion_mm)
             return self.step_result(self._feed, self._q_hold, insertion_mm=self._feed)
         if not self._queue:
-            if self._pass >= len(self.plan.passes_mm):
-                if self._pass == len(self.plan.passes_mm):  # back to the holding pose, cutter clear
-                    self._pass += 1
-                    return self.step_result(self._feed, self._q_hold, min_duration_s=1.0)
+            n = len(self.plan.passes_mm)
+            if self._pass > n:
                 return None
             if self._ik is None:
                 from skills.solvers.machining import MachiningIK
 
                 self._ik = MachiningIK(self.arm, self._q_hold)
-            depth = self.plan.passes_mm[self._pass]
-            uv = self._pass_targets(depth)
-            targets_base = self.frame.to_base(uv)
+                self._hold_point = tcp_pose_base(self.arm, self._q_hold, self._feed)[:3, 3]
+                self._last_point = self._hold_point.copy()
+            step = float(self.params["path_step_mm"])
+            if self._pass < n:
+                cut = self.frame.to_base(self._pass_targets(self.plan.passes_mm[self._pass]))
+                targets_base = np.vstack([_line(self._last_point, cut[0], step)[:-1], cut])
+                what = f"pass {self._pass + 1}"
+            else:  # back to the holding point, the cutter clear of the edge, in a straight line
+                targets_base = _line(self._last_point, self._hold_point, step)
+                what = "the way back to the holding pose"
             targets = base_to_fk(self.arm, targets_base, self._feed)  # the solver works in the model's frame
             qs = [np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2) for q in self._ik.track(targets)]
             err = max(
@@ -304,17 +321,17 @@ class Blend(SteppedMotionSkill):
                 return self.step_result(
                     self._feed,
                     qs[0],
-                    f"pass {self._pass + 1}: the arm cannot follow the cutter path within {self.params['ik_tolerance_mm']:g} mm "
-                    f"(off by {err:.3f} mm)",
+                    f"{what}: the arm cannot follow the cutter path within {self.params['ik_tolerance_mm']:g} mm (off by {err:.3f} mm)",
                 )
-            if self.events is not None:
+            if self.events is not None and self._pass < n:
                 self.events.points(f"blend/pass_{self._pass + 1:02d}", targets_base, static=True)
+            uv = self.frame.to_edge(targets_base)[:, :2]
             speed = float(self.params["cut_speed_mm_s"])
-            prev = None
+            prev = self._last_point
             for q, t, c in zip(qs, targets_base, uv, strict=True):
-                dur = 0.0 if prev is None else float(np.linalg.norm(t - prev)) / speed
-                self._queue.append((q, dur, c))
+                self._queue.append((q, float(np.linalg.norm(t - prev)) / speed, c))
                 prev = t
+            self._last_point = targets_base[-1].copy()
             self._queue.reverse()
             self._pass += 1
         q, dur, c = self._queue.pop()

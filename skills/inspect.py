@@ -11,7 +11,7 @@ import py_trees
 
 from skills.base import Skill
 from skills.link import LinkError
-from skills.motion import Report
+from skills.motion import FEED_KEY, Q_KEY, Report
 from skills.registry import Param, register
 
 __all__ = ["Inspect", "capture_pair", "defect_record", "measure"]
@@ -101,7 +101,8 @@ class Inspect(Skill):
 
     Reads: nothing (the pack's cameras).
     Writes: ``{defect_key}`` (default ``defect``): {depth_mm, length_mm, span_position,
-    uncertainty_mm, standoff_mm, ...}; ``defect_found`` (bool).
+    uncertainty_mm, standoff_mm, feed_mm (the drum feed of the capture), blade, edge point and
+    directions, ...}; ``defect_found`` (bool).
     Fails: a camera that does not answer (naming it), no world or no blade named, an edge
     that is not in view, no defect in view (or shallower than ``min_depth_mm``), or a
     measurement less certain than ``max_uncertainty_mm``.
@@ -110,6 +111,8 @@ class Inspect(Skill):
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
         self._future: Any = None
+        for k in (FEED_KEY, Q_KEY):
+            self.bb.register_key(key=k, access=py_trees.common.Access.READ)
 
     def initialise(self) -> None:
         self.failure_reason = ""
@@ -152,6 +155,8 @@ class Inspect(Skill):
             )
         standoff = _standoff_mm(left, d)
         rec = defect_record(d, standoff_mm=standoff)
+        if self.bb.exists(FEED_KEY) and self.bb.get(FEED_KEY) is not None:
+            rec["feed_mm"] = float(self.bb.get(FEED_KEY))  # where the cameras were: verify_blend comes back here
         if p["blade"]:
             rec["blade"] = str(p["blade"])
             if self.world is not None and "span_length_mm" not in rec:

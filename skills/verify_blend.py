@@ -9,11 +9,11 @@ import numpy as np
 import py_trees
 
 from skills import blendplan as bp
-from skills.base import Skill
 from skills.inspect import capture_pair, measure
 from skills.link import LinkError
-from skills.motion import Report
+from skills.motion import RECORD_KEY, Report, SteppedMotionSkill, StepResult
 from skills.registry import Param, register
+from skills.retract import reverse_record
 
 __all__ = ["VerifyBlend", "plan_from_record", "measured_profile"]
 
@@ -68,20 +68,22 @@ def measured_profile(m: Any, plan: bp.BlendPlan, span_length_mm: float | None) -
         Param("defect_key", str, "blackboard entry of the original measurement (for the blade and span)", default="defect"),
     ),
     reads=("blend_result", "{defect_key}"),
-    writes=("blend_verified", "blend_error_mm", "blend_check"),
+    writes=("blend_verified", "blend_error_mm", "blend_check", "q_cmd", "feed_cmd_mm", "insertion_record"),
     example={"verify_blend": {"max_error_mm": 0.02}},
 )
-class VerifyBlend(Skill):
+class VerifyBlend(SteppedMotionSkill):
     """Re-image the blended edge with the stereo pair and measure its profile against the plan.
 
-    The pair is captured and measured off the tick (``skills.world.measure_defect`` on the
-    blended edge: the blend is the new recess of the edge). The error is the largest
+    First the arm backs off along the recorded insertion to the feed where ``inspect``
+    measured (the blend's approach brought the cutter to the edge, too close for the
+    cameras). The pair is then captured and measured off the tick
+    (``skills.world.measure_defect`` on the blended edge: the blend is the new recess). The error is the largest
     difference between the measured and the planned depth over the blend's length
     (``skills.blendplan.profile_error_mm``); without a measured profile, the larger of the
     depth and length differences.
 
-    Reads: ``blend_result`` (the plan and what was cut), ``{defect_key}`` (blade, span).
-    Writes: ``blend_verified`` (bool), ``blend_error_mm``, ``blend_check`` {measured_depth_mm,
+    Reads: ``blend_result`` (the plan and what was cut), ``{defect_key}`` (blade, span, feed).
+    Writes: ``q_cmd``, ``feed_cmd_mm``, ``insertion_record`` (trimmed), ``blend_verified`` (bool), ``blend_error_mm``, ``blend_check`` {measured_depth_mm,
     measured_length_mm, planned_depth_mm, planned_length_mm, error_mm, uncertainty_mm}.
     Fails: a camera that does not answer, no recess found where the blend should be, or an
     error over ``max_error_mm`` (saying by how much).
@@ -89,13 +91,46 @@ class VerifyBlend(Skill):
 
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
-        self._future: Any = None
+        self.bb.register_key(key=RECORD_KEY, access=py_trees.common.Access.WRITE)
+        self._mfuture: Any = None
+        self._measuring = False
 
-    def initialise(self) -> None:
-        self.failure_reason = ""
+    def start_motion(self, q0: Any, feed0_mm: float) -> str:
         key = str(self.params["defect_key"])
         self._defect = self.bb.get(key) if self.bb.exists(key) else None
-        self._future = self.submit(self._work)
+        self._measuring = False
+        self._mfuture = None
+        # back off along the recorded insertion to where the cameras measured the defect
+        back_to = (self._defect or {}).get("feed_mm") if isinstance(self._defect, dict) else None
+        rec = self.bb.get(RECORD_KEY) if self.bb.exists(RECORD_KEY) else None
+        self._queue: list[tuple[float, Any]] = []
+        if back_to is not None and rec and feed0_mm > float(back_to) + 1e-6:
+            self._queue = reverse_record(list(rec), feed0_mm, float(back_to))
+            self.log("info", f"{self.name}: backing off {feed0_mm - float(back_to):.2f} mm to the inspection stand-off")
+        self._i = 0
+        return ""
+
+    def produce(self) -> StepResult | None:
+        if self._i >= len(self._queue):
+            return None
+        f, q = self._queue[self._i]
+        self._i += 1
+        return self.step_result(f, q, insertion_mm=f)
+
+    def motion_update(self) -> py_trees.common.Status:
+        if not self._measuring:
+            status = super().motion_update()
+            if status != py_trees.common.Status.SUCCESS:
+                self.feedback_message = "backing off to the stand-off"
+                return status
+            # trim the record to where the arm now is, then image
+            if self._queue and self.bb.exists(RECORD_KEY) and self.bb.get(RECORD_KEY):
+                f_now = self._queue[-1][0]
+                rec = self.bb.get(RECORD_KEY)
+                rec[:] = [(f, q) for f, q in rec if f <= f_now + 1e-9]
+            self._measuring = True
+            self._mfuture = self.submit(self._work)
+        return self.measure_update()
 
     def _work(self) -> tuple[Any, Any, Any]:
         p = self.params
@@ -107,13 +142,14 @@ class VerifyBlend(Skill):
             raise ValueError(f"{key!r} names no blade to re-measure")
         return left, right, measure(left, right, self.world, blade)
 
-    def update(self) -> py_trees.common.Status:
-        if self._future is None:
+    def measure_update(self) -> py_trees.common.Status:
+        """Wait for the re-measurement and compare it with the plan."""
+        if self._mfuture is None:
             return self.fail("internal: no measurement under way")
-        if not self._future.done():
+        if not self._mfuture.done():
             self.feedback_message = "re-imaging the blended edge"
             return py_trees.common.Status.RUNNING
-        fut, self._future = self._future, None
+        fut, self._mfuture = self._mfuture, None
         self.bb.set("blend_verified", False)
         try:
             left, right, m = fut.result()
@@ -143,11 +179,11 @@ class VerifyBlend(Skill):
             err = max(abs(float(m.depth_mm) - plan.depth_mm), abs(float(m.length_mm) - plan.length_mm))
             how = "depth and length"
         check = {
+            "error_mm": float(err),
             "measured_depth_mm": float(m.depth_mm),
             "measured_length_mm": float(m.length_mm),
             "planned_depth_mm": plan.depth_mm,
             "planned_length_mm": plan.length_mm,
-            "error_mm": float(err),
             "uncertainty_mm": float(getattr(m, "uncertainty_mm", math.nan)),
             "compared": how,
         }
@@ -165,7 +201,8 @@ class VerifyBlend(Skill):
         self.feedback_message = msg
         return py_trees.common.Status.SUCCESS
 
-    def terminate(self, new_status: py_trees.common.Status) -> None:
-        if self._future is not None:
-            self._future.cancel()
-            self._future = None
+    def on_terminate(self, new_status: py_trees.common.Status) -> None:
+        super().on_terminate(new_status)
+        if self._mfuture is not None:
+            self._mfuture.cancel()
+            self._mfuture = None

@@ -196,8 +196,19 @@ def test_repair_at_the_standoff(at_standoff: dict[str, Any], tmp_path: Path) -> 
     to = bb[FEED_KEY] - 30.0
     res, root, link = _run(_mission(tmp_path, REPAIR_TREE % {"to": to}), link, bb)
     assert res.outcome == "succeeded", _explain(res, root)
-    assert "blend_check" in res.results and "error_mm" in res.results["blend_check"]
-    assert link.env.removed_mm > 0 or link.env.materials["ipc_r1/00"].version > 0
+    err = float(res.results["blend_error_mm"])
+    import py_trees
+
+    from skills import blendplan as bp
+    from skills.verify_blend import plan_from_record
+
+    plan = plan_from_record(py_trees.blackboard.Blackboard.storage["/blend_result"])
+    u, depth = link.env.materials["ipc_r1/00"].edge_profile(plan.span_position)
+    true_err = bp.profile_error_mm(plan, u, depth)
+    print(f"blend: measured error against the plan {err:.4f} mm, true {true_err:.4f} mm;", res.results["blend_check"])
+    assert err <= 0.1 and true_err <= 0.1
+    assert link.env.materials["ipc_r1/00"].version > 0  # material was removed
+    assert link.feed == pytest.approx(to, abs=0.1)
 
 
 # --------------------------------------------------------------------- whole shipped missions

@@ -215,15 +215,15 @@ def test_blend_machines_the_passes_and_stops_the_spindle(arm: Arm, machining: No
     assert res["passes_done"] == 2
     assert res["predicted_error_mm"] < 0.01
     assert res["max_ik_error_mm"] < 1e-3
-    # the approach fed toward the edge (recorded for retract); while cutting the feed held and
+    # any approach toward the edge is recorded for retract; while cutting the feed held and
     # only the last three sections moved
     rec = b.get("insertion_record")
     assert cutting
     feeds = {round(f, 9) for _s, f in cutting}
-    assert len(feeds) == 1 and next(iter(feeds)) > feed
+    assert len(feeds) == 1 and next(iter(feeds)) >= feed
     sp = np.array([s for s, _f in cutting])
     assert np.ptp(sp[:, :18], axis=0).max() < 1e-9 and np.ptp(sp[:, 18:], axis=0).max() > 0.01
-    assert len(rec) >= 2 and rec[-1][0] == pytest.approx(next(iter(feeds)))
+    assert rec[-1][0] == pytest.approx(next(iter(feeds)))
 
 
 def test_blend_halted_stops_the_spindle(arm: Arm, machining: None) -> None:
