@@ -19,6 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +30,7 @@ PLANNERS = ("rrtconnect", "rrtstar", "bitstar", "informedrrtstar", "prmstar", "k
 _SEEDED = False
 
 
-def _ompl() -> tuple:
+def _ompl() -> tuple[Any, Any]:
     global _SEEDED
     from ompl import base as ob
     from ompl import geometric as og
@@ -92,7 +93,7 @@ class SearchResult:
     planner: str = ""
 
 
-def _make_planner(og: object, si: object, name: str, range_mm: float) -> object:
+def _make_planner(og: Any, si: Any, name: str, range_mm: float) -> Any:
     name = name.lower()
     if name == "rrtconnect":
         p = og.RRTConnect(si)

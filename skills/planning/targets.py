@@ -199,6 +199,8 @@ def goal_candidates(world: object, target: Target, tilt_step_deg: float = 7.5, a
             raise TargetError(f"blade {target.blade} has no defect to look at; give span=... instead of look=notch")
         if span is None:
             span = defects[0].span_position
+    if span is None:
+        raise TargetError("give span=<0..1 or %> (the position along the leading edge) or look=notch")
     edge = world.edge_frame(target.blade, float(span), base=True)  # type: ignore[attr-defined]
     point = edge[:3, 3]
     nominal = world.base_from_engine[:3, :3] @ np.array([1.0, 0.0, 0.0])  # type: ignore[attr-defined]
