@@ -162,7 +162,7 @@ def _convert(node: yaml.Node, path: Key, marks: dict[Key, tuple[int, int]], file
 #: Limits on a document's shape: deeper nesting or more values (aliases expanded) are refused
 #: before the document is built, so that no file can exhaust the stack or the memory.
 MAX_DEPTH = 100
-MAX_VALUES = 1_000_000
+MAX_VALUES = 100_000
 
 
 def _check_shape(text: str, file: str) -> None:
