@@ -396,7 +396,14 @@ def measure_defect(
         def model(p: np.ndarray, ws: np.ndarray = ws, shape: str = shape) -> np.ndarray:
             return np.maximum(p[0] * _shape_f(shape, (ws - p[1]) / (0.5 * p[2]), p[0] / max(abs(p[2]), 1e-6)) - u_sil, 0.0)
 
-        r = least_squares(lambda p, model=model: model(p) - ds, x0=[D0 + u_sil, wc0, L0 * 1.05], x_scale=[0.1, 0.1, 0.1], method="lm")
+        r = least_squares(
+            lambda p, model=model: model(p) - ds,
+            x0=[D0 + u_sil, wc0, L0 * 1.05],
+            x_scale=[0.1, 0.1, 0.1],
+            method="trf",
+            loss="soft_l1",
+            f_scale=max(3.0 * sig, 0.01),
+        )
         fits.append((float(np.sum(r.fun**2)), shape, r))
     cost, shape, r = min(fits[:2], key=lambda f: f[0])
     if fits[2][0] < 0.5 * cost:  # a blend's arc only when it is clearly the better fit
