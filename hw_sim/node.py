@@ -126,8 +126,11 @@ class PackNode:
         cam_thread: threading.Thread | None = None
         token = None
         try:
-            self._pubs["telemetry"] = session.declare_publisher(k.telemetry, encoding=_MSGPACK)
-            self._pubs["truth"] = session.declare_publisher(k.truth, encoding=_MSGPACK)
+            # congestion control BLOCK: a subscriber that cannot keep up for a moment slows the
+            # publisher down instead of losing frames (the loop catches up afterwards)
+            block = zenoh.CongestionControl.BLOCK
+            self._pubs["telemetry"] = session.declare_publisher(k.telemetry, encoding=_MSGPACK, congestion_control=block)
+            self._pubs["truth"] = session.declare_publisher(k.truth, encoding=_MSGPACK, congestion_control=block)
             qables = [session.declare_queryable(k.pack_cmd(name), self._on_query(name), complete=True) for name in P.PACK_COMMANDS]
             if self.sim.fault_injection:
                 qables.append(session.declare_queryable(k.fault, self._on_query("fault"), complete=True))
