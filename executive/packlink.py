@@ -132,6 +132,8 @@ class PackLink:
         #: called as on_command(name, fields, ack or None, error) after every command except
         #: successful advance/heartbeat/state (the executive journals them)
         self.on_command: Any = None
+        #: wall time (monotonic) of the last command that failed at the link level
+        self.last_failure_wall = -1e9
         self._subs: list[Any] = []
         try:
             self._subs.append(self.session.declare_subscriber(self.keys.telemetry, self._on_telemetry))
@@ -293,6 +295,7 @@ class PackLink:
             except P.ProtocolError as exc:
                 raise LinkError(f"{name}: {exc}") from None
         except LinkError as exc:
+            self.last_failure_wall = time.monotonic()
             self._journal_cmd(name, cmd, None, str(exc))
             raise
         self._journal_cmd(name, cmd, ack, "")

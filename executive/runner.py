@@ -52,6 +52,9 @@ EXIT_CODES = {"succeeded": 0, "failed": 1, "aborted": 1, "halted": 1}
 #: blackboard changes are journaled at every tree transition and otherwise every this many ticks
 BLACKBOARD_JOURNAL_TICKS = 25
 
+#: how long a link-level command failure waits for the safety layer to name the cause, s (wall)
+SETTLE_S = 0.1
+
 #: largest single nudge, rad (about 20 deg): bigger steps are refused
 MAX_NUDGE_RAD = 0.35
 
@@ -449,18 +452,33 @@ class Executive:
         if not self.finished and not self.clock.lockstep:
             self.clock.wait_next_tick()
 
-    def _check_safety(self) -> bool:
+    def _check_safety(self, settle: bool = False) -> bool:
+        """Stop the run if the safety layer says so.
+
+        Args:
+            settle: a command just failed at the link level (a skill failed on it): give the
+                pack's liveliness up to ``SETTLE_S`` to tell whether the pack went away, so the
+                run ends with that cause rather than the skill's failure it caused.
+        """
         if self.safety is None:
             return False
-        try:
-            why = self.safety.check(self.link)
-        except Exception as exc:  # noqa: BLE001
-            why = f"safety check failed: {type(exc).__name__}: {exc}"
+        why = self._safety_reason()
+        if not why and settle and time.monotonic() - getattr(self.link, "last_failure_wall", -1e9) < 1.0:
+            end = time.monotonic() + SETTLE_S
+            while not why and time.monotonic() < end:
+                time.sleep(0.005)
+                why = self._safety_reason()
         if why:
             self.journal.write("safety", reason=why)
             self._finish("halted", why)
             return True
         return False
+
+    def _safety_reason(self) -> str | None:
+        try:
+            return self.safety.check(self.link) if self.safety is not None else None
+        except Exception as exc:  # noqa: BLE001
+            return f"safety check failed: {type(exc).__name__}: {exc}"
 
     def _advance(self) -> None:
         if not self.clock.lockstep:
@@ -487,7 +505,7 @@ class Executive:
         if self.root.status == Status.SUCCESS:
             self._finish("succeeded", "")
         elif self.root.status == Status.FAILURE:
-            if self._check_safety():  # the failure came from the pack going away or faulting: say that
+            if self._check_safety(settle=True):  # the failure came from the pack going away or faulting: say that
                 return
             reason = T.failure_reason(self.root) or "the tree failed"
             if self.failures and self.failures[0][1] not in reason:
