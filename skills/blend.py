@@ -395,7 +395,11 @@ class Blend(SteppedMotionSkill):
         u = np.linspace(-0.6 * self.plan.length_mm, 0.6 * self.plan.length_mm, 121)
         depth = envelope_depth_mm(np.array(self._centres_done), rc, u) if self._centres_done else np.zeros_like(u)
         err = bp.profile_error_mm(self.plan, u, depth)
-        res = dict(self.plan.as_dict())
+        pd = self.plan.as_dict()
+        # the headline first (the run summary shows the first ~100 characters)
+        res = {k: pd[k] for k in ("depth_mm", "length_mm", "radius_mm", "ratio")}
+        res["n_passes"] = pd["n_passes"]
+        res.update({k: v for k, v in pd.items() if k not in res})
         res.update(
             {
                 "passes_done": len(self.plan.passes_mm),
