@@ -122,10 +122,14 @@ def test_remote_client_in_another_process_pauses_resumes_aborts(tmp_path: Path, 
         st = json.loads(s.stdout)["status"]
         assert st["state"] == "paused" and st["active_path"] == ["main", "t_move"] and st["nodes"]["main/t_move"] == "RUNNING"
         assert st["mission"] == "remote_test" and st["tick"] == ticks
+        st_ = remote(port, "step")
+        assert st_.returncode == 0, st_.stderr
+        assert ex.tick_count == ticks + 1 and ex.state == "paused", "step ticks once and stays paused"
+        ticks += 1
         res_ = remote(port, "resume")
         assert res_.returncode == 0, res_.stderr
         assert wait_for(lambda: ex.tick_count > ticks + 10)
-        assert mover.hooks == ["pause", "resume"]
+        assert mover.hooks == ["pause", "resume", "pause", "resume"], "step resumes and re-pauses the running skill"
         again = remote(port, "resume")
         assert again.returncode == 1 and "not paused" in again.stderr
         a = remote(port, "abort", "--operator", "carol")
