@@ -196,3 +196,42 @@ def test_run_against_a_pack_behind_an_existing_router(tmp_path: Path) -> None:
         assert code == 0 and "outcome   SUCCEEDED" in stdout, stderr
         assert "embedded router" not in stderr and not list((tmp_path / "runs").glob("*.pack.log"))
         assert pack.proc.poll() is None, "an external pack is left running"
+
+
+@needs_catalogue
+def test_pack_fault_mid_run_halts_with_the_reason(tmp_path: Path) -> None:
+    from executive.packlink import PackLink
+
+    m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 600}}]}", name="faulty")
+    port = free_port()
+    out = tmp_path / "runs"
+    proc = _start(
+        [
+            str(m),
+            "--headless",
+            "--no-record",
+            "--out",
+            str(out),
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--clock",
+            "realtime",
+            "--fault-injection",
+        ]
+    )
+    try:
+        assert wait_for(lambda: remote(port, "status", "--id", "faulty", "--timeout", "2").returncode == 0, 60), "the run started"
+        link = PackLink(f"tcp/127.0.0.1:{port}", "faulty")
+        try:
+            assert link.wait_alive(10)
+            link.inject_fault("over_tension", index=7, value=500.0, duration_s=5.0)
+        finally:
+            link.close()
+        code, stdout, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(15)
+    assert code == 1, stderr
+    assert "outcome   HALTED: pack fault: cable 7: tension" in stdout or "outcome   HALTED: tension over limit: cable 7" in stdout, stdout
+    assert "Traceback" not in stderr
