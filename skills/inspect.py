@@ -157,6 +157,8 @@ class Inspect(Skill):
         rec = defect_record(d, standoff_mm=standoff)
         if self.bb.exists(FEED_KEY) and self.bb.get(FEED_KEY) is not None:
             rec["feed_mm"] = float(self.bb.get(FEED_KEY))  # where the cameras were: verify_blend comes back here
+            if self.bb.exists(Q_KEY) and self.bb.get(Q_KEY) is not None and self.arm is not None:
+                _to_model_frame(rec, self.arm, np.asarray(self.bb.get(Q_KEY), dtype=float), rec["feed_mm"], left)
         if p["blade"]:
             rec["blade"] = str(p["blade"])
             if self.world is not None and "span_length_mm" not in rec:
@@ -184,3 +186,32 @@ def _standoff_mm(frame: Any, d: Any) -> float | None:
         return None
     pose = np.asarray(frame.pose, dtype=float).reshape(4, 4)
     return float(np.linalg.norm(np.asarray(p, dtype=float) - pose[:3, 3]))
+
+
+def _to_model_frame(rec: dict[str, Any], arm: Any, q: np.ndarray, feed_mm: float, left: Any) -> None:
+    """Re-express the measured edge relative to where the arm's model puts the camera.
+
+    The measurement is made in the camera's frame and reported in the base frame through the
+    pose the pack gives with the image; the blend is machined through the arm's model. Moving
+    the edge by (model camera pose) x (reported camera pose)^-1 makes the cut relative to the
+    camera, as visual servoing does, so an error of the model's absolute pose cancels.
+    """
+    from skills.motion import tcp_pose_base
+    from skills.world.cameras import camera_poses
+
+    try:
+        C_rep = np.asarray(left.pose, dtype=float).reshape(4, 4)
+        C_mod = camera_poses(tcp_pose_base(arm, q, feed_mm), arm.end_effector.cameras)[str(getattr(left, "camera", "left"))]
+    except (AttributeError, KeyError, ValueError):
+        return
+    M = C_mod @ np.linalg.inv(C_rep)
+    for k in ("edge_point_mm", "centre_base_mm"):
+        if rec.get(k) is not None:
+            p = np.asarray(rec[k], dtype=float)
+            moved = M[:3, :3] @ p + M[:3, 3]
+            if k == "edge_point_mm":
+                rec["camera_model_offset_mm"] = float(np.linalg.norm(moved - p))
+            rec[k] = moved.tolist()
+    for k in ("span_dir", "chord_dir"):
+        if rec.get(k) is not None:
+            rec[k] = (M[:3, :3] @ np.asarray(rec[k], dtype=float)).tolist()
