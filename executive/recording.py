@@ -833,11 +833,11 @@ class Recorder:
         return True
 
     def _has_buffered(self) -> bool:
-        return bool(self._est or self._truth or self._tel or self._auto_pending or self._trace_dirty or any(self._scalars.values()))
+        return bool(self._est or self._truth or self._tel or self._trace_dirty or any(self._scalars.values()))
 
     def _send_buffered(self, between_ticks: bool = True) -> None:
         n = len(self._rows_tick)
-        if n == 0 or not self._has_buffered():
+        if n == 0 or not (self._has_buffered() or self._auto_pending):
             return
         ticks = np.asarray(self._rows_tick, dtype=np.int64)
         sims = np.asarray(self._rows_sim, dtype=np.int64)
@@ -857,10 +857,15 @@ class Recorder:
 
         if self._auto_pending:
             given = {e[0] for e in self._est}
+            keep = []
             for row, sp, feed in self._auto_pending:
-                if row not in given and self.auto_estimate:
+                if row in given or not self.auto_estimate:
+                    continue
+                if not between_ticks and row == n - 1:
+                    keep.append((0, sp, feed))  # the current tick may still get its log_estimate(): decide later
+                else:
                     self._estimate_from(sp, feed, row)
-            self._auto_pending.clear()
+            self._auto_pending = keep
             self._est.sort(key=lambda e: e[0])
         rec = self.rec
         send: Any = rr.send_columns  # our _Column/_Index are ComponentColumn/TimeColumn look-alikes

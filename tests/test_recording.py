@@ -502,3 +502,22 @@ def test_buffered_ticks_are_flushed_while_the_loop_does_not_tick(arm: Arm, tmp_p
     assert c.ticks() == [0, 1, 2]
     assert [t for t, _v in c.rows("metrics/tip_error_mm", "Scalars:scalars")] == [2]
     assert [t for t, _v in c.rows("metrics/drift_mm", "Scalars:scalars")] == [0, 1, 2]
+
+
+def test_a_flush_in_the_middle_of_a_tick_does_not_double_the_estimate(arm: Arm, tmp_path) -> None:
+    rec = Recorder(tmp_path / "m.rrd", recording_name="m")
+    rec.log_static(arm)
+    bb = kinematics.forward_kinematics(arm, np.zeros((12, 2))).backbone_mm
+    for i in range(3):
+        rec.begin_tick(i, 0.02 * i)
+        rec.log_telemetry(telemetry(i, feed_mm=arm.total_length_mm))
+        with rec._lock:  # what the watchdog does when a tick takes longer than the flush interval
+            rec._send_buffered(between_ticks=False)
+        rec.log_estimate(np.zeros((12, 2)), bb + [0.0, 0.0, 5.0 * i])
+    rec.begin_tick(3, 0.06)
+    rec.log_telemetry(telemetry(3, feed_mm=arm.total_length_mm))  # no explicit estimate: made from telemetry
+    rec.close()
+    c = read_recording(rec.path)
+    rows = c.rows(section_path(11), "LineStrips3D:strips")
+    assert [t for t, _v in rows] == [0, 1, 2, 3]
+    assert [round(v[0][-1][2], 3) for _t, v in rows[:3]] == [0.0, 5.0, 10.0]  # the explicit estimates
