@@ -172,7 +172,7 @@ def _check_shape(text: str, file: str) -> None:
     count = 0
     sizes: dict[str, int] = {}
     open_: list[tuple[str | None, int]] = []
-    for ev in yaml.parse(text, Loader=yaml.SafeLoader):
+    for ev in yaml.parse(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # libyaml when present: the scan is cheap
         mark = ev.start_mark
         if isinstance(ev, yaml.MappingStartEvent | yaml.SequenceStartEvent):
             depth += 1
