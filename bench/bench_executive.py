@@ -59,7 +59,12 @@ def bench_loop(tmp: Path) -> None:
     registry.all_skills = lambda: dict(sorted(registry._REGISTRY.items()))  # type: ignore[assignment]
     m = load_mission(write_mission(tmp, _tree_yaml(20)), load_models=False)
     link = FakeLink()
-    ex = Executive(T.build_tree(m.root), link, MissionClock("lockstep", 50, source=link.pack_time_s), safety=SafetyMonitor(SafetyLimits(120.0), lockstep=True))
+    ex = Executive(
+        T.build_tree(m.root),
+        link,
+        MissionClock("lockstep", 50, source=link.pack_time_s),
+        safety=SafetyMonitor(SafetyLimits(120.0), lockstep=True),
+    )
     ex.setup()
     for _ in range(30):
         ex.iterate()
@@ -68,7 +73,9 @@ def bench_loop(tmp: Path) -> None:
     for _ in range(30):
         bare.tick_once()
     b = median_s(bare.tick_once, 500)
-    print(f"tick loop iteration, 21-node tree, fake link: median {it * 1e6:7.1f} us   (py_trees tick_once {b * 1e6:.1f} us, ratio {it / b:.1f})")
+    print(
+        f"tick loop iteration, 21-node tree, fake link: median {it * 1e6:7.1f} us   (py_trees tick_once {b * 1e6:.1f} us, ratio {it / b:.1f})"
+    )
 
 
 def bench_pack(tmp: Path) -> None:
@@ -108,7 +115,9 @@ def bench_pack(tmp: Path) -> None:
 def main() -> None:
     import tempfile
 
-    import tests.test_mission_fixtures  # noqa: F401 - registers the test skills
+    from tests.test_mission_fixtures import register_test_skills
+
+    register_test_skills()
 
     bench_validation()
     with tempfile.TemporaryDirectory() as d:

@@ -1,13 +1,14 @@
 """Test helpers for the executive's tests: small test skills and an in-process fake pack link.
 
-The skills here are registered under ``t_*`` names (module ``tests.*``, so the generated docs
-never list them). :func:`use_test_registry` makes the validator see only registered skills
-without importing the real catalogue (whose skills are written in parallel).
+The skills here (``t_*`` names) are registered only while a test uses the
+:func:`test_registry` fixture, which also makes the validator see the registry without
+importing the real catalogue; other tests never see them.
 """
 
 from __future__ import annotations
 
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +24,30 @@ from skills.registry import Param
 
 ROBOT = Path(__file__).resolve().parents[1] / "missions" / "robots" / "slender_25dof.yaml"
 
+_TEST_SKILLS: list[tuple[str, dict[str, Any], type]] = []
 
-@registry.register("t_ok", params=(Param("ticks", int, "ticks until success", default=1, minimum=1),), example={"ticks": 2})
+
+def _test_skill(name: str, **kwargs: Any):  # noqa: ANN202 - a class decorator
+    """Declare a test skill; it is registered only while a test uses :func:`test_registry`."""
+
+    def deco(cls: type) -> type:
+        _TEST_SKILLS.append((name, kwargs, cls))
+        return cls
+
+    return deco
+
+
+def register_test_skills() -> list[str]:
+    """Register the test skills (returns the names added to the registry)."""
+    added = []
+    for name, kwargs, cls in _TEST_SKILLS:
+        if name not in registry._REGISTRY:
+            added.append(name)
+        registry.register(name, **kwargs)(cls)
+    return added
+
+
+@_test_skill("t_ok", params=(Param("ticks", int, "ticks until success", default=1, minimum=1),), example={"ticks": 2})
 class TOk(Skill):
     """Succeeds after ``ticks`` ticks."""
 
@@ -37,7 +60,7 @@ class TOk(Skill):
         return Status.SUCCESS if self.n >= self.params["ticks"] else Status.RUNNING
 
 
-@registry.register("t_fail", params=(Param("ticks", int, "ticks until failure", default=1, minimum=1),))
+@_test_skill("t_fail", params=(Param("ticks", int, "ticks until failure", default=1, minimum=1),))
 class TFail(Skill):
     """Fails after ``ticks`` ticks."""
 
@@ -50,7 +73,7 @@ class TFail(Skill):
         return self.fail("told to fail") if self.n >= self.params["ticks"] else Status.RUNNING
 
 
-@registry.register("t_flaky", params=(Param("fail_times", int, "runs that fail before one succeeds", default=1, minimum=0),))
+@_test_skill("t_flaky", params=(Param("fail_times", int, "runs that fail before one succeeds", default=1, minimum=0),))
 class TFlaky(Skill):
     """Fails its first ``fail_times`` runs, then succeeds."""
 
@@ -61,7 +84,7 @@ class TFlaky(Skill):
         return self.fail(f"run {self.runs} fails") if self.runs <= self.params["fail_times"] else Status.SUCCESS
 
 
-@registry.register("t_forever")
+@_test_skill("t_forever")
 class TForever(Skill):
     """Runs for ever (counts its ticks); records pause hooks."""
 
@@ -83,7 +106,7 @@ class TForever(Skill):
         self.terminated = new_status
 
 
-@registry.register(
+@_test_skill(
     "t_write",
     params=(Param("key", str, "entry to write", default="x"), Param("value", float, "value", default=1.0)),
     writes=("{key}",),
@@ -96,7 +119,7 @@ class TWrite(Skill):
         return Status.SUCCESS
 
 
-@registry.register("t_read", params=(Param("key", str, "entry to read", default="x"),), reads=("{key}",))
+@_test_skill("t_read", params=(Param("key", str, "entry to read", default="x"),), reads=("{key}",))
 class TRead(Skill):
     """Reads ``key`` (fails if absent)."""
 
@@ -108,7 +131,7 @@ class TRead(Skill):
         return Status.SUCCESS
 
 
-@registry.register(
+@_test_skill(
     "t_params",
     params=(
         Param("length_mm", float, "a length", unit="mm", minimum=0.0, maximum=100.0),
@@ -126,7 +149,7 @@ class TParams(Skill):
         return Status.SUCCESS
 
 
-@registry.register("t_move", params=(Param("duration_s", float, "mission time to move", unit="s", minimum=0.0),), writes=("moved_s",))
+@_test_skill("t_move", params=(Param("duration_s", float, "mission time to move", unit="s", minimum=0.0),), writes=("moved_s",))
 class TMove(Skill):
     """Sends a setpoint each tick for ``duration_s`` of mission time; holds on pause."""
 
@@ -155,7 +178,7 @@ class TMove(Skill):
         self.hooks.append("resume")
 
 
-@registry.register("t_endoscope", reads=("endoscope_nudge",), writes=("nudges",))
+@_test_skill("t_endoscope", reads=("endoscope_nudge",), writes=("nudges",))
 class TEndoscope(Skill):
     """Runs for ever, consuming nudges into ``nudges``."""
 
@@ -178,9 +201,16 @@ TEST_SKILLS = ("t_ok", "t_fail", "t_flaky", "t_forever", "t_write", "t_read", "t
 
 
 @pytest.fixture
-def test_registry(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Validate against the registered skills without importing the real catalogue."""
+def test_registry(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    """The test skills registered for one test (removed afterwards, so no other test sees
+    them); the validator sees the registry without importing the real catalogue."""
+    added = register_test_skills()
     monkeypatch.setattr(registry, "all_skills", lambda: dict(sorted(registry._REGISTRY.items())))
+    try:
+        yield
+    finally:
+        for name in added:
+            registry._REGISTRY.pop(name, None)
 
 
 def write_mission(tmp: Path, tree_yaml: str, *, extra: str = "", name: str = "m.yaml") -> Path:
