@@ -147,3 +147,7 @@ def test_points_inside_the_guide_are_not_checked(world, arm, clearance):
 def test_a_bad_backbone_is_refused(clearance):
     with pytest.raises(ValueError, match="shape"):
         clearance.check(np.zeros((5, 2)))
+    bad = np.zeros((5, 3))
+    bad[2, 1] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        clearance.check(bad)

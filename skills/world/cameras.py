@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -153,7 +154,7 @@ class Renderer:
         self._boxes: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._versions: dict[str, int] = {d.blade: -1 for d in world.defects}
         self._materials: dict[str, BladeMaterial] = {}
-        self._scene = None
+        self._scene: Any = None
         self._origin = np.zeros(3)
         self._albedo = {
             n: 0.55 if n.startswith("annulus") else (0.85 if world.row(n.split("/")[0]).kind == "blade" else 0.7) for n in self._names
@@ -353,7 +354,7 @@ class Renderer:
         self.last_stats = {"coarse_rays": hc * wc, "full_rays": int(unsafe.sum()), "edge_pixels": int(iy.size)}
         self.last_surfaces = ob
         q = np.clip(val * 16.0, 0, 4095).astype(np.int32)  # gamma by table at 1/16 grey level
-        val = self._gamma_lut[q]
+        val = self._gamma_lut[q].astype(np.float64)
         if self.noise_dn > 0:
             rng = np.random.default_rng(seed)
             k = int(rng.integers(2 * len(self._noise_bank)))

@@ -303,6 +303,8 @@ class Clearance:
         B = np.asarray(backbone_mm, dtype=float)
         if B.ndim != 2 or B.shape[1] != 3 or len(B) < 1:
             raise ValueError(f"backbone_mm must have shape (N, 3), got {B.shape}")
+        if not np.isfinite(B).all():
+            raise ValueError("backbone_mm has non-finite values: the arm's shape is unknown")
         n = len(B)
         if section_index is None:
             section_index = self._layout_idx if n == len(self._layout_idx) else self._sections_for(B)

@@ -10,6 +10,7 @@ behind the tip.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from skills.world.model import World
 
 __all__ = ["paper_path_points", "path_frames", "place_exit", "follow_the_leader_body", "load_paper_path"]
 
-PAPER_SEGMENTS = (  # Axinte et al., Sec. VI.B (Trent XWB, to IPC stage 1)
+PAPER_SEGMENTS: tuple[tuple[Any, ...], ...] = (  # Axinte et al., Sec. VI.B (Trent XWB, to IPC stage 1)
     ("arc", 132.0, 19.0, (0.0, -1.0, 0.0)),  # 19 deg toward +z
     ("line", 280.0),
     ("arc", 349.0, 25.0, (0.0, 0.0, -1.0)),  # 25 deg toward -y (about base z: the 19 deg tilt is kept)

@@ -69,7 +69,7 @@ class BladeMaterial:
 
     def depth_at(self, w_mm: np.ndarray | float) -> np.ndarray:
         """Cut-back depth at span positions (0 outside the window)."""
-        return np.interp(w_mm, self.w_mm, self._depth, left=0.0, right=0.0)
+        return np.asarray(np.interp(w_mm, self.w_mm, self._depth, left=0.0, right=0.0))
 
     def edge_profile(self, span_position: float) -> tuple[np.ndarray, np.ndarray]:
         """The profile in the leading-edge frame of ``skills.blendplan`` centred at

@@ -85,9 +85,9 @@ def _linear(img: np.ndarray, gamma: float) -> np.ndarray:
     return 255.0 * np.power(np.asarray(img, dtype=np.float64) / 255.0, gamma)
 
 
-def _row_edges(E: np.ndarray, x_pred: np.ndarray, side: int, window_px: float) -> np.ndarray:
+def _row_edges(E: np.ndarray, x_pred: np.ndarray, side: int, window_px: float) -> tuple[np.ndarray, np.ndarray]:
     """Subpixel position of the first clear step (dark -> bright toward ``side``) in each row near
-    ``x_pred``; nan where none is clear."""
+    ``x_pred``; nan where none is clear. Also the (dark, bright) levels of each step."""
     H, W = E.shape
     g = cv2.Sobel(E, cv2.CV_64F, 1, 0, ksize=3) * side
     scale = max(float(np.percentile(E, 99.5)), 1.0)  # exposure: thresholds are relative to it

@@ -449,7 +449,9 @@ def world_from_doc(doc: Doc) -> World:
     st = doc.get(("annulus", "stations"))
     if not isinstance(st, list) or len(st) < 2:
         raise doc.error(("annulus", "stations"), "need at least two stations", "list {x_mm, inner_radius_mm, outer_radius_mm}")
-    xs, ri, ro = [], [], []
+    xs: list[float] = []
+    ri: list[float] = []
+    ro: list[float] = []
     for i in range(len(st)):
         sp = ("annulus", "stations", i)
         x = num((*sp, "x_mm"), unit="mm")
@@ -539,7 +541,7 @@ def world_from_doc(doc: Doc) -> World:
             row, _k = tmp.blade(bname)
         except KeyError as exc:
             raise doc.error((*dp, "blade"), str(exc.args[0]), "name a blade as <row>/<index>") from None
-        sp = num((*dp, "span_position"), minimum=0, maximum=1)
+        span_pos = num((*dp, "span_position"), minimum=0, maximum=1)
         width = num((*dp, "width_mm"), minimum=0, exclusive_min=True, unit="mm")
         depth = num((*dp, "depth_mm"), minimum=0, exclusive_min=True, unit="mm")
         shape = doc.get((*dp, "shape"), "u")
@@ -552,17 +554,17 @@ def world_from_doc(doc: Doc) -> World:
                 f"a notch {depth:g} mm deep is deeper than the blade allows (chord {row.aerofoil.chord_mm:g} mm; at most half of it)",
                 "reduce depth_mm",
             )
-        w_c = sp * row.span_mm
+        w_c = span_pos * row.span_mm
         if w_c - 0.5 * width < 0.0 or w_c + 0.5 * width > row.span_mm:
             raise doc.error(
                 (*dp, "width_mm"),
-                f"a notch {width:g} mm wide at span position {sp:g} runs off the {row.span_mm:.1f} mm span",
+                f"a notch {width:g} mm wide at span position {span_pos:g} runs off the {row.span_mm:.1f} mm span",
                 "move it inward or make it narrower",
             )
         for other in defects:
             if other.blade == bname and abs(other.span_position * row.span_mm - w_c) < 0.5 * (other.width_mm + width):
                 raise doc.error((*dp, "span_position"), "overlaps another notch on the same blade", "merge them or move one")
-        defects.append(NotchSpec(bname, sp, width, depth, str(shape)))
+        defects.append(NotchSpec(bname, span_pos, width, depth, str(shape)))
 
     # access port and guide exit
     pp = ("access_port",)
