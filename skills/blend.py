@@ -51,7 +51,11 @@ def edge_frame(defect: dict[str, Any], world: Any = None, arm: Any = None) -> Ed
         ValueError: neither the measurement nor the world says where the edge is.
     """
     if all(k in defect for k in ("edge_point_mm", "span_dir", "chord_dir")):
-        return EdgeFrame(np.asarray(defect["edge_point_mm"]), np.asarray(defect["span_dir"]), np.asarray(defect["chord_dir"]))
+        # the measured edge line is the silhouette, ``edge_offset_mm`` into the chord from the
+        # leading edge (skills.world.measure_defect): the blend's depth counts from the edge itself
+        chord = np.asarray(defect["chord_dir"], dtype=float)
+        origin = np.asarray(defect["edge_point_mm"], dtype=float) - float(defect.get("edge_offset_mm", 0.0)) * chord / np.linalg.norm(chord)
+        return EdgeFrame(origin, np.asarray(defect["span_dir"]), chord)
     if world is not None and defect.get("blade"):
         T = np.asarray(world.edge_frame(str(defect["blade"]), float(defect["span_position"]), base=True), dtype=float)
         origin = np.asarray(defect["centre_base_mm"], dtype=float) if defect.get("centre_base_mm") is not None else T[:3, 3]

@@ -49,7 +49,7 @@ def defect_record(d: Any, *, standoff_mm: float | None = None) -> dict[str, Any]
         "span_position": float(d.span_position),
         "uncertainty_mm": float(d.uncertainty_mm),
     }
-    for extra in ("blade", "centre_base_mm", "edge_point_mm", "span_dir", "chord_dir", "span_length_mm", "shape"):
+    for extra in ("blade", "centre_base_mm", "edge_point_mm", "span_dir", "chord_dir", "span_length_mm", "shape", "edge_offset_mm"):
         v = getattr(d, extra, None)
         if v is not None:
             out[extra] = np.asarray(v, dtype=float).tolist() if isinstance(v, np.ndarray | list | tuple) else v

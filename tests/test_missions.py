@@ -205,6 +205,9 @@ def test_repair_at_the_standoff(at_standoff: dict[str, Any], tmp_path: Path) -> 
     plan = plan_from_record(py_trees.blackboard.Blackboard.storage["/blend_result"])
     u, depth = link.env.materials["ipc_r1/00"].edge_profile(plan.span_position)
     true_err = bp.profile_error_mm(plan, u, depth)
+    sel = np.abs(u) <= 0.5 * plan.length_mm
+    e = depth[sel] - bp.arc_depth_mm(plan, u[sel])
+    print("true error by u:", [(round(float(a), 2), round(float(b), 3)) for a, b in zip(u[sel][::15], e[::15], strict=False)])
     print(f"blend: measured error against the plan {err:.4f} mm, true {true_err:.4f} mm;", res.results["blend_check"])
     assert err <= 0.1 and true_err <= 0.1
     assert link.env.materials["ipc_r1/00"].version > 0  # material was removed
