@@ -242,7 +242,7 @@ class Blend(SteppedMotionSkill):
         v_now = float((T[:3, 3] - self.frame.origin) @ self.frame.v)
         # (a tool that does not look into the chord comes level with the cutter's nearest target)
         ahead = (clear_v - v_now) / hv if hv > 0.2 else float(np.min((targets - T[:3, 3]) @ heading))
-        self._follower = None
+        self._follower: Any = None
         if ahead > float(self.params["approach_min_mm"]):
             from skills.tip_follow import make_follower
 

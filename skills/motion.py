@@ -267,7 +267,7 @@ class MotionSkill(Skill):
         self.streamer: MotionStreamer | None = None
         self._t_last = 0.0
         self._start_error = ""
-        self._settle_since = None
+        self._settle_since: float | None = None
         self._q_written: Any = None
 
     def setup(self, **kwargs: Any) -> None:
@@ -308,7 +308,7 @@ class MotionSkill(Skill):
         self.feedback_message = ""
         self._start_error = ""
         self.streamer = None
-        self._settle_since: float | None = None
+        self._settle_since = None
         try:
             q0, f0 = self.commanded_state()
             self.streamer = MotionStreamer(self.arm, self.link, self.waypoint(f0, q0), **self.streamer_options())
@@ -456,7 +456,9 @@ class SteppedMotionSkill(MotionSkill):
         """Whether the steps being taken go into ``insertion_record`` (when ``records``)."""
         return True
 
-    def step_result(self, feed_mm: float, q: np.ndarray, reason: str = "", *, min_duration_s: float = 0.0, **metrics: float) -> StepResult:
+    def step_result(
+        self, feed_mm: float, q: np.ndarray, reason: str = "", /, *, min_duration_s: float = 0.0, **metrics: float
+    ) -> StepResult:
         """A :class:`StepResult` with its spool positions computed."""
         qq = np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2)
         return StepResult(float(feed_mm), qq, spools_for(self.arm, qq), reason, dict(metrics), float(min_duration_s))
