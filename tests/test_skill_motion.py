@@ -314,7 +314,7 @@ def test_retract_retraces_the_record_with_spindle_off(arm: Arm, fake_solvers: ty
     )
     setup_tree(root, **kw)
     link.spindle(True, 5000.0)
-    assert tick_tree(root, link, clock, max_ticks=20000) == S.SUCCESS
+    assert tick_tree(root, link, clock, max_ticks=20000) == S.SUCCESS, py_trees.display.unicode_tree(root, show_status=True)
     assert link.commands[-1] == "spindle False 0"
     b = _bb()
     assert b.get(FEED_KEY) == pytest.approx(0.0)
