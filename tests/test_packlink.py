@@ -35,12 +35,12 @@ def test_commands_telemetry_and_lockstep_time(lockstep_pack: int) -> None:
         for _ in range(10):
             link.advance(0.02)
         assert link.pack_time_s() == pytest.approx(t0 + 0.2, abs=1e-6)
-        deadline = time.monotonic() + 2.0
-        while (link.latest().sim_time_s < t0 + 0.2 - 1e-6) and time.monotonic() < deadline:
-            time.sleep(0.01)
+        deadline = time.monotonic() + 5.0
+        while (link.telemetry_lag(lockstep=True) > 2.5e-3) and time.monotonic() < deadline:
+            time.sleep(0.01)  # the last advance's frames are published just after its reply
         assert link.latest().sim_time_s == pytest.approx(t0 + 0.2, abs=2.5e-3)
         assert link.health.frames >= 50 and link.health.seq_gaps == 0 and link.health.bad_frames == 0
-        assert link.telemetry_lag(lockstep=True) < 0.01
+        assert link.telemetry_lag(lockstep=True) <= 2.5e-3, "every advance's frames arrive (500 Hz: one per 2 ms)"
         with pytest.raises(LinkError, match="refused"):
             link.spindle(True, 1e9)  # beyond the spindle's range
     finally:
