@@ -78,7 +78,8 @@ class PlanOptions:
         drift_limit_mm: largest acceptable tip-following drift.
         max_goals: how many goal poses the search may aim for at once.
         attempts: searches tried (each a fresh random tree) before giving up.
-        time_budget_s: no new search starts after this much planning time.
+        time_budget_s: no new search starts when it would likely end after this much planning
+            CPU time of this process (tip-following not counted).
     """
 
     margin_mm: float = 2.0
@@ -95,7 +96,7 @@ class PlanOptions:
     follow_step_mm: float = 2.0
     drift_limit_mm: float = 5.0
     max_goals: int = 8
-    attempts: int = 4
+    attempts: int = 6
     time_budget_s: float = 9.0
 
 
@@ -376,10 +377,18 @@ def plan_path(
     schedule = [opt.search_extra_mm] * opt.attempts + [opt.search_extra_mm + 2.0]
     boost = 0.0  # more room asked after the actual body came too close under tip-following
     follow_time = 0.0
+    # the budget counts this process's CPU time: on a shared machine wall time mostly measures the others
+    c0 = time.process_time()
+    search_failures = 0
+    last_prob: SearchProblem | None = None
+    t_attempt = 0.0  # longest attempt so far (search, rounding, smoothing, checks), CPU s
+    follow_cpu = 0.0
     for attempt, extra0 in enumerate(schedule):
         extra = extra0 + boost
-        if attempt > 0 and time.perf_counter() - t0 - follow_time > opt.time_budget_s - opt.search_time_s:
+        spent = time.process_time() - c0 - follow_cpu
+        if attempt > 0 and spent + t_attempt > opt.time_budget_s:
             break
+        t_a0 = time.process_time()
         valid = make_valid(extra, thin=False)
         lead = next((lo for lo in (opt.lead_out_mm, 30.0, 10.0) if all(valid(x, 0.0, 0.0) for x in np.arange(0.0, lo + 1e-9, 1.0))), None)
         if lead is None:
@@ -387,15 +396,20 @@ def plan_path(
             why = f"no gap wide enough at the guide exit: {n0[0]} is {d0[0]:.1f} mm from it"
             return PlanResult(PlanReport(False, "no_gap", why, desc, plan_s=time.perf_counter() - t0))
         prob = SearchProblem(np.array([lead, 0.0, 0.0]), pres, valid, low, high, planner=opt.planner, time_s=opt.search_time_s)
+        last_prob = prob
         sr = search(prob)
         states += sr.states_checked
         rejected_pts = np.vstack([rejected_pts, sr.rejected_mm])
         if not sr.found:
-            last_fail = _diagnose_no_path(dist, profile, opt, prob, make_valid(0.0, thin=True), pres, L)
-            break
+            search_failures += 1
+            last_fail = ("search", "")
+            if search_failures >= 2:
+                break
+            continue
         cand, tip, pre = kept[sr.goal_index]
         V = np.vstack([np.zeros((1, 3)), sr.points_mm, tip[None]])
-        res = _round_and_check(dist, profile, opt, V, cand.heading)
+        res = _round_and_check(dist, profile, opt, V, cand.heading, valid)
+        t_attempt = max(t_attempt, time.process_time() - t_a0)
         if res[0] is None:
             last_fail = res[1]
             continue
@@ -425,7 +439,9 @@ def plan_path(
         report.plan_s = time.perf_counter() - t0 - follow_time
         result = PlanResult(report, pts, cand.tcp_mm, cand.heading, clear_pts, rejected_pts, rejected_goals)
         if opt.follow:
+            f_c0 = time.process_time()
             _follow(result, dist, arm, opt)
+            follow_cpu += time.process_time() - f_c0
             follow_time += result.report.follow_s
             result.report.follow_s = follow_time
             if not result.report.ok and result.report.failure == "body_clearance" and attempt < len(schedule) - 1:
@@ -434,6 +450,8 @@ def plan_path(
                 continue
         return result
     kind, why = last_fail
+    if kind == "search" and last_prob is not None:
+        kind, why = _diagnose_no_path(dist, profile, opt, last_prob, make_valid(0.0, thin=True), pres, L)
     return PlanResult(
         PlanReport(
             False,
@@ -482,14 +500,29 @@ def _diagnose_no_path(
 
 
 def _round_and_check(
-    dist: WorldDistance, profile: ArmProfile, opt: PlanOptions, V: np.ndarray, heading: np.ndarray
+    dist: WorldDistance, profile: ArmProfile, opt: PlanOptions, V: np.ndarray, heading: np.ndarray, valid: Any = None
 ) -> tuple[tuple[np.ndarray, np.ndarray, int, float] | None, tuple[str, str]]:
     """Round the corners, smooth, and check clearance and curvature; tighten corners that cut too close."""
     scale = np.ones(len(V))
     arm = profile.arm
-    for _attempt in range(6):
+    for _attempt in range(10):
         fr = fillet_path(V, profile, preferred_radius_mm=opt.preferred_radius_mm, radius_scale=scale, step_mm=1.0)
         bad = [c for c in fr.corners if not c.ok]
+        if bad and valid is not None:
+            # a corner too tight between short legs: drop an inner vertex where the straight
+            # line between its neighbours is clear (a local shortcut the search did not take)
+            dropped = False
+            for c in bad:
+                for i in (c.index, c.index - 1, c.index + 1):
+                    if 1 < i < len(V) - 2 and all(valid(*p) for p in _segment(V[i - 1], V[i + 1], 1.5)):
+                        V = np.delete(V, i, axis=0)
+                        scale = np.delete(scale, i)
+                        dropped = True
+                        break
+                if dropped:
+                    break
+            if dropped:
+                continue
         if bad:
             c = bad[0]
             return None, (
