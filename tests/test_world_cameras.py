@@ -95,16 +95,19 @@ def test_at_the_end_of_the_path_the_cameras_see_the_notched_edge_and_the_vanes(w
     assert np.linalg.norm(np.array(m.edge_point_mm) - E[:3, 3]) < 0.1  # the camera pose is exact here
 
 
-def test_the_pair_is_rectified_a_point_appears_on_the_same_row(world, arm, renderer):
+def test_the_pair_is_rectified_a_point_appears_on_the_same_row(world, arm):
     tcp = tcp_looking_at_notch(world, 15.0)
-    sp = renderer.render_stereo(tcp)
+    poses = camera_poses(tcp, arm.end_effector.cameras)
+    K = intrinsics(arm.end_effector.cameras)
     (d,) = world.defects
     p = world.edge_frame(d.blade, 0.45, base=True)[:3, 3]  # an undamaged point on the edge
-    rows = []
-    for pose in (sp.left_pose, sp.right_pose):
-        c = np.linalg.inv(pose) @ np.append(p, 1.0)
-        rows.append(sp.intrinsics.fy * c[1] / c[2] + sp.intrinsics.cy)
+    rows, cols = [], []
+    for name in ("left", "right"):
+        c = np.linalg.inv(poses[name]) @ np.append(p, 1.0)
+        rows.append(K.fy * c[1] / c[2] + K.cy)
+        cols.append((K.fx * c[0] / c[2] + K.cx, c[2]))
     assert abs(rows[0] - rows[1]) < 1e-6
+    assert math.isclose(cols[0][0] - cols[1][0], K.fx * arm.end_effector.cameras.baseline_mm / cols[0][1], rel_tol=1e-9)
 
 
 @pytest.mark.parametrize(

@@ -90,7 +90,7 @@ def _row_edges(E: np.ndarray, x_pred: np.ndarray, side: int, window_px: float) -
     ``x_pred``; nan where none is clear. Also the (dark, bright) levels of each step."""
     H, W = E.shape
     g = cv2.Sobel(E, cv2.CV_64F, 1, 0, ksize=3) * side
-    scale = max(float(np.percentile(E, 99.5)), 1.0)  # exposure: thresholds are relative to it
+    scale = max(float(np.percentile(E[::4, ::4], 99.5)), 1.0)  # exposure: thresholds are relative to it
     g_min, step_min = 0.4 * scale, 0.06 * scale
     out = np.full(H, np.nan)
     levels = np.full((H, 2), np.nan)
@@ -113,8 +113,9 @@ def _row_edges(E: np.ndarray, x_pred: np.ndarray, side: int, window_px: float) -
         b0, b1 = (j + 4, j + 10) if side > 0 else (j - 9, j - 3)
         if min(a0, b0) < 0 or max(a1, b1) > W:
             continue
-        dark = float(np.median(E[v, a0:a1]))
-        bright = float(np.median(E[v, b0:b1]))
+        sd, sb = np.sort(E[v, a0:a1]), np.sort(E[v, b0:b1])  # medians of the 6 pixels either side
+        dark = 0.5 * float(sd[2] + sd[3])
+        bright = 0.5 * float(sb[2] + sb[3])
         if bright - dark < step_min:
             continue
         mid = 0.5 * (dark + bright)
