@@ -7,10 +7,11 @@ every ``min_period_s`` of wall time, and at once on every state change), and hol
 liveliness token ``onwing/@v1/<id>/alive/exec``.
 
 Requests are JSON :class:`skills.protocol.ExecCommand` (an empty payload is the same as
-``{"schema": 1}``). ``status`` replies with the ExecStatus; the others reply with an
-:class:`skills.protocol.Ack` whose ``state`` is the executive's state. A malformed payload,
-an unknown command or a command that cannot be carried out gets an error reply (an Ack with
-``ok: false`` and the reason) and changes nothing.
+``{"schema": 1}``; one larger than ``MAX_FRAME_BYTES`` is refused unread). ``status``
+replies with the ExecStatus; the others reply with an :class:`skills.protocol.Ack` whose
+``state`` is the executive's state. A malformed payload, an unknown command or a command
+that cannot be carried out gets an error reply (an Ack with ``ok: false`` and the reason)
+and changes nothing.
 
 :func:`send_command` is the operator's side (used by ``onwing remote``).
 """
@@ -70,6 +71,9 @@ class RemoteServer:
             key = str(query.key_expr)
             cmd = key.rsplit("/", 1)[-1]
             payload = query.payload.to_bytes() if query.payload is not None else b""
+            if len(payload) > P.MAX_FRAME_BYTES:
+                query.reply_err(self._ack(False, f"{cmd!r} request of {len(payload)} bytes exceeds {P.MAX_FRAME_BYTES}: refused unread"))
+                return
             try:
                 req = _exec_cmd_decoder.decode(payload) if payload.strip() else P.ExecCommand(schema=P.SCHEMA)
             except (msgspec.ValidationError, msgspec.DecodeError) as exc:
