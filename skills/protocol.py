@@ -65,6 +65,7 @@ __all__ = [
     "FAULT_KINDS",
     "MAX_FRAME_BYTES",
     "PACK_COMMANDS",
+    "TELEMETRY_STATES",
     "EXEC_COMMANDS",
 ]
 
@@ -75,6 +76,7 @@ N_MOTORS = 26  # 24 spools, the drum (24), the spindle (25)
 FAULT_KINDS = ("stall", "encoder_jump", "snap_cable", "freeze_telemetry", "drop_telemetry", "over_tension", "clear")
 MAX_FRAME_BYTES = 64 * 1024  # commands larger than this are refused unread
 
+TELEMETRY_STATES = ("ok", "hold", "fault", "estop")
 PACK_COMMANDS = ("setpoint", "spindle", "hold", "estop", "reset", "heartbeat", "advance", "state")
 EXEC_COMMANDS = ("status", "pause", "resume", "abort", "step", "nudge")
 
@@ -383,10 +385,18 @@ def decode_telemetry(payload: bytes) -> Telemetry:
         raise ProtocolError(f"telemetry schema {t.schema} is not {SCHEMA}")
     if len(t.spool_pos_mm) != N_SPOOLS or len(t.tension_n) != N_CABLES:
         raise ProtocolError("telemetry arrays have the wrong length")
+    if len(t.spool_vel_mm_s) != N_SPOOLS or len(t.spool_err_mm) != N_SPOOLS:
+        raise ProtocolError(f"telemetry spool_vel_mm_s / spool_err_mm must have {N_SPOOLS} values")
+    if t.state not in TELEMETRY_STATES:
+        raise ProtocolError(f"telemetry state {t.state!r} is not one of {', '.join(TELEMETRY_STATES)}")
     check_finite("spool_pos_mm", t.spool_pos_mm)
+    check_finite("spool_vel_mm_s", t.spool_vel_mm_s)
+    check_finite("spool_err_mm", t.spool_err_mm)
     check_finite("tension_n", t.tension_n)
     check_finite("sim_time_s", t.sim_time_s)
     check_finite("drum_feed_mm", t.drum_feed_mm)
+    check_finite("drum_vel_mm_s", t.drum_vel_mm_s)
+    check_finite("spindle_rpm", t.spindle_rpm)
     return t
 
 
