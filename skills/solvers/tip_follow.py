@@ -104,10 +104,10 @@ class FollowStep:
 # ----------------------------------------------------------------------------- symbolic problem
 
 
-def _chol_solve(A: ca.SX, b: ca.SX) -> ca.SX:
-    """Solve A x = b for symmetric positive definite A by an unrolled Cholesky factorisation."""
+def _chol(A: ca.SX) -> ca.SX:
+    """Lower Cholesky factor of a symmetric positive definite SX matrix (unrolled)."""
     n = A.shape[0]
-    L = [[None] * n for _ in range(n)]
+    L: list[list[Any]] = [[0.0] * n for _ in range(n)]
     for j in range(n):
         s = A[j, j]
         for k in range(j):
@@ -119,18 +119,24 @@ def _chol_solve(A: ca.SX, b: ca.SX) -> ca.SX:
             for k in range(j):
                 t = t - L[i][k] * L[j][k]
             L[i][j] = t / d
+    return ca.vertcat(*[ca.horzcat(*row) for row in L])
+
+
+def _chol_back(L: ca.SX, b: ca.SX) -> ca.SX:
+    """Solve (L L^T) x = b by forward and back substitution (unrolled)."""
+    n = L.shape[0]
     y: list[Any] = [None] * n
     for i in range(n):
         t = b[i]
         for k in range(i):
-            t = t - L[i][k] * y[k]
-        y[i] = t / L[i][i]
+            t = t - L[i, k] * y[k]
+        y[i] = t / L[i, i]
     x: list[Any] = [None] * n
     for i in reversed(range(n)):
         t = y[i]
         for k in range(i + 1, n):
-            t = t - L[k][i] * x[k]
-        x[i] = t / L[i][i]
+            t = t - L[k, i] * x[k]
+        x[i] = t / L[i, i]
     return ca.vertcat(*x)
 
 
@@ -195,22 +201,28 @@ class _Problem:
         A = J.T @ J + wt.damping * ca.SX.eye(n)
         g = J.T @ r
         Am = A * (m @ m.T) + ca.diag(1 - m)
-        dq = -_chol_solve(Am, m * g)
+        Lf = _chol(Am)
+        dq = -_chol_back(Lf, m * g)
         lim = ca.DM(self.lim)
         qn = m * ca.fmin(ca.fmax(q + dq, -lim), lim)
         cost = 0.5 * ca.sumsqr(r)
-        step = ca.Function("tf_gn_step", [q, P], [qn, cost, ca.mmax(ca.fabs(qn - q))])
+        full = ca.Function("tf_gn_full", [q, P], [qn, J, Lf, cost, ca.mmax(ca.fabs(qn - q))])
+        # chord iterations: fresh residuals, the first iteration's Jacobian and factor
+        Js = ca.SX.sym("J", J.shape[0], n)
+        Ls = ca.SX.sym("L", n, n)
+        dqc = -_chol_back(Ls, m * (Js.T @ r))
+        qc = m * ca.fmin(ca.fmax(q + dqc, -lim), lim)
+        chord = ca.Function("tf_gn_chord", [q, P, Js, Ls], [qc, cost, ca.mmax(ca.fabs(qc - q))])
         bb = ca.vertcat(*[world(pt).T for pt in points])
         body = ca.Function("tf_body", [q, P], [bb, tipw])
         qm = ca.MX.sym("q", n)
         Pm = ca.MX.sym("p", npar)
-        qi = qm
-        cst = dqn = None
-        for _ in range(wt.n_iter):
-            qi, cst, dqn = step(qi, Pm)
+        qi, Jm, Lm, cst, dqn = full(qm, Pm)
+        for _ in range(wt.n_iter - 1):
+            qi, cst, dqn = chord(qi, Pm, Jm, Lm)
         bbm, tipm = body(qi, Pm)
         self.gn = ca.Function(
-            f"tf_gn{wt.n_iter}_{_arm_tag(arm)}",
+            f"tf_gnc{wt.n_iter}_{_arm_tag(arm)}",
             [qm, Pm],
             [qi, cst, dqn, tipm, bbm],
             ["q", "p"],
@@ -334,7 +346,8 @@ class TipFollower:
         drift_limit_mm: a step whose drift exceeds this is not ok.
         exit_transform: the coil's exit error: a 4x4, or a function of feed -> 4x4
             (e.g. ``lambda f: skills.drum.exit_transform(arm, f)``), or None for none.
-        n_iter: Gauss-Newton iterations per compiled call.
+        n_iter: iterations per compiled call: one Gauss-Newton iteration, then chord iterations
+            (fresh residuals with the first iteration's Jacobian and Cholesky factor).
         max_calls: compiled calls per step before the IPOPT fallback.
         tol_dq_rad: convergence test on the last Gauss-Newton step (1e-5 rad moves the tip
             by at most ~0.01 mm).
@@ -355,7 +368,7 @@ class TipFollower:
         tip_tolerance_mm: float = 0.5,
         drift_limit_mm: float = 15.0,
         exit_transform: ExitTransform = None,
-        n_iter: int = 2,
+        n_iter: int = 4,
         max_calls: int = 4,
         tol_dq_rad: float = 1e-5,
         predict: float = 1.0,
