@@ -50,12 +50,13 @@ BATCH = 50
 SETTINGS = settings(
     deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck), phases=[Phase.explicit, Phase.generate]
 )
-STATS = {"pack": 0, "exec": 0, "telemetry": 0, "t0": time.monotonic()}
+STATS = {"pack": 0, "exec": 0, "telemetry": 0, "t0": time.monotonic(), "cpu0": time.process_time()}
 
 
 # ----------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
 def pack() -> Iterator[tuple[int, PackProcess, PackClient]]:
+    STATS["t0"], STATS["cpu0"] = time.monotonic(), time.process_time()
     port = free_port()
     with start_router(port), start_pack(port, RID) as proc, PackClient(port, RID) as client:
         yield port, proc, client
@@ -407,10 +408,10 @@ def test_hostile_telemetry_is_counted_as_bad_and_changes_nothing(listening_link:
 def test_figures() -> None:
     """Print the totals for the README (run with -s)."""
     total = STATS["pack"] + STATS["exec"] + STATS["telemetry"]
-    took = time.monotonic() - STATS["t0"]
+    took, cpu = time.monotonic() - STATS["t0"], time.process_time() - STATS["cpu0"]
     print(
         f"\nframe fuzz: {total} hostile frames ({STATS['pack']} pack commands, {STATS['exec']} remote commands, "
-        f"{STATS['telemetry']} telemetry), all refused, {took:.1f} s"
+        f"{STATS['telemetry']} telemetry), all refused, {took:.1f} s wall with the router and pack start-up ({cpu:.1f} s CPU in the test process)"
     )
     if STATS["pack"] and STATS["exec"] and STATS["telemetry"]:
         assert total >= 1000

@@ -92,12 +92,13 @@ SETTINGS = settings(
 )
 
 TRIED: list[Path] = []  # every mission file refused (for the CLI sample and the figures)
-STATS = {"missions": 0, "errors": 0, "t0": time.monotonic()}
+STATS = {"missions": 0, "errors": 0, "t0": time.monotonic(), "cpu0": time.process_time()}
 ERR_LINE = re.compile(r"^(?P<file>.+?)(?::(?P<line>\d+):(?P<col>\d+))?: \S")
 
 
 @pytest.fixture(scope="module")
 def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    STATS["t0"], STATS["cpu0"] = time.monotonic(), time.process_time()
     d = tmp_path_factory.mktemp("fuzz_missions")
     (d / "bin.yaml").write_bytes(bytes(range(256)) * 4)
     return d
@@ -490,7 +491,10 @@ def test_onwing_run_on_broken_missions_sends_nothing_to_a_real_pack(work: Path) 
 
 def test_figures() -> None:
     """Print the figures for the README (run with -s)."""
-    took = time.monotonic() - STATS["t0"]
-    print(f"\nmission fuzz: {STATS['missions']} broken missions, {STATS['errors']} errors reported, all refused, {took:.1f} s")
+    took, cpu = time.monotonic() - STATS["t0"], time.process_time() - STATS["cpu0"]
+    print(
+        f"\nmission fuzz: {STATS['missions']} broken missions, {STATS['errors']} errors reported, all refused, "
+        f"{took:.1f} s wall ({cpu:.1f} s CPU in the test process)"
+    )
     if STATS["missions"]:
         assert STATS["missions"] >= 500
