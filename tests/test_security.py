@@ -378,3 +378,20 @@ def test_impostors_cannot_publish_telemetry_to_the_executive(site: Site) -> None
         assert (link.health.frames, link.health.bad_frames) == before[:2]
         latest = link.latest()
         assert latest is not None and latest.drum_feed_mm != 123.0
+
+
+def test_only_the_tracker_publishes_tip_measurements(site: Site) -> None:
+    with site.session("executive") as ex, site.session("tracker") as tr, site.session("operator") as op, site.session("viewer") as vw:
+        got: list[str] = []
+        sub = ex.declare_subscriber(KEYS.tracker_tip, lambda s: got.append(s.payload.to_bytes().decode()))
+        try:
+            time.sleep(0.2)
+            for name, s in (("operator", op), ("viewer", vw), ("tracker", tr)):
+                s.put(KEYS.tracker_tip, name.encode())
+            end = time.monotonic() + 2.0
+            while not got and time.monotonic() < end:
+                time.sleep(0.02)
+            time.sleep(0.1)
+            assert got == ["tracker"]
+        finally:
+            sub.undeclare()
