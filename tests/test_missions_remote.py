@@ -22,7 +22,7 @@ def _remote(port: int, *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=30, cwd=str(REPO))
 
 
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(600)
 def test_endoscope_survey_steered_from_another_process(tmp_path: Path) -> None:
     port = free_port()
     cmd = [
@@ -40,11 +40,12 @@ def test_endoscope_survey_steered_from_another_process(tmp_path: Path) -> None:
     run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=str(REPO))
     nudged = False
     try:
-        end = time.monotonic() + 300
+        end = time.monotonic() + 420  # a first run compiles the solvers (minutes on a loaded machine)
         while time.monotonic() < end and run.poll() is None:
             st = _remote(port, "status", "--json")
             if st.returncode == 0 and st.stdout.strip():
-                status = json.loads(st.stdout)
+                reply = json.loads(st.stdout)
+                status = reply.get("status", reply)
                 if any("endoscope" in p for p in status.get("active_path", [])):
                     r = _remote(port, "nudge", "--yaw-deg", "8", "--pitch-deg", "-3", "--operator", "test")
                     assert r.returncode == 0, r.stdout + r.stderr
