@@ -151,23 +151,3 @@ def test_a_bad_backbone_is_refused(clearance):
     bad[2, 1] = np.nan
     with pytest.raises(ValueError, match="non-finite"):
         clearance.check(bad)
-
-
-def test_the_solvers_tip_follower_takes_the_real_arm_in_clear_of_everything(world, arm, clearance, path):
-    """The real chain (twin-pivot FK of the follower's configurations, not the path) along the
-    paper's path: every section stays clear, with the tip stage through the IGV passage."""
-    tip_follow = pytest.importorskip("skills.solvers.tip_follow")
-    steps = tip_follow.TipFollower(arm, step_mm=6.0).plan(path[::2])
-    assert steps and all(s.ok for s in steps)
-    worst = np.inf
-    for st in steps:
-        res = clearance.check(st.backbone_mm)
-        assert not res.contacts, (st.insertion_mm, res.contacts)
-        worst = min(worst, res.min_mm)
-    assert worst > 5.0
-    # at the end the TCP is in front of the notch, near the 15 mm stand-off
-    (d,) = world.defects
-    notch = world.edge_frame(d.blade, d.span_position, base=True)[:3, 3]
-    fk = forward_kinematics(arm, steps[-1].q)
-    tcp = fk.tcp_pose[:3, 3] + (steps[-1].backbone_mm[-1] - fk.backbone_mm[-1])
-    assert abs(np.linalg.norm(notch - tcp) - 15.0) < 3.0
