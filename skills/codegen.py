@@ -14,6 +14,7 @@ results, slower), so nothing depends on a compiler being present.
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import hashlib
 import os
 import shutil
@@ -44,8 +45,20 @@ def _dense(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), ins, outs, f.name_in(), f.name_out())
 
 
-def compile_function(f: ca.Function, opt: str = "-O2") -> Path:
+#: generated sources above this size compile with -O1: gcc's -O2 on large straight-line
+#: code costs minutes and gigabytes for little speed.
+LARGE_SOURCE_BYTES = 400_000
+
+
+def compile_function(f: ca.Function, opt: str = "auto") -> Path:
     """Generate C for ``f``, compile it (once) and return the library's path.
+
+    Processes that need the same library at once wait for the first one's compile (a file
+    lock next to the library) instead of all compiling it.
+
+    Args:
+        f: the function (made dense).
+        opt: gcc optimisation flag, or ``auto`` (-O2, or -O1 for large sources).
 
     Raises:
         RuntimeError: no C compiler, or the compile failed.
@@ -58,6 +71,8 @@ def compile_function(f: ca.Function, opt: str = "-O2") -> Path:
         src = Path(tmp) / f"{name}.c"
         cg.generate(str(Path(tmp)) + os.sep)
         code = src.read_text()
+    if opt == "auto":
+        opt = "-O1" if len(code) > LARGE_SOURCE_BYTES else "-O2"
     digest = hashlib.sha256((code + opt + ca.CasadiMeta.version()).encode()).hexdigest()[:16]
     lib = cache_dir() / f"{name}_{digest}.so"
     if lib.exists():
@@ -65,6 +80,15 @@ def compile_function(f: ca.Function, opt: str = "-O2") -> Path:
     cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
     if cc is None:
         raise RuntimeError("no C compiler found (set CC)")
+    with open(lib.with_suffix(".lock"), "a+") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        if lib.exists():  # another process compiled it while we waited
+            return lib
+        _compile(cc, opt, name, code, lib)
+    return lib
+
+
+def _compile(cc: str, opt: str, name: str, code: str, lib: Path) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / f"{name}.c"
         src.write_text(code)
@@ -76,7 +100,6 @@ def compile_function(f: ca.Function, opt: str = "-O2") -> Path:
         tmp_lib = lib.with_suffix(f".{os.getpid()}.tmp")
         shutil.copyfile(out, tmp_lib)
         os.replace(tmp_lib, lib)
-    return lib
 
 
 class Compiled:
