@@ -36,6 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clock", default="lockstep", help="lockstep (default), realtime or xN (N times real time)")
     parser.add_argument("--world", metavar="FILE", help="world file: enables cameras and material removal")
     parser.add_argument("--fault-injection", action="store_true", help="serve the fault-injection key (tests only)")
+    parser.add_argument(
+        "--tracker",
+        action="store_true",
+        help="publish the true TCP position on tracker/tip, as an external tip tracker would (characterise)",
+    )
     parser.add_argument("--telemetry-hz", type=float, default=500.0, help="telemetry rate (default 500; lockstep: per second of sim time)")
     parser.add_argument(
         "--watchdog-ms", type=float, default=200.0, help="hold the arm after this long without a command (sim time; 0 = off)"
@@ -128,6 +133,7 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
             watchdog_s=args.watchdog_ms / 1000.0,
             feed0_mm=args.feed_mm,
             fault_injection=args.fault_injection,
+            tracker=args.tracker,
             env=env,
         )
     except ImportError as exc:

@@ -131,6 +131,8 @@ class PackNode:
             block = zenoh.CongestionControl.BLOCK
             self._pubs["telemetry"] = session.declare_publisher(k.telemetry, encoding=_MSGPACK, congestion_control=block)
             self._pubs["truth"] = session.declare_publisher(k.truth, encoding=_MSGPACK, congestion_control=block)
+            if self.sim.tracker:
+                self._pubs["tracker"] = session.declare_publisher(k.tracker_tip, encoding=_MSGPACK, congestion_control=block)
             qables = [session.declare_queryable(k.pack_cmd(name), self._on_query(name), complete=True) for name in P.PACK_COMMANDS]
             if self.sim.fault_injection:
                 qables.append(session.declare_queryable(k.fault, self._on_query("fault"), complete=True))

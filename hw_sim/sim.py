@@ -63,6 +63,8 @@ class PackSim:
             costs a few ms, so it runs less often than the shape).
         feed0_mm: initial drum feed.
         fault_injection: accept ``fault`` frames.
+        tracker: also publish the true TCP position as an external tip tracker would
+            (``protocol.TrackerSample`` on ``tracker/tip``), for ``onwing characterise``.
         env: a ``hw_sim.environment.SimEnvironment`` (cameras, material removal) or None.
         publish: ``publish(kind, payload)`` with kind ``telemetry`` or ``truth``.
     """
@@ -79,6 +81,7 @@ class PackSim:
         contact_hz: float = 10.0,
         feed0_mm: float = 0.0,
         fault_injection: bool = False,
+        tracker: bool = False,
         env: Any = None,
         publish: Callable[[str, bytes], None] | None = None,
     ) -> None:
@@ -97,6 +100,8 @@ class PackSim:
         self.shape_period_ns = max(1, round(_NS / shape_hz))
         self.watchdog_ns = round(watchdog_s * _NS)
         self.fault_injection = fault_injection
+        self.tracker = tracker
+        self.tracker_seq = 0
         self.env = env
         self.env_lock = threading.Lock()  # held while the blades change (cutting) or are rendered
         self.publish = publish or (lambda kind, payload: None)
@@ -255,6 +260,13 @@ class PackSim:
                     log.warning("clearance check failed: %s", exc)
         self.publish("truth", _msgpack.encode(self.truth()))
         self.truth_seq += 1
+        if self.tracker:
+            tcp = self.shape.tcp_pose[:3, 3]
+            sample = P.TrackerSample(
+                schema=P.SCHEMA, seq=self.tracker_seq, time_s=self.sim_time_s, tip_mm=[float(v) for v in tcp], source="hw_sim truth (TCP)"
+            )
+            self.publish("tracker", _msgpack.encode(sample))
+            self.tracker_seq += 1
         self.stats_shape_s += time.process_time() - c0
 
     def _check_motor_faults(self) -> None:
