@@ -94,6 +94,7 @@ def test_paths_to_blades_are_followable_by_the_whole_body(world, arm: Arm, dist:
     assert look @ result.heading == pytest.approx(1.0, abs=1e-9)
 
 
+@pytest.mark.timeout(600)  # the first use of TipFollower compiles its solver (minutes on a loaded machine); then ~10 s
 def test_notch_path_under_tip_following_keeps_drift_and_body_clearance(world, arm: Arm, dist: WorldDistance) -> None:  # noqa: ANN001
     result = plan_path(world, arm, parse_target("blade=ipc_r1/00 look=notch"), PlanOptions(follow=True, follow_step_mm=8.0), distance=dist)
     rep = result.report
