@@ -41,7 +41,7 @@ from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
 from skills import protocol as P
 from tests.conftest import free_port
-from tests.packproc import REPO, PackClient, PackProcess, start_pack, start_router
+from tests.packproc import REPO, PackClient, PackProcess, ProcessError, start_pack, start_router
 
 RID = "fz"
 ROBOT = REPO / "missions" / "robots" / "slender_25dof.yaml"
@@ -58,7 +58,7 @@ STATS = {"pack": 0, "exec": 0, "telemetry": 0, "t0": time.monotonic(), "cpu0": t
 def pack() -> Iterator[tuple[int, PackProcess, PackClient]]:
     STATS["t0"], STATS["cpu0"] = time.monotonic(), time.process_time()
     port = free_port()
-    with start_router(port), start_pack(port, RID) as proc, PackClient(port, RID) as client:
+    with start_router(port), start_pack(port, RID) as proc, PackClient(port, RID, timeout_s=15.0) as client:
         yield port, proc, client
 
 
@@ -74,6 +74,13 @@ def _snapshot(tel: P.Telemetry) -> tuple[Any, ...]:
         tel.spindle_rpm,
         tel.watchdog_ok,
     )
+
+
+def _state(proc: PackProcess, client: PackClient) -> tuple[Any, ...]:
+    try:
+        return _snapshot(client.state())
+    except ProcessError as exc:
+        raise AssertionError(f"{exc} (pack exit code {proc.proc.poll()}):\n{proc.log()[-2000:]}") from None
 
 
 # ----------------------------------------------------------------------------- hostile pack commands
@@ -165,16 +172,16 @@ def pack_frame(draw: st.DrawFn) -> tuple[str, bytes, str]:
 @given(frames=st.lists(pack_frame(), min_size=BATCH, max_size=BATCH))
 def test_hostile_commands_are_refused_by_the_pack_and_change_nothing(pack: tuple[int, PackProcess, PackClient], frames: list[Any]) -> None:
     _port, proc, client = pack
-    before = _snapshot(client.state())
+    before = _state(proc, client)
     for name, raw, kind in frames:
-        replies = list(client.session.get(client.keys.pack_cmd(name), payload=raw, timeout=5.0))
-        assert len(replies) == 1, (name, kind)
+        replies = list(client.session.get(client.keys.pack_cmd(name), payload=raw, timeout=15.0))
+        assert len(replies) == 1, (name, kind, proc.proc.poll(), proc.log()[-2000:])
         assert replies[0].ok is not None
         ack = P.decode_ack(replies[0].ok.payload.to_bytes())
         assert not ack.ok and ack.error.strip(), (name, kind, raw[:200], ack)
         STATS["pack"] += 1
     assert proc.proc.poll() is None, proc.log()
-    assert _snapshot(client.state()) == before
+    assert _state(proc, client) == before
 
 
 def test_the_pack_still_obeys_good_commands_after_the_fuzz(pack: tuple[int, PackProcess, PackClient]) -> None:

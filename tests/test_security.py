@@ -386,7 +386,7 @@ def test_only_the_tracker_publishes_tip_measurements(site: Site) -> None:
         sub = ex.declare_subscriber(KEYS.tracker_tip, lambda s: got.append(s.payload.to_bytes().decode()))
         try:
             time.sleep(0.2)
-            for name, s in (("operator", op), ("viewer", vw), ("tracker", tr)):
+            for name, s in (("operator", op), ("viewer", vw), ("tracker", tr)):  # (the pack may too: its simulated tracker)
                 s.put(KEYS.tracker_tip, name.encode())
             end = time.monotonic() + 2.0
             while not got and time.monotonic() < end:
