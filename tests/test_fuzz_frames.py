@@ -58,7 +58,7 @@ STATS = {"pack": 0, "exec": 0, "telemetry": 0, "t0": time.monotonic(), "cpu0": t
 def pack() -> Iterator[tuple[int, PackProcess, PackClient]]:
     STATS["t0"], STATS["cpu0"] = time.monotonic(), time.process_time()
     port = free_port()
-    with start_router(port), start_pack(port, RID) as proc, PackClient(port, RID, timeout_s=15.0) as client:
+    with start_router(port), start_pack(port, RID, timeout_s=60.0) as proc, PackClient(port, RID, timeout_s=15.0) as client:
         yield port, proc, client
 
 

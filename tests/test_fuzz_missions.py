@@ -473,7 +473,7 @@ def test_onwing_run_on_broken_missions_sends_nothing_to_a_real_pack(work: Path) 
         "    rc = cli.main(['run', p, '--connect', sys.argv[1], '--id', 'fz1', '--headless', '--no-record', '--out', 'runs'])\n"
         "    print('EXIT', rc, flush=True)\n"
     )
-    with start_router(port), start_pack(port, "fz1") as pack:
+    with start_router(port), start_pack(port, "fz1", timeout_s=60.0) as pack:
         proc = subprocess.run(
             [sys.executable, "-c", script, f"tcp/127.0.0.1:{port}", *map(str, broken)],
             capture_output=True,

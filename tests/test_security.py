@@ -92,9 +92,14 @@ class Site:
             f.close()
 
 
+_SITE_ERROR: list[str] = []
+
+
 @pytest.fixture(scope="module")
 def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
     """The router (ACL on) and the pack, logged in as ``pack`` (one of each for the module)."""
+    if _SITE_ERROR:  # a module fixture that failed is set up again for every test: fail at once instead
+        raise ProcessError(_SITE_ERROR[0])
     s = Site(tmp_path_factory.mktemp("secure"))
     try:
         router = s.start(
@@ -112,11 +117,16 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
             "pack",
         )
         with s.session("executive") as probe:
-            end = time.monotonic() + 20.0
+            end = time.monotonic() + 60.0  # the pack imports the arm models: slow on a loaded machine
             while not list(probe.liveliness().get(KEYS.alive_pack, timeout=0.5)):
                 if pack.poll() is not None or time.monotonic() > end:
                     raise ProcessError(f"pack did not come up (exit {pack.poll()}):\n{s.log(1)}")
                 time.sleep(0.05)
+    except BaseException as exc:  # nothing is left running whatever went wrong
+        _SITE_ERROR.append(f"{type(exc).__name__}: {exc}")
+        s.close()
+        raise
+    try:
         yield s
     finally:
         s.close()
