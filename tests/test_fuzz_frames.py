@@ -5,7 +5,8 @@ batches of broken frames (truncated, wrong schema version, wrong or missing fiel
 fields, wrong types, NaN / inf, out of range, wrong motor counts, oversized, random bytes,
 a command sent to another command's key) and sends them:
 
-- as commands to the pack's queryables: each gets exactly one reply, an Ack with ``ok``
+- as commands to the pack's queryables (and its fault-injection key, with unknown motors and
+  cables): each gets exactly one reply, an Ack with ``ok``
   false and the reason; the pack's state (mode, time, last command, motors, spindle,
   watchdog) is the same before and after each batch and the process is still alive;
 - as remote commands to a real executive (``executive.remote.RemoteServer`` on a real
@@ -58,7 +59,11 @@ STATS = {"pack": 0, "exec": 0, "telemetry": 0, "t0": time.monotonic(), "cpu0": t
 def pack() -> Iterator[tuple[int, PackProcess, PackClient]]:
     STATS["t0"], STATS["cpu0"] = time.monotonic(), time.process_time()
     port = free_port()
-    with start_router(port), start_pack(port, RID, timeout_s=60.0) as proc, PackClient(port, RID, timeout_s=15.0) as client:
+    with (
+        start_router(port),
+        start_pack(port, RID, fault_injection=True, timeout_s=60.0) as proc,
+        PackClient(port, RID, timeout_s=15.0) as client,
+    ):
         yield port, proc, client
 
 
@@ -91,12 +96,14 @@ def _valid(name: str, seq: int = 7) -> dict[str, Any]:
         "spindle": {"on": False, "rpm": 0.0},
         "estop": {"reason": "fuzz"},
         "advance": {"dt_s": 0.01},
+        "fault": {"kind": "stall", "index": 0, "value": 0.0, "duration_s": 0.0},
     }
     return {**base, **extra.get(name, {})}
 
 
 _FLOATS = {"setpoint": ["drum_feed_mm"], "spindle": ["rpm"], "advance": ["dt_s"]}
-_REQUIRED = {"setpoint": ["spools_mm", "drum_feed_mm"], "spindle": ["on", "rpm"], "advance": ["dt_s"]}
+_REQUIRED = {"setpoint": ["spools_mm", "drum_feed_mm"], "spindle": ["on", "rpm"], "advance": ["dt_s"], "fault": ["kind"]}
+_MOTOR_RANGE = {"stall": 26, "encoder_jump": 25, "snap_cable": P.N_CABLES, "over_tension": P.N_CABLES}
 _not_number = st.one_of(
     st.text(max_size=8),
     st.lists(st.integers(0, 3), max_size=3),
@@ -117,13 +124,15 @@ _OUT_OF_RANGE = {
 @st.composite
 def pack_frame(draw: st.DrawFn) -> tuple[str, bytes, str]:
     """(command key, payload, what was broken)."""
-    name = draw(st.sampled_from(P.PACK_COMMANDS))
+    name = draw(st.sampled_from([*P.PACK_COMMANDS, "fault"]))  # the pack runs with --fault-injection
     msg = _valid(name, draw(st.integers(0, 2**31)))
     kinds = ["schema", "drop", "extra", "wrong_type", "tag", "truncate", "oversized", "random", "not_object", "bad_seq"]
     if name in _FLOATS:
         kinds += ["nonfinite", "range"]
     if name == "setpoint":
         kinds += ["motors", "motor_values"]
+    if name == "fault":
+        kinds += ["unknown_motor", "unknown_fault", "fault_nonfinite"]
     kind = draw(st.sampled_from(kinds))
     raw: bytes | None = None
     if kind == "schema":
@@ -151,6 +160,15 @@ def pack_frame(draw: st.DrawFn) -> tuple[str, bytes, str]:
         msg[field] = value
     elif kind == "motors":  # unknown motors: not 24 spools
         msg["spools_mm"] = [0.0] * draw(st.integers(0, 80).filter(lambda n: n != P.N_SPOOLS))
+    elif kind == "unknown_motor":  # a motor or cable the pack does not have
+        msg["kind"] = draw(st.sampled_from(sorted(_MOTOR_RANGE)))
+        n = _MOTOR_RANGE[msg["kind"]]
+        msg["index"] = draw(st.one_of(st.integers(-(2**31), -1), st.integers(n, 2**31)))
+    elif kind == "unknown_fault":
+        msg["kind"] = draw(st.text(max_size=12).filter(lambda k: k not in P.FAULT_KINDS))
+    elif kind == "fault_nonfinite":
+        msg[draw(st.sampled_from(["value", "duration_s"]))] = "@@NUM@@"
+        raw = json.dumps(msg).replace('"@@NUM@@"', draw(st.sampled_from(["NaN", "1e999", "-1e999"]))).encode()
     elif kind == "motor_values":
         i = draw(st.integers(0, P.N_SPOOLS - 1))
         msg["spools_mm"][i] = "@@NUM@@"
@@ -174,7 +192,8 @@ def test_hostile_commands_are_refused_by_the_pack_and_change_nothing(pack: tuple
     _port, proc, client = pack
     before = _state(proc, client)
     for name, raw, kind in frames:
-        replies = list(client.session.get(client.keys.pack_cmd(name), payload=raw, timeout=15.0))
+        key = client.keys.fault if name == "fault" else client.keys.pack_cmd(name)
+        replies = list(client.session.get(key, payload=raw, timeout=15.0))
         assert len(replies) == 1, (name, kind, proc.proc.poll(), proc.log()[-2000:])
         assert replies[0].ok is not None
         ack = P.decode_ack(replies[0].ok.payload.to_bytes())
