@@ -6,9 +6,9 @@ fields, wrong types, NaN / inf, out of range, wrong motor counts, oversized, ran
 a command sent to another command's key) and sends them:
 
 - as commands to the pack's queryables (and its fault-injection key, with unknown motors and
-  cables): each gets exactly one reply, an Ack with ``ok``
-  false and the reason; the pack's state (mode, time, last command, motors, spindle,
-  watchdog) is the same before and after each batch and the process is still alive;
+  cables): each gets exactly one reply, an Ack with ``ok`` false and the reason; the pack's
+  state (mode, time, last command, faults, motors, spindle, watchdog) is the same before and
+  after each batch and the process is still alive;
 - as remote commands to a real executive (``executive.remote.RemoteServer`` on a real
   :class:`~executive.runner.Executive`, paused mid-mission): each gets one error reply with
   the reason, the mission's state, tick and time do not change;
