@@ -142,6 +142,8 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
             f"run      {info.get('mission', '?')} ({args.journal.name}): outcome {info.get('outcome') or 'none (the executive crashed)'}"
             + (f": {info['reason']}" if info.get("reason") else "")
         )
+        if info.get("active"):
+            print(f"active   {info['active']} (running at the last tree transition journaled)")
         print(
             f"pack     {robot_id} at {connect}: state {tel.state}" + (f", faults: {'; '.join(tel.faults)}" if tel.faults else ", no faults")
         )

@@ -1,0 +1,210 @@
+"""Soak: N missions back to back on one router and one lockstep pack; leaks and failures reported.
+
+Not a test (too long for the suite). Starts a router and a simulated pack (lockstep, with the
+mission's world), then runs ``onwing run MISSION --connect ... --headless`` N times in a row (each
+run a fresh executive process, recording and journal on). After every mission it samples, with
+psutil, the resident memory, threads and open files of the router and the pack (and the peak
+memory of that mission's executive), the router's established TCP connections and the
+liveliness tokens on the router (sessions). At the end it prints medians and a verdict:
+
+- every mission succeeded;
+- memory of the router and the pack flat within 10 % (last sample against the one after the
+  first mission, the warm-up), and the executives' peak memory too (last against first);
+- threads, open files, connections and tokens back to their level after the first mission.
+
+Usage::
+
+    python bench/bench_soak.py                     # 50 x the demo (missions/ipc_stage1_inspect_and_blend.yaml)
+    python bench/bench_soak.py --missions 5 --short  # a 5-mission check with a short mission (uncoil, spindle, retract)
+    python bench/bench_soak.py --mission FILE --missions 20
+
+Exit 0 if the verdict is clean, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import psutil
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from tests.conftest import free_port  # noqa: E402
+from tests.packproc import PackClient, start_pack, start_router  # noqa: E402
+
+DEMO = REPO / "missions" / "ipc_stage1_inspect_and_blend.yaml"
+ROBOT = REPO / "missions" / "robots" / "slender_25dof.yaml"
+SHORT = f"""mission: soak_short
+description: uncoil 5 mm, spindle on and off, retract (bench_soak --short)
+robot: {ROBOT}
+tree:
+  sequence:
+    children:
+      - uncoil: {{feed_mm: 5.0}}
+      - spindle: {{"on": true, rpm: 5000}}
+      - wait: {{duration_s: 0.5}}
+      - spindle: {{"on": false}}
+      - retract: {{}}
+"""
+
+
+def _sample(p: psutil.Process) -> dict[str, float]:
+    with p.oneshot():
+        return {"rss_mb": p.memory_info().rss / 2**20, "threads": p.num_threads(), "files": len(p.open_files()), "fds": p.num_fds()}
+
+
+def _connections(p: psutil.Process, port: int) -> int:
+    n = 0
+    for c in p.net_connections(kind="tcp"):
+        if c.status == psutil.CONN_ESTABLISHED and c.laddr and c.laddr.port == port:
+            n += 1
+    return n
+
+
+def _tokens(c: PackClient) -> list[str]:
+    return sorted(str(r.ok.key_expr) for r in c.session.liveliness().get("onwing/@v1/**", timeout=1.0) if r.ok is not None)
+
+
+def _run_once(mission: Path, port: int, robot_id: str, out: Path, timeout_s: float) -> tuple[str, float, float, str]:
+    """(outcome line, wall s, peak executive RSS MB, stderr tail)."""
+    cmd = [sys.executable, "-m", "executive.cli", "run", str(mission), "--headless", "--connect", f"tcp/127.0.0.1:{port}"]
+    cmd += ["--id", robot_id, "--clock", "lockstep", "--out", str(out)]
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, cwd=str(REPO))
+    peak = 0.0
+    try:
+        ps = psutil.Process(proc.pid)
+        while proc.poll() is None:
+            with contextlib.suppress(psutil.Error):
+                peak = max(peak, ps.memory_info().rss / 2**20)
+            if time.monotonic() - t0 > timeout_s:
+                proc.kill()
+                break
+            time.sleep(0.2)
+        stdout, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    wall = time.monotonic() - t0
+    line = next((ln for ln in stdout.splitlines() if ln.startswith("outcome")), f"outcome   NONE (exit {proc.returncode})")
+    return line, wall, peak, stderr[-1500:]
+
+
+def _flat(first: float, last: float, tol: float = 0.10) -> bool:
+    return last <= first * (1.0 + tol)
+
+
+def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the soak, in order
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--missions", type=int, default=50, help="missions back to back (default 50)")
+    ap.add_argument("--mission", type=Path, default=DEMO, help="mission file (default the demo)")
+    ap.add_argument("--short", action="store_true", help="use a short built-in mission (uncoil 5 mm, spindle, retract)")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="seconds one mission may take")
+    ap.add_argument("--keep", action="store_true", help="keep every run's recording and journal (default: only the last)")
+    args = ap.parse_args(argv)
+    if args.missions < 1:
+        ap.error("--missions must be at least 1")
+    robot_id = "soak"
+    with tempfile.TemporaryDirectory(prefix="onwing-soak-") as td:
+        tmp = Path(td)
+        if args.short:
+            mission = tmp / "soak_short.yaml"
+            mission.write_text(SHORT, encoding="utf-8")
+            world = None
+        else:
+            mission = args.mission.resolve()
+            from executive.mission import check_mission
+
+            m, errs = check_mission(mission)
+            if m is None or errs:
+                for e in errs:
+                    print(e, file=sys.stderr)
+                return 2
+            world = m.world_file
+        port = free_port()
+        print(f"soak: {args.missions} x {mission.name} on one router (port {port}) and one lockstep pack {robot_id!r}")
+        rows: list[dict[str, Any]] = []
+        t_all = time.monotonic()
+        with (
+            start_router(port) as router,
+            start_pack(port, robot_id, clock="lockstep", world=world) as pack,
+            PackClient(port, robot_id) as c,
+        ):
+            rp, pp = psutil.Process(router.pid), psutil.Process(pack.proc.pid)
+            base_tokens = _tokens(c)
+            for i in range(args.missions):
+                out = tmp / "runs" / f"{i:03d}"
+                line, wall, peak, err = _run_once(mission, port, robot_id, out, args.timeout)
+                if not args.keep and i > 0:
+                    for f in (tmp / "runs" / f"{i - 1:03d}").glob("*"):
+                        f.unlink()
+                time.sleep(0.3)  # let the router drop the executive's session
+                row = {
+                    "i": i + 1,
+                    "ok": "SUCCEEDED" in line,
+                    "wall_s": wall,
+                    "exec_peak_mb": peak,
+                    "router": _sample(rp),
+                    "pack": _sample(pp),
+                    "conns": _connections(rp, port),
+                    "tokens": _tokens(c),
+                    "feed_mm": c.state().drum_feed_mm,
+                }
+                rows.append(row)
+                print(
+                    f"  {i + 1:3d} {'ok ' if row['ok'] else 'BAD'} {wall:7.1f} s  exec peak {peak:6.0f} MB  "
+                    f"router {row['router']['rss_mb']:6.1f} MB {row['router']['threads']:3d} thr {row['router']['fds']:3d} fds  "
+                    f"pack {row['pack']['rss_mb']:6.1f} MB {row['pack']['threads']:3d} thr {row['pack']['fds']:3d} fds  "
+                    f"conns {row['conns']}  tokens {len(row['tokens'])}  feed {row['feed_mm']:.2f} mm",
+                    flush=True,
+                )
+                if not row["ok"]:
+                    print(f"      {line}\n      {err.strip()[-600:]}")
+        total = time.monotonic() - t_all
+    first, last = rows[0], rows[-1]
+    problems: list[str] = []
+    if not all(r["ok"] for r in rows):
+        problems.append(f"{sum(not r['ok'] for r in rows)} of {len(rows)} missions did not succeed")
+    for who in ("router", "pack"):
+        a, b = first[who], last[who]
+        if not _flat(a["rss_mb"], b["rss_mb"]):
+            problems.append(f"{who} memory grew {a['rss_mb']:.1f} -> {b['rss_mb']:.1f} MB (> 10 %)")
+        for k in ("threads", "fds", "files"):
+            if b[k] > a[k]:
+                problems.append(f"{who} {k} grew {a[k]} -> {b[k]}")
+    if len(rows) > 1 and not _flat(first["exec_peak_mb"], last["exec_peak_mb"]):
+        problems.append(f"executive peak memory grew {first['exec_peak_mb']:.0f} -> {last['exec_peak_mb']:.0f} MB (> 10 %)")
+    if last["conns"] > first["conns"]:
+        problems.append(f"router connections grew {first['conns']} -> {last['conns']} (leaked sessions)")
+    if last["tokens"] != base_tokens:
+        problems.append(f"liveliness tokens {base_tokens} -> {last['tokens']}")
+    walls = [r["wall_s"] for r in rows]
+    print(
+        f"\nmissions {len(rows)}: {sum(r['ok'] for r in rows)} succeeded; wall per mission median {statistics.median(walls):.1f} s "
+        f"(min {min(walls):.1f}, max {max(walls):.1f}); total {total:.0f} s"
+    )
+    for who in ("router", "pack"):
+        a, b = first[who], last[who]
+        print(
+            f"{who:<9} RSS {a['rss_mb']:.1f} -> {b['rss_mb']:.1f} MB ({(b['rss_mb'] / a['rss_mb'] - 1) * 100:+.1f} %), "
+            f"threads {a['threads']} -> {b['threads']}, fds {a['fds']} -> {b['fds']}"
+        )
+    peaks = [r["exec_peak_mb"] for r in rows]
+    print(f"executive peak RSS median {statistics.median(peaks):.0f} MB (first {peaks[0]:.0f}, last {peaks[-1]:.0f})")
+    print(f"router connections {first['conns']} -> {last['conns']}; liveliness tokens {len(base_tokens)} -> {len(last['tokens'])}")
+    print("verdict: " + ("clean" if not problems else "; ".join(problems)))
+    return 0 if not problems else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
