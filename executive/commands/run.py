@@ -30,7 +30,14 @@ from typing import Any
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``onwing run``."""
     parser.add_argument("mission", help="mission file")
-    parser.add_argument("--headless", action="store_true", help="no Rerun viewer (the recording is still written)")
+    parser.add_argument("--headless", action="store_true", help="no live viewer (the default; the recording is always written)")
+    parser.add_argument("--viewer", action="store_true", help="spawn the live Rerun viewer as well as writing the recording")
+    parser.add_argument(
+        "--connect-viewer",
+        default=None,
+        metavar="URL",
+        help="stream live to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy)",
+    )
     parser.add_argument("--clock", default="lockstep", help="lockstep (default), realtime or xN (N times real time)")
     parser.add_argument(
         "--connect", default=None, metavar="ENDPOINT", help="use the pack behind this Zenoh router instead of an embedded one"
@@ -242,7 +249,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     recorder = None
     rrd = base.with_suffix(".rrd")
     if not args.no_record:
-        recorder = _recorder(rrd, mission, spawn_viewer=not args.headless)
+        recorder = _recorder(rrd, mission, spawn_viewer=args.viewer and not args.headless, connect_url=args.connect_viewer)
         if recorder is not None:
             stack.push("recorder", recorder.close)
     try:
@@ -293,7 +300,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     return result.exit_code
 
 
-def _recorder(path: Path, mission: Any, spawn_viewer: bool) -> Any:
+def _recorder(path: Path, mission: Any, spawn_viewer: bool, connect_url: str | None = None) -> Any:
     try:
         from executive.recording import Recorder
     except ImportError as exc:
@@ -301,9 +308,9 @@ def _recorder(path: Path, mission: Any, spawn_viewer: bool) -> Any:
         return None
     rec = None
     try:
-        rec = Recorder(path, recording_name=mission.name, spawn_viewer=spawn_viewer)
+        rec = Recorder(path, recording_name=mission.name, spawn_viewer=spawn_viewer, connect_url=connect_url)
     except Exception as exc:  # noqa: BLE001 - RecordingError and friends: fall back to the file alone
-        if spawn_viewer:
+        if spawn_viewer or connect_url:
             _say(f"onwing run: no live viewer ({exc}); writing the recording only")
             try:
                 rec = Recorder(path, recording_name=mission.name)
