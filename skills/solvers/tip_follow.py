@@ -206,7 +206,6 @@ class _Problem:
         lim = ca.DM(self.lim)
         qn = m * ca.fmin(ca.fmax(q + dq, -lim), lim)
         cost = 0.5 * ca.sumsqr(r)
-        full = ca.Function("tf_gn_full", [q, P], [qn, J, Lf, cost, ca.mmax(ca.fabs(qn - q))])
         # chord iterations: fresh residuals, the first iteration's Jacobian and factor
         Js = ca.SX.sym("J", J.shape[0], n)
         Ls = ca.SX.sym("L", n, n)
@@ -215,29 +214,43 @@ class _Problem:
         chord = ca.Function("tf_gn_chord", [q, P, Js, Ls], [qc, cost, ca.mmax(ca.fabs(qc - q))])
         bb = ca.vertcat(*[world(pt).T for pt in points])
         body = ca.Function("tf_body", [q, P], [bb, tipw])
+        self.n_chord = wt.n_iter
+        tag = _arm_tag(arm)
+        self.full = ca.Function(f"tf_full_{tag}", [q, P], [qn, J, Lf], ["q", "p"], ["q_next", "J", "L"])
         qm = ca.MX.sym("q", n)
         Pm = ca.MX.sym("p", npar)
-        qi, Jm, Lm, cst, dqn = full(qm, Pm)
-        for _ in range(wt.n_iter - 1):
+        Jm = ca.MX.sym("J", J.shape[0], n)
+        Lm = ca.MX.sym("L", n, n)
+        qi, cst, dqn = qm, None, None
+        for _ in range(self.n_chord):
             qi, cst, dqn = chord(qi, Pm, Jm, Lm)
         bbm, tipm = body(qi, Pm)
-        self.gn = ca.Function(
-            f"tf_gnc{wt.n_iter}_{_arm_tag(arm)}",
-            [qm, Pm],
+        self.chords = ca.Function(
+            f"tf_chord{self.n_chord}_{tag}",
+            [qm, Pm, Jm, Lm],
             [qi, cst, dqn, tipm, bbm],
-            ["q", "p"],
+            ["q", "p", "J", "L"],
             ["q_next", "cost", "dq", "tip", "backbone"],
         )
-        self.fast = compiled_or_none(self.gn)
+        self.fast_full = compiled_or_none(self.full)
+        self.fast_chords = compiled_or_none(self.chords)
         self._q_sym, self._P_sym, self._r = q, P, r
         self._ipopt: Any = None
 
-    def call(self, q: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray, np.ndarray]:
-        """One call of the unrolled GN iterations: (q_next, cost, last |dq|_inf, tip, backbone)."""
-        if self.fast is not None:
-            qn, c, d, tip, bb = self.fast(q, P)
+    def gn(self, q: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One Gauss-Newton iteration: (q_next, J, Cholesky factor L of the masked normal matrix)."""
+        if self.fast_full is not None:
+            qn, J, L = self.fast_full(q, P)
         else:
-            qn, c, d, tip, bb = (np.asarray(v) for v in self.gn(q, P))
+            qn, J, L = (np.asarray(v) for v in self.full(q, P))
+        return qn.reshape(-1), J, L
+
+    def chord(self, q: np.ndarray, P: np.ndarray, J: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray, np.ndarray]:
+        """``n_chord`` chord iterations with a given J and L: (q_next, cost, last |dq|_inf, tip, backbone)."""
+        if self.fast_chords is not None:
+            qn, c, d, tip, bb = self.fast_chords(q, P, J, L)
+        else:
+            qn, c, d, tip, bb = (np.asarray(v) for v in self.chords(q, P, J, L))
         return qn.reshape(-1), float(c.reshape(-1)[0]), float(d.reshape(-1)[0]), tip.reshape(-1), bb
 
     def ipopt(self, q0: np.ndarray, P: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -346,12 +359,15 @@ class TipFollower:
         drift_limit_mm: a step whose drift exceeds this is not ok.
         exit_transform: the coil's exit error: a 4x4, or a function of feed -> 4x4
             (e.g. ``lambda f: skills.drum.exit_transform(arm, f)``), or None for none.
-        n_iter: iterations per compiled call: one Gauss-Newton iteration, then chord iterations
-            (fresh residuals with the first iteration's Jacobian and Cholesky factor).
-        max_calls: compiled calls per step before the IPOPT fallback.
+        n_iter: chord iterations per compiled call (fresh residuals with a Gauss-Newton
+            iteration's Jacobian and Cholesky factor, kept across steps while they converge).
+        max_calls: fresh Gauss-Newton iterations per step before the IPOPT fallback.
         tol_dq_rad: convergence test on the last Gauss-Newton step (1e-5 rad moves the tip
             by at most ~0.01 mm).
         predict: warm start by extrapolating the last change of q (0 = previous q only).
+        refresh_rad: a step reuses the last Gauss-Newton Jacobian while q is within this of
+            where it was computed (chord iterations converge to within O(|dJ| |r|) of the
+            Gauss-Newton point, so it is kept close).
 
     Use :meth:`plan` for a whole path, or :meth:`start` then :meth:`next` (or iterate) to
     consume poses as they are produced; :meth:`extend_straight` appends a straight length from
@@ -368,10 +384,11 @@ class TipFollower:
         tip_tolerance_mm: float = 0.5,
         drift_limit_mm: float = 15.0,
         exit_transform: ExitTransform = None,
-        n_iter: int = 4,
+        n_iter: int = 3,
         max_calls: int = 4,
         tol_dq_rad: float = 1e-5,
         predict: float = 1.0,
+        refresh_rad: float = 2e-2,
     ) -> None:
         if not (step_mm > 0 and math.isfinite(step_mm)):
             raise ValueError(f"step_mm must be a positive number, got {step_mm!r}")
@@ -391,6 +408,8 @@ class TipFollower:
         self._drift_sig = np.zeros(0)
         self._q = arm.zero_q().reshape(-1)
         self._q_before = None
+        self._JL: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.refresh_rad = float(refresh_rad)
         self.predict = float(predict)
         self._feed = 0.0
         self._done = True
@@ -516,18 +535,30 @@ class TipFollower:
         iters = 0
         converged = False
         tip = bb = None
+        # the Jacobian and factor of an earlier step are reused while the active set is the
+        # same and the chord iterations converge with them; otherwise a fresh GN iteration
+        fresh = self._JL is None or not np.array_equal(self._JL[2], mask) or np.abs(q - self._JL[3]).max() > self.refresh_rad
         for _ in range(self.max_calls):
-            q, _cost, dq, tip, bb = pb.call(q, P)
-            iters += pb.wt.n_iter
+            if fresh:
+                q0 = q
+                q, J, L = pb.gn(q, P)
+                self._JL = (J, L, mask, q0)
+                iters += 1
+            J, L, _m, _q = self._JL
+            q, _cost, dq, tip, bb = pb.chord(q, P, J, L)
+            iters += pb.n_chord
             if dq < self.tol_dq_rad:
                 converged = True
                 break
+            fresh = True
         used_fb = False
         if not converged:
             qf, ok = pb.ipopt(q, P, mask)
             used_fb = True
             if ok:
-                q, _cost, dq, tip, bb = pb.call(qf, P)
+                q, J, L = pb.gn(qf, P)
+                self._JL = (J, L, mask, qf)
+                q, _cost, dq, tip, bb = pb.chord(q, P, J, L)
                 converged = True
         return q, tip, bb, iters, converged, used_fb
 
