@@ -289,7 +289,7 @@ def body_world(arm: Arm, q: np.ndarray, feed_mm: float, exit_T: np.ndarray | Non
     return bb
 
 
-def drift_mm(path_pts: np.ndarray, backbone: np.ndarray, corr_idx: np.ndarray | None = None, window: int = 48) -> tuple[float, np.ndarray]:
+def drift_mm(path_pts: np.ndarray, backbone: np.ndarray, corr_idx: np.ndarray | None = None, window: int = 16) -> tuple[float, np.ndarray]:
     """The paper's drift: for each path point the distance to the closest point of the body polyline.
 
     Args:
