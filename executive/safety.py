@@ -16,6 +16,7 @@ is the tick loop's job (:mod:`executive.runner`); this module only decides.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,11 +33,14 @@ class SafetyLimits:
         min_stale_wall_s: floor on the wall-clock threshold (realtime/xN), s: it catches a pack
             whose every message stopped (frozen process) on a loaded machine without false
             alarms; telemetry that stops while the pack still answers is caught on sim time.
+        delivery_grace_wall_s: in lockstep, how long (wall) frames the pack has already
+            published may take to reach the subscriber before they count as stale.
     """
 
     tension_limit_n: float | None = None
     stale_after_s: float = 0.2
     min_stale_wall_s: float = 0.25
+    delivery_grace_wall_s: float = 0.25
 
 
 class SafetyMonitor:
@@ -74,6 +78,11 @@ class SafetyMonitor:
         if lag is not None:
             if self.lockstep:
                 if lag > self.limits.stale_after_s:
+                    # frames the pack has published may still be on their way to the
+                    # subscriber (a loaded machine starves its callback thread): in lockstep
+                    # time stands still meanwhile, so give them a bounded moment to arrive
+                    lag = self._after_grace(lambda: lag_fn(True), self.limits.stale_after_s)
+                if lag > self.limits.stale_after_s:
                     return f"telemetry stale: the newest frame is {lag * 1000:.0f} ms of sim time old while the link is up"
             else:
                 sim_fn = getattr(link, "telemetry_sim_lag", None)
@@ -84,3 +93,12 @@ class SafetyMonitor:
                 if lag > thr:
                     return f"telemetry stale: no frame for {lag * 1000:.0f} ms (wall) while the link is up"
         return None
+
+    def _after_grace(self, lag_now: Any, threshold: float) -> float:
+        """Poll ``lag_now()`` for up to ``delivery_grace_wall_s``; the last value (s)."""
+        deadline = time.monotonic() + self.limits.delivery_grace_wall_s
+        lag = float(lag_now() or 0.0)
+        while lag > threshold and time.monotonic() < deadline:
+            time.sleep(0.005)
+            lag = float(lag_now() or 0.0)
+        return lag

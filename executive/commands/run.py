@@ -198,6 +198,10 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
             "--clock",
             args.clock,
         ]
+        if args.clock == "lockstep":
+            # one telemetry frame per tick: in lockstep nothing reads the frames in between,
+            # and ten per tick cost the pack and the link's subscriber most of a tick
+            cmd += ["--telemetry-hz", f"{args.tick_hz or mission.tick_hz:g}"]
         if mission.world_file is not None:
             cmd += ["--world", str(mission.world_file)]
         if args.fault_injection:
