@@ -70,6 +70,8 @@ class TelemetryHealth:
 
 
 _truth_decoder = msgspec.msgpack.Decoder(P.Truth)
+#: how long a heartbeat waits for its reply, s (the watchdog's period is 0.2 s)
+HEARTBEAT_TIMEOUT_S = 0.25
 #: clock plumbing, journaled only when it fails
 _QUIET_COMMANDS = frozenset({"advance", "heartbeat", "state"})
 _frame_decoder = msgspec.msgpack.Decoder(P.CameraFrame)
@@ -342,7 +344,9 @@ class PackLink:
 
     def heartbeat(self) -> P.Ack:
         """Feed the pack's watchdog."""
-        ack = self.command(P.Heartbeat(schema=P.SCHEMA, seq=self._next_seq()))
+        # a short timeout: a frozen pack must not block the tick loop for the full command timeout
+        # (a heartbeat that times out only warns; the safety layer then sees the telemetry stale)
+        ack = self.command(P.Heartbeat(schema=P.SCHEMA, seq=self._next_seq()), min(self.command_timeout_s, HEARTBEAT_TIMEOUT_S))
         self._last_heartbeat_wall = time.monotonic()
         self._last_heartbeat_sim = ack.sim_time_s
         return ack
