@@ -20,6 +20,7 @@ SKILL_MODULES = (
     "skills.wait",
     "skills.spindle",
     "skills.check_clearance",
+    "skills.plan_path",
 )
 
 for _m in SKILL_MODULES:

@@ -30,6 +30,7 @@ HEADING_KEY = "endoscope_heading"
             default=None,
         ),
         Param("heading", bool, "or: follow the endoscope heading (blackboard endoscope_heading) straight for length_mm", default=False),
+        Param("path_key", str, "or: follow the path a plan_path skill wrote to this blackboard entry (e.g. planned_path)", default=""),
         Param("length_mm", float, "how far along the path to go (0: to its end), mm", unit="mm", default=0.0, minimum=0.0, maximum=2000.0),
         Param("step_mm", float, "insertion between tip-following solves, mm", unit="mm", default=2.0, minimum=0.2, maximum=20.0),
         Param(
@@ -64,6 +65,7 @@ HEADING_KEY = "endoscope_heading"
         ),
         Param("feed_speed_mm_s", float, "drum speed (0: the drum's feed speed), mm/s", unit="mm/s", default=0.0, minimum=0.0, maximum=20.0),
     ),
+    reads=("{path_key}",),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation"),
     example={"tip_follow": {"path_file": "paths/trent_xwb_ipc_stage1.yaml", "drift_limit_mm": 10.0}},
 )
@@ -78,7 +80,8 @@ class TipFollow(SteppedMotionSkill):
     skill fails before contact, not after). The pack's cable tensions are checked every tick.
 
     Reads: ``q_cmd``, ``feed_cmd_mm`` (the arm's commanded state), ``endoscope_heading``
-    (heading mode only).
+    (heading mode only), ``{path_key}`` (planned-path mode: the entry ``plan_path`` wrote,
+    whose ``points_mm`` is the path from the guide exit).
     Writes: ``q_cmd``, ``feed_cmd_mm``; appends each step (feed_mm, q) to
     ``insertion_record`` (for ``retract``); ``navigation``: {steps, feed_mm, max_drift_mm,
     max_tip_error_mm, min_clearance_mm}.
@@ -115,9 +118,24 @@ class TipFollow(SteppedMotionSkill):
     def _path_points(self, q0: np.ndarray, feed0: float) -> tuple[np.ndarray | None, str]:
         """(path points from the exit, mm) for path or shape mode; (None, "") in heading mode."""
         p = self.params
-        sources = [bool(p["path_file"]), p["shape_deg"] is not None and len(p["shape_deg"]) > 0, bool(p["heading"])]
+        sources = [bool(p["path_file"]), p["shape_deg"] is not None and len(p["shape_deg"]) > 0, bool(p["heading"]), bool(p["path_key"])]
         if sum(sources) != 1:
-            return None, "give exactly one of path_file, shape_deg or heading: true"
+            return None, "give exactly one of path_file, shape_deg, heading: true or path_key"
+        if p["path_key"]:
+            key = str(p["path_key"])
+            entry = self.bb.get(key) if self.bb.exists(key) else None
+            pts = entry.get("points_mm") if isinstance(entry, dict) else None
+            if pts is None or np.asarray(pts).ndim != 2 or np.asarray(pts).shape[0] < 2:
+                return None, f"no planned path on the blackboard at {key!r} (run plan_path first)"
+            pts = np.asarray(pts, dtype=float)
+            from skills.paths import path_from_points
+
+            try:
+                dense = np.asarray(path_from_points(pts, source=f"blackboard {key}").dense_mm, dtype=float)
+            except ValueError as exc:
+                return None, f"the planned path at {key!r} is not usable: {exc}"
+            length = float(p["length_mm"])
+            return (_truncate(dense, length) if length > 0 else dense), ""
         if p["path_file"]:
             from skills.paths import load_path
 
