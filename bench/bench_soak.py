@@ -2,7 +2,9 @@
 
 Not a test (too long for the suite). Starts a router and a simulated pack (lockstep, with the
 mission's world), then runs ``onwing run MISSION --connect ... --headless`` N times in a row (each
-run a fresh executive process, recording and journal on). After every mission it samples, with
+run a fresh executive process, recording and journal on; the pack publishes one frame per tick,
+as the embedded lockstep pack of ``onwing run`` does). A mission that fails with the arm out is
+followed by ``onwing recover --yes`` so the next one starts at feed 0. After every mission it samples, with
 psutil, the resident memory, threads and open files of the router and the pack (and the peak
 memory of that mission's executive), the router's established TCP connections and the
 liveliness tokens on the router (sessions). At the end it prints medians and a verdict:
@@ -100,6 +102,14 @@ def _run_once(mission: Path, port: int, robot_id: str, out: Path, timeout_s: flo
     return line, wall, peak, stderr[-1500:]
 
 
+def _recover(journal: Path, port: int, robot_id: str) -> int:
+    cmd = [sys.executable, "-m", "executive.cli", "recover", "--journal", str(journal), "--connect", f"tcp/127.0.0.1:{port}"]
+    p = subprocess.run(
+        [*cmd, "--id", robot_id, "--yes"], capture_output=True, text=True, cwd=str(REPO), timeout=900, stdin=subprocess.DEVNULL
+    )
+    return p.returncode
+
+
 def _flat(first: float, last: float, tol: float = 0.10) -> bool:
     return last <= first * (1.0 + tol)
 
@@ -137,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
         t_all = time.monotonic()
         with (
             start_router(port) as router,
-            start_pack(port, robot_id, clock="lockstep", world=world) as pack,
+            start_pack(port, robot_id, clock="lockstep", world=world, extra_args=["--telemetry-hz", "50"]) as pack,
             PackClient(port, robot_id) as c,
         ):
             rp, pp = psutil.Process(router.pid), psutil.Process(pack.proc.pid)
@@ -170,6 +180,10 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
                 )
                 if not row["ok"]:
                     print(f"      {line}\n      {err.strip()[-600:]}")
+                    if row["feed_mm"] > 0.5:  # bring the arm out the way it went in, so the soak goes on
+                        j = sorted(out.glob("*.jsonl"))
+                        rc = _recover(j[-1], port, robot_id) if j else None
+                        print(f"      onwing recover: exit {rc}; feed now {c.state().drum_feed_mm:.2f} mm")
         total = time.monotonic() - t_all
     first, last = rows[0], rows[-1]
     problems: list[str] = []

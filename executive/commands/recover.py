@@ -16,6 +16,7 @@ missing, unreadable or foreign journal.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -198,6 +199,11 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
                 else ""
             )
 
+        def beat() -> None:
+            # a late reply only warns: a pack that stopped answering is caught by the safety check
+            with contextlib.suppress(LinkError):
+                link.maybe_heartbeat(0.1)
+
         def stop(why: str) -> int:
             _say(f"onwing recover: stopped: {why}; the arm holds")
             if link.alive():
@@ -213,7 +219,7 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
                 if why:
                     return stop(why)
                 link.setpoint(sp.spools_mm, sp.feed_mm)
-                link.maybe_heartbeat(0.1)
+                beat()
                 if clock.lockstep:
                     link.advance(clock.tick_period_s)
                 else:
@@ -231,7 +237,7 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
                 why = safety.check(link) or check_drift()
                 if why:
                     return stop(why)
-                link.maybe_heartbeat(0.1)
+                beat()
                 if clock.lockstep:
                     link.advance(clock.tick_period_s)
                 else:
