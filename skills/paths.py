@@ -112,7 +112,7 @@ def path_from_segments(segments: Sequence[dict[str, Any]], source: str = "<segme
             if t.shape != (3,) or not np.isfinite(t).all():
                 raise ValueError(f"segment {i}: toward must be three finite numbers")
             perp = t - (t @ h) * h
-            if np.linalg.norm(perp) < 1e-6 * max(np.linalg.norm(t), 1e-12):
+            if float(np.linalg.norm(perp)) < 1e-6 * max(float(np.linalg.norm(t)), 1e-12):
                 raise ValueError(f"segment {i}: toward is parallel to the heading")
             nrm = _unit(perp)
             r = length / ang

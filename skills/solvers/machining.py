@@ -49,7 +49,7 @@ class TrackResult(list):  # type: ignore[type-arg]
 @lru_cache(maxsize=8)
 def _update_function(arm: Arm, inner: int, lam_max: float, w0: float, k_null: float, max_step: float) -> Any:
     n_tool = N_TOOL_SECTIONS
-    sub = SimpleNamespace(sections=arm.sections[-n_tool:])
+    sub: Any = SimpleNamespace(sections=arm.sections[-n_tool:])
     q = ca.SX.sym("q", 2 * n_tool)
     B = ca.SX.sym("B", 12)  # base pose of the tool sections: x, y, z columns, position
     tgt = ca.SX.sym("tgt", 3)

@@ -221,7 +221,9 @@ class _Problem:
         Pm = ca.MX.sym("p", npar)
         Jm = ca.MX.sym("J", J.shape[0], n)
         Lm = ca.MX.sym("L", n, n)
-        qi, cst, dqn = qm, None, None
+        qi: Any = qm
+        cst: Any = None
+        dqn: Any = None
         for _ in range(self.n_chord):
             qi, cst, dqn = chord(qi, Pm, Jm, Lm)
         bbm, tipm = body(qi, Pm)
@@ -257,7 +259,13 @@ class _Problem:
         """The robust fallback: IPOPT (exact Hessian) on the same residuals, box-bounded."""
         if self._ipopt is None:
             nlp = {"x": self._q_sym, "p": self._P_sym, "f": 0.5 * ca.sumsqr(self._r)}
-            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10, "ipopt.max_iter": 200}
+            opts: dict[str, Any] = {
+                "ipopt.print_level": 0,
+                "print_time": False,
+                "ipopt.sb": "yes",
+                "ipopt.tol": 1e-10,
+                "ipopt.max_iter": 200,
+            }
             self._ipopt = ca.nlpsol("tf_fallback", "ipopt", nlp, opts)
         ub = self.lim * mask
         sol = self._ipopt(x0=np.clip(q0, -ub, ub), p=P, lbx=-ub, ubx=ub)
@@ -407,7 +415,7 @@ class TipFollower:
         self._drift_pts = np.zeros((0, 3))
         self._drift_sig = np.zeros(0)
         self._q = arm.zero_q().reshape(-1)
-        self._q_before = None
+        self._q_before: np.ndarray | None = None
         self._JL: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.refresh_rad = float(refresh_rad)
         self.predict = float(predict)
@@ -475,7 +483,7 @@ class TipFollower:
         self._pts, self._sig = np.array(pts, dtype=float), np.array(sig, dtype=float)
         mask = self._mask(f0)
         self._q = q.reshape(-1) * mask
-        self._q_before: np.ndarray | None = None
+        self._q_before = None
         self._feed = f0
         self._drift_sig = np.unique(np.append(np.arange(0.0, f0, self.step_mm), f0))
         self._drift_pts = self._at(self._drift_sig)
@@ -544,6 +552,7 @@ class TipFollower:
                 q, J, L = pb.gn(q, P)
                 self._JL = (J, L, mask, q0)
                 iters += 1
+            assert self._JL is not None
             J, L, _m, _q = self._JL
             q, _cost, dq, tip, bb = pb.chord(q, P, J, L)
             iters += pb.n_chord
@@ -560,6 +569,7 @@ class TipFollower:
                 self._JL = (J, L, mask, qf)
                 q, _cost, dq, tip, bb = pb.chord(q, P, J, L)
                 converged = True
+        assert tip is not None and bb is not None
         return q, tip, bb, iters, converged, used_fb
 
     def _one(self, feed: float) -> FollowStep:
