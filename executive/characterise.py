@@ -352,10 +352,10 @@ def run_navigation(
         ins = []
         next_measure = 0.0
         L = arm.total_length_mm
-        for st in steps:
+        for i, st in enumerate(steps):
             mover.move(st.q, st.insertion_mm)
-            if st.insertion_mm + 1e-9 < next_measure:
-                continue
+            if st.insertion_mm + 1e-9 < next_measure and i < len(steps) - 1:
+                continue  # measure every measure_every_mm, and always the last step
             next_measure = st.insertion_mm + measure_every_mm
             tip = measure_tip(tracker, mover, samples=1)
             body = truth_body() if truth_body is not None else None

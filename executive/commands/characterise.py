@@ -150,7 +150,6 @@ def _gather(
         except (LinkError, ValueError) as exc:
             results["error"] = f"cannot connect to {endpoint}: {exc}"
             return
-        lockstep = args.connect is None and args.clock == "lockstep"
 
         def wait_pack() -> None:
             assert link is not None
@@ -161,6 +160,8 @@ def _gather(
         if emb is not None:
             emb.start_pack("--feed-mm", f"{arm.total_length_mm}")
         wait_pack()
+        # a lockstep pack (a simulator) accepts advance; a pack on its own clock refuses it
+        lockstep = bool(link.advance(0.001).ok)
         tracker = C.Tracker(link.session, link.keys, timeout_s=args.tracker_timeout)
         mover = C.Mover(link, arm, lockstep=lockstep)
         for test in tests:
@@ -182,7 +183,7 @@ def _gather(
                     fixture.mount(0.0)
             elif test == "pose":
                 results["pose"] = C.run_pose(arm, mover, tracker, repetitions=args.repetitions)
-    except C.CharacterisationError as exc:
+    except (C.CharacterisationError, LinkError) as exc:
         results["error"] = str(exc)
     finally:
         if tracker is not None:
