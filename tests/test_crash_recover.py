@@ -110,6 +110,9 @@ def test_recover_retracts_along_the_recorded_path(crashed: dict[str, Any]) -> No
     assert p.returncode == 1 and "confirm with --yes" in p.stderr, p.stderr
     assert "insertion" in p.stdout and "shape" in p.stdout and "last steps" in p.stdout and "tip_follow" in p.stdout, p.stdout
     assert abs(c.state().drum_feed_mm - before.drum_feed_mm) < 0.01
+    p = _recover(port, journal, "--yes", "--drift-limit-mm", "0.01")  # the drift bound: the body is ~1 mm off the way-in path
+    assert p.returncode == 1 and "off the way-in path" in p.stderr, p.stderr
+    assert abs(c.state().drum_feed_mm - before.drum_feed_mm) < 0.01
     sub = c.subscribe("telemetry")
     try:
         p = _recover(port, journal, "--yes")
