@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from executive.embedded import free_port, stop_process
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``onwing run``."""
@@ -62,14 +64,6 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 class _Stack:
     """Cleanup actions, run in reverse order whatever happens (each guarded)."""
 
@@ -86,18 +80,6 @@ class _Stack:
                 fn()
             except Exception as exc:  # noqa: BLE001 - keep cleaning up
                 _say(f"onwing run: cleanup of {what} failed: {exc}")
-
-
-def _stop_process(proc: subprocess.Popen[Any], timeout_s: float = 3.0) -> None:
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                proc.kill()
-            proc.wait(timeout=5.0)
 
 
 def _die_with_parent() -> None:
@@ -178,7 +160,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     pack_proc: subprocess.Popen[Any] | None = None
     pack_log = base.with_suffix(".pack.log")
     if connect is None:
-        endpoint = args.listen or f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = args.listen or f"tcp/127.0.0.1:{free_port()}"
         try:
             router = open_session(netconfig.router_config([endpoint]))
         except LinkError as exc:
@@ -220,7 +202,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
             start_new_session=True,
             preexec_fn=_die_with_parent,
         )
-        stack.push("pack process", lambda: _stop_process(pack_proc))  # type: ignore[arg-type]
+        stack.push("pack process", lambda: stop_process(pack_proc))  # type: ignore[arg-type]
         connect = endpoint
         _say(f"onwing run: embedded router on {endpoint}; simulated pack {robot_id!r} starting (log {pack_log})")
     try:
