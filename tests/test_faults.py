@@ -19,6 +19,8 @@ from typing import Any
 
 import pytest
 
+from skills.protocol import Telemetry
+from tests.packproc import decode_msgpack
 from tests.test_faults_support import (
     PackEnv,
     holds,
@@ -43,7 +45,7 @@ def env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[PackEnv]:
     with pack_env(tmp_path_factory.mktemp("faults")) as e:
         yield e
     if REACTIONS:
-        print("\nreaction of the executive (fault -> stop decided): case, sim ms (upper bound, tick end), wall ms")
+        print("\nreaction (fault -> the executive decides to stop; executive SIGKILL: kill -> the pack holds): case, sim ms, wall ms")
         for case, sim_ms, wall_ms in REACTIONS:
             print(f"  {case:<22} {'-' if sim_ms is None else f'{sim_ms:6.1f}'} {wall_ms:7.1f}")
 
@@ -177,8 +179,10 @@ def test_estop_from_a_remote_client_latches_until_reset(env: PackEnv, tmp_path: 
 # ---------------------------------------------------------------------------------------------- process faults
 def test_executive_sigkill_the_pack_watchdog_holds_and_stops_the_spindle(env: PackEnv, tmp_path: Path) -> None:
     c, run, _f0 = _begin(env, tmp_path, "f_execkill", _wait_tree, 1.0)
+    sub = c.subscribe("telemetry")
     try:
         before = _spinning(c, run)
+        t_kill_sim = c.state().sim_time_s  # the executive's last command was before this
         t_kill = time.monotonic()
         run.proc.send_signal(signal.SIGKILL)
         t = wait_until(lambda: (s := c.state()).state == "hold" and not s.spindle_on and s, 10, 0.005)
@@ -186,12 +190,17 @@ def test_executive_sigkill_the_pack_watchdog_holds_and_stops_the_spindle(env: Pa
         assert t, "the pack's watchdog did not hold the arm"
         assert not t.watchdog_ok
         run.kill()
-        last = run.journal()[-1]
-        sim_ms = (t.sim_time_s - last["sim_time_s"]) * 1000  # since the last thing the executive journaled (its last tick)
+        frames = []
+        while (smp := sub.try_recv()) is not None:
+            frames.append(decode_msgpack(smp.payload.to_bytes(), Telemetry))
+        trip = next(f for f in frames if f.sim_time_s >= t_kill_sim and f.state == "hold" and not f.spindle_on)
+        sim_ms = (trip.sim_time_s - t_kill_sim) * 1000
         REACTIONS.append(("executive SIGKILL", sim_ms, wall_ms))
-        assert sim_ms < 200 + 100, f"the watchdog held {sim_ms:.0f} ms of pack time after the executive's last tick"
+        # the watchdog trips 200 ms of pack time after the last command, at the latest 200 ms after the kill
+        assert sim_ms <= 200 + 2 * 2, f"the watchdog held {sim_ms:.0f} ms of pack time after the executive was killed"
         holds(c, ["hold"], ref=before)
     finally:
+        sub.undeclare()
         run.kill()
         c.close()
 
