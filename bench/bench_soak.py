@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
                     for f in (tmp / "runs" / f"{i - 1:03d}").glob("*"):
                         f.unlink()
                 time.sleep(0.3)  # let the router drop the executive's session
-                row = {
+                row: dict[str, Any] = {
                     "i": i + 1,
                     "ok": "SUCCEEDED" in line,
                     "wall_s": wall,
