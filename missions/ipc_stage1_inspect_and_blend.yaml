@@ -25,7 +25,10 @@ description: uncoil, navigate to IPC stage 1, inspect, blend the notch, verify, 
 robot: robots/slender_25dof.yaml
 world: worlds/trent_ipc_mockup.yaml
 pack: embedded
-tick_hz: 50
+# 25 Hz: the drum feeds 2 mm/s, so a tick moves the arm 0.08 mm; measured on the simulated
+# pack, 25 and 50 Hz give the same navigation, measurement and blend figures, and 25 Hz costs
+# the executive 35 % less CPU over the mission's ~1270 s of mission time.
+tick_hz: 25
 blackboard:
   blend_verified: false
 tree:
