@@ -10,7 +10,7 @@ import py_trees
 
 from skills.motion import StepResult, clearance_guard
 from skills.registry import Param, register
-from skills.tip_follow import HEADING_KEY, TipFollow, make_follower
+from skills.tip_follow import HEADING_KEY, NAVIGATION_GUARDS, TipFollow, make_follower
 
 __all__ = ["Endoscope", "NUDGE_KEY", "apply_nudge"]
 
@@ -56,38 +56,7 @@ def apply_nudge(heading: np.ndarray, yaw_rad: float, pitch_rad: float) -> np.nda
             minimum=0.1,
             maximum=90.0,
         ),
-        Param("step_mm", float, "insertion between tip-following solves, mm", unit="mm", default=2.0, minimum=0.2, maximum=20.0),
-        Param(
-            "drift_limit_mm",
-            float,
-            "fail when the body drifts more than this from the tip's path, mm",
-            unit="mm",
-            default=10.0,
-            minimum=0.1,
-            maximum=100.0,
-        ),
-        Param(
-            "tip_error_limit_mm",
-            float,
-            "fail when the tip is further than this from its path, mm",
-            unit="mm",
-            default=2.0,
-            minimum=0.01,
-            maximum=50.0,
-        ),
-        Param(
-            "clearance_mm",
-            float,
-            "fail before any section comes closer than this to the engine, mm",
-            unit="mm",
-            default=0.5,
-            minimum=0.0,
-            maximum=50.0,
-        ),
-        Param(
-            "tension_fraction", float, "fail when a cable passes this fraction of its tension limit", default=0.9, minimum=0.1, maximum=1.0
-        ),
-        Param("feed_speed_mm_s", float, "drum speed (0: the drum's feed speed), mm/s", unit="mm/s", default=0.0, minimum=0.0, maximum=20.0),
+        *NAVIGATION_GUARDS,
     ),
     reads=("endoscope_nudge",),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation", "endoscope_heading", "endoscope_nudge"),

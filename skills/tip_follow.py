@@ -18,6 +18,41 @@ __all__ = ["TipFollow", "HEADING_KEY", "make_follower"]
 HEADING_KEY = "endoscope_heading"
 
 
+#: the guards every navigating skill takes (tip_follow, endoscope), with their units and ranges
+NAVIGATION_GUARDS: tuple[Param, ...] = (
+    Param("step_mm", float, "insertion between tip-following solves, mm", unit="mm", default=2.0, minimum=0.2, maximum=20.0),
+    Param(
+        "drift_limit_mm",
+        float,
+        "fail when the body drifts more than this from the path, mm",
+        unit="mm",
+        default=10.0,
+        minimum=0.1,
+        maximum=100.0,
+    ),
+    Param(
+        "tip_error_limit_mm",
+        float,
+        "fail when the tip is further than this from the path, mm",
+        unit="mm",
+        default=2.0,
+        minimum=0.01,
+        maximum=50.0,
+    ),
+    Param(
+        "clearance_mm",
+        float,
+        "fail before any section comes closer than this to the engine, mm",
+        unit="mm",
+        default=0.5,
+        minimum=0.0,
+        maximum=50.0,
+    ),
+    Param("tension_fraction", float, "fail when a cable passes this fraction of its tension limit", default=0.9, minimum=0.1, maximum=1.0),
+    Param("feed_speed_mm_s", float, "drum speed (0: the drum's feed speed), mm/s", unit="mm/s", default=0.0, minimum=0.0, maximum=20.0),
+)
+
+
 @register(
     "tip_follow",
     params=(
@@ -32,38 +67,7 @@ HEADING_KEY = "endoscope_heading"
         Param("heading", bool, "or: follow the endoscope heading (blackboard endoscope_heading) straight for length_mm", default=False),
         Param("path_key", str, "or: follow the path a plan_path skill wrote to this blackboard entry (e.g. planned_path)", default=""),
         Param("length_mm", float, "how far along the path to go (0: to its end), mm", unit="mm", default=0.0, minimum=0.0, maximum=2000.0),
-        Param("step_mm", float, "insertion between tip-following solves, mm", unit="mm", default=2.0, minimum=0.2, maximum=20.0),
-        Param(
-            "drift_limit_mm",
-            float,
-            "fail when the body drifts more than this from the path, mm",
-            unit="mm",
-            default=10.0,
-            minimum=0.1,
-            maximum=100.0,
-        ),
-        Param(
-            "tip_error_limit_mm",
-            float,
-            "fail when the tip is further than this from the path, mm",
-            unit="mm",
-            default=2.0,
-            minimum=0.01,
-            maximum=50.0,
-        ),
-        Param(
-            "clearance_mm",
-            float,
-            "fail before any section comes closer than this to the engine, mm",
-            unit="mm",
-            default=0.5,
-            minimum=0.0,
-            maximum=50.0,
-        ),
-        Param(
-            "tension_fraction", float, "fail when a cable passes this fraction of its tension limit", default=0.9, minimum=0.1, maximum=1.0
-        ),
-        Param("feed_speed_mm_s", float, "drum speed (0: the drum's feed speed), mm/s", unit="mm/s", default=0.0, minimum=0.0, maximum=20.0),
+        *NAVIGATION_GUARDS,
     ),
     reads=("{path_key}",),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation"),
