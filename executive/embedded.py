@@ -29,8 +29,8 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def stop_process(proc: subprocess.Popen[Any], timeout_s: float = 3.0) -> None:
-    """SIGTERM, wait, then SIGKILL: the process is gone when this returns."""
+def stop_process(proc: subprocess.Popen[Any], timeout_s: float = 3.0) -> int | None:
+    """SIGTERM, wait, then SIGKILL: the process is gone (reaped) when this returns; its exit code."""
     if proc.poll() is None:
         with contextlib.suppress(ProcessLookupError):
             proc.send_signal(signal.SIGTERM)
@@ -40,6 +40,7 @@ def stop_process(proc: subprocess.Popen[Any], timeout_s: float = 3.0) -> None:
             with contextlib.suppress(ProcessLookupError):
                 proc.kill()
             proc.wait(timeout=5.0)
+    return proc.returncode
 
 
 class EmbeddedPack:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -33,6 +32,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from executive.embedded import stop_process
 from skills import netconfig
 from skills import protocol as P
 
@@ -60,20 +60,6 @@ def _env() -> dict[str, str]:
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), *([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])])
     env.setdefault("PYTHONUNBUFFERED", "1")
     return env
-
-
-def stop_process(proc: subprocess.Popen[Any], timeout_s: float = 3.0) -> int | None:
-    """SIGTERM, then SIGKILL after ``timeout_s``; always reaps. Returns the exit code."""
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                proc.kill()
-            proc.wait(timeout=5.0)
-    return proc.returncode
 
 
 def wait_port(port: int, timeout_s: float = 10.0, proc: subprocess.Popen[Any] | None = None) -> None:
