@@ -231,6 +231,15 @@ class PackNode:
                 if q is not None:
                     self._serve(name, q)
                 continue
+            # behind the wall clock (the process was starved): apply the commands that arrived
+            # meanwhile before stepping on, so a heartbeat sent in time does not trip the watchdog
+            while True:
+                try:
+                    name, q = self.inbox.get_nowait()
+                except queue.Empty:
+                    break
+                if q is not None:
+                    self._serve(name, q)
             sim.advance(sim_dt, shape_at_end=False)
             deadline += period
             if now - deadline > 0.1:  # fell far behind (a stall of the machine): do not burst
