@@ -81,7 +81,7 @@ class SafetyMonitor:
                     # frames the pack has published may still be on their way to the
                     # subscriber (a loaded machine starves its callback thread): in lockstep
                     # time stands still meanwhile, so give them a bounded moment to arrive
-                    lag = self._after_grace(lambda: lag_fn(True), self.limits.stale_after_s)
+                    lag = self._after_grace(link.telemetry_lag, self.limits.stale_after_s)
                 if lag > self.limits.stale_after_s:
                     return f"telemetry stale: the newest frame is {lag * 1000:.0f} ms of sim time old while the link is up"
             else:
@@ -95,10 +95,10 @@ class SafetyMonitor:
         return None
 
     def _after_grace(self, lag_now: Any, threshold: float) -> float:
-        """Poll ``lag_now()`` for up to ``delivery_grace_wall_s``; the last value (s)."""
+        """Poll ``lag_now(True)`` (lockstep lag) for up to ``delivery_grace_wall_s``; the last value (s)."""
         deadline = time.monotonic() + self.limits.delivery_grace_wall_s
-        lag = float(lag_now() or 0.0)
+        lag = float(lag_now(True) or 0.0)
         while lag > threshold and time.monotonic() < deadline:
             time.sleep(0.005)
-            lag = float(lag_now() or 0.0)
+            lag = float(lag_now(True) or 0.0)
         return lag
