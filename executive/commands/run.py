@@ -16,7 +16,6 @@ and every Zenoh session are closed on every way out.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import signal
 import subprocess
@@ -26,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from executive.embedded import free_port, stop_process
+from executive.embedded import die_with_parent, free_port, stop_process
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -80,15 +79,6 @@ class _Stack:
                 fn()
             except Exception as exc:  # noqa: BLE001 - keep cleaning up
                 _say(f"onwing run: cleanup of {what} failed: {exc}")
-
-
-def _die_with_parent() -> None:
-    """In the pack child (Linux): get SIGTERM if the executive dies, even by SIGKILL."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def _tail(path: Path, n: int = 3000) -> str:
@@ -200,7 +190,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
             stdin=subprocess.DEVNULL,
             env=env,
             start_new_session=True,
-            preexec_fn=_die_with_parent,
+            preexec_fn=die_with_parent,
         )
         stack.push("pack process", lambda: stop_process(pack_proc))  # type: ignore[arg-type]
         connect = endpoint
