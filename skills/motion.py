@@ -668,3 +668,22 @@ def _min_clearance(res: Any) -> tuple[float, str]:
     if nearest is not None and len(nearest) > k and nearest[k]:
         where += f" to {nearest[k]}"
     return float(per_a[k]), where
+
+
+class ReplaySkill(SteppedMotionSkill):
+    """A stepped skill that plays back a queue of recorded (feed_mm, q) waypoints.
+
+    Subclasses fill ``self._queue`` (and reset ``self._i``) in their planning hook; each
+    :meth:`produce` hands the next waypoint to the streamer.
+    """
+
+    _queue: list[tuple[float, Any]]
+    _i: int = 0
+
+    def produce(self) -> StepResult | None:
+        """The next recorded waypoint, or None at the end of the queue."""
+        if self._i >= len(self._queue):
+            return None
+        f, q = self._queue[self._i]
+        self._i += 1
+        return self.step_result(f, q, insertion_mm=f)

@@ -8,7 +8,7 @@ import numpy as np
 import py_trees
 
 from skills.link import LinkError
-from skills.motion import RECORD_KEY, SteppedMotionSkill, StepResult
+from skills.motion import RECORD_KEY, ReplaySkill
 from skills.registry import Param, register
 
 __all__ = ["Retract", "reverse_record"]
@@ -38,7 +38,7 @@ def reverse_record(record: list[tuple[float, np.ndarray]], feed_now_mm: float, t
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "spindle_rpm"),
     example={"retract": {}},
 )
-class Retract(SteppedMotionSkill):
+class Retract(ReplaySkill):
     """Switch the spindle off and back the arm out along the recorded insertion.
 
     Each (feed, q) that ``uncoil``, ``tip_follow``, ``endoscope`` and ``blend`` recorded is
@@ -83,13 +83,6 @@ class Retract(SteppedMotionSkill):
             self._queue.append((to, self._queue[-1][1] if self._queue else q0))
         self._i = 0
         return ""
-
-    def produce(self) -> StepResult | None:
-        if self._i >= len(self._queue):
-            return None
-        f, q = self._queue[self._i]
-        self._i += 1
-        return self.step_result(f, q, insertion_mm=f)
 
     def motion_update(self) -> py_trees.common.Status:
         assert self.streamer is not None

@@ -11,7 +11,7 @@ import py_trees
 from skills import blendplan as bp
 from skills.inspect import capture_pair, measure
 from skills.link import LinkError
-from skills.motion import RECORD_KEY, Report, SteppedMotionSkill, StepResult
+from skills.motion import RECORD_KEY, ReplaySkill, Report
 from skills.registry import Param, register
 from skills.retract import reverse_record
 
@@ -71,7 +71,7 @@ def measured_profile(m: Any, plan: bp.BlendPlan, span_length_mm: float | None) -
     writes=("blend_verified", "blend_error_mm", "blend_check", "q_cmd", "feed_cmd_mm", "insertion_record"),
     example={"verify_blend": {"max_error_mm": 0.02}},
 )
-class VerifyBlend(SteppedMotionSkill):
+class VerifyBlend(ReplaySkill):
     """Re-image the blended edge with the stereo pair and measure its profile against the plan.
 
     First the arm backs off along the recorded insertion to the feed where ``inspect``
@@ -109,13 +109,6 @@ class VerifyBlend(SteppedMotionSkill):
             self.log("info", f"{self.name}: backing off {feed0_mm - float(back_to):.2f} mm to the inspection stand-off")
         self._i = 0
         return ""
-
-    def produce(self) -> StepResult | None:
-        if self._i >= len(self._queue):
-            return None
-        f, q = self._queue[self._i]
-        self._i += 1
-        return self.step_result(f, q, insertion_mm=f)
 
     def motion_update(self) -> py_trees.common.Status:
         if not self._measuring:
