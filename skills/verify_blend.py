@@ -15,7 +15,9 @@ from skills.motion import RECORD_KEY, ReplaySkill, Report
 from skills.registry import Param, register
 from skills.retract import reverse_record
 
-__all__ = ["VerifyBlend", "plan_from_record", "measured_profile"]
+__all__ = ["VerifyBlend", "plan_from_record", "measured_profile", "expected_of_plan", "compare_profiles"]
+
+VISIBLE_TOLERANCE_MM = 0.01  # where the image of a perfect cut reads the plan within this, the cameras resolve the edge
 
 
 def plan_from_record(rec: dict[str, Any]) -> bp.BlendPlan:
@@ -48,6 +50,57 @@ def measured_profile(m: Any, plan: bp.BlendPlan, span_length_mm: float | None) -
             return None
         u = np.asarray(w, dtype=float) - plan.span_position * float(span_length_mm)
     return np.asarray(u, dtype=float), np.asarray(depth, dtype=float)
+
+
+def expected_of_plan(world: Any, blade: str, left: Any, right: Any, plan: bp.BlendPlan, span_length_mm: float) -> Any:
+    """What the measurement would report of a cut exactly to ``plan`` from the pose of this
+    pair (``skills.world.measure.expected_measurement``), or None (no renderer, no frames)."""
+    try:
+        from skills.world.cameras import Intrinsics
+        from skills.world.measure import expected_measurement
+        from skills.world.model import World
+    except ImportError:  # pragma: no cover - depends on the install
+        return None
+    if not isinstance(world, World):
+        return None
+    try:
+        Lp = np.array(left.pose, dtype=float).reshape(4, 4)
+        Rp = np.array(right.pose, dtype=float).reshape(4, 4)
+        K = Intrinsics(int(left.width), int(left.height), float(left.fx), float(left.fy), float(left.cx), float(left.cy))
+    except (AttributeError, TypeError, ValueError):
+        return None
+    w_c = plan.span_position * float(span_length_mm)
+    u = np.linspace(-0.5 * plan.length_mm - 0.2, 0.5 * plan.length_mm + 0.2, 2001)
+    return expected_measurement(world, blade, Lp, K, float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3])), w_c + u, bp.arc_depth_mm(plan, u))
+
+
+def compare_profiles(
+    plan: bp.BlendPlan, measured: tuple[np.ndarray, np.ndarray], expected: tuple[np.ndarray, np.ndarray] | None
+) -> dict[str, float]:
+    """The blend's profile error from a measured profile (u mm from the blend's centre, depth mm).
+
+    With ``expected`` (the measurement of a perfect cut imaged from the same pose): ``error_mm``
+    is the largest |measured - expected| over the blend's length; ``error_vs_plan_mm`` the
+    largest |measured - planned| where the image of a perfect cut reads the plan within
+    ``VISIBLE_TOLERANCE_MM`` (the cameras resolve the edge there: not where the cut is shallower
+    than the silhouette's tangent point, near the blend's ends), and ``resolved_fraction`` the
+    share of the blend's rows that is. Without it, both are |measured - planned| over the whole length.
+    """
+    u, d = measured
+    sel = np.abs(u) <= 0.5 * plan.length_mm
+    if not sel.any():
+        raise ValueError("no measured point lies within the blend's length")
+    planned = bp.arc_depth_mm(plan, u[sel])
+    direct = float(np.max(np.abs(d[sel] - planned)))
+    if expected is None:
+        return {"error_mm": direct, "error_vs_plan_mm": direct, "error_vs_plan_all_mm": direct, "resolved_fraction": 1.0}
+    ue, de = expected
+    order = np.argsort(ue)
+    exp_at = np.interp(u[sel], ue[order], de[order])
+    err = float(np.max(np.abs(d[sel] - exp_at)))
+    seen = np.abs(exp_at - planned) <= VISIBLE_TOLERANCE_MM
+    vs_plan = float(np.max(np.abs(d[sel][seen] - planned[seen]))) if seen.any() else direct
+    return {"error_mm": err, "error_vs_plan_mm": vs_plan, "error_vs_plan_all_mm": direct, "resolved_fraction": float(seen.mean())}
 
 
 @register(
@@ -94,6 +147,7 @@ class VerifyBlend(ReplaySkill):
         self.bb.register_key(key=RECORD_KEY, access=py_trees.common.Access.WRITE)
         self._mfuture: Any = None
         self._measuring = False
+        self._plan_for_work: tuple[bp.BlendPlan | None, Any] = (None, None)
 
     def start_motion(self, q0: Any, feed0_mm: float) -> str:
         key = str(self.params["defect_key"])
@@ -122,6 +176,12 @@ class VerifyBlend(ReplaySkill):
                 rec = self.bb.get(RECORD_KEY)
                 rec[:] = [(f, q) for f, q in rec if f <= f_now + 1e-9]
             self._measuring = True
+            res = self.bb.get("blend_result") if self.bb.exists("blend_result") else None
+            d = self._defect if isinstance(self._defect, dict) else {}
+            try:
+                self._plan_for_work = (plan_from_record(res) if res else None, d.get("span_length_mm"))
+            except (KeyError, TypeError, ValueError):
+                self._plan_for_work = (None, None)
             self._mfuture = self.submit(self._work)
         return self.measure_update()
 
@@ -133,7 +193,12 @@ class VerifyBlend(ReplaySkill):
         left, right = capture_pair(self.link, str(p["left_camera"]), str(p["right_camera"]), float(p["capture_timeout_s"]))
         if not blade:
             raise ValueError(f"{key!r} names no blade to re-measure")
-        return left, right, measure(left, right, self.world, blade)
+        m = measure(left, right, self.world, blade)
+        exp = None
+        plan, span_len = self._plan_for_work
+        if m is not None and plan is not None and span_len:
+            exp = expected_of_plan(self.world, blade, left, right, plan, float(span_len))
+        return left, right, (m, exp)
 
     def measure_update(self) -> py_trees.common.Status:
         """Wait for the re-measurement and compare it with the plan."""
@@ -145,7 +210,7 @@ class VerifyBlend(ReplaySkill):
         fut, self._mfuture = self._mfuture, None
         self.bb.set("blend_verified", False)
         try:
-            left, right, m = fut.result()
+            left, right, (m, m_exp) = fut.result()
         except LinkError as exc:
             return self.fail(f"camera: {exc}")
         except Exception as exc:  # noqa: BLE001
@@ -165,14 +230,18 @@ class VerifyBlend(ReplaySkill):
         d = self.bb.get(key) if self.bb.exists(key) else None
         span_len = (d or {}).get("span_length_mm") if isinstance(d, dict) else None
         prof = measured_profile(m, plan, span_len)
+        extra: dict[str, float] = {}
         if prof is not None:
-            err = bp.profile_error_mm(plan, prof[0], prof[1])
-            how = "profile"
+            exp = measured_profile(m_exp, plan, span_len) if m_exp is not None else None
+            extra = compare_profiles(plan, prof, exp)
+            err = extra.pop("error_mm")
+            how = "profile against the image of the plan" if exp is not None else "profile"
         else:
             err = max(abs(float(m.depth_mm) - plan.depth_mm), abs(float(m.length_mm) - plan.length_mm))
             how = "depth and length"
         check = {
             "error_mm": float(err),
+            **extra,
             "measured_depth_mm": float(m.depth_mm),
             "measured_length_mm": float(m.length_mm),
             "planned_depth_mm": plan.depth_mm,

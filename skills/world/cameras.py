@@ -9,8 +9,8 @@ depth Z appears ``fx * baseline / Z`` pixels further right in the left image tha
 Rendering casts rays (Intel Embree through ``embreex``, two threads) against the world's
 meshes in the engine frame: first at every other pixel in x and y; where those samples
 disagree (a change of surface or a depth step) at every pixel, elsewhere the shading is
-interpolated; then 8 more rays (n-rooks pattern) in each pixel that straddles an edge, so
-silhouettes are anti-aliased to a fraction of a pixel. Shading is Lambertian under a point light at the TCP with inverse-square
+interpolated; then 16 more rays (n-rooks pattern) in each pixel that straddles an edge, so
+silhouettes are anti-aliased to 1/16 pixel (8 rays left a stereo depth error of ~0.015 mm at 15 mm). Shading is Lambertian under a point light at the TCP with inverse-square
 fall-off (near surfaces bright, the far engine dim), encoded with gamma 2.2, plus sensor noise
 of about 1 grey level (one of a fixed bank of noise frames, chosen per frame).
 Blades whose leading edge has been cut are meshed from their
@@ -34,18 +34,10 @@ from skills.world.model import World
 __all__ = ["Intrinsics", "StereoPair", "Renderer", "camera_poses", "intrinsics", "render_stereo", "CAMERA_NAMES"]
 
 CAMERA_NAMES = ("left", "right")
-_EDGE_SAMPLES = np.array(
-    [
-        [0.0625, 0.5625],
-        [0.1875, 0.0625],
-        [0.3125, 0.8125],
-        [0.4375, 0.3125],
-        [0.5625, 0.9375],
-        [0.6875, 0.4375],
-        [0.8125, 0.6875],
-        [0.9375, 0.1875],
-    ]
-)  # n-rooks: 8 distinct columns and rows within the pixel (0..1)
+_N_EDGE = 16
+_EDGE_SAMPLES = np.column_stack(
+    [(np.arange(_N_EDGE) + 0.5) / _N_EDGE, ((5 * np.arange(_N_EDGE)) % _N_EDGE + 0.5) / _N_EDGE]
+)  # n-rooks (a rank-1 lattice): 16 distinct columns and rows within the pixel (0..1), so an edge is placed to 1/16 px
 
 
 @dataclass(frozen=True)
@@ -152,7 +144,7 @@ class Renderer:
                 self._tris[n] = tri
         self._names = list(self._tris)
         self._boxes: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        self._versions: dict[str, int] = {d.blade: -1 for d in world.defects}
+        self._versions: dict[str, tuple[int, int]] = {d.blade: (0, -1) for d in world.defects}  # (material id, version)
         self._materials: dict[str, BladeMaterial] = {}
         self._scene: Any = None
         self._origin = np.zeros(3)
@@ -177,17 +169,17 @@ class Renderer:
 
     # ------------------------------------------------------------------ scene
     def set_blade_state(self, blade_state: dict[str, BladeMaterial] | None) -> None:
-        """Use these blades' current material (re-meshed when their version changed)."""
+        """Use these blades' current material (re-meshed when it is another material or its version changed)."""
         from skills.world.meshes import aerofoil_mesh
 
         for name, mat in (blade_state or {}).items():
             self._materials[name] = mat
         for name, mat in self._materials.items():
-            if self._versions.get(name) != mat.version or name not in self._versions:
+            if self._versions.get(name) != (id(mat), mat.version):
                 row, k = self.world.blade(name)
                 self._tris[name] = np.asarray(aerofoil_mesh(self.world, row, k, mat).triangles, dtype=np.float64)
                 self._boxes.pop(name, None)
-                self._versions[name] = mat.version
+                self._versions[name] = (id(mat), mat.version)
                 if name in self._selected:
                     self._scene = None
 
@@ -336,7 +328,7 @@ class Renderer:
         if iy.size:
             fv, ft, fo = self._shade(*rays(np.column_stack([ix, iy]).astype(np.float64)), light_engine)
             val[iy, ix], tt[iy, ix], ob[iy, ix] = fv, ft, fo
-        # 3. anti-aliasing: 8 rays in each pixel on an edge (among the full-resolution pixels)
+        # 3. anti-aliasing: 16 rays in each pixel on an edge (among the full-resolution pixels)
         uy, ux = np.nonzero(unsafe)
         e = np.zeros(uy.size, dtype=bool)
         fin = np.where(np.isfinite(tt), tt, 1e6)

@@ -31,9 +31,18 @@ class BladeMaterial:
         window_mm: (w0, w1) span range (mm from the hub) kept at fine resolution; default the
             blade's defects +- 6 mm (or the mid-span +- 6 mm).
         resolution_mm: spacing of the fine stations.
+        as_built: start from the world's defects on the blade (the notch as built); False: the
+            undamaged nominal edge (a reference for the measurement).
     """
 
-    def __init__(self, world: World, blade: str, window_mm: tuple[float, float] | None = None, resolution_mm: float = 0.02) -> None:
+    def __init__(
+        self,
+        world: World,
+        blade: str,
+        window_mm: tuple[float, float] | None = None,
+        resolution_mm: float = 0.02,
+        as_built: bool = True,
+    ) -> None:
         self.world = world
         self.blade = blade
         self.row, self.index = world.blade(blade)
@@ -52,7 +61,7 @@ class BladeMaterial:
         n = int(round((w1 - w0) / resolution_mm)) + 1
         self.w_mm = np.linspace(w0, w1, n)
         self._depth = np.zeros(n)
-        for d in defects:
+        for d in defects if as_built else ():
             self._depth = np.maximum(self._depth, d.depth_at(self.w_mm, span))
         self.version = 0
         self.outside_window_cuts = 0
@@ -85,6 +94,17 @@ class BladeMaterial:
         w = np.concatenate([below, self.w_mm, above])
         u = np.concatenate([np.zeros(len(below)), self._depth, np.zeros(len(above))])
         return w, u
+
+    def set_profile(self, w_mm: np.ndarray, depth_mm: np.ndarray) -> None:
+        """Make the cut-back depth this profile (span stations mm from the hub, depth mm;
+        interpolated, 0 outside it): an expected edge, e.g. a planned blend, for imaging it."""
+        w = np.asarray(w_mm, dtype=float)
+        d = np.asarray(depth_mm, dtype=float)
+        if w.ndim != 1 or w.shape != d.shape or len(w) < 2 or not (np.all(np.isfinite(w)) and np.all(np.isfinite(d))):
+            raise ValueError("set_profile needs two finite 1-D arrays of the same length (>= 2)")
+        order = np.argsort(w)
+        self._depth = np.clip(np.interp(self.w_mm, w[order], d[order], left=0.0, right=0.0), 0.0, self.row.aerofoil.chord_mm)
+        self.version += 1
 
     # ------------------------------------------------------------------ removal
     def cut_sphere(self, centre_engine_mm: np.ndarray, radius_mm: float) -> float:

@@ -21,7 +21,9 @@ covariance, combined with the pixel footprint and a share of the silhouette corr
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -31,7 +33,15 @@ from skills.world.cameras import Intrinsics
 from skills.world.meshes import section_rings_un
 from skills.world.model import World
 
-__all__ = ["Defect", "MeasurementError", "measure_defect", "edge_points"]
+__all__ = [
+    "Defect",
+    "MeasurementError",
+    "measure_defect",
+    "edge_points",
+    "expected_measurement",
+    "reference_edge_u",
+    "render_reference_pair",
+]
 
 
 class MeasurementError(ValueError):
@@ -55,7 +65,9 @@ class Defect:
         standoff_mm: distance from the left camera to the centre.
         rows: image rows that contributed.
         profile_w_mm, profile_depth_mm: the measured depth of the edge along the span (mm from
-            the hub; where the edge is set back, the set-back plus ``edge_offset_mm``).
+            the hub; where the edge is set back, the set-back plus ``edge_offset_mm``), averaged
+            over 7 rows (a local quadratic, about 0.23 mm of span at 15 mm: one row alone
+            scatters by ~0.01 mm); ``profile_depth_raw_mm`` row by row.
         blade, span_length_mm: the blade measured and its span.
         edge_point_mm: the centre on the undamaged edge line, base frame (= centre_base_mm).
         span_dir, chord_dir: unit vectors along the edge (toward the tip) and into the chord
@@ -73,6 +85,7 @@ class Defect:
     rows: int = 0
     profile_w_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     profile_depth_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    profile_depth_raw_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     edge_offset_mm: float = 0.0
     blade: str = ""
     span_length_mm: float = 0.0
@@ -154,6 +167,18 @@ def edge_points(
     X = (xl[ok] - K.cx) * Z / K.fx
     Y = (v[ok] - K.cy) * Z / K.fy
     return np.column_stack([v[ok], X, Y, Z, lev[ok, 0] / lev[ok, 1]])
+
+
+PROFILE_ROWS = 7  # rows averaged along the span for the edge profile (a local quadratic)
+
+
+def _smooth_profile(d: np.ndarray) -> np.ndarray:
+    """Savitzky-Golay average (quadratic, PROFILE_ROWS rows) of a profile sampled row by row."""
+    if len(d) < PROFILE_ROWS + 2:
+        return d.copy()
+    from scipy.signal import savgol_filter
+
+    return np.asarray(savgol_filter(d, PROFILE_ROWS, 2, mode="interp"))
 
 
 def _shape_f(shape: str, x: np.ndarray, depth_over_length: float = 0.25) -> np.ndarray:
@@ -256,6 +281,137 @@ def _edge_bias_u(
     return float((e1 + s1 * d1)[0])
 
 
+_REFERENCE: dict[tuple[int, Any], tuple[World, Any, Any, Any]] = {}
+_REFERENCE_LOCK = threading.RLock()
+
+
+def _reference_renderer(world: World, blade: str, K: Intrinsics, baseline_mm: float, gamma: float) -> tuple[Any, Any, Any] | None:
+    """A noise-free renderer of the world for the camera model of these intrinsics, with two
+    materials of ``blade``: the undamaged nominal edge and one for an expected profile; None
+    without Embree or for intrinsics that are not the robot file's pinhole model."""
+    from skills.arm import Cameras
+
+    try:
+        from skills.world.cameras import Renderer
+        from skills.world.material import BladeMaterial
+    except ImportError:  # pragma: no cover - depends on the install
+        return None
+    cams = Cameras(float(baseline_mm), 2.0 * math.atan(0.5 * K.width / K.fx), int(K.width), int(K.height))
+    key = (id(world), (cams, blade, round(gamma, 6)))
+    hit = _REFERENCE.get(key)
+    if hit is not None and hit[0] is world:
+        return hit[1], hit[2], hit[3]
+    try:
+        r = Renderer(world, cams, noise_dn=0.0, gamma=gamma)
+    except ImportError:  # pragma: no cover - depends on the install
+        return None
+    if abs(r.K.fx - K.fx) > 1e-6 * K.fx or abs(r.K.cx - K.cx) > 1e-6 or abs(r.K.cy - K.cy) > 1e-6:
+        return None
+    nominal = BladeMaterial(world, blade, as_built=False)
+    expected = BladeMaterial(world, blade, as_built=False)
+    _REFERENCE[key] = (world, r, nominal, expected)
+    return r, nominal, expected
+
+
+def render_reference_pair(
+    world: World,
+    blade: str,
+    cam_left_engine: np.ndarray,
+    K: Intrinsics,
+    baseline_mm: float,
+    gamma: float = 2.2,
+    profile: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The pair the cameras would see from these poses (camera model: pinhole, the tip's light,
+    the renderer's shading, no noise) if ``blade``'s leading edge were undamaged, or cut to
+    ``profile`` (span stations mm from the hub, depth mm); None without a renderer."""
+    ref = _reference_renderer(world, blade, K, baseline_mm, gamma)
+    if ref is None:
+        return None
+    r, nominal, expected = ref
+    C = np.asarray(cam_left_engine, dtype=float)
+    CR = C.copy()
+    CR[:3, 3] = C[:3, 3] + baseline_mm * C[:3, 0]  # the right camera: +x of the left (rectified pair)
+    light = C[:3, 3] + 0.5 * baseline_mm * C[:3, 0]  # the light at the TCP, between the cameras
+    with _REFERENCE_LOCK:
+        if profile is None:
+            r.set_blade_state({blade: nominal})
+        else:
+            expected.set_profile(*profile)
+            r.set_blade_state({blade: expected})
+        imgL, _ = r.render(C, light)
+        imgR, _ = r.render(CR, light)
+    return imgL, imgR
+
+
+def reference_edge_u(
+    world: World,
+    blade: str,
+    cam_left_engine: np.ndarray,
+    K: Intrinsics,
+    baseline_mm: float,
+    x_pred: np.ndarray,
+    side: int,
+    disparity_pred: float,
+    gamma: float = 2.2,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Where this stereo pair places the blade's undamaged leading edge, row by row.
+
+    Renders the nominal (undamaged) blade from the same two camera poses
+    (:func:`render_reference_pair`), runs the same edge location and triangulation on it, and
+    returns (w mm from the hub, u mm chordwise) of the edge points found: on a rounded edge these
+    lie on the nose, not at u = 0 (the silhouette of a round edge is not its apex, each camera
+    sees a different tangent point, and a fraction of a pixel of difference between the two is
+    hundredths of a mm of depth). Only nominal geometry and the images' own poses are used,
+    nothing of the defect. None when no renderer is available (embreex missing).
+    """
+    pair = render_reference_pair(world, blade, cam_left_engine, K, baseline_mm, gamma)
+    if pair is None:
+        return None
+    pts = edge_points(pair[0], pair[1], K, baseline_mm, x_pred, side, disparity_pred, gamma)
+    if len(pts) < 10:
+        return None
+    C = np.asarray(cam_left_engine, dtype=float)
+    P_e = pts[:, 1:4] @ C[:3, :3].T + C[:3, 3]
+    unw = world.point_to_blade_local(blade, P_e)
+    return unw[:, 2], unw[:, 0]
+
+
+def expected_measurement(
+    world: World,
+    blade: str,
+    left_pose_base: np.ndarray,
+    intrinsics: Intrinsics,
+    baseline_mm: float,
+    w_mm: np.ndarray,
+    depth_mm: np.ndarray,
+    gamma: float = 2.2,
+) -> Defect | None:
+    """What :func:`measure_defect` would report from this camera pose if the blade's edge were
+    cut exactly to (w_mm, depth_mm): the pair rendered with the camera model and measured the
+    same way. Comparing a measurement with it leaves out what the cameras cannot see (an edge
+    cut back less than the depth of its silhouette's tangent point reads as undamaged) and the
+    measurement's own small biases. None without a renderer or when the synthetic pair shows
+    no measurable edge."""
+    cam_e = world.engine_from_base @ np.asarray(left_pose_base, dtype=float)
+    pair = render_reference_pair(world, blade, cam_e, intrinsics, baseline_mm, gamma, profile=(np.asarray(w_mm), np.asarray(depth_mm)))
+    if pair is None:
+        return None
+    try:
+        return measure_defect(
+            pair[0],
+            pair[1],
+            world=world,
+            blade=blade,
+            left_pose=left_pose_base,
+            intrinsics=intrinsics,
+            baseline_mm=baseline_mm,
+            gamma=gamma,
+        )
+    except MeasurementError:
+        return None
+
+
 def measure_defect(
     left: object,
     right: object,
@@ -266,6 +422,7 @@ def measure_defect(
     intrinsics: Intrinsics | None = None,
     baseline_mm: float | None = None,
     gamma: float = 2.2,
+    reference: bool = True,
 ) -> Defect:
     """Find and measure the notch on a blade's leading edge from a stereo pair.
 
@@ -278,6 +435,9 @@ def measure_defect(
         intrinsics: for plain images.
         baseline_mm: for plain images.
         gamma: the sensor's encoding gamma.
+        reference: locate the undamaged edge's silhouette by imaging the nominal blade with
+            the camera model (:func:`reference_edge_u`); False: the faster section-plane
+            replay (``_edge_bias_u``, biased by ~0.04 mm at 15 mm).
 
     Returns:
         :class:`Defect` (``found`` False when the edge shows no notch).
@@ -380,15 +540,23 @@ def measure_defect(
     wc0 = 0.5 * (prof_w[i0] + prof_w[i1])
     L0 = max(prof_w[i1] - prof_w[i0], 4 * px_mm)
     D0 = float(prof_d[i0 : i1 + 1].max())
-    u_sil = _edge_bias_u(
-        world,
-        blade,
-        (eye, eye + B * cam_e[:3, 0]),
-        eye + 0.5 * B * cam_e[:3, 0],
-        world.blade_local_to_engine(blade, np.array([[0.0, 0.0, wc0]]))[0],
-        K.fx,
-        dark_ratio,
-    )
+    ref = reference_edge_u(world, blade, cam_e, K, B, x_pred, side, K.fx * B / max(z_mid, 1.0), gamma) if reference else None
+    if ref is not None:
+        # the undamaged edge as the pair sees it, from the nominal blade imaged the same way
+        w_r, u_r = ref
+        A_r = np.column_stack([np.ones(len(w_r)), w_r])
+        c_r, *_ = np.linalg.lstsq(A_r, u_r, rcond=None)
+        u_sil = float(c_r[0] + c_r[1] * wc0)
+    else:
+        u_sil = _edge_bias_u(
+            world,
+            blade,
+            (eye, eye + B * cam_e[:3, 0]),
+            eye + 0.5 * B * cam_e[:3, 0],
+            world.blade_local_to_engine(blade, np.array([[0.0, 0.0, wc0]]))[0],
+            K.fx,
+            dark_ratio,
+        )
     sel = (prof_w > wc0 - 1.5 * L0) & (prof_w < wc0 + 1.5 * L0)
     ws, ds = prof_w[sel], prof_d[sel]
     fits = []
@@ -421,7 +589,8 @@ def measure_defect(
     centre_e = world.blade_local_to_engine(blade, np.array([[coef[0] + coef[1] * wc, 0.0, wc]]))[0]
     centre_b = world.to_base(centre_e.reshape(1, 3))[0]
     Efr = world.edge_frame(blade, wc / row.span_mm, base=True)
-    prof_d = np.where(prof_d > thr, prof_d + u_sil, prof_d)
+    prof_raw = np.where(prof_d > thr, prof_d + u_sil, prof_d)
+    prof_d = _smooth_profile(prof_raw)
     return Defect(
         depth_mm=D,
         length_mm=abs(L),
@@ -434,6 +603,7 @@ def measure_defect(
         rows=int(len(u)),
         profile_w_mm=prof_w,
         profile_depth_mm=prof_d,
+        profile_depth_raw_mm=prof_raw,
         edge_offset_mm=u_sil,
         blade=blade,
         span_length_mm=row.span_mm,
