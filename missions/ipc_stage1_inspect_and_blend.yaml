@@ -1,8 +1,10 @@
 # Inspect the notched IPC stage-1 blade, blend the notch out on the wing, verify, retract.
 #
 # The README's demo: `onwing run missions/ipc_stage1_inspect_and_blend.yaml --headless`.
-# Uncoil 20 mm (S-bend correction of the coil's exit error), follow the paper's navigation
-# path to the stand-off in front of blade ipc_r1/00, measure the leading-edge notch, plan the
+# Plan the way in through the engine model (plan_path, target "for=blend": a stand-off from
+# which the last three sections can machine the blend there; the paper's hand-made path is the
+# fallback when no path is found), uncoil 20 mm (S-bend correction of the coil's exit error),
+# follow the path to the stand-off in front of blade ipc_r1/00, measure the leading-edge notch, plan the
 # circular stress-relief blend (length-to-depth ratio 4, 0.1 mm cleanup) and check it
 # against the blend limits below, machine it with the last three sections while the rest of
 # the arm holds, re-image and measure the blended edge against the plan, retract.
@@ -31,6 +33,8 @@ pack: embedded
 tick_hz: 25
 blackboard:
   blend_verified: false
+  use_planned: false
+  planned_path: null
 tree:
   selector:
     name: mission
@@ -38,11 +42,36 @@ tree:
       - sequence:
           name: repair
           children:
+            # Before anything moves: plan a path to the notch that ends with the tip stage bent
+            # (a straight tip stage cannot move the cutter along its own axis, so from a plain
+            # camera stand-off the blend could not follow its cutter path: 0.72 mm off, measured).
+            # The tip-following check is left to tip_follow itself (it runs the same solver and
+            # stops on drift or clearance), so planning adds only the search, a few seconds.
+            # Exactly one navigation branch runs (the check picks it): a failure while following
+            # the planned path goes to the mission's fallback (retract), never to a second insertion.
+            - selector:
+                name: choose_path
+                children:
+                  - sequence:
+                      name: planned
+                      children:
+                        - plan_path: {target: "blade=ipc_r1/00 look=notch for=blend", clearance_mm: 2.0, check_follow: false}
+                        - set: {values: {use_planned: true}}
+                  - set: {values: {use_planned: false}}
             - uncoil: {feed_mm: 20.0}
-            - tip_follow:
-                path_file: paths/trent_xwb_ipc_stage1.yaml
-                drift_limit_mm: 10.0
-                clearance_mm: 0.5
+            - selector:
+                name: navigate
+                children:
+                  - sequence:
+                      name: along_planned_path
+                      children:
+                        - check: {expression: "use_planned == True"}
+                        - tip_follow: {path_key: planned_path, drift_limit_mm: 10.0, clearance_mm: 0.5}
+                  - sequence:
+                      name: along_hand_made_path
+                      children:
+                        - check: {expression: "use_planned == False"}
+                        - tip_follow: {path_file: paths/trent_xwb_ipc_stage1.yaml, drift_limit_mm: 10.0, clearance_mm: 0.5}
             - hold: {duration_s: 1.0}
             - inspect: {blade: ipc_r1/00, max_uncertainty_mm: 0.05}
             - blend:

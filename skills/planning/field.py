@@ -20,6 +20,10 @@ import numpy as np
 
 __all__ = ["WorldDistance", "LipschitzCache"]
 
+# node keys: one int per grid node (cheaper to hash than a tuple); indices within +-_OFF
+_OFF = 1 << 20
+_M = 1 << 21
+
 
 class WorldDistance:
     """Signed distance to the world's surfaces, base frame, with surface names.
@@ -62,10 +66,14 @@ class LipschitzCache:
         self.block = int(block)
         self._half_diag = 0.5 * math.sqrt(3.0) * self.cell
         self._blocks: dict[tuple[int, int, int], np.ndarray] = {}
+        self._nodes: dict[int, float] = {}  # node key (see _key) -> distance, plain floats: the planner's inner loop
         self.exact_calls = 0
         self.grid_points = 0
 
     def _node_value(self, i: int, j: int, k: int) -> float:
+        v = self._nodes.get(((i + _OFF) * _M + j + _OFF) * _M + k + _OFF)
+        if v is not None:
+            return v
         b = self.block
         key = (i // b, j // b, k // b)
         arr = self._blocks.get(key)
@@ -76,6 +84,9 @@ class LipschitzCache:
             arr = np.asarray(self._f(pts), dtype=float).reshape(b, b, b)
             self._blocks[key] = arr
             self.grid_points += pts.shape[0]
+            ijk = np.stack([gi, gj, gk], axis=-1).reshape(-1, 3).astype(np.int64) + _OFF
+            keys = (ijk[:, 0] * _M + ijk[:, 1]) * _M + ijk[:, 2]
+            self._nodes.update(zip(keys.tolist(), arr.reshape(-1).tolist(), strict=True))
         return float(arr[i - key[0] * b, j - key[1] * b, k - key[2] * b])
 
     def exact(self, x: float, y: float, z: float) -> float:

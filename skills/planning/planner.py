@@ -28,6 +28,8 @@ Pure: no I/O. :func:`path_file_text` renders the result as a ``points_mm`` path 
 
 from __future__ import annotations
 
+import bisect
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -41,7 +43,7 @@ from skills.planning.field import LipschitzCache, WorldDistance
 from skills.planning.fillet import fillet_path
 from skills.planning.profile import ArmProfile
 from skills.planning.search import SearchProblem, search
-from skills.planning.targets import GoalCandidate, Target, goal_candidates
+from skills.planning.targets import BladeTarget, GoalCandidate, Target, _perp_basis, goal_candidates
 
 __all__ = ["PlanOptions", "PlanReport", "PlanResult", "plan_path", "path_file_text", "insertion_clearance", "FAILURES"]
 
@@ -55,6 +57,7 @@ FAILURES = (
     "bend_too_tight",
     "body_clearance",
     "drift",
+    "machining_reach",
 )
 
 
@@ -80,6 +83,12 @@ class PlanOptions:
         attempts: searches tried (each a fresh random tree) before giving up.
         time_budget_s: no new search starts when it would likely end after this much planning
             CPU time of this process (tip-following not counted).
+        tool_bend_deg: for a ``for=blend`` target, the turn of the arc the path ends with (the
+            tip stage must be bent to move its TCP along its own axis, see
+            :mod:`skills.planning.reach`).
+        tool_arc_mm: length of that arc (it ends at the tip disk).
+        machining_checks: most stand-offs whose blend reach is checked before the search.
+        machining_goals: the search aims for at most this many of the stand-offs that pass.
     """
 
     margin_mm: float = 2.0
@@ -98,6 +107,10 @@ class PlanOptions:
     max_goals: int = 8
     attempts: int = 6
     time_budget_s: float = 9.0
+    tool_bend_deg: float = 35.0
+    tool_arc_mm: float = 110.0
+    machining_checks: int = 12
+    machining_goals: int = 4
 
 
 @dataclass
@@ -125,6 +138,11 @@ class PlanReport:
         plan_s: time to plan (goals, search, rounding, smoothing, checks), without
             tip-following, s.
         follow_s: time spent tip-following (over every attempt), s.
+        blend_error_mm: for a ``for=blend`` target, the largest distance by which the tool
+            stage's model misses the blend's cutter path from the stand-off (None otherwise).
+        blend_margin_mm_rad: the reach margin there (smallest singular value of the tool
+            stage's TCP Jacobian along the cut, mm/rad).
+        tool_bend_deg: the tool stage's bend at the stand-off.
     """
 
     ok: bool
@@ -146,6 +164,9 @@ class PlanReport:
     states_checked: int = 0
     plan_s: float = 0.0
     follow_s: float = 0.0
+    blend_error_mm: float | None = None
+    blend_margin_mm_rad: float | None = None
+    tool_bend_deg: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """A JSON-ready dict."""
@@ -170,6 +191,11 @@ class PlanReport:
             lines.append(
                 f"  tip-following: max drift {self.max_drift_mm:.2f} mm, max tip error {self.max_tip_error_mm:.3f} mm, "
                 f"actual body clearance min {self.follow_min_clearance_mm:.2f} mm"
+            )
+        if self.blend_error_mm is not None:
+            lines.append(
+                f"  blend from the stand-off: tool stage bent {self.tool_bend_deg:.0f} deg, cutter path missed by at most "
+                f"{self.blend_error_mm:.3f} mm (model), reach margin {self.blend_margin_mm_rad:.1f} mm/rad"
             )
         lines.append(
             f"  planned in {self.plan_s:.2f} s ({self.planner}, {self.states_checked} states checked), tip-following {self.follow_s:.2f} s"
@@ -342,32 +368,74 @@ def plan_path(
     # prefer poses with room to spare for tip-following's small deviations, then small tilts
     order = sorted(range(len(kept)), key=lambda i: (rooms[i] < 1.0, kept[i][0].tilt_deg))
     kept = [kept[i] for i in order]
+    # each goal: (pose the search aims for, its tip, its approach start, the arc appended after
+    # it (None: none), the final pose)
+    goals: list[tuple[GoalCandidate, np.ndarray, np.ndarray, np.ndarray | None, GoalCandidate]] = [(c, t, p, None, c) for c, t, p in kept]
+    envelope = None
+    if isinstance(target, BladeTarget) and target.purpose == "blend":
+        # 1b. machining: end with an arc that bends the tip stage, at a stand-off from which
+        # the tip stage reaches the whole blend (skills.planning.reach); best reach margin first
+        envelope = _blend_envelope(world, arm, target)
+        goals, why = _machining_goals(dist, arm, opt, kept, envelope, rejected_goals)
+        if not goals:
+            return PlanResult(
+                PlanReport(False, "machining_reach", why, desc, goals_tried=len(kept), plan_s=time.perf_counter() - t0),
+                rejected_goals=rejected_goals,
+            )
 
     # 2. reach: the straight line from the exit is the shortest conceivable path
-    reach = [float(np.linalg.norm(pre) + np.linalg.norm(tip - pre)) for _c, tip, pre in kept]
+    def tail_len(t: np.ndarray | None) -> float:
+        return 0.0 if t is None else float(arc_lengths(t)[-1])
+
+    reach = [float(np.linalg.norm(g[2]) + np.linalg.norm(g[1] - g[2])) + tail_len(g[3]) for g in goals]
     if min(reach) > L:
         why = f"the target is out of reach: the tip would need at least {min(reach):.0f} mm of arm (straight line from the exit), the arm is {L:.0f} mm"
-        return PlanResult(PlanReport(False, "target_unreachable", why, desc, goals_tried=len(kept), plan_s=time.perf_counter() - t0))
-    kept = [k for k, r in zip(kept, reach, strict=True) if r <= L][: opt.max_goals]
+        return PlanResult(PlanReport(False, "target_unreachable", why, desc, goals_tried=len(goals), plan_s=time.perf_counter() - t0))
+    goals = [g for g, r in zip(goals, reach, strict=True) if r <= L][: opt.max_goals]
+    kept = [(g[0], g[1], g[2]) for g in goals]
 
     r_tip = float(arm.section_outer_radii_mm[-1])
     cache = LipschitzCache(dist.distance, cell_mm=3.0)
     pres = np.array([pre for _c, _t, pre in kept])
-    apps = np.array([float(np.linalg.norm(tip - pre)) for _c, tip, pre in kept])
+    apps = np.array([float(np.linalg.norm(g[1] - g[2])) + tail_len(g[3]) for g in goals])
     goal_list = [(tuple(float(v) for v in g), float(a)) for g, a in zip(pres, apps, strict=True)]
     allp = np.vstack([np.zeros((1, 3)), pres])
     low = allp.min(axis=0) - 200.0
     high = allp.max(axis=0) + 200.0
     low[0] = max(low[0], -20.0)
 
+    starts = [float(v) for v in arm.section_starts_mm]
+    radii = [float(v) for v in arm.section_outer_radii_mm]
+    n_sec = len(starts)
+    goal_pts = [(g[0], g[1], g[2]) for g, _a in goal_list]
+    goal_app = [a for _g, a in goal_list]
+    clear = cache.clear
+    dist3 = math.dist
+    bis = bisect.bisect_right
+    reach_len = 1.01 * L  # longest way in worth searching (from the exit, through a point, to a goal)
+
     def make_valid(extra: float, thin: bool) -> Any:
+        if thin:
+            need_thin = r_tip + opt.margin_mm
+
+            def valid_thin(x: float, y: float, z: float) -> bool:
+                return clear(x, y, z, need_thin)
+
+            return valid_thin
+        add = opt.margin_mm + extra
+
         def valid(x: float, y: float, z: float) -> bool:
-            if thin:
-                need = r_tip + opt.margin_mm
-            else:
-                rem = min(1.05 * math.sqrt((x - g[0]) ** 2 + (y - g[1]) ** 2 + (z - g[2]) ** 2) + a for g, a in goal_list)
-                need = profile.radius_at1(L - rem) + opt.margin_mm + extra
-            return cache.clear(x, y, z, need)
+            p = (x, y, z)
+            ds = [dist3(p, g) for g in goal_pts]
+            # a way through p is at least this long: no use looking where the arm cannot reach
+            # (the informed set; 1 % allowance, as rounding the corners shortens the path)
+            if math.hypot(x, y, z) + min([d + a for d, a in zip(ds, goal_app)]) > reach_len:
+                return False
+            rem = min([1.05 * d + a for d, a in zip(ds, goal_app)])
+            # radius of the part of the arm at arm arc L - rem (profile.radius_at1, inlined: the inner loop)
+            arc = min(max(L - rem, 0.0), L)
+            k = max(0, min(bis(starts, arc) - 1, n_sec - 1))
+            return clear(x, y, z, radii[k] + add)
 
         return valid
 
@@ -406,14 +474,39 @@ def plan_path(
             if search_failures >= 2:
                 break
             continue
-        cand, tip, pre = kept[sr.goal_index]
+        cand, tip, pre, tail, final = goals[sr.goal_index]
         V = np.vstack([np.zeros((1, 3)), sr.points_mm, tip[None]])
-        res = _round_and_check(dist, profile, opt, V, cand.heading, valid)
+        prof = profile if tail is None else dataclasses.replace(profile, tail_mm=tail_len(tail))
+        res = _round_and_check(dist, prof, opt, V, cand.heading, valid)
         t_attempt = max(t_attempt, time.process_time() - t_a0)
         if res[0] is None:
             last_fail = res[1]
             continue
         pts, clear_pts, n_corners, kratio = res[0]
+        reach_res = None
+        if tail is not None:
+            pts = resample(np.vstack([pts, tail[1:]]), opt.step_mm)
+            u = arc_lengths(pts)
+            clear_pts = dist.distance(pts) - profile.required_distance(u, float(u[-1]), opt.margin_mm)
+            k = curvature(pts)
+            kratio = max(kratio, float(np.max(k[1:-1] / profile.curvature_limit_on_path(u, float(u[-1]))[1:-1])))
+            if u[-1] > L:
+                last_fail = ("target_unreachable", f"the way found is {u[-1]:.0f} mm long, longer than the {L:.0f} mm arm")
+                continue
+            if kratio > 1.03:
+                last_fail = (
+                    "bend_too_tight",
+                    f"the bend into the blend's stand-off asks {100 * kratio / 1.0:.0f} % of the passing section's planned limit",
+                )
+                continue
+            assert envelope is not None
+            from skills.planning.reach import blend_reach
+
+            reach_res = blend_reach(arm, pts, final.heading, envelope)
+            if not reach_res.ok:
+                last_fail = ("machining_reach", reach_res.reason)
+                continue
+        cand = final
         length = float(arc_lengths(pts)[-1])
         feeds = np.append(np.arange(0.0, length, 10.0), length)
         cmin, cwhere, _cf = insertion_clearance(dist, profile, pts, cand.heading, feeds)
@@ -433,8 +526,13 @@ def plan_path(
             planner=opt.planner,
             states_checked=states,
         )
+        if reach_res is not None:
+            report.blend_error_mm = reach_res.max_error_mm
+            report.blend_margin_mm_rad = reach_res.min_sigma_mm_rad
+            report.tool_bend_deg = reach_res.tool_bend_deg
         if cmin < opt.margin_mm - 1e-6:
             last_fail = ("body_clearance", f"the body comes within {cmin:.2f} mm of a surface during insertion ({cwhere})")
+            boost += 1.0  # the next search keeps farther from surfaces (the end-effector sticks out ahead of the tip at bends)
             continue
         report.plan_s = time.perf_counter() - t0 - follow_time
         result = PlanResult(report, pts, cand.tcp_mm, cand.heading, clear_pts, rejected_pts, rejected_goals)
@@ -468,6 +566,90 @@ def plan_path(
         rejected_mm=rejected_pts,
         rejected_goals=rejected_goals,
     )
+
+
+def _blend_envelope(world: Any, arm: Arm, target: BladeTarget) -> Any:
+    """The blend the stand-off must allow for: the operator's size, else the world's defect with a margin."""
+    from skills.planning.reach import blend_envelope
+
+    defects = world.defects_on(target.blade)
+    span = target.span_position if target.span_position is not None else float(defects[0].span_position)
+    T = np.asarray(world.edge_frame(target.blade, float(span), base=True), dtype=float)
+    depth, length = 1.0, 3.0
+    if defects:  # a little deeper and longer than expected: the measured one may differ
+        depth, length = float(defects[0].depth_mm) + 0.2, float(defects[0].width_mm) + 0.5
+    depth = target.blend_depth_mm or depth
+    length = target.blend_length_mm or length
+    return blend_envelope(T, depth, length, cutter_diameter_mm=float(arm.end_effector.cutter_diameter_mm))
+
+
+def _machining_goals(
+    dist: WorldDistance,
+    arm: Arm,
+    opt: PlanOptions,
+    kept: list[tuple[GoalCandidate, np.ndarray, np.ndarray]],
+    envelope: Any,
+    rejected: list[tuple[GoalCandidate, str]],
+) -> tuple[list[tuple[GoalCandidate, np.ndarray, np.ndarray, np.ndarray | None, GoalCandidate]], str]:
+    """Stand-offs from which the tip stage reaches the whole blend, best reach margin first.
+
+    For each feasible view (in the planner's order) and each of 8 bending planes, the path is
+    to end with an arc of ``tool_bend_deg`` over ``tool_arc_mm`` into the stand-off, so the tip
+    stage is bent there; the search then aims for the arc's start. A stand-off is kept when
+    the arc and the end-effector are clear by the tip's radius plus the margin and the tip
+    stage, lying on an ideal path that ends so, tracks the blend's cutter path within the
+    blend's tolerance (:func:`skills.planning.reach.blend_reach`). Of those, the ones whose arc
+    starts heading the way the path comes in (from the guide exit) come first (10 deg bins),
+    then the best reach margin.
+
+    Returns:
+        (goals, reason when there are none).
+    """
+    from skills.planning.reach import blend_reach
+
+    ee = arm.end_effector.length_mm
+    need = float(arm.section_outer_radii_mm[-1]) + opt.margin_mm
+    theta = math.radians(opt.tool_bend_deg)
+    R = opt.tool_arc_mm / theta
+    phi = np.linspace(theta, 0.0, max(3, int(math.ceil(opt.tool_arc_mm / 2.0)) + 1))
+    scored: list[tuple[tuple[int, float], tuple[GoalCandidate, np.ndarray, np.ndarray, np.ndarray | None, GoalCandidate]]] = []
+    checks = 0
+    best_fail = (math.inf, "no stand-off leaves room for the bent tip stage the blend needs")
+    for c, tip, _pre in kept:
+        h = c.heading
+        a, b = _perp_basis(h)
+        for j in range(8):
+            if checks >= opt.machining_checks or len(scored) >= opt.machining_goals:
+                break
+            az = 2 * math.pi * j / 8
+            nv = math.cos(az) * a + math.sin(az) * b
+            arc = tip - R * np.sin(phi)[:, None] * h + R * (1 - np.cos(phi))[:, None] * nv
+            h0 = math.cos(theta) * h - math.sin(theta) * nv
+            d, names = dist.nearest(np.vstack([arc, _segment(tip, c.tcp_mm)]))
+            virt = GoalCandidate(arc[0] + ee * h0, h0, c.tilt_deg)
+            if d.min() < need:
+                rejected.append((c, f"no room for the bent tip stage: {names[int(np.argmin(d))]}"))
+                continue
+            ok, _kind, _why, vtip, vpre = _classify_goal(dist, virt, arm, opt)
+            if not ok:
+                rejected.append((c, "no room for the approach to the bent tip stage"))
+                continue
+            ideal = np.vstack([_segment(arc[0] - 200.0 * h0, arc[0], 2.0)[:-1], arc])
+            checks += 1
+            rr = blend_reach(arm, ideal, h, envelope, step_mm=0.1)  # a screen: the final path is checked at the blend's spacing
+            if not rr.ok:
+                rejected.append((c, rr.reason))
+                if rr.max_error_mm < best_fail[0]:
+                    best_fail = (rr.max_error_mm, rr.reason)
+                continue
+            # the way in arrives roughly from the guide exit: an arc whose start heads along it
+            # leaves the search's last corner small and behind the tip stage (a corner right
+            # behind the arc bends the tip stage into an S, whose tip-followed heading strays)
+            come = vpre - np.array([opt.lead_out_mm, 0.0, 0.0])
+            turn = math.degrees(math.acos(max(-1.0, min(1.0, float(come @ h0) / max(float(np.linalg.norm(come)), 1e-9)))))
+            scored.append(((round(turn / 10.0), -rr.min_sigma_mm_rad), (virt, vtip, vpre, arc, c)))
+    scored.sort(key=lambda t: t[0])
+    return [g for _s, g in scored], best_fail[1]
 
 
 def _diagnose_no_path(
@@ -534,7 +716,7 @@ def _round_and_check(
         pts = resample(fr.points_mm, opt.step_mm)
         u = arc_lengths(pts)
         plen = float(u[-1])
-        if plen > profile.length_mm:
+        if plen + profile.tail_mm > profile.length_mm:
             return None, ("target_unreachable", f"the way found is {plen:.0f} mm long, longer than the {profile.length_mm:.0f} mm arm")
         need = profile.required_distance(u, plen, opt.margin_mm)
         d = dist.distance(pts)
@@ -548,7 +730,7 @@ def _round_and_check(
                     u2 = arc_lengths(sm)
                     need2 = profile.required_distance(u2, float(u2[-1]), opt.margin_mm)
                     slack2 = dist.distance(sm) - need2
-                    if slack2.min() >= 0.0 and u2[-1] <= profile.length_mm:
+                    if slack2.min() >= 0.0 and u2[-1] + profile.tail_mm <= profile.length_mm:
                         pts, u, plen, need, slack = sm, u2, float(u2[-1]), need2, slack2
             k = curvature(pts)
             lim = profile.curvature_limit_on_path(u, plen)

@@ -32,10 +32,14 @@ class ArmProfile:
     Attributes:
         arm: the robot.
         bend_use: fraction of each section's bend limit a planned path may use (0..1].
+        tail_mm: length by which the path will go on beyond the polyline being worked on (a
+            fixed ending appended afterwards): the parts of the arm passing each point are that
+            much more proximal.
     """
 
     arm: Arm
     bend_use: float = 0.8
+    tail_mm: float = 0.0
 
     @property
     def length_mm(self) -> float:
@@ -77,7 +81,7 @@ class ArmProfile:
 
     def arm_arc_on_path(self, path_arc_mm: np.ndarray | float, path_length_mm: float) -> np.ndarray:
         """Arm arc length of the widest part that ever lies at ``path_arc_mm`` (insertion to the path's end)."""
-        return np.asarray(path_arc_mm, dtype=float) + self.length_mm - float(path_length_mm)
+        return np.asarray(path_arc_mm, dtype=float) + self.length_mm - float(path_length_mm) - self.tail_mm
 
     def required_distance(self, path_arc_mm: np.ndarray, path_length_mm: float, margin_mm: float) -> np.ndarray:
         """Distance each path point must keep from every surface: passing radius plus margin, mm."""

@@ -14,7 +14,12 @@ command line or in a mission::
 
     blade=ipc_r1/07 span=60% standoff_mm=15
     blade=ipc_r1/00 look=notch
+    blade=ipc_r1/00 look=notch for=blend
     tcp_mm=1062,-223,343 heading=1,0,0 frame=base
+
+``for=blend`` asks for a stand-off from which the tip stage can also machine a blend there
+(see :mod:`skills.planning.reach`); ``blend_depth_mm`` / ``blend_length_mm`` give the largest
+defect to allow for (default: the world's defect on that blade with a margin, else 1 x 3 mm).
 """
 
 from __future__ import annotations
@@ -41,6 +46,10 @@ class BladeTarget:
         standoff_mm: distance of the camera (TCP) from the edge point.
         look: ``edge`` or ``notch``.
         cone_deg: largest tilt of the view direction from downstream along the engine axis.
+        purpose: ``inspect`` (a camera stand-off) or ``blend`` (a stand-off from which the
+            tip stage can also machine the blend there).
+        blend_depth_mm, blend_length_mm: for ``blend``, the largest defect to allow for (None:
+            the world's defect on the blade with a margin).
     """
 
     blade: str
@@ -48,11 +57,15 @@ class BladeTarget:
     standoff_mm: float = 15.0
     look: str = "edge"
     cone_deg: float = 55.0
+    purpose: str = "inspect"
+    blend_depth_mm: float | None = None
+    blend_length_mm: float | None = None
 
     def describe(self) -> str:
         """One line for reports."""
         sp = "the notch" if self.look == "notch" else f"{100 * (self.span_position or 0):.0f} % span"
-        return f"camera {self.standoff_mm:g} mm from the leading edge of {self.blade} at {sp}"
+        extra = ", ready to blend" if self.purpose == "blend" else ""
+        return f"camera {self.standoff_mm:g} mm from the leading edge of {self.blade} at {sp}{extra}"
 
 
 @dataclass(frozen=True)
@@ -125,11 +138,39 @@ def parse_target(text: str) -> Target:
             raise TargetError(f"{w!r} in the target is not key=value (e.g. 'blade=ipc_r1/07 span=60% standoff_mm=15')")
         k, v = w.split("=", 1)
         kv[k.strip().lower()] = v.strip()
-    known = {"blade", "row", "span", "standoff_mm", "look", "cone_deg", "tcp_mm", "heading", "frame"}
+    known = {
+        "blade",
+        "row",
+        "span",
+        "standoff_mm",
+        "look",
+        "cone_deg",
+        "tcp_mm",
+        "heading",
+        "frame",
+        "for",
+        "blend_depth_mm",
+        "blend_length_mm",
+    }
     bad = sorted(set(kv) - known)
     if bad:
         raise TargetError(f"unknown target key(s) {', '.join(bad)}; use {', '.join(sorted(known))}")
+    purpose = kv.get("for", "inspect")
+    if purpose not in ("inspect", "blend"):
+        raise TargetError(f"for={purpose!r}: use inspect or blend")
+    blend_size: list[float | None] = []
+    for key in ("blend_depth_mm", "blend_length_mm"):
+        size = _number(kv[key], key) if key in kv else None
+        if size is not None and size <= 0:
+            raise TargetError(f"{key} must be > 0")
+        if size is not None and purpose != "blend":
+            raise TargetError(f"{key} needs for=blend")
+        blend_size.append(size)
     if "tcp_mm" in kv:
+        if purpose == "blend":
+            raise TargetError(
+                "for=blend needs a blade target (blade=<row>/<index> look=notch or span=...): the blend is planned on its edge"
+            )
         if "heading" not in kv:
             raise TargetError("a tool pose needs heading=dx,dy,dz with tcp_mm=x,y,z")
         h = np.array(_vec3(kv["heading"], "heading"))
@@ -164,7 +205,7 @@ def parse_target(text: str) -> Target:
     cone = _number(kv.get("cone_deg", "55"), "cone_deg")
     if not 0.0 <= cone <= 80.0:
         raise TargetError("cone_deg must be within 0..80")
-    return BladeTarget(blade, span, standoff, look, cone)
+    return BladeTarget(blade, span, standoff, look, cone, purpose, blend_size[0], blend_size[1])
 
 
 def _perp_basis(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
