@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -434,16 +435,25 @@ class SteppedMotionSkill(MotionSkill):
     with a ``reason`` is never sent: the arm stops at the last good waypoint and the skill
     fails (so a clearance guard fails *before* contact). If ``records`` is true, every step
     taken is appended to ``insertion_record`` (feed_mm, q) for ``retract``.
+
+    A step that is not computed within ``step_timeout_s`` of wall time (a solver that hangs)
+    fails the skill once the arm has reached the last step it was given, so the skill never
+    waits for ever with the arm standing still. Wall time, not mission time: computing takes
+    wall time in every clock mode, while lockstep mission time runs at whatever rate the
+    ticks go.
     """
 
     lookahead = 2
     records = False
+    #: longest wall time one :meth:`produce` may take before the skill fails, s
+    step_timeout_s = 30.0
 
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
         if self.records:
             self.bb.register_key(key=RECORD_KEY, access=py_trees.common.Access.WRITE)
         self._future: Any = None
+        self._submitted_wall = 0.0
         self._producing = False
         self.n_steps = 0
         self.last_metrics: dict[str, float] = {}
@@ -517,12 +527,26 @@ class SteppedMotionSkill(MotionSkill):
             status = super().update()  # still send the hold-here setpoint and check the pack
             return status if status == py_trees.common.Status.FAILURE else self.fail(why)
         if self._producing and self._future is None and self.streamer.pending < self.lookahead:
+            self._submitted_wall = time.monotonic()
             self._future = self.submit(self.produce)
             why = self._collect()  # an inline executor has it at once
             if why:
                 self.streamer.stop_here()
                 self._producing = False
                 return self.fail(why)
+        if self._future is not None and self.streamer.idle and time.monotonic() - self._submitted_wall > self.step_timeout_s:
+            # the arm stands at the last step it was given, waiting for one that does not come
+            self._future.cancel()
+            self._future = None
+            self._producing = False
+            _s, feed = self.streamer.current()
+            status = super().update()
+            if status == py_trees.common.Status.FAILURE:
+                return status
+            return self.fail(
+                f"step {self.n_steps + 1} was not computed within {self.step_timeout_s:g} s (the solver is stuck); "
+                f"the arm holds at {feed:.1f} mm of feed"
+            )
         return super().update()
 
     def motion_update(self) -> py_trees.common.Status:

@@ -59,6 +59,7 @@ class Retract(ReplaySkill):
         super().__init__(name, **params)
         self.bb.register_key(key=RECORD_KEY, access=py_trees.common.Access.WRITE)
         self.bb.register_key(key="spindle_rpm", access=py_trees.common.Access.WRITE)
+        self._trimmed_at: Any = None
 
     def streamer_options(self) -> dict[str, Any]:
         v = float(self.params["feed_speed_mm_s"])
@@ -82,15 +83,21 @@ class Retract(ReplaySkill):
         if not self._queue or self._queue[-1][0] > to + 1e-6:
             self._queue.append((to, self._queue[-1][1] if self._queue else q0))
         self._i = 0
+        self._trimmed_at = None
         return ""
 
     def motion_update(self) -> py_trees.common.Status:
         assert self.streamer is not None
-        # trim the record to what is still ahead of the arm
-        if self.bb.exists(RECORD_KEY) and self.bb.get(RECORD_KEY):
+        # trim the record to what is still ahead of the arm (once per waypoint reached: the
+        # record is in insertion order, so the steps passed are at its end)
+        if self.streamer.reached is not self._trimmed_at and self.bb.exists(RECORD_KEY) and self.bb.get(RECORD_KEY):
+            self._trimmed_at = self.streamer.reached
             feed_reached = self.streamer.reached.feed_mm
             rec = self.bb.get(RECORD_KEY)
-            rec[:] = [(f, q) for f, q in rec if f <= feed_reached + 1e-9]
+            while rec and rec[-1][0] > feed_reached + 1e-9:
+                rec.pop()
+            if any(f > feed_reached + 1e-9 for f, _q in rec):  # not in insertion order (edited by hand): filter it all
+                rec[:] = [(f, q) for f, q in rec if f <= feed_reached + 1e-9]
         _s, feed = self.streamer.current()
         self.feedback_message = f"retracting, feed {feed:.1f} mm"
         return super().motion_update()

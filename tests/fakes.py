@@ -6,12 +6,25 @@ by :meth:`FakeLink.advance` (the lockstep clock of the real pack). Cable tension
 pretension plus an optional extra the test sets; cameras answer through a function the test
 gives (``capture_fn``) or raise :class:`~skills.link.LinkError`. :func:`tick_tree` ticks a
 behaviour (tree) with the clock and link advancing in lockstep, as the executive does.
+
+Lockstep and the skills' worker threads: the real pack in lockstep is another process, so
+each ``advance`` is a round trip during which the executive's thread waits on the socket and
+the skills' worker pool has the interpreter to itself (a tip-following step, 1-7 ms, is done
+long before the next tick). An in-process fake's ``advance`` returns in microseconds; the tick
+loop then never lets go of the GIL and starves the worker (each CasADi call releases the GIL,
+and the worker waits up to the 5 ms switch interval to get it back): the solver falls ever
+further behind the ticks, the arm stops and goes at every step, and mission time runs away
+(the shipped inspect mission had reached 434 mm of 1161 after 200 000 ticks). Give a fake
+link a :class:`LockstepExecutor` (``link.executor``; :func:`lockstep_executor` puts one in an
+``executive.runner.Executive``) and its ``advance`` first lets the work submitted so far
+finish, as the real round trip does.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, Future
+from concurrent.futures import Executor, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,7 +34,17 @@ import py_trees
 from skills.link import LinkError
 from skills.protocol import N_CABLES, N_SPOOLS, SCHEMA, Ack, CameraFrame, Telemetry
 
-__all__ = ["FakeLink", "SimFakeLink", "FakeClock", "FakeEvents", "InlineExecutor", "tick_tree", "setup_tree"]
+__all__ = [
+    "FakeLink",
+    "SimFakeLink",
+    "FakeClock",
+    "FakeEvents",
+    "InlineExecutor",
+    "LockstepExecutor",
+    "lockstep_executor",
+    "tick_tree",
+    "setup_tree",
+]
 
 
 class FakeClock:
@@ -79,6 +102,59 @@ class InlineExecutor(Executor):
         return fut
 
 
+class LockstepExecutor(ThreadPoolExecutor):
+    """A worker pool whose outstanding work a lockstep fake pack lets finish before it steps.
+
+    Work still runs on worker threads (the skills' not-done / done / cancelled paths are the
+    real ones); :meth:`drain` blocks the caller (the fake's ``advance``) until everything
+    submitted so far is done, or ``drain_timeout_s`` of wall time has passed (a hung solver
+    then shows as the skill waiting, as it would on the real pack).
+
+    Args:
+        max_workers: worker threads.
+        drain_timeout_s: longest wait in one :meth:`drain`, s (wall).
+    """
+
+    def __init__(self, max_workers: int = 2, drain_timeout_s: float = 5.0) -> None:
+        super().__init__(max_workers=max_workers, thread_name_prefix="skill")
+        self.drain_timeout_s = drain_timeout_s
+        self._pending: set[Future[Any]] = set()
+        self._lock = threading.Lock()
+        self.drains_timed_out = 0
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        fut = super().submit(fn, *args, **kwargs)
+        with self._lock:
+            self._pending.add(fut)
+        fut.add_done_callback(self._done)
+        return fut
+
+    def _done(self, fut: Future[Any]) -> None:
+        with self._lock:
+            self._pending.discard(fut)
+
+    def drain(self) -> bool:
+        """Wait for the work submitted so far; False if it was still running after the timeout."""
+        with self._lock:
+            pending = set(self._pending)
+        if not pending:
+            return True
+        _done, not_done = wait(pending, timeout=self.drain_timeout_s)
+        if not_done:
+            self.drains_timed_out += 1
+        return not not_done
+
+
+def lockstep_executor(executive: Any, link: FakeLink, **kw: Any) -> LockstepExecutor:
+    """Give ``executive`` (before its ``run``/``setup``) a :class:`LockstepExecutor` that ``link`` drains."""
+    old = executive.executor
+    ex = LockstepExecutor(**kw)
+    executive.executor = ex
+    link.executor = ex
+    old.shutdown(wait=False)
+    return ex
+
+
 class FakeLink:
     """A pack in-process: first-order motor tracking, telemetry, spindle, hold, cameras.
 
@@ -125,6 +201,8 @@ class FakeLink:
         self.commands: list[str] = []
         self.is_alive = True
         self.refuse = ""
+        #: a :class:`LockstepExecutor` whose work ``advance`` lets finish first (None: none)
+        self.executor: LockstepExecutor | None = None
 
     # ------------------------------------------------------------- PackLinkLike
     def _ack(self, ok: bool = True, error: str = "") -> Ack:
@@ -192,7 +270,13 @@ class FakeLink:
 
     # ------------------------------------------------------------- simulation
     def advance(self, dt_s: float) -> None:
-        """Advance the motors by ``dt_s`` (first-order tracking with speed caps)."""
+        """Advance the motors by ``dt_s`` (first-order tracking with speed caps).
+
+        With an ``executor``, the skills' work submitted so far finishes first (the real
+        pack's round trip; see the module docstring).
+        """
+        if self.executor is not None:
+            self.executor.drain()
         a = 1.0 - np.exp(-dt_s / self.tau)
         dv = np.clip(a * (self.spool_target - self.spools), -self.vmax_spool * dt_s, self.vmax_spool * dt_s)
         self.spools = self.spools + dv

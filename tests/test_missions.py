@@ -7,6 +7,15 @@ front of the notched blade (the insertion record of a tip-following plan of the 
 computed once) so that they need not navigate 1.2 m each: a notch too deep for the limits, a
 path into a vane, a camera that fails; each falls back to retract as the tree says, with the
 reason in the result. When a tree test fails it prints the tree with statuses.
+
+Every shipped mission also runs whole, from the guide exit and back (the ``test_mission_*``
+tests): each asserts its outcome and its key results (drift within the mission's bound, the
+notch found and measured near its true 0.8 mm, the blend made and verified, the arm back at
+feed 0 with the spindle off). The link is given a :class:`tests.fakes.LockstepExecutor`: the
+skills' solver work runs on the executive's worker threads and the fake pack lets it finish
+before each step, as the real lockstep pack's round trip does (without that the in-process
+tick loop starves the solver thread of the GIL and mission time runs away: see
+``tests/fakes.py``).
 """
 
 from __future__ import annotations
@@ -24,10 +33,12 @@ from executive.mission import load_mission
 from executive.runner import Executive, RunResult
 from executive.tree import build_tree, render
 from skills.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecord
-from tests.fakes import FakeLink, SimFakeLink
+from tests.fakes import FakeLink, SimFakeLink, lockstep_executor
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
-SHIPPED = ("ipc_stage1_inspect.yaml", "ipc_stage1_inspect_and_blend.yaml", "endoscope_survey.yaml")
+SHIPPED = ("ipc_stage1_inspect.yaml", "ipc_stage1_inspect_and_blend.yaml", "endoscope_survey.yaml", "ipc_stage1_inspect_planned.yaml")
+#: the notch of blade ipc_r1/00 in worlds/trent_ipc_mockup.yaml, mm
+NOTCH_DEPTH_MM = 0.8
 
 
 def _run(
@@ -39,6 +50,7 @@ def _run(
         link = SimFakeLink(m.arm, m.world) if m.world is not None else FakeLink()
     clock = MissionClock("lockstep", m.tick_hz, source=lambda: link.t)
     ex = Executive(root, link, clock, arm=m.arm, world=m.world, blackboard={**m.blackboard, **(blackboard or {})}, heartbeat_s=None)
+    lockstep_executor(ex, link)
     if on_start is not None:
         on_start(ex)
     res = ex.run(max_ticks=max_ticks)
@@ -215,11 +227,130 @@ def test_repair_at_the_standoff(at_standoff: dict[str, Any], tmp_path: Path) -> 
 
 
 # --------------------------------------------------------------------- whole shipped missions
-SLOW = pytest.mark.skipif(not os.environ.get("ONWING_FULL_MISSIONS"), reason="set ONWING_FULL_MISSIONS=1 (each navigates 1.2 m: minutes)")
+#: a whole mission takes 10-60 s on a quiet machine, four times that on a loaded one
+MISSION_TIMEOUT = pytest.mark.timeout(900)
 
 
-@SLOW
-@pytest.mark.parametrize("name", SHIPPED)
-def test_shipped_mission_succeeds(name: str) -> None:
-    res, root, _link = _run(MISSIONS / name)
+def _bb(key: str) -> Any:
+    import py_trees
+
+    return py_trees.blackboard.Blackboard.storage.get("/" + key)
+
+
+def _tip_follows(mission: Path) -> list[dict[str, Any]]:
+    """The tip_follow parameter sets of a mission file (its drift bounds)."""
+    import yaml
+
+    out: list[dict[str, Any]] = []
+
+    def walk(node: Any) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if k == "tip_follow" and isinstance(v, dict):
+                    out.append(v)
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(yaml.safe_load(mission.read_text())["tree"])
+    return out
+
+
+def _check_back_out(res: RunResult, root: Any, link: SimFakeLink | FakeLink) -> None:
+    """The arm is back at the guide exit, straight, the spindle off."""
+    assert link.feed == pytest.approx(0.0, abs=0.1), _explain(res, root)
+    assert float(_bb(FEED_KEY)) == pytest.approx(0.0, abs=1e-6)
+    assert np.max(np.abs(np.asarray(_bb(Q_KEY)))) < 1e-6, "the arm is not straight at the end"
+    assert not link.spindle_on and link.spindle_target_rpm == 0.0
+
+
+def _check_inspection(res: RunResult, root: Any, link: SimFakeLink, mission: Path) -> None:
+    """Navigation inside its drift bound, the notch found and measured near its true depth."""
+    nav = _bb("navigation")
+    limits = [float(p.get("drift_limit_mm", 10.0)) for p in _tip_follows(mission)]
+    assert nav is not None and limits, _explain(res, root)
+    print(f"navigation: {nav!r}; defect: {_bb('defect')!r}")
+    assert nav["steps"] > 500 and nav["feed_mm"] > 1100.0  # the whole path was followed
+    assert 0.0 < nav["max_drift_mm"] <= min(limits)
+    assert nav["min_clearance_mm"] >= 0.5
+    d = _bb("defect")
+    assert _bb("defect_found") is True and d is not None
+    assert d["blade"] == "ipc_r1/00"
+    assert abs(float(d["depth_mm"]) - NOTCH_DEPTH_MM) <= 0.06, d
+    assert float(d["uncertainty_mm"]) <= 0.05
+
+
+@MISSION_TIMEOUT
+def test_mission_ipc_stage1_inspect() -> None:
+    path = MISSIONS / "ipc_stage1_inspect.yaml"
+    res, root, link = _run(path)
     assert res.outcome == "succeeded", _explain(res, root)
+    _check_inspection(res, root, link, path)
+    _check_back_out(res, root, link)
+
+
+@MISSION_TIMEOUT
+def test_mission_ipc_stage1_inspect_and_blend() -> None:
+    path = MISSIONS / "ipc_stage1_inspect_and_blend.yaml"
+    res, root, link = _run(path)
+    assert res.outcome == "succeeded", _explain(res, root)
+    _check_inspection(res, root, link, path)
+    blend, check = _bb("blend_result"), _bb("blend_check")
+    print(f"blend: {blend!r}; check: {check!r}")
+    assert blend is not None and blend["passes_done"] == blend["n_passes"] >= 1
+    assert float(blend["depth_mm"]) > NOTCH_DEPTH_MM  # the notch and its cleanup margin are gone
+    assert link.env.materials["ipc_r1/00"].version > 0  # material was removed
+    assert _bb("blend_verified") is True
+    assert float(_bb("blend_error_mm")) <= 0.15
+    assert any(c.startswith("spindle True") for c in link.commands)
+    _check_back_out(res, root, link)
+
+
+@MISSION_TIMEOUT
+def test_mission_ipc_stage1_inspect_planned() -> None:
+    path = MISSIONS / "ipc_stage1_inspect_planned.yaml"
+    res, root, link = _run(path)
+    assert res.outcome == "succeeded", _explain(res, root)
+    print(f"use_planned: {_bb('use_planned')!r}")
+    if _bb("use_planned"):
+        planned = _bb("planned_path")
+        assert planned is not None and len(planned["points_mm"]) >= 2
+    _check_inspection(res, root, link, path)
+    _check_back_out(res, root, link)
+
+
+@MISSION_TIMEOUT
+def test_mission_endoscope_survey_with_scripted_nudges() -> None:
+    """The survey in-process, nudged by the executive's own request queue as the remote server does.
+
+    (From another process over Zenoh: ``tests/test_missions_remote.py``.)
+    """
+    import threading
+
+    from executive.runner import Executive as _Ex
+    from skills.tip_follow import HEADING_KEY
+
+    nudges = [(np.radians(8.0), np.radians(-3.0)), (np.radians(-4.0), 0.0)]
+    answers: list[tuple[bool, str]] = []
+
+    def script(ex: _Ex) -> None:
+        def nudge_when_surveying() -> None:
+            for yaw, pitch in nudges:
+                while not ex.finished:
+                    st = ex.status()
+                    if any(p.endswith("endoscope") for p in st.active_path) and _bb("endoscope_nudge") is None:
+                        break
+                    threading.Event().wait(0.002)
+                answers.append(ex.request("nudge", yaw_rad=yaw, pitch_rad=pitch, operator="test", wait_s=10.0))
+
+        threading.Thread(target=nudge_when_surveying, daemon=True).start()
+
+    res, root, link = _run(MISSIONS / "endoscope_survey.yaml", on_start=script)
+    assert res.outcome == "succeeded", _explain(res, root)
+    assert answers == [(True, "")] * len(nudges), answers
+    heading = np.asarray(_bb(HEADING_KEY))
+    assert np.degrees(np.arccos(np.clip(heading[0], -1.0, 1.0))) > 2.0  # the nudges turned it away from +x
+    nav = _bb("navigation")
+    assert nav["feed_mm"] == pytest.approx(80.0, abs=0.01)  # 20 mm uncoiled + 60 mm surveyed
+    _check_back_out(res, root, link)

@@ -9,7 +9,10 @@ retract along it, and never an exception out of ``update``.
 from __future__ import annotations
 
 import sys
+import threading
+import time
 import types
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +28,7 @@ from skills.spindle import SpindleSkill
 from skills.tip_follow import TipFollow
 from skills.uncoil import Uncoil
 from skills.wait import Wait
-from tests.fakes import FakeClock, FakeEvents, FakeLink, setup_tree, tick_tree
+from tests.fakes import FakeClock, FakeEvents, FakeLink, LockstepExecutor, setup_tree, tick_tree
 
 S = py_trees.common.Status
 
@@ -326,6 +329,70 @@ def test_retract_retraces_the_record_with_spindle_off(arm: Arm, fake_solvers: ty
     assert all(a >= b_ - 1e-9 for a, b_ in zip(out, out[1:]))
     assert link.feed == pytest.approx(0.0, abs=0.05)
     assert len(b.get(RECORD_KEY)) == 1
+
+
+class _StuckFollower(FakeFollower):
+    """Computes ``good`` steps, then blocks in ``next`` until ``release`` is set (a hung solver)."""
+
+    good = 3
+    release = threading.Event()
+    delay_s = 0.0
+
+    def next(self) -> FakeStep | None:
+        if self.calls >= self.good:
+            self.release.wait(30.0)
+        time.sleep(self.delay_s)
+        return super().next()
+
+
+def test_a_step_that_never_comes_fails_after_the_bound(
+    arm: Arm, fake_solvers: types.SimpleNamespace, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(sys.modules["skills.solvers.tip_follow"], "TipFollower", _StuckFollower)
+    _StuckFollower.release = threading.Event()
+    pool = ThreadPoolExecutor(max_workers=1)
+    try:
+        link, clock, _ev, kw = _env(arm, executor=pool)
+        t = TipFollow("nav", path_file="p_40.yaml")
+        t.step_timeout_s = 0.3
+        t.setup(**kw)
+        t0 = time.monotonic()
+        status = tick_tree(t, link, clock, max_ticks=10_000_000)
+        wall = time.monotonic() - t0
+    finally:
+        _StuckFollower.release.set()
+        pool.shutdown(wait=True)
+    assert status == S.FAILURE
+    assert "step 4 was not computed within 0.3 s (the solver is stuck); the arm holds at 6.0 mm of feed" in t.failure_reason
+    assert 0.3 <= wall < 5.0
+    # the arm went through the 3 steps it was given and stopped there
+    assert link.feed_target == pytest.approx(6.0)
+    assert max(f for _t, _s, f in link.setpoints) == pytest.approx(6.0)
+
+
+def test_lockstep_executor_lets_the_work_finish_before_the_pack_steps(
+    arm: Arm, fake_solvers: types.SimpleNamespace, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a solver that takes 20 ms of wall per step, on a worker thread: the fake pack's advance
+    # waits for it (as the real pack's round trip gives it the time), so the arm never waits
+    # for a step and 40 mm take the 20 s the drum needs, exactly
+    monkeypatch.setattr(sys.modules["skills.solvers.tip_follow"], "TipFollower", _StuckFollower)
+    monkeypatch.setattr(_StuckFollower, "good", 10**9)
+    monkeypatch.setattr(_StuckFollower, "delay_s", 0.02)
+    pool = LockstepExecutor(max_workers=1)
+    try:
+        link, clock, _ev, kw = _env(arm, executor=pool)
+        link.executor = pool
+        t = TipFollow("nav", path_file="p_40.yaml")
+        t.setup(**kw)
+        pending: list[int] = []
+        status = tick_tree(t, link, clock, on_tick=lambda i: pending.append(t.streamer.pending if t.streamer else 0))
+    finally:
+        pool.shutdown(wait=True)
+    assert status == S.SUCCESS, t.failure_reason
+    assert clock.t == pytest.approx(20.0, abs=0.5)
+    assert min(pending[1:-60]) >= 1  # the FIFO never ran dry while moving
+    assert pool.drains_timed_out == 0
 
 
 def test_retract_refuses_without_record_when_bent(arm: Arm) -> None:
