@@ -56,8 +56,23 @@ def test_endoscope_survey_steered_from_another_process(tmp_path: Path) -> None:
     finally:
         stop_process(run)
     assert nudged, "the endoscope never became active"
-    assert run.returncode == 0, out
-    assert "SUCCEEDED" in out
+    assert run.returncode == 0, out  # the summary prints the tree with statuses when it fails
+    assert "SUCCEEDED" in out, out
     # the nudge reached the skill: the heading it ended with is yawed by 8 deg
     head = next(ln for ln in out.splitlines() if "endoscope_heading" in ln)
     assert "[1.,0.,0.]" not in head.replace(" ", ""), head
+    # the journal: the nudge accepted, the survey's 80 mm, the arm back at feed 0, spindle off
+    from executive.journal import read_journal
+
+    (jpath,) = tmp_path.glob("*.jsonl")
+    records = list(read_journal(jpath))
+    assert any(r.get("kind") == "operator" and r.get("command") == "nudge" for r in records), "the nudge is not in the journal"
+    outcome = next(r for r in records if r.get("kind") == "outcome")
+    assert outcome["outcome"] == "succeeded", outcome
+    res = outcome["results"]
+    assert "feed_mm=80" in res["navigation"], res["navigation"]
+    assert float(res["feed_cmd_mm"]) == 0.0, res
+    setpoints = [r for r in records if r.get("kind") == "cmd" and r.get("command") == "setpoint"]
+    assert setpoints and abs(float(setpoints[-1]["drum_feed_mm"])) < 1e-6, setpoints[-1:]
+    spindle = [r for r in records if r.get("kind") == "cmd" and r.get("command") == "spindle"]
+    assert spindle and spindle[-1].get("on") is False, spindle[-1:]
