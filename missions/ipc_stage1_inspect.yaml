@@ -10,7 +10,9 @@ description: uncoil, navigate to IPC stage 1, inspect the notched blade, retract
 robot: robots/slender_25dof.yaml
 world: worlds/trent_ipc_mockup.yaml
 pack: embedded
-tick_hz: 50
+# 25 Hz, as the demo mission: the drum feeds 2 mm/s, so a tick moves the arm 0.08 mm; 25 and
+# 50 Hz give the same navigation and measurement figures, at half the executive's ticks.
+tick_hz: 25
 blackboard:
   defect_found: false
 tree:

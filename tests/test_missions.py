@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import textwrap
+import time
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +54,12 @@ def _run(
     lockstep_executor(ex, link)
     if on_start is not None:
         on_start(ex)
+    wall0, cpu0 = time.monotonic(), time.process_time()
     res = ex.run(max_ticks=max_ticks)
+    print(
+        f"{path.name}: {res.outcome}, {res.ticks} ticks, {res.sim_time_s:.0f} s mission time, "
+        f"{time.monotonic() - wall0:.1f} s wall, {time.process_time() - cpu0:.1f} s CPU"
+    )
     return res, root, link
 
 
