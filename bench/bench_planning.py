@@ -1,9 +1,11 @@
 """Benchmark of the path planner on the shipped Trent mock-up.
 
-For each target (the notched blade, three other stage-1 blades, two stage-2 blades, and the
-three kinds of impossible target) it plans ``--repeat`` times without tip-following and prints
-the median planning time (wall and CPU: the machine is shared), the path length and the
-smallest clearance of the tapered body beyond its radius over the insertion. Then, once per
+For each target (the notched blade, the same ready to blend (``for=blend``), three other
+stage-1 blades, three stage-2 blades, and the three kinds of impossible target) it plans
+``--repeat`` times without tip-following and prints the median and largest planning time (wall
+and CPU: the machine is shared, so the load average is printed before and after), the path
+length and the smallest clearance of the tapered body beyond its radius over the insertion.
+Each run starts with an empty distance grid (nothing carried over from the run before). Then, once per
 reachable target, it runs tip-following (``skills.solvers.tip_follow.TipFollower``, 2 mm steps)
 on the plan (replanning when the actual body comes within the margin) and prints the largest
 drift and the actual body's smallest clearance.
@@ -11,12 +13,13 @@ drift and the actual body's smallest clearance.
 Baseline, measured in the same run: the same search answering every validity question with
 an exact distance query instead of the Lipschitz grid cache (``--no-baseline`` skips it).
 
-    python bench/bench_planning.py [--repeat 3] [--no-follow] [--no-baseline]
+    python bench/bench_planning.py [--repeat 3] [--no-follow] [--no-baseline] [--only TEXT]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -30,6 +33,7 @@ from skills.world import load_world
 
 REACHABLE = [
     ("notched blade (stage 1)", "blade=ipc_r1/00 look=notch"),
+    ("notched blade, for=blend", "blade=ipc_r1/00 look=notch for=blend"),
     ("stage 1 blade 01", "blade=ipc_r1/01 span=60%"),
     ("stage 1 blade 35", "blade=ipc_r1/35 span=60%"),
     ("stage 1 blade 34", "blade=ipc_r1/34 span=50%"),
@@ -78,27 +82,32 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-follow", action="store_true")
     ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--only", default="", help="only the targets whose label or text contains this")
     args = ap.parse_args()
+    reachable = [(lb, t) for lb, t in REACHABLE if args.only in lb or args.only in t]
+    print("load average (1, 5, 15 min) at the start: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
     arm, world = Arm.default(), load_world()
     dist = WorldDistance(world, arm)
     plan_path(world, arm, parse_target(REACHABLE[0][1]), PlanOptions(follow=False), distance=dist)  # warm-up (imports, NLP build)
 
     print(f"planning, median of {args.repeat} (wall s | CPU s), planner rrtconnect, margin 2 mm beyond each section's radius")
-    print(f"{'target':28s} {'ok':>3s} {'wall':>6s} {'cpu':>6s} {'length':>8s} {'clear':>6s}  where / why")
-    plans = []
-    for label, text in REACHABLE:
+    print(f"{'target':28s} {'ok':>3s} {'wall':>6s} {'max':>6s} {'cpu':>6s} {'max':>6s} {'length':>8s} {'clear':>6s}  where / why")
+    for label, text in reachable:
         walls, cpus, res = _run(world, arm, dist, parse_target(text), args.repeat)
         rep = res.report
-        plans.append((label, res))
         where = rep.min_clearance_at if rep.ok else rep.reason
+        if rep.blend_error_mm is not None:
+            where += f"; blend: tool stage bent {rep.tool_bend_deg:.0f} deg, missed by {rep.blend_error_mm:.3f} mm, margin {rep.blend_margin_mm_rad:.1f} mm/rad"
         print(
-            f"{label:28s} {'yes' if rep.ok else 'no':>3s} {statistics.median(walls):6.2f} {statistics.median(cpus):6.2f} {rep.length_mm:8.1f} {rep.min_clearance_mm:6.2f}  {where}"
+            f"{label:28s} {'yes' if rep.ok else 'no':>3s} {statistics.median(walls):6.2f} {max(walls):6.2f} {statistics.median(cpus):6.2f} {max(cpus):6.2f} "
+            f"{rep.length_mm:8.1f} {rep.min_clearance_mm:6.2f}  {where}"
         )
-    for label, target in _impossible(world):
+    for label, target in _impossible(world) if not args.only else []:
         walls, cpus, res = _run(world, arm, dist, target, args.repeat)
         rep = res.report
         print(
-            f"{label:28s} {'no' if not rep.ok else 'YES':>3s} {statistics.median(walls):6.2f} {statistics.median(cpus):6.2f} {'':8s} {'':6s}  {rep.failure}: {rep.reason}"
+            f"{label:28s} {'no' if not rep.ok else 'YES':>3s} {statistics.median(walls):6.2f} {max(walls):6.2f} {statistics.median(cpus):6.2f} {max(cpus):6.2f} "
+            f"{'':8s} {'':6s}  {rep.failure}: {rep.reason}"
         )
 
     if not args.no_baseline:
@@ -119,7 +128,7 @@ def main() -> None:
     if not args.no_follow:
         print("\nwith the tip-following check (TipFollower, 2 mm steps; a plan whose actual body comes within the margin is replanned)")
         print(f"{'target':28s} {'ok':>3s} {'plan s':>6s} {'follow s':>8s} {'length':>8s} {'drift':>6s} {'tip err':>7s} {'clear':>6s}  why")
-        for label, text in REACHABLE:
+        for label, text in reachable:
             res = plan_path(world, arm, parse_target(text), PlanOptions(follow=True), distance=dist)
             rep = res.report
             drift = float("nan") if rep.max_drift_mm is None else rep.max_drift_mm
@@ -129,6 +138,8 @@ def main() -> None:
                 f"{label:28s} {'yes' if rep.ok else 'no':>3s} {rep.plan_s:6.2f} {rep.follow_s:8.1f} {rep.length_mm:8.1f} "
                 f"{drift:6.2f} {terr:7.3f} {clear:6.2f}  {rep.reason}"
             )
+
+    print("load average (1, 5, 15 min) at the end: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
 
 
 if __name__ == "__main__":

@@ -23,7 +23,8 @@ PLANNED_PATH_KEY = "planned_path"
         Param(
             "target",
             str,
-            'what to reach: "blade=ipc_r1/07 span=60% standoff_mm=15", "blade=ipc_r1/00 look=notch" or "tcp_mm=x,y,z heading=dx,dy,dz"',
+            'what to reach: "blade=ipc_r1/07 span=60% standoff_mm=15", "blade=ipc_r1/00 look=notch", the same with "for=blend" '
+            '(a stand-off from which the tip stage can machine the blend there) or "tcp_mm=x,y,z heading=dx,dy,dz"',
         ),
         Param(
             "clearance_mm",
@@ -63,7 +64,8 @@ class PlanPath(Skill):
     ``heading``, ``target`` and ``report`` (the planner's report as a dict).
     Fails: no world model, a target the world does not have, or no acceptable path, with the
     planner's reason (target unreachable, inside a vane or behind the annulus wall, no gap wide
-    enough, bend too tight for a section, drift).
+    enough, bend too tight for a section, drift, no stand-off from which the blend is
+    reachable).
     """
 
     def __init__(self, name: str, **params: Any) -> None:
@@ -126,7 +128,12 @@ class PlanPath(Skill):
         }
         self.bb.set(str(self.params["path_key"]), entry, overwrite=True)
         drift = "" if rep.max_drift_mm is None else f", tip-following drift {rep.max_drift_mm:.2f} mm"
-        self.log("info", f"{self.name}: path of {rep.length_mm:.0f} mm, body clearance {rep.min_clearance_mm:.2f} mm{drift}")
+        if rep.blend_error_mm is not None:
+            drift += f", blend reachable from the stand-off (tool stage bent {rep.tool_bend_deg:.0f} deg, margin {rep.blend_margin_mm_rad:.1f} mm/rad)"
+        self.log(
+            "info",
+            f"{self.name}: path of {rep.length_mm:.0f} mm, body clearance {rep.min_clearance_mm:.2f} mm{drift}, planned in {rep.plan_s:.1f} s",
+        )
         self.feedback_message = f"planned {rep.length_mm:.0f} mm"
         return py_trees.common.Status.SUCCESS
 

@@ -156,3 +156,34 @@ def test_blend_at_the_planned_standoff_on_the_simulator(arm: Arm, blend_plan: An
     assert res.outcome == "succeeded", _explain(res, root)
     assert float(res.results["blend_error_mm"]) <= 0.1
     assert link.env.materials["ipc_r1/00"].version > 0  # material was removed
+
+
+def test_skill_and_cli_take_a_blend_target(world, arm: Arm, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # noqa: ANN001
+    """The plan_path skill writes the blend figures to the blackboard and says so; plan-path --json reports them."""
+    import json
+
+    import py_trees
+
+    from executive.cli import main as cli_main
+    from skills.world import DEFAULT_WORLD
+    from tests.fakes import FakeEvents, InlineExecutor
+    from tests.test_planning_cli import _skill
+
+    sk = _skill(target=NOTCH + " for=blend", check_follow=False)
+    ev = FakeEvents()
+    sk.setup(arm=arm, world=world, events=ev, executor=InlineExecutor())
+    for _ in range(10):
+        sk.tick_once()
+        if sk.status != py_trees.common.Status.RUNNING:
+            break
+    assert sk.status == py_trees.common.Status.SUCCESS, sk.failure_reason
+    entry = py_trees.blackboard.Blackboard.get("/planned_path")
+    assert entry["report"]["blend_error_mm"] <= 0.02 and entry["report"]["tool_bend_deg"] > 20.0
+    assert any("blend reachable from the stand-off" in t for t in ev.texts())
+
+    out = tmp_path / "p.yaml"
+    rc = cli_main(
+        ["plan-path", "--world", str(DEFAULT_WORLD), "--target", NOTCH + " for=blend", "--no-follow", "--json", "--out", str(out)]
+    )
+    rep = json.loads(capsys.readouterr().out)
+    assert rc == 0 and rep["ok"] and rep["blend_error_mm"] <= 0.02 and out.exists()

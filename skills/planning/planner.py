@@ -347,11 +347,16 @@ def plan_path(
     rejected_goals: list[tuple[GoalCandidate, str]] = []
     first_fail: tuple[str, str] | None = None
     rooms: list[float] = []
+    n_good = 0  # kept poses with room to spare and within the arm's reach
     for c in cands:
+        if n_good >= opt.max_goals:
+            break  # poses come by increasing tilt: the rest would sort after these
         ok, kind, why, tip, pre = _classify_goal(dist, c, arm, opt)
         if ok:
             kept.append((c, tip, pre))
             rooms.append(float(why))
+            if rooms[-1] >= 1.0 and np.linalg.norm(pre) + np.linalg.norm(tip - pre) <= L:
+                n_good += 1
         else:
             rejected_goals.append((c, why))
             if first_fail is None:
@@ -412,7 +417,10 @@ def plan_path(
     clear = cache.clear
     dist3 = math.dist
     bis = bisect.bisect_right
-    reach_len = 1.01 * L  # longest way in worth searching (from the exit, through a point, to a goal)
+    tip_zone = (
+        L - float(arm.section_starts_mm[-3]) + 2.0 * arm.end_effector.length_mm
+    )  # path arc from the goal the tip stage covers, and a bit
+    reach_len = 1.0 * L  # longest way in worth searching (from the exit, through a point, to a goal)
 
     def make_valid(extra: float, thin: bool) -> Any:
         if thin:
@@ -435,7 +443,9 @@ def plan_path(
             # radius of the part of the arm at arm arc L - rem (profile.radius_at1, inlined: the inner loop)
             arc = min(max(L - rem, 0.0), L)
             k = max(0, min(bis(starts, arc) - 1, n_sec - 1))
-            return clear(x, y, z, radii[k] + add)
+            # where the tip sections will pass, the end-effector sticks out straight ahead of the
+            # tip at each bend of the insertion: 1 mm more room there
+            return clear(x, y, z, radii[k] + add + (1.0 if rem < tip_zone else 0.0))
 
         return valid
 

@@ -93,7 +93,8 @@ def smooth_centreline(
     P = np.asarray(points_mm, dtype=float)
     s = arc_lengths(P)
     length = float(s[-1])
-    n = max(10, int(np.ceil(length / step_mm)))
+    # a multiple of 16 points: paths of similar length share one NLP (building it costs ~0.3 s)
+    n = max(16, 16 * int(np.ceil(length / (16.0 * step_mm))))
     h0 = length / n
     C = resample(P, h0)
     if len(C) != n + 1:
