@@ -440,13 +440,14 @@ class SteppedMotionSkill(MotionSkill):
     fails the skill once the arm has reached the last step it was given, so the skill never
     waits for ever with the arm standing still. Wall time, not mission time: computing takes
     wall time in every clock mode, while lockstep mission time runs at whatever rate the
-    ticks go.
+    ticks go. The bound is generous because a first step may compile its solver to C (once
+    per machine: 25-160 s, several times that on a loaded machine); a step takes milliseconds.
     """
 
     lookahead = 2
     records = False
     #: longest wall time one :meth:`produce` may take before the skill fails, s
-    step_timeout_s = 30.0
+    step_timeout_s = 600.0
 
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
