@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from skills.arm import Arm
-from skills.planning import PlanOptions, PoseTarget, parse_target, plan_path
+from skills.planning import PlanOptions, PlanResult, PoseTarget, parse_target, plan_path
 from skills.planning import field as field_mod
 from skills.planning.field import WorldDistance
 from skills.world import load_world
@@ -67,13 +67,16 @@ class _Uncached:
         return float(self._f(np.array([[x, y, z]]))[0]) >= r
 
 
-def _run(world, arm, dist, target, repeat: int) -> tuple[list[float], list[float], object]:  # noqa: ANN001
-    walls, cpus, last = [], [], None
+def _run(world, arm, dist, target, repeat: int) -> tuple[list[float], list[float], PlanResult]:  # noqa: ANN001
+    walls: list[float] = []
+    cpus: list[float] = []
+    last = None
     for _ in range(repeat):
-        w0, c0 = time.perf_counter(), time.process_time()
+        w0 = time.perf_counter()
         last = plan_path(world, arm, target, PlanOptions(follow=False), distance=dist)
         walls.append(time.perf_counter() - w0)
-        cpus.append(time.process_time() - c0)
+        cpus.append(last.report.plan_cpu_s)  # the planning thread's CPU time (== process CPU here, no other threads work)
+    assert last is not None
     return walls, cpus, last
 
 

@@ -132,7 +132,7 @@ class PlanPath(Skill):
             drift += f", blend reachable from the stand-off (tool stage bent {rep.tool_bend_deg:.0f} deg, margin {rep.blend_margin_mm_rad:.1f} mm/rad)"
         self.log(
             "info",
-            f"{self.name}: path of {rep.length_mm:.0f} mm, body clearance {rep.min_clearance_mm:.2f} mm{drift}, planned in {rep.plan_s:.1f} s",
+            f"{self.name}: path of {rep.length_mm:.0f} mm, body clearance {rep.min_clearance_mm:.2f} mm{drift}, planned in {rep.plan_s:.1f} s ({rep.plan_cpu_s:.1f} s CPU)",
         )
         self.feedback_message = f"planned {rep.length_mm:.0f} mm"
         return py_trees.common.Status.SUCCESS

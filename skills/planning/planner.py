@@ -82,7 +82,7 @@ class PlanOptions:
         max_goals: how many goal poses the search may aim for at once.
         attempts: searches tried (each a fresh random tree) before giving up.
         time_budget_s: no new search starts when it would likely end after this much planning
-            CPU time of this process (tip-following not counted).
+            CPU time of the planning thread (tip-following not counted).
         tool_bend_deg: for a ``for=blend`` target, the turn of the arc the path ends with (the
             tip stage must be bent to move its TCP along its own axis, see
             :mod:`skills.planning.reach`).
@@ -136,7 +136,8 @@ class PlanReport:
         corners: number of rounded corners.
         planner: OMPL planner used; states_checked: validity checks it made.
         plan_s: time to plan (goals, search, rounding, smoothing, checks), without
-            tip-following, s.
+            tip-following, s (wall clock: on a shared machine mostly the others' load).
+        plan_cpu_s: the same in CPU time of the planning thread, s (the steadier figure).
         follow_s: time spent tip-following (over every attempt), s.
         blend_error_mm: for a ``for=blend`` target, the largest distance by which the tool
             stage's model misses the blend's cutter path from the stand-off (None otherwise).
@@ -163,6 +164,7 @@ class PlanReport:
     planner: str = ""
     states_checked: int = 0
     plan_s: float = 0.0
+    plan_cpu_s: float = 0.0
     follow_s: float = 0.0
     blend_error_mm: float | None = None
     blend_margin_mm_rad: float | None = None
@@ -198,7 +200,7 @@ class PlanReport:
                 f"{self.blend_error_mm:.3f} mm (model), reach margin {self.blend_margin_mm_rad:.1f} mm/rad"
             )
         lines.append(
-            f"  planned in {self.plan_s:.2f} s ({self.planner}, {self.states_checked} states checked), tip-following {self.follow_s:.2f} s"
+            f"  planned in {self.plan_s:.2f} s, {self.plan_cpu_s:.2f} s CPU ({self.planner}, {self.states_checked} states checked), tip-following {self.follow_s:.2f} s"
         )
         if not self.ok:
             lines.append(f"  rejected: {self.reason}")
@@ -227,6 +229,7 @@ class PlanResult:
     rejected_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     rejected_goals: list[tuple[GoalCandidate, str]] = field(default_factory=list)
     follow_steps: list[Any] | None = None
+    _follow_cpu_s: float = field(default=0.0, repr=False)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -334,6 +337,14 @@ def plan_path(
     Raises:
         skills.planning.targets.TargetError: the target names something the world does not have.
     """
+    c0 = time.thread_time()
+    res = _plan(world, arm, target, options, distance)
+    res.report.plan_cpu_s = time.thread_time() - c0 - res._follow_cpu_s
+    return res
+
+
+def _plan(world: Any, arm: Arm, target: Target, options: PlanOptions | None, distance: WorldDistance | None) -> PlanResult:
+    """:func:`plan_path`'s work."""
     opt = options or PlanOptions()
     t0 = time.perf_counter()
     dist = distance or WorldDistance(world, arm)
@@ -455,18 +466,19 @@ def plan_path(
     schedule = [opt.search_extra_mm] * opt.attempts + [opt.search_extra_mm + 2.0]
     boost = 0.0  # more room asked after the actual body came too close under tip-following
     follow_time = 0.0
-    # the budget counts this process's CPU time: on a shared machine wall time mostly measures the others
-    c0 = time.process_time()
+    # the budget counts the planning thread's CPU time: on a shared machine wall time mostly
+    # measures the others (and in a mission the executive's threads share the process)
+    c0 = time.thread_time()
     search_failures = 0
     last_prob: SearchProblem | None = None
     t_attempt = 0.0  # longest attempt so far (search, rounding, smoothing, checks), CPU s
     follow_cpu = 0.0
     for attempt, extra0 in enumerate(schedule):
         extra = extra0 + boost
-        spent = time.process_time() - c0 - follow_cpu
+        spent = time.thread_time() - c0 - follow_cpu
         if attempt > 0 and spent + t_attempt > opt.time_budget_s:
             break
-        t_a0 = time.process_time()
+        t_a0 = time.thread_time()
         valid = make_valid(extra, thin=False)
         lead = next((lo for lo in (opt.lead_out_mm, 30.0, 10.0) if all(valid(x, 0.0, 0.0) for x in np.arange(0.0, lo + 1e-9, 1.0))), None)
         if lead is None:
@@ -488,7 +500,7 @@ def plan_path(
         V = np.vstack([np.zeros((1, 3)), sr.points_mm, tip[None]])
         prof = profile if tail is None else dataclasses.replace(profile, tail_mm=tail_len(tail))
         res = _round_and_check(dist, prof, opt, V, cand.heading, valid)
-        t_attempt = max(t_attempt, time.process_time() - t_a0)
+        t_attempt = max(t_attempt, time.thread_time() - t_a0)
         if res[0] is None:
             last_fail = res[1]
             continue
@@ -547,9 +559,10 @@ def plan_path(
         report.plan_s = time.perf_counter() - t0 - follow_time
         result = PlanResult(report, pts, cand.tcp_mm, cand.heading, clear_pts, rejected_pts, rejected_goals)
         if opt.follow:
-            f_c0 = time.process_time()
+            f_c0 = time.thread_time()
             _follow(result, dist, arm, opt)
-            follow_cpu += time.process_time() - f_c0
+            follow_cpu += time.thread_time() - f_c0
+            result._follow_cpu_s = follow_cpu
             follow_time += result.report.follow_s
             result.report.follow_s = follow_time
             if not result.report.ok and result.report.failure == "body_clearance" and attempt < len(schedule) - 1:
@@ -575,6 +588,7 @@ def plan_path(
         ),
         rejected_mm=rejected_pts,
         rejected_goals=rejected_goals,
+        _follow_cpu_s=follow_cpu,
     )
 
 
