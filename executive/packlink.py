@@ -10,7 +10,13 @@ lockstep clock) opens a client session to explicit endpoints (multicast scouting
 - receives telemetry (msgpack), keeps the newest frame and checks it: sequence gaps,
   time going backwards, and frames that stop coming while the link is up (``stale``);
 - follows the liveliness token (gone in ~2 ms when the pack process dies);
-- sends heartbeats (:meth:`PackLink.maybe_heartbeat`) so the pack's watchdog stays quiet.
+- sends heartbeats (:meth:`PackLink.maybe_heartbeat`) so the pack's watchdog stays quiet;
+- ends every wait for a reply at once when the pack's token disappears (a ``LinkError``
+  "pack lost: ..."), instead of waiting out the query's timeout;
+- in lockstep, with :attr:`PackLink.batch_setpoints` on (the executive's tick loop turns it on),
+  carries the tick's setpoint and a heartbeat on the tick's ``advance`` (one round trip per
+  tick, protocol §3), and can send the advance before the tick's recording is done and collect
+  the reply afterwards (:meth:`PackLink.advance_begin` / :meth:`PackLink.advance_end`).
 
 It declares nothing the executive serves (the remote-control queryables live in
 :mod:`executive.remote` and borrow :attr:`PackLink.session`).
@@ -31,9 +37,9 @@ import zenoh
 
 from skills import netconfig
 from skills import protocol as P
-from skills.link import LinkError
+from skills.link import LinkError, SetpointRefused
 
-__all__ = ["PackLink", "TelemetryHealth", "open_session", "LinkError"]
+__all__ = ["PackLink", "TelemetryHealth", "open_session", "LinkError", "SetpointRefused", "PACK_LOST"]
 
 
 def open_session(config: dict[str, Any], config_file: str | None = None) -> zenoh.Session:
@@ -75,6 +81,10 @@ HEARTBEAT_TIMEOUT_S = 0.25
 #: clock plumbing, journaled only when it fails
 _QUIET_COMMANDS = frozenset({"advance", "heartbeat", "state"})
 _frame_decoder = msgspec.msgpack.Decoder(P.CameraFrame)
+#: how every "the pack went away while we waited" error begins
+PACK_LOST = "pack lost"
+#: a query that ended without a reply waits this long for the pack's token to say it is gone, s
+LOSS_SETTLE_S = 0.1
 
 
 class PackLink:
@@ -136,6 +146,14 @@ class PackLink:
         self.on_command: Any = None
         #: wall time (monotonic) of the last command that failed at the link level
         self.last_failure_wall = -1e9
+        #: lockstep: hold each setpoint until the tick's advance carries it (see the module docstring)
+        self.batch_setpoints = False
+        self._pending_sp: P.Setpoint | None = None
+        #: a carried setpoint's refusal, raised by the next setpoint() call (then cleared)
+        self.setpoint_refusal: str | None = None
+        self._inflight: Any = None  # (handler, advance message, setpoint message or None, what, timeout)
+        self._tokens: set[Any] = set()  # cancellation tokens of the queries waiting for a reply
+        self._adv_querier: Any = None  # declared on the first advance (one key, one timeout)
         self._subs: list[Any] = []
         try:
             self._subs.append(self.session.declare_subscriber(self.keys.telemetry, self._on_telemetry))
@@ -149,7 +167,11 @@ class PackLink:
     def _on_alive(self, sample: zenoh.Sample) -> None:
         with self._alive_changed:
             self._alive = sample.kind == zenoh.SampleKind.PUT
+            tokens = list(self._tokens) if not self._alive else []
             self._alive_changed.notify_all()
+        for tok in tokens:  # the pack is gone: end every wait for its replies now
+            with contextlib.suppress(Exception):
+                tok.cancel()
 
     def _on_telemetry(self, sample: zenoh.Sample) -> None:
         try:
@@ -263,25 +285,73 @@ class PackLink:
             self._seq += 1
             return self._seq
 
-    def _query(self, key: str, payload: bytes, timeout_s: float, what: str) -> bytes:
+    def _send(self, key: str, payload: bytes, timeout_s: float, what: str, querier: Any = None) -> tuple[Any, Any]:
+        """Send a query (through ``querier``, declared for ``key`` with ``timeout_s``, if given);
+        returns (reply handler, cancellation token). Raises LinkError."""
         if self._closed:
             raise LinkError(f"{what}: the link is closed")
-        if not self.alive():
+        tok = zenoh.CancellationToken()
+        with self._lock:
+            # registered before the liveliness check: a token that disappears from here on cancels it
+            alive = self._alive
+            if alive:
+                self._tokens.add(tok)
+        if not alive:
             raise LinkError(f"{what} not sent: no pack is listening as {self.robot_id!r} (its liveliness token is absent)")
         try:
-            replies = list(self.session.get(key, payload=payload, timeout=timeout_s))
+            if querier is not None:
+                handler = querier.get(payload=payload, cancellation_token=tok)
+            else:
+                handler = self.session.get(key, payload=payload, timeout=timeout_s, cancellation_token=tok)
         except Exception as exc:  # noqa: BLE001 - zenoh errors are plain exceptions
+            self._forget(tok)
             raise LinkError(f"{what}: query failed: {exc}") from None
         self.commands_sent += 1
-        if not replies:
+        return handler, tok
+
+    def _forget(self, tok: Any) -> None:
+        with self._lock:
+            self._tokens.discard(tok)
+
+    def _receive(self, handler: Any, tok: Any, key: str, timeout_s: float, what: str) -> bytes:
+        """Wait for a query's (first) reply. Raises LinkError (pack lost, timeout, error reply)."""
+        try:
+            r = next(handler, None)
+        except Exception as exc:  # noqa: BLE001
+            r = None
+            if not tok.is_cancelled:
+                self._forget(tok)
+                raise LinkError(f"{what}: query failed: {exc}") from None
+        finally:
+            self._forget(tok)
+        if r is None or tok.is_cancelled:
+            if tok.is_cancelled or self._gone_within(LOSS_SETTLE_S):
+                raise LinkError(f"{what}: {PACK_LOST}: its liveliness token disappeared while the command waited for its reply")
             raise LinkError(f"{what}: the pack did not answer (no queryable at {key})")
-        r = replies[0]
         if r.ok is None:
             err = r.err.payload.to_bytes().decode("utf-8", "replace") if r.err is not None else "?"
             if err.strip().lower() == "timeout":
+                if self._gone_within(LOSS_SETTLE_S):
+                    raise LinkError(f"{what}: {PACK_LOST}: its liveliness token disappeared while the command waited for its reply")
                 raise LinkError(f"{what}: the pack did not answer within {timeout_s:g} s")
             raise LinkError(f"{what}: the pack replied with an error: {err}")
         return r.ok.payload.to_bytes()
+
+    def _gone_within(self, wait_s: float) -> bool:
+        """True if the pack's token is gone, or goes within ``wait_s`` (a query that ended with
+        no reply: zenoh ends it when the pack's session closes, just before the token goes)."""
+        deadline = time.monotonic() + wait_s
+        with self._alive_changed:
+            while self._alive and not self._closed:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._alive_changed.wait(left)
+            return True
+
+    def _query(self, key: str, payload: bytes, timeout_s: float, what: str) -> bytes:
+        handler, tok = self._send(key, payload, timeout_s, what)
+        return self._receive(handler, tok, key, timeout_s, what)
 
     def command(self, cmd: P.Command, timeout_s: float | None = None) -> P.Ack:
         """Send one command and return its Ack.
@@ -290,6 +360,11 @@ class PackLink:
             LinkError: no pack listening, no reply in time, or ``ok`` false (the pack's reason).
         """
         name = str(type(cmd).__struct_config__.tag)
+        if self._inflight is not None:
+            with contextlib.suppress(LinkError):  # the safety layer judges a failed advance; this command still goes
+                self.advance_end()  # a command sent while an advance is in flight goes after it
+        if self._pending_sp is not None and name != "setpoint":
+            self._flush_setpoint()  # the pack gets the commands in the order they were made
         try:
             raw = self._query(self.keys.pack_cmd(name), P.encode(cmd), timeout_s or self.command_timeout_s, name)
             try:
@@ -301,6 +376,12 @@ class PackLink:
             self._journal_cmd(name, cmd, None, str(exc))
             raise
         self._journal_cmd(name, cmd, ack, "")
+        self._took_ack(ack)
+        if not ack.ok:
+            raise LinkError(f"pack refused {name}: {ack.error}")
+        return ack
+
+    def _took_ack(self, ack: P.Ack) -> None:
         now = time.monotonic()
         with self._lock:
             self.last_ack = ack
@@ -308,9 +389,15 @@ class PackLink:
                 self._pack_time_s = ack.sim_time_s
             if ack.telemetry is not None:
                 self._take(ack.telemetry, now)
-        if not ack.ok:
-            raise LinkError(f"pack refused {name}: {ack.error}")
-        return ack
+
+    def _flush_setpoint(self) -> None:
+        """Send a held setpoint on its own (another command is about to go out)."""
+        sp, self._pending_sp = self._pending_sp, None
+        if sp is not None:
+            try:
+                self.command(sp)
+            except LinkError as exc:  # the command that follows still goes; the skill hears of it next
+                self.setpoint_refusal = str(exc)
 
     def _journal_cmd(self, name: str, cmd: P.Command, ack: P.Ack | None, error: str) -> None:
         fn = self.on_command
@@ -321,9 +408,40 @@ class PackLink:
             fn(name, fields, ack, error)
 
     def setpoint(self, spools_mm: Sequence[float], drum_feed_mm: float) -> P.Ack:
-        """Position targets for the 24 spools (mm) and the drum feed (mm)."""
-        return self.command(
-            P.Setpoint(schema=P.SCHEMA, seq=self._next_seq(), spools_mm=[float(x) for x in spools_mm], drum_feed_mm=float(drum_feed_mm))
+        """Position targets for the 24 spools (mm) and the drum feed (mm).
+
+        With :attr:`batch_setpoints` (lockstep) the setpoint is held for the tick's ``advance``
+        (which the pack refuses whole if it refuses the setpoint); the Ack returned is then
+        provisional (``ok`` true, the pack's last known state), and a refusal is raised by the
+        next call. A second setpoint in the same tick replaces the first.
+
+        Raises:
+            LinkError: no pack listening, no reply in time, a refusal (of this setpoint, or
+                of the previous one an advance carried).
+        """
+        if self.setpoint_refusal is not None:
+            why, self.setpoint_refusal = self.setpoint_refusal, None
+            raise LinkError(why)
+        sp = P.Setpoint(schema=P.SCHEMA, seq=self._next_seq(), spools_mm=[float(x) for x in spools_mm], drum_feed_mm=float(drum_feed_mm))
+        if not self.batch_setpoints:
+            return self.command(sp)
+        if self._inflight is not None:
+            self.advance_end()
+        if self._closed:
+            raise LinkError("setpoint: the link is closed")
+        if not self.alive():
+            raise LinkError(f"setpoint not sent: no pack is listening as {self.robot_id!r} (its liveliness token is absent)")
+        if self._pending_sp is not None:
+            self._journal_cmd("setpoint", self._pending_sp, None, "replaced by a later setpoint in the same tick (not sent)")
+        self._pending_sp = sp
+        last = self.last_ack
+        return P.Ack(
+            schema=P.SCHEMA,
+            seq=sp.seq,
+            ok=True,
+            error="",
+            sim_time_s=self._pack_time_s or 0.0,
+            state=last.state if last is not None else "ok",
         )
 
     def spindle(self, on: bool, rpm: float = 0.0) -> P.Ack:
@@ -361,8 +479,90 @@ class PackLink:
         return None
 
     def advance(self, dt_s: float) -> P.Ack:
-        """Lockstep only: advance the pack's simulated time by ``dt_s`` (reply when done)."""
-        return self.command(P.Advance(schema=P.SCHEMA, seq=self._next_seq(), dt_s=float(dt_s)), self.advance_timeout_s)
+        """Lockstep only: advance the pack's simulated time by ``dt_s`` (reply when done).
+
+        Raises:
+            SetpointRefused: the setpoint it carried was refused (nothing happened).
+            LinkError: anything else.
+        """
+        self.advance_begin(dt_s)
+        return self.advance_end()
+
+    def advance_begin(self, dt_s: float) -> None:
+        """Send the ``advance`` (with the held setpoint and a heartbeat, if batching) without
+        waiting; :meth:`advance_end` collects the reply. Raises LinkError if it cannot be sent."""
+        if self._inflight is not None:
+            self.advance_end()
+        sp, self._pending_sp = self._pending_sp, None
+        seq = self._next_seq()
+        if self.batch_setpoints:
+            msg = P.Advance(
+                schema=P.SCHEMA,
+                seq=seq,
+                dt_s=float(dt_s),
+                spools_mm=None if sp is None else sp.spools_mm,
+                drum_feed_mm=None if sp is None else sp.drum_feed_mm,
+                heartbeat=True,
+            )
+        else:
+            msg = P.Advance(schema=P.SCHEMA, seq=seq, dt_s=float(dt_s))
+        key = self.keys.pack_cmd("advance")
+        if self._adv_querier is None and not self._closed:
+            with contextlib.suppress(Exception):  # without it, session.get does the same (a little slower)
+                self._adv_querier = self.session.declare_querier(key, timeout=self.advance_timeout_s)
+        try:
+            handler, tok = self._send(key, P.encode(msg), self.advance_timeout_s, "advance", self._adv_querier)
+        except LinkError as exc:
+            self.last_failure_wall = time.monotonic()
+            if sp is not None:
+                self._journal_cmd("setpoint", sp, None, str(exc))
+            self._journal_cmd("advance", msg, None, str(exc))
+            raise
+        self._inflight = (handler, tok, msg, sp)
+
+    def advance_end(self) -> P.Ack:
+        """Wait for the reply of the advance :meth:`advance_begin` sent.
+
+        Raises:
+            SetpointRefused: the setpoint it carried was refused (nothing happened; the next
+                ``setpoint`` call raises the refusal for the skill).
+            LinkError: no advance in flight, pack lost, no reply in time, refused.
+        """
+        if self._inflight is None:
+            raise LinkError("advance: none in flight")
+        handler, tok, msg, sp = self._inflight
+        self._inflight = None
+        key = self.keys.pack_cmd("advance")
+        try:
+            raw = self._receive(handler, tok, key, self.advance_timeout_s, "advance")
+            try:
+                ack = P.decode_ack(raw)
+            except P.ProtocolError as exc:
+                raise LinkError(f"advance: {exc}") from None
+        except LinkError as exc:
+            self.last_failure_wall = time.monotonic()
+            if sp is not None:
+                self._journal_cmd("setpoint", sp, None, str(exc))
+            self._journal_cmd("advance", msg, None, str(exc))
+            raise
+        if sp is not None:
+            self._journal_cmd("setpoint", sp, ack, "")
+        self._journal_cmd("advance", msg, ack, "")
+        self._took_ack(ack)
+        if not ack.ok:
+            if sp is not None:
+                self.setpoint_refusal = f"pack refused setpoint: {ack.error}"
+                raise SetpointRefused(self.setpoint_refusal)
+            raise LinkError(f"pack refused advance: {ack.error}")
+        if msg.heartbeat:
+            self._last_heartbeat_wall = time.monotonic()
+            self._last_heartbeat_sim = ack.sim_time_s
+        return ack
+
+    @property
+    def advance_in_flight(self) -> bool:
+        """True between :meth:`advance_begin` and :meth:`advance_end`."""
+        return self._inflight is not None
 
     def state(self) -> P.Ack:
         """Ask for the latest telemetry (in ``Ack.telemetry``)."""
@@ -403,6 +603,16 @@ class PackLink:
         if self._closed:
             return
         self._closed = True
+        with self._lock:
+            tokens = list(self._tokens)
+        for tok in tokens:
+            with contextlib.suppress(Exception):
+                tok.cancel()
+        self._inflight = None
+        if self._adv_querier is not None:
+            with contextlib.suppress(Exception):
+                self._adv_querier.undeclare()
+            self._adv_querier = None
         for s in self._subs:
             with contextlib.suppress(Exception):
                 s.undeclare()

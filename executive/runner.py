@@ -13,6 +13,15 @@
 4. waits for the next tick: in lockstep it advances the pack by one tick period
    (``link.advance``); otherwise it sleeps until the next deadline of the wall schedule.
 
+In lockstep with a :class:`~executive.packlink.PackLink` the tick costs one round trip: the
+link holds the skill's setpoint and sends it, with a heartbeat, on the tick's ``advance``; the
+advance goes out as soon as the tree has ticked (the telemetry and truth the tick is recorded
+with are taken first), so the pack steps its physics while the executive journals and records
+the tick, and its reply is collected at the end. A setpoint the pack refuses refuses that
+advance whole (no time passes) and comes back to the skill from its next ``setpoint`` call, so
+the skill fails with the pack's reason as before (one tick later, at the same mission time);
+if no skill takes the refusal on that tick, the run halts with it.
+
 Pause stops ticking but keeps every node's state: running skills get ``on_pause`` (they hold)
 and the pack is told to hold; mission time freezes. Resume calls ``on_resume`` and carries on
 from exactly where it stopped. Step ticks once while paused. Abort halts the tree and holds
@@ -42,7 +51,7 @@ from executive.safety import SafetyMonitor
 from executive.schema import EXEC_PROVIDED_KEYS, NUDGE_KEY
 from skills import protocol as P
 from skills.base import Skill
-from skills.link import LinkError
+from skills.link import LinkError, SetpointRefused
 
 __all__ = ["Executive", "RunResult", "RunEvents", "summarise", "EXIT_CODES", "MAX_NUDGE_RAD"]
 
@@ -197,6 +206,9 @@ class Executive:
         self._prev_status: dict[str, str] = {}
         self._prev_bb: dict[str, str] = {}
         self._pending_bb: dict[str, str] = {}
+        self._snap_tick = -1  # the tick the cached snapshot below belongs to
+        self._snap: tuple[dict[str, str], list[str], dict[str, str]] = ({}, [], {})  # nodes, active path, blackboard
+        self._summaries: dict[str, tuple[Any, ...]] = {}  # blackboard arrays already summarised: dtype, bytes, text, shape
         self._status_lock = threading.Lock()
         self._status: P.ExecStatus = self._make_status()
         self.listeners: list[Callable[[P.ExecStatus], None]] = []
@@ -205,6 +217,10 @@ class Executive:
         self._q_est: Any = None
         self._estimate_ok = arm is not None
         self.failures: list[tuple[str, str]] = []  # (node path, reason) of every skill failure, in order
+        self._advance_sent = False
+        self._advance_error: LinkError | None = None
+        if clock.lockstep and hasattr(link, "batch_setpoints") and hasattr(link, "advance_begin"):
+            link.batch_setpoints = True  # one round trip per tick (see the module docstring)
         self._bb = py_trees.blackboard.Client(name="executive")
         initial = {**EXEC_PROVIDED_KEYS, **(blackboard or {})}
         for k, v in initial.items():
@@ -483,12 +499,35 @@ class Executive:
     def _advance(self) -> None:
         if not self.clock.lockstep:
             return
+        sent, self._advance_sent = self._advance_sent, False
+        err, self._advance_error = self._advance_error, None
         try:
-            self.link.advance(self.clock.tick_period_s)
+            if err is not None:
+                raise err
+            if sent:
+                self.link.advance_end()
+            else:
+                self.link.advance(self.clock.tick_period_s)
             self.clock.advanced(self.clock.tick_period_s)  # used only by a clock without a pack time source
+        except SetpointRefused as exc:
+            self.journal.write("warning", text=f"{exc}: this tick's advance did not happen; the skill hears of it on its next setpoint")
         except LinkError as exc:
             if not self._check_safety():
                 self._finish("halted", f"pack did not advance the clock: {exc}")
+        finally:
+            self.journal.flush()
+
+    def _begin_advance(self) -> tuple[Any, Any]:
+        """Lockstep pipelining: take the telemetry and truth this tick is recorded with, then send
+        the advance (the pack steps while the tick is recorded). Returns (telemetry, truth)."""
+        tel = self.link.take_new_telemetry() if hasattr(self.link, "take_new_telemetry") else None
+        truth = self.link.take_new_truth() if hasattr(self.link, "take_new_truth") else None
+        try:
+            self.link.advance_begin(self.clock.tick_period_s)
+            self._advance_sent = True
+        except LinkError as exc:
+            self._advance_error = exc
+        return tel, truth
 
     def _tick(self) -> None:
         self.tick_count += 1
@@ -501,7 +540,17 @@ class Executive:
             self.journal.write("error", text="exception in the tree", traceback=traceback.format_exc())
             self._finish("halted", f"internal error while ticking: {type(exc).__name__}: {exc}")
             return
-        self._record()
+        refusal = getattr(self.link, "setpoint_refusal", None)
+        if refusal and self.root.status != Status.FAILURE:
+            # the refusal of the last tick's setpoint: no skill called setpoint again to take it
+            self.link.setpoint_refusal = None
+            self._record()
+            self._finish("halted", f"{refusal} (the skill that sent it did not send another)")
+            return
+        snap: tuple[Any, Any] | None = None
+        if self.clock.lockstep and self.root.status == Status.RUNNING and getattr(self.link, "batch_setpoints", False):
+            snap = self._begin_advance()
+        self._record(snap)
         if self.root.status == Status.SUCCESS:
             self._finish("succeeded", "")
         elif self.root.status == Status.FAILURE:
@@ -515,7 +564,8 @@ class Executive:
         else:
             self._publish()
 
-    def _record(self) -> None:
+    def _record(self, snap: tuple[Any, Any] | None = None) -> None:
+        """Journal and record the tick; ``snap``: (telemetry, truth) taken already (else taken here)."""
         nodes = T.statuses(self.root)
         changes = {p: s for p, s in nodes.items() if self._prev_status.get(p, "INVALID") != s}
         if changes:
@@ -539,8 +589,13 @@ class Executive:
             self._pending_bb = {}
         self._prev_bb = bb
         active = T.active_path(self.root)
+        self._snap_tick, self._snap = self.tick_count, (nodes, active, bb)
         self._rec("log_tree", nodes, active, bb_changes)
-        tel = self.link.take_new_telemetry() if hasattr(self.link, "take_new_telemetry") else None
+        if snap is not None:
+            tel, truth = snap
+        else:
+            tel = self.link.take_new_telemetry() if hasattr(self.link, "take_new_telemetry") else None
+            truth = self.link.take_new_truth() if hasattr(self.link, "take_new_truth") else None
         if tel is not None:
             self._rec("log_telemetry", tel)
             if self.tick_count % 10 == 1:
@@ -564,7 +619,6 @@ class Executive:
         if metrics:
             self.metrics = metrics
             self._rec("log_metrics", **metrics)
-        truth = self.link.take_new_truth() if hasattr(self.link, "take_new_truth") else None
         if truth is not None:
             self._rec("log_truth", truth)
         self.journal.flush()
@@ -589,8 +643,21 @@ class Executive:
 
     def _blackboard(self) -> dict[str, str]:
         out = {}
+        cache = self._summaries
         for k, v in py_trees.blackboard.Blackboard.storage.items():
-            out[k.lstrip("/")] = summarise(v)
+            key = k.lstrip("/")
+            if isinstance(v, np.ndarray) and v.size <= 4096 and not v.dtype.hasobject:
+                # an array's summary (array2string) costs ~50 us: redo it only when its bytes change
+                raw = v.tobytes()
+                hit = cache.get(key)
+                if hit is not None and hit[0] == v.dtype.num and hit[1] == raw and len(hit) == 4 and hit[3] == v.shape:
+                    out[key] = hit[2]
+                    continue
+                text = summarise(v)
+                cache[key] = (v.dtype.num, raw, text, v.shape)  # type: ignore[assignment]
+                out[key] = text
+            else:
+                out[key] = summarise(v)
         return out
 
     def _safe_hold(self) -> None:
@@ -637,7 +704,13 @@ class Executive:
         self.executor.shutdown(wait=False, cancel_futures=True)
 
     # ------------------------------------------------------------------ status
-    def _make_status(self) -> P.ExecStatus:
+    def _make_status(self, fresh: bool = True) -> P.ExecStatus:
+        if not fresh and getattr(self, "_snap_tick", -1) == self.tick_count and self.tick_count and not self.finished:
+            nodes, active, bb = self._snap  # what this tick recorded: the same, computed once
+        else:
+            nodes = T.statuses(self.root)
+            active = T.active_path(self.root) if self.tick_count else []
+            bb = self._blackboard() if hasattr(self, "_prev_bb") else {}
         return P.ExecStatus(
             schema=P.SCHEMA,
             robot_id=self.robot_id,
@@ -645,14 +718,14 @@ class Executive:
             state=self.state,  # type: ignore[arg-type]
             tick=self.tick_count,
             sim_time_s=self.clock.now(),
-            active_path=T.active_path(self.root) if self.tick_count else [],
-            nodes=T.statuses(self.root),
-            blackboard=self._blackboard() if hasattr(self, "_prev_bb") else {},
+            active_path=list(active),
+            nodes=dict(nodes),
+            blackboard=dict(bb),
             reason=self.reason,
         )
 
     def _publish(self, force: bool = False) -> None:
-        st = self._make_status()
+        st = self._make_status(fresh=force)
         with self._status_lock:
             self._status = st
         for fn in list(self.listeners):

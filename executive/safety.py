@@ -4,7 +4,8 @@
 to stop, or None:
 
 - pack gone: its liveliness token is absent (the process died or the network dropped);
-- pack fault or e-stop: the pack's state says so (with the pack's own reasons);
+- pack fault or e-stop: the pack's state says so (with the pack's own reasons, and the
+  e-stop's reason text from ``Telemetry.estop_reason``);
 - a cable's tension over the robot file's ``cable.tension_limit_n``;
 - telemetry stale: frames stopped (or lag) while the link stays up. The lag is measured on
   simulated time (the pack time of the last ack, e.g. ``advance`` or a heartbeat, minus the
@@ -65,7 +66,8 @@ class SafetyMonitor:
         if t is None:
             return "no telemetry from the pack"
         if t.state == "estop":
-            return "e-stop: " + ("; ".join(t.faults) if t.faults else "the pack is e-stopped")
+            why = [r for r in (getattr(t, "estop_reason", ""), *t.faults) if r]
+            return "e-stop: " + ("; ".join(why) if why else "the pack is e-stopped (no reason given)")
         if t.state == "fault":
             return "pack fault: " + ("; ".join(t.faults) if t.faults else "the pack reports a fault")
         lim = self.limits.tension_limit_n

@@ -111,6 +111,7 @@ class PackSim:
         self.t_ns = 0
         self.state = "hold"
         self.faults: list[str] = []
+        self.estop_reason = ""  # the text of the e-stop that latched the pack (telemetry.estop_reason)
         self.last_cmd_seq = -1
         self.last_feed_ns = 0
         self.watchdog_ok = False  # nothing has spoken to the pack yet
@@ -169,6 +170,7 @@ class PackSim:
             spindle_on=self.spindle.on,
             watchdog_ok=self.watchdog_ok,
             last_cmd_seq=self.last_cmd_seq,
+            estop_reason=self.estop_reason if self.state == "estop" else "",
         )
 
     def truth(self) -> P.Truth:
@@ -367,20 +369,8 @@ class PackSim:
         return f"the pack is in {self.state} ({why}): send reset once the cause is gone"
 
     def _apply(self, name: str, msg: P.Command) -> bytes:
-        arm = self.arm
         if isinstance(msg, P.Setpoint):
-            if self.state in ("fault", "estop"):
-                raise P.ProtocolError(self._latched())
-            sp = np.asarray(msg.spools_mm, dtype=float)
-            stroke = arm.spool.stroke_mm
-            bad = np.flatnonzero(np.abs(sp) > stroke)
-            if bad.size:
-                i = int(bad[0])
-                raise P.ProtocolError(f"spools_mm[{i}] = {sp[i]:g} mm is beyond the spool stroke of +-{stroke:g} mm")
-            if not 0.0 <= msg.drum_feed_mm <= arm.total_length_mm:
-                raise P.ProtocolError(f"drum_feed_mm = {msg.drum_feed_mm:g} mm is outside 0..{arm.total_length_mm:g} mm (the arm's length)")
-            self.motors.set_targets(sp, msg.drum_feed_mm)
-            self.state = "ok"
+            self._setpoint(msg.spools_mm, msg.drum_feed_mm)
             return self._ack(msg.seq)
         if isinstance(msg, P.Spindle):
             mx = self.spindle.max_rpm
@@ -398,6 +388,8 @@ class PackSim:
             return self._ack(msg.seq)
         if isinstance(msg, P.EStop):
             log.error("e-stop%s", f": {msg.reason}" if msg.reason else "")
+            if self.state != "estop" or not self.estop_reason:  # the first e-stop's reason stands while latched
+                self.estop_reason = _reason_text(msg.reason)
             self.state = "estop"
             self.motors.stop(brake=True)
             self.spindle.command(False, 0.0)
@@ -410,6 +402,7 @@ class PackSim:
                 raise P.ProtocolError("cannot reset, the cause is still there: " + "; ".join(remaining))
             log.info("reset from %s (%s)", self.state, "; ".join(self.faults) or "e-stop")
             self.faults.clear()
+            self.estop_reason = ""
             self.motors.stall_time[:] = 0.0
             self.motors.hold_here()
             self.state = "hold"
@@ -421,6 +414,13 @@ class PackSim:
         if isinstance(msg, P.Advance):
             if not self.lockstep:
                 raise P.ProtocolError("advance is for the lockstep clock only; this pack runs on its own clock")
+            if msg.spools_mm is not None and msg.drum_feed_mm is not None:
+                # the tick's setpoint rides on the advance: the same checks, and a refusal refuses
+                # the whole advance (nothing changes, time does not move)
+                self._setpoint(msg.spools_mm, msg.drum_feed_mm)
+                self._feed_watchdog(msg.seq)
+            elif msg.heartbeat:
+                self._feed_watchdog(msg.seq)
             self.advance(msg.dt_s)
             return self._ack(msg.seq, telemetry=True, feed=False)
         if isinstance(msg, P.FaultInject):
@@ -429,6 +429,22 @@ class PackSim:
             self._inject(msg)
             return self._ack(msg.seq, feed=False)
         raise P.ProtocolError(f"unknown command {name!r}")  # pragma: no cover (decode_command rejects it)
+
+    def _setpoint(self, spools_mm: list[float], drum_feed_mm: float) -> None:
+        """Check and apply position targets (``setpoint``, or the setpoint an ``advance`` carries)."""
+        if self.state in ("fault", "estop"):
+            raise P.ProtocolError(self._latched())
+        arm = self.arm
+        sp = np.asarray(spools_mm, dtype=float)
+        stroke = arm.spool.stroke_mm
+        bad = np.flatnonzero(np.abs(sp) > stroke)
+        if bad.size:
+            i = int(bad[0])
+            raise P.ProtocolError(f"spools_mm[{i}] = {sp[i]:g} mm is beyond the spool stroke of +-{stroke:g} mm")
+        if not 0.0 <= drum_feed_mm <= arm.total_length_mm:
+            raise P.ProtocolError(f"drum_feed_mm = {drum_feed_mm:g} mm is outside 0..{arm.total_length_mm:g} mm (the arm's length)")
+        self.motors.set_targets(sp, drum_feed_mm)
+        self.state = "ok"
 
     def _causes(self) -> list[str]:
         """Fault causes that are still present (a reset is refused while there are any)."""
@@ -488,6 +504,16 @@ class PackSim:
             self.tension_offset[:] = 0.0
             self.over_until.clear()
             self.freeze_until = self.drop_until = -1
+
+
+#: longest e-stop reason the telemetry repeats, characters
+ESTOP_REASON_MAX = 200
+
+
+def _reason_text(reason: str) -> str:
+    """An e-stop's reason as telemetry carries it: one line, at most ``ESTOP_REASON_MAX`` characters."""
+    text = " ".join(str(reason).split())
+    return text if len(text) <= ESTOP_REASON_MAX else text[: ESTOP_REASON_MAX - 3] + "..."
 
 
 def _fault_key(reason: str) -> str:

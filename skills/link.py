@@ -15,11 +15,17 @@ import numpy as np
 
 from skills.protocol import Ack, CameraFrame, Telemetry
 
-__all__ = ["PackLinkLike", "ClockLike", "EventSinkLike", "LinkError"]
+__all__ = ["PackLinkLike", "ClockLike", "EventSinkLike", "LinkError", "SetpointRefused"]
 
 
 class LinkError(RuntimeError):
     """The pack could not be reached or refused a command; the message says why."""
+
+
+class SetpointRefused(LinkError):
+    """Lockstep: the setpoint a tick's ``advance`` carried was refused, so that advance did not
+    happen either (the pack changed nothing); the link raises the refusal again from the next
+    ``setpoint`` call, for the skill that sent it."""
 
 
 @runtime_checkable

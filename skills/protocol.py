@@ -61,6 +61,7 @@ __all__ = [
     "decode_camera_frame",
     "encode_msgpack",
     "check_finite",
+    "check_telemetry",
     "N_MOTORS",
     "FAULT_KINDS",
     "MAX_FRAME_BYTES",
@@ -153,10 +154,19 @@ class Heartbeat(_Msg, tag="heartbeat"):
     """Keeps the pack's watchdog from holding the arm."""
 
 
-class Advance(_Msg, tag="advance"):
-    """Lockstep clock only: advance simulated time by ``dt_s`` and reply when done."""
+class Advance(_Msg, tag="advance", omit_defaults=True):
+    """Lockstep clock only: advance simulated time by ``dt_s`` and reply when done.
+
+    Optional (protocol 1, additive): ``spools_mm`` + ``drum_feed_mm`` carry the tick's setpoint,
+    applied (with the ``setpoint`` command's checks) before time moves; if it is refused the
+    whole advance is refused and nothing changes. ``heartbeat`` true also feeds the watchdog,
+    as a ``heartbeat`` command would. Left out (the defaults), the frame is the plain advance.
+    """
 
     dt_s: float
+    spools_mm: list[float] | None = None
+    drum_feed_mm: float | None = None
+    heartbeat: bool = False
 
 
 class StateQuery(_Msg, tag="state"):
@@ -176,10 +186,12 @@ class FaultInject(_Msg, tag="fault"):
 Command = Setpoint | Spindle | Hold | EStop | Reset | Heartbeat | Advance | StateQuery | FaultInject
 
 
-class Telemetry(msgspec.Struct, forbid_unknown_fields=True):
+class Telemetry(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True):
     """What a real pack measures, published at a fixed rate.
 
     ``state`` is one of ok, hold, fault, estop. ``faults`` are human-readable reasons.
+    ``estop_reason`` (additive, default "" and then left out of the frame): the text of the
+    e-stop that latched the pack, while it is in ``estop``.
     Motor index 0..23 are the spools (2k: section k's first pair, 2k+1: its second), 24 the
     drum, 25 the spindle.
     """
@@ -199,6 +211,7 @@ class Telemetry(msgspec.Struct, forbid_unknown_fields=True):
     spindle_on: bool
     watchdog_ok: bool
     last_cmd_seq: int
+    estop_reason: str = ""
 
 
 class Ack(msgspec.Struct, forbid_unknown_fields=True):
@@ -358,6 +371,13 @@ def decode_command(payload: bytes, expected: str | None = None) -> Command:
         check_finite("dt_s", msg.dt_s)
         if not 0.0 < msg.dt_s <= 1.0:
             raise ProtocolError(f"dt_s = {msg.dt_s} out of range (0, 1] s")
+        if (msg.spools_mm is None) != (msg.drum_feed_mm is None):
+            raise ProtocolError("advance: spools_mm and drum_feed_mm come together (the tick's setpoint) or not at all")
+        if msg.spools_mm is not None and msg.drum_feed_mm is not None:
+            if len(msg.spools_mm) != N_SPOOLS:
+                raise ProtocolError(f"spools_mm has {len(msg.spools_mm)} values, expected {N_SPOOLS}")
+            check_finite("spools_mm", msg.spools_mm)
+            check_finite("drum_feed_mm", msg.drum_feed_mm)
     elif isinstance(msg, FaultInject):
         check_finite("value", msg.value)
         check_finite("duration_s", msg.duration_s)
@@ -372,6 +392,11 @@ def decode_ack(payload: bytes) -> Ack:
         raise ProtocolError(f"invalid ack: {exc}") from None
     if ack.schema != SCHEMA:
         raise ProtocolError(f"ack schema {ack.schema} is not {SCHEMA}")
+    if ack.telemetry is not None:
+        try:
+            check_telemetry(ack.telemetry)
+        except ProtocolError as exc:
+            raise ProtocolError(f"invalid ack: {exc}") from None
     return ack
 
 
@@ -381,6 +406,13 @@ def decode_telemetry(payload: bytes) -> Telemetry:
         t = _tel_decoder.decode(payload)
     except (msgspec.ValidationError, msgspec.DecodeError) as exc:
         raise ProtocolError(f"invalid telemetry: {exc}") from None
+    check_telemetry(t)
+    return t
+
+
+def check_telemetry(t: Telemetry) -> None:
+    """Check a decoded telemetry frame (a publication or an Ack's snapshot): schema, array
+    lengths, state, finite numbers (raises ProtocolError)."""
     if t.schema != SCHEMA:
         raise ProtocolError(f"telemetry schema {t.schema} is not {SCHEMA}")
     if len(t.spool_pos_mm) != N_SPOOLS or len(t.tension_n) != N_CABLES:
@@ -397,7 +429,6 @@ def decode_telemetry(payload: bytes) -> Telemetry:
     check_finite("drum_feed_mm", t.drum_feed_mm)
     check_finite("drum_vel_mm_s", t.drum_vel_mm_s)
     check_finite("spindle_rpm", t.spindle_rpm)
-    return t
 
 
 def decode_truth(payload: bytes) -> Truth:

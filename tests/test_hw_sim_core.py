@@ -382,3 +382,56 @@ def test_a_stalled_spindle_faults(arm: Arm) -> None:
     _cmd(sim, "fault", kind="clear")
     assert _cmd(sim, "reset").ok
     assert not _cmd(sim, "fault", kind="stall", index=26).ok
+
+
+def test_an_advance_carrying_the_setpoint_is_the_setpoint_then_the_advance_bit_for_bit(arm: Arm) -> None:
+    a, out_a = _sim(arm, lockstep=True, telemetry_hz=25)
+    b, out_b = _sim(arm, lockstep=True, telemetry_hz=25)
+    feed = arm.total_length_mm
+    for k in range(30):
+        sp = _sp(0.02 * k, i=k % 24)
+        assert _cmd(a, "setpoint", spools_mm=sp, drum_feed_mm=feed - 0.5 * k).ok
+        ack_a = _cmd(a, "advance", dt_s=0.04)
+        ack_b = _cmd(b, "advance", dt_s=0.04, spools_mm=sp, drum_feed_mm=feed - 0.5 * k, heartbeat=True)
+        assert ack_a.ok and ack_b.ok
+        ta, tb = ack_a.telemetry, ack_b.telemetry
+        assert ta is not None and tb is not None
+        assert ta.spool_pos_mm == tb.spool_pos_mm and ta.tension_n == tb.tension_n and ta.drum_feed_mm == tb.drum_feed_mm
+        assert ta.state == tb.state == "ok" and ta.watchdog_ok and tb.watchdog_ok
+    assert [k for k, _ in out_a] == [k for k, _ in out_b], "the same frames published"
+    assert [P.decode_truth(p).backbone_mm for k, p in out_a if k == "truth"] == [
+        P.decode_truth(p).backbone_mm for k, p in out_b if k == "truth"
+    ]
+
+
+def test_an_advance_whose_setpoint_is_refused_changes_nothing(arm: Arm) -> None:
+    sim, out = _sim(arm, lockstep=True, telemetry_hz=25)
+    _cmd(sim, "advance", dt_s=0.04)
+    t0, n0 = sim.t_ns, len(out)
+    ack = _cmd(sim, "advance", dt_s=0.04, spools_mm=_sp(250.0, i=5), drum_feed_mm=arm.total_length_mm, heartbeat=True)
+    assert not ack.ok and "spools_mm[5] = 250 mm is beyond the spool stroke" in ack.error
+    assert sim.t_ns == t0 and len(out) == n0 and sim.state == "hold", "no time, no frames, no state change"
+    _cmd(sim, "estop", reason="test")
+    ack = _cmd(sim, "advance", dt_s=0.04, spools_mm=_sp(), drum_feed_mm=arm.total_length_mm)
+    assert not ack.ok and "estop" in ack.error and sim.t_ns == t0
+
+
+def test_heartbeat_on_the_advance_feeds_the_watchdog(arm: Arm) -> None:
+    sim, _ = _sim(arm, lockstep=True, telemetry_hz=25, watchdog_s=0.2)
+    _cmd(sim, "heartbeat")
+    for _ in range(20):  # 0.8 s of advances that carry a heartbeat
+        assert _cmd(sim, "advance", dt_s=0.04, heartbeat=True).ok
+    assert sim.watchdog_ok
+    for _ in range(6):  # plain advances do not
+        _cmd(sim, "advance", dt_s=0.04)
+    assert not sim.watchdog_ok
+
+
+def test_estop_reason_is_in_the_telemetry_until_reset(arm: Arm) -> None:
+    sim, _ = _sim(arm, lockstep=True, telemetry_hz=25)
+    assert _cmd(sim, "state").telemetry.estop_reason == ""
+    _cmd(sim, "estop", reason="x" * 500)
+    t = _cmd(sim, "state").telemetry
+    assert t.state == "estop" and len(t.estop_reason) == 200 and t.estop_reason.endswith("..."), "bounded"
+    assert _cmd(sim, "reset").ok
+    assert _cmd(sim, "state").telemetry.estop_reason == ""

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 
 import pytest
 
 from executive.packlink import LinkError, PackLink
 from executive.safety import SafetyLimits, SafetyMonitor
+from skills.link import SetpointRefused
 from tests.conftest import free_port
 from tests.packproc import start_pack, start_router
 
@@ -126,3 +128,133 @@ def test_frozen_telemetry_detected_in_realtime_on_the_packs_clock() -> None:
             assert link.pack_time_s() - t0 <= 0.2 + 0.1, "caught within 200 ms of the pack's clock (+ one heartbeat)"
         finally:
             link.close()
+
+
+def test_batched_setpoint_rides_on_the_advance_one_round_trip_per_tick(lockstep_pack: int) -> None:
+    port = lockstep_pack
+    link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
+    journal: list[tuple[str, dict, bool | None, str]] = []
+    link.on_command = lambda name, fields, ack, error: journal.append((name, fields, None if ack is None else ack.ok, error))
+    try:
+        assert link.wait_alive(5.0)
+        link.state()
+        feed0 = link.latest().drum_feed_mm
+        link.batch_setpoints = True
+        sent0 = link.commands_sent
+        ack = link.setpoint([0.0] * 24, feed0 + 0.5)
+        assert ack.ok and link.commands_sent == sent0, "held for the advance: nothing sent yet"
+        t0 = link.pack_time_s()
+        for _ in range(25):
+            link.advance(0.04)
+            link.setpoint([0.0] * 24, feed0 + 0.5)
+        link.advance(0.04)
+        assert link.commands_sent == sent0 + 26, "one query per tick: setpoint and heartbeat ride on the advance"
+        t = link.latest()
+        assert t.state == "ok" and t.watchdog_ok, t
+        assert t.drum_feed_mm == pytest.approx(feed0 + 0.5, abs=0.01), "the carried setpoint was applied"
+        assert link.pack_time_s() == pytest.approx(t0 + 26 * 0.04, abs=1e-6)
+        sps = [j for j in journal if j[0] == "setpoint"]
+        assert len(sps) == 26 and all(ok for _n, _f, ok, _e in sps), "every carried setpoint journaled with its ack"
+        assert link.maybe_heartbeat(0.1) is None, "the advances fed the watchdog: no heartbeat due"
+    finally:
+        link.close()
+
+
+def test_batched_setpoint_refused_refuses_the_advance_and_comes_back_to_the_skill(lockstep_pack: int) -> None:
+    port = lockstep_pack
+    link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
+    try:
+        assert link.wait_alive(5.0)
+        link.state()
+        link.batch_setpoints = True
+        t0 = link.pack_time_s()
+        link.setpoint([250.0] + [0.0] * 23, 1.0)  # beyond the spool stroke
+        with pytest.raises(SetpointRefused, match="stroke"):
+            link.advance(0.04)
+        assert link.pack_time_s() == t0, "a refused setpoint refuses its advance: no time passed"
+        with pytest.raises(LinkError, match=r"pack refused setpoint: spools_mm\[0\] = 250"):
+            link.setpoint([0.0] * 24, 1.0)  # the skill hears of the refusal on its next setpoint
+        assert link.setpoint_refusal is None
+        link.setpoint([0.0] * 24, 1.0)
+        assert link.advance(0.04).ok and link.pack_time_s() == pytest.approx(t0 + 0.04, abs=1e-9)
+    finally:
+        link.close()
+
+
+def test_batched_setpoint_goes_out_before_a_later_command(lockstep_pack: int) -> None:
+    port = lockstep_pack
+    link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
+    seen: list[str] = []
+    link.on_command = lambda name, fields, ack, error: seen.append(name)
+    try:
+        assert link.wait_alive(5.0)
+        link.state()
+        link.batch_setpoints = True
+        link.setpoint([0.0] * 24, 1.0)
+        link.hold()  # the held setpoint must not land after the hold
+        assert seen[-2:] == ["setpoint", "hold"]
+        link.advance(0.04)
+        assert link.latest().state == "hold", "the hold came last: the pack holds"
+    finally:
+        link.close()
+
+
+def test_a_command_in_flight_ends_at_once_when_the_pack_dies() -> None:
+    port = free_port()
+    with start_router(port), start_pack(port, "r7") as pack:
+        link = PackLink(f"tcp/127.0.0.1:{port}", "r7", command_timeout_s=5.0)
+        try:
+            assert link.wait_alive(10.0)
+            link.state()
+            os.kill(pack.proc.pid, signal.SIGSTOP)  # the query will wait: nobody serves it
+            out: dict[str, object] = {}
+
+            def send() -> None:
+                t = time.monotonic()
+                try:
+                    link.setpoint([0.0] * 24, 1.0)
+                    out["error"] = None
+                except LinkError as exc:
+                    out["error"] = str(exc)
+                out["wall_s"] = time.monotonic() - t
+
+            th = threading.Thread(target=send, daemon=True)
+            th.start()
+            time.sleep(0.3)
+            assert th.is_alive(), "the setpoint waits for the frozen pack"
+            t_kill = time.monotonic()
+            os.kill(pack.proc.pid, signal.SIGKILL)
+            th.join(timeout=6.0)
+            assert not th.is_alive()
+            took = time.monotonic() - t_kill
+            print(f"\nsetpoint in flight, pack SIGKILL -> LinkError after {took * 1000:.0f} ms (timeout 5000 ms)")
+            assert out["error"] and "pack lost" in str(out["error"]), out
+            assert took < 1.0, f"the wait ended {took:.2f} s after the kill (the timeout is 5 s)"
+        finally:
+            link.close()
+
+
+def test_estop_reason_in_telemetry_and_the_safety_reason(lockstep_pack: int) -> None:
+    port = lockstep_pack
+    link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
+    safety = SafetyMonitor(SafetyLimits(), lockstep=True)
+    try:
+        assert link.wait_alive(5.0)
+        t = link.state().telemetry
+        assert t is not None and t.estop_reason == ""
+        link.estop("operator: smoke\nfrom the nacelle")
+        t = link.state().telemetry
+        assert t is not None and t.state == "estop"
+        assert t.estop_reason == "operator: smoke from the nacelle", "one line, as sent"
+        link.advance(0.04)
+        time.sleep(0.05)
+        assert link.latest().estop_reason == "operator: smoke from the nacelle"
+        reason = safety.check(link)
+        assert reason is not None and reason.startswith("e-stop: operator: smoke"), reason
+        link.estop("a second press")  # the first reason stands while latched
+        assert link.state().telemetry.estop_reason == "operator: smoke from the nacelle"
+        assert link.reset().ok
+        t = link.state().telemetry
+        assert t.state == "hold" and t.estop_reason == "", "reset clears it"
+    finally:
+        link.close()

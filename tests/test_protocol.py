@@ -115,3 +115,34 @@ def test_camera_frame_pixel_count_is_checked() -> None:
     bad = msgspec.structs.replace(f, pixels=bytes(7))
     with pytest.raises(P.ProtocolError, match="pixel bytes"):
         P.decode_camera_frame(P.encode_msgpack(bad))
+
+
+def test_advance_carries_an_optional_setpoint_and_heartbeat_and_the_plain_form_is_unchanged() -> None:
+    plain = P.Advance(schema=1, seq=4, dt_s=0.04)
+    assert P.encode(plain) == b'{"type":"advance","schema":1,"seq":4,"dt_s":0.04}', "the old form on the wire, byte for byte"
+    full = P.Advance(schema=1, seq=5, dt_s=0.04, spools_mm=[1.0] * 24, drum_feed_mm=3.0, heartbeat=True)
+    assert P.decode_command(P.encode(full), expected="advance") == full
+    for bad, match in [
+        (b'{"type":"advance","schema":1,"seq":1,"dt_s":0.04,"spools_mm":[' + b",".join([b"0"] * 24) + b"]}", "come together"),
+        (b'{"type":"advance","schema":1,"seq":1,"dt_s":0.04,"drum_feed_mm":1}', "come together"),
+        (b'{"type":"advance","schema":1,"seq":1,"dt_s":0.04,"spools_mm":[1,2],"drum_feed_mm":1}', "24"),
+        (b'{"type":"advance","schema":1,"seq":1,"dt_s":0.04,"heartbeat":1}', "invalid command"),
+    ]:
+        with pytest.raises(P.ProtocolError, match=match):
+            P.decode_command(bad)
+
+
+def test_telemetry_estop_reason_is_optional_and_left_out_when_empty() -> None:
+    t = _telemetry()
+    assert b"estop_reason" not in P.encode_msgpack(t), "frames without an e-stop reason are the old frames"
+    assert P.decode_telemetry(P.encode_msgpack(t)).estop_reason == ""
+    e = _telemetry(state="estop", estop_reason="operator: smoke")
+    assert P.decode_telemetry(P.encode_msgpack(e)).estop_reason == "operator: smoke"
+
+
+def test_an_acks_telemetry_snapshot_is_checked_like_a_frame() -> None:
+    good = P.Ack(schema=1, seq=1, ok=True, error="", sim_time_s=0.0, state="ok", telemetry=_telemetry())
+    assert P.decode_ack(P.encode(good)) == good
+    bad = P.Ack(schema=1, seq=1, ok=True, error="", sim_time_s=0.0, state="ok", telemetry=_telemetry(tension_n=[1.0]))
+    with pytest.raises(P.ProtocolError, match="invalid ack: telemetry arrays have the wrong length"):
+        P.decode_ack(P.encode(bad))

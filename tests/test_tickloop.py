@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
+import py_trees
 import pytest
 from py_trees.common import Status
 
@@ -14,6 +15,7 @@ from executive.journal import Journal, read_journal
 from executive.mission import load_mission
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
+from skills.link import LinkError
 from tests.test_mission_fixtures import FakeLink, TForever, TMove, test_registry, write_mission  # noqa: F401
 
 pytestmark = pytest.mark.usefixtures("test_registry")
@@ -295,3 +297,78 @@ def test_a_terminate_hook_that_raises_does_not_stop_the_others_halting(tmp_path:
     f = node(ex, "parallel/t_forever")
     assert f.terminated == Status.INVALID, "the other running skill was halted too"
     assert link.names()[-2:] == ["spindle", "hold"], "and the pack made safe"
+
+
+class _Sender(py_trees.behaviour.Behaviour):
+    """Sends a setpoint every tick; at tick ``bad_at`` one beyond the spool stroke. ``resend``:
+    keeps sending afterwards (a motion skill); otherwise it succeeds on the next tick without one."""
+
+    def __init__(self, name: str, bad_at: int, resend: bool) -> None:
+        super().__init__(name)
+        self.bad_at, self.resend, self.n = bad_at, resend, 0
+        self.errors: list[str] = []
+        self.times: list[float] = []
+        self.link = None
+        self.clock = None
+
+    def setup(self, **kwargs) -> None:  # noqa: ANN003 - py_trees passes the executive's kwargs
+        self.link, self.clock = kwargs.get("link"), kwargs.get("clock")
+
+    def update(self) -> Status:
+        self.n += 1
+        self.times.append(self.clock.now())
+        if self.n > self.bad_at and not self.resend:
+            return Status.SUCCESS
+        spools = [250.0 if self.n == self.bad_at else 0.0] + [0.0] * 23
+        try:
+            self.link.setpoint(spools, 0.0)
+        except LinkError as exc:
+            self.errors.append(str(exc))
+            self.feedback_message = str(exc)
+            return Status.FAILURE
+        return Status.RUNNING if self.n < 20 else Status.SUCCESS
+
+
+@pytest.fixture(scope="module")
+def real_pack():  # type: ignore[no-untyped-def]
+    from tests.conftest import free_port
+    from tests.packproc import start_pack, start_router
+
+    port = free_port()
+    with start_router(port), start_pack(port, "r1"):
+        yield port
+
+
+def _real_run(port: int, sender: _Sender) -> tuple[Executive, Journal, object]:
+    from executive.packlink import PackLink
+
+    link = PackLink(f"tcp/127.0.0.1:{port}", "r1")
+    assert link.wait_alive(10.0)
+    link.state()
+    link.reset()
+    clock = MissionClock("lockstep", 25, source=link.pack_time_s)
+    journal = Journal(None)
+    root = py_trees.composites.Sequence("main", memory=True, children=[sender])
+    ex = Executive(root, link, clock, safety=SafetyMonitor(SafetyLimits(), lockstep=True), journal=journal)
+    return ex, journal, link
+
+
+@pytest.mark.parametrize("resend", [True, False])
+def test_lockstep_refused_setpoint_on_the_advance_reaches_the_skill(real_pack: int, resend: bool) -> None:
+    sender = _Sender("sender", bad_at=3, resend=resend)
+    ex, journal, link = _real_run(real_pack, sender)
+    try:
+        assert link.batch_setpoints, "lockstep with a PackLink: setpoints ride on the advance"
+        r = ex.run(max_ticks=100)
+        if resend:
+            assert r.outcome == "failed", r
+            assert sender.errors and "pack refused setpoint: spools_mm[0] = 250" in sender.errors[0]
+            assert "pack refused setpoint" in r.reason
+        else:
+            assert r.outcome == "halted" and "pack refused setpoint" in r.reason and "did not send another" in r.reason, r
+        assert sender.times[3] == sender.times[2], "the refused tick's advance did not happen: no mission time passed"
+        sps = [rec for rec in journal.records if rec["kind"] == "cmd" and rec.get("command") == "setpoint"]
+        assert [rec["ok"] for rec in sps][:3] == [True, True, False], "every setpoint journaled with the pack's answer"
+        assert sum(1 for rec in journal.records if rec["kind"] == "warning" and "advance did not happen" in rec["text"]) == 1
+    finally:
+        link.close()
