@@ -186,4 +186,5 @@ def test_skill_and_cli_take_a_blend_target(world, arm: Arm, tmp_path: Path, caps
         ["plan-path", "--world", str(DEFAULT_WORLD), "--target", NOTCH + " for=blend", "--no-follow", "--json", "--out", str(out)]
     )
     rep = json.loads(capsys.readouterr().out)
-    assert rc == 0 and rep["ok"] and rep["blend_error_mm"] <= 0.02 and out.exists()
+    assert rc == 0 and rep["ok"] and rep["blend_error_mm"] <= 0.02
+    assert "# blend from the stand-off" in out.read_text()

@@ -840,6 +840,11 @@ def path_file_text(result: PlanResult, *, name: str = "planned", step_mm: float 
         lines.append(
             f"# tip-following: max drift {rep.max_drift_mm:.2f} mm, actual body clearance min {rep.follow_min_clearance_mm:.2f} mm"
         )
+    if rep.blend_error_mm is not None:
+        lines.append(
+            f"# blend from the stand-off: tool stage bent {rep.tool_bend_deg:.0f} deg, cutter path missed by at most "
+            f"{rep.blend_error_mm:.3f} mm (model), reach margin {rep.blend_margin_mm_rad:.1f} mm/rad"
+        )
     if result.tcp_mm is not None and result.heading is not None:
         lines.append(
             "# final TCP [mm] "
