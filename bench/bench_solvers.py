@@ -11,12 +11,17 @@ warm-started from onwing's previous step, with both drifts side by side.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+import casadi as ca
 import numpy as np
+from scipy.optimize import minimize
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -25,29 +30,30 @@ from skills import kinematics  # noqa: E402
 from skills.arm import Arm  # noqa: E402
 from skills.paths import load_path  # noqa: E402
 from skills.solvers.machining import MachiningIK  # noqa: E402
-from skills.solvers.tip_follow import TipFollower, drift_mm  # noqa: E402
+from skills.solvers.tip_follow import FollowStep, TipFollower, drift_mm  # noqa: E402
 
 TRENT = ROOT / "missions" / "paths" / "trent_xwb_ipc_stage1.yaml"
 
 
 def bench_steps(arm: Arm) -> None:
-    tf = TipFollower(arm, 2.0)
     path = load_path(TRENT).points_mm(2.0)
+    steps, solve_w, solve_c = _timed_plan(arm, path)
+    tf = TipFollower(arm, 2.0)
     tf.start(path)
-    wall = []
-    steps = []
+    wall, cpu = [], []
     while True:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         st = tf.next()
         if st is None:
             break
         wall.append(1e3 * (time.perf_counter() - t0))
-        steps.append(st)
-    ms = np.array([s.solve_ms for s in steps])
-    w = np.array(wall)
+        cpu.append(1e3 * (time.thread_time() - c0))
+    w, c = np.array(wall), np.array(cpu)
     print(f"tip-following, Trent path, 2 mm steps: {len(steps)} steps, all ok: {all(s.ok for s in steps)}")
-    print(f"  solve  median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms")
-    print(f"  step (solve + drift + record) median {np.median(w):.3f} ms, p95 {np.percentile(w, 95):.3f} ms")
+    print(f"  solve  median {np.median(solve_w):.3f} ms, p95 {np.percentile(solve_w, 95):.3f} ms wall;", end="")
+    print(f" CPU median {np.median(solve_c):.3f} ms, p95 {np.percentile(solve_c, 95):.3f} ms")
+    print(f"  step (solve + drift + record) median {np.median(w):.3f} ms, p95 {np.percentile(w, 95):.3f} ms wall;", end="")
+    print(f" CPU median {np.median(c):.3f} ms, p95 {np.percentile(c, 95):.3f} ms")
     print(f"  max drift {max(s.drift_mm for s in steps):.3f} mm, max tip error {max(s.tip_error_mm for s in steps):.4f} mm")
     print(f"  fallbacks {sum(s.fallback for s in steps)}, mean GN iterations {np.mean([s.iterations for s in steps]):.2f}")
 
@@ -58,7 +64,7 @@ def bench_1000(arm: Arm) -> None:
         "import time; t=time.perf_counter();"
         "from skills.arm import Arm; from skills.paths import load_path; from skills.solvers.tip_follow import TipFollower;"
         f"p=load_path({str(TRENT)!r}); tf=TipFollower(Arm.default(), {step!r}); s=tf.plan(p);"
-        "print(len(s), all(x.ok for x in s), time.perf_counter()-t)"
+        "print(len(s), 'steps, all ok:', all(x.ok for x in s), '%.2f s wall, %.2f s CPU' % (time.perf_counter()-t, time.process_time()))"
     )
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=600)
@@ -84,67 +90,151 @@ def bench_machining(arm: Arm) -> None:
     print(f"machining IK update (3 DLS iterations, from Python): median {1e6 * med:.1f} us = {1 / med:.0f} Hz")
 
 
-def slsqp_step(arm: Arm, tf: TipFollower, feed: float, q_prev: np.ndarray) -> tuple[np.ndarray, float]:
-    """One tip-following step of the same objective by scipy SLSQP, warm-started from q_prev: (q, ms)."""
-    from scipy.optimize import minimize
+#: the baseline's cost is in units of 100 mm^2: unscaled (costs of 10^2-10^3 mm^2 and gradients
+#: of 10^5-10^6 at the warm start) scipy 1.17's SLSQP reports "Optimization terminated
+#: successfully" after one function evaluation far from the minimum (cost 573 against 36 at
+#: step 400); scaled, it converges to onwing's minimum (same cost to 1e-5).
+SCALE = 1e-2
 
-    pb = tf.problem
+
+def _slsqp_functions(tf: TipFollower) -> tuple[Callable[..., float], Callable[..., tuple[float, np.ndarray]]]:
+    """The SLSQP baseline's objective, written the two ways a careful engineer would.
+
+    ``cost_fd``: the cost from the compiled forward kinematics in numpy (scipy then differences
+    it, 2-point, one FK per variable). ``cost_grad``: cost and exact gradient J^T r from the
+    same CasADi residual expression onwing builds, evaluated by CasADi's virtual machine.
+    """
+    arm, pb = tf.arm, tf.problem
     L = arm.total_length_mm
-    target = tf._at(np.array([feed]))[0]
-    mask = tf._mask(feed)
-    P = tf._params(feed, np.eye(4), q_prev * mask, mask, target)
-    tgt = P[13 : 13 + 3 * pb.m_sel].reshape(3, pb.m_sel, order="F").T
-    w = pb.sel_w
     wt = pb.wt
-    qprev = q_prev * mask
 
-    def cost(x: np.ndarray) -> float:
-        bb = kinematics.forward_kinematics(arm, x.reshape(arm.n_sections, 2)).backbone_mm
+    def cost_fd(x: np.ndarray, feed: float, tgt: np.ndarray, target: np.ndarray, qprev: np.ndarray, act: np.ndarray) -> float:
+        q = np.zeros(arm.n_dof)
+        q[act] = x
+        bb = kinematics.forward_kinematics(arm, q.reshape(arm.n_sections, 2)).backbone_mm
         bb = bb - [L - feed, 0.0, 0.0]
         e_body = bb[pb.sel] - tgt
         e_tip = bb[-1] - target
-        e_reg = mask * (x - qprev)
-        return 0.5 * (wt.w_tip**2 * e_tip @ e_tip + (w[:, None] * e_body**2).sum() + wt.w_reg**2 * e_reg @ e_reg)
+        e_reg = q - qprev
+        return SCALE * float(0.5 * (wt.w_tip**2 * e_tip @ e_tip + (pb.sel_w[:, None] * e_body**2).sum() + wt.w_reg**2 * e_reg @ e_reg))
 
-    lim = pb.lim * mask
-    t0 = time.perf_counter()
-    res = minimize(cost, qprev, method="SLSQP", bounds=list(zip(-lim, lim, strict=True)), options={"maxiter": 500, "ftol": 1e-12})
-    return res.x, 1e3 * (time.perf_counter() - t0)
+    cost = 0.5 * ca.sumsqr(pb._r)
+    fg = ca.Function("slsqp_fg", [pb._q_sym, pb._P_sym], [cost, ca.gradient(cost, pb._q_sym)])
+
+    def cost_grad(x: np.ndarray, P: np.ndarray, act: np.ndarray) -> tuple[float, np.ndarray]:
+        q = np.zeros(arm.n_dof)
+        q[act] = x
+        f, g = fg(q, P)
+        return SCALE * float(f), SCALE * np.asarray(g).reshape(-1)[act]
+
+    return cost_fd, cost_grad
 
 
-def bench_baseline(arm: Arm, every: int) -> None:
+def slsqp_step(
+    tf: TipFollower, fns: tuple[Callable[..., Any], Callable[..., Any]], feed: float, q_prev: np.ndarray, analytic: bool
+) -> tuple[np.ndarray, float, float]:
+    """One tip-following step of the same objective by scipy SLSQP, warm-started from q_prev: (q, wall ms, CPU ms)."""
+    pb = tf.problem
+    target = tf._at(np.array([feed]))[0]
+    mask = tf._mask(feed)
+    qprev = q_prev * mask
+    P = tf._params(feed, np.eye(4), qprev, mask, target)
+    tgt = P[13 : 13 + 3 * pb.m_sel].reshape(3, pb.m_sel, order="F").T
+    act = mask > 0  # the sections out of the guide are the variables; the others stay 0
+    lim = pb.lim[act]
+    bounds = list(zip(-lim, lim, strict=True))
+    opts = {"maxiter": 500, "ftol": 1e-12 * SCALE}
+    t0, c0 = time.perf_counter(), time.thread_time()
+    if analytic:
+        res = minimize(fns[1], qprev[act], args=(P, act), jac=True, method="SLSQP", bounds=bounds, options=opts)
+    else:
+        res = minimize(fns[0], qprev[act], args=(feed, tgt, target, qprev, act), method="SLSQP", bounds=bounds, options=opts)
+    wall, cpu = 1e3 * (time.perf_counter() - t0), 1e3 * (time.thread_time() - c0)
+    q = np.zeros(tf.arm.n_dof)
+    q[act] = res.x
+    return q, wall, cpu
+
+
+def _timed_plan(arm: Arm, path: np.ndarray) -> tuple[list[FollowStep], np.ndarray, np.ndarray]:
+    """onwing's plan, with the wall and CPU (thread) time of every step's solve (ms)."""
     tf = TipFollower(arm, 2.0)
+    wall: list[float] = []
+    cpu: list[float] = []
+    solve = tf.solve_at
+
+    def timed(*a: Any) -> Any:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        out = solve(*a)
+        wall.append(1e3 * (time.perf_counter() - t0))
+        cpu.append(1e3 * (time.thread_time() - c0))
+        return out
+
+    tf.solve_at = timed  # type: ignore[method-assign]
+    steps = tf.plan(path)
+    return steps, np.array(wall), np.array(cpu)
+
+
+def bench_baseline(arm: Arm, every: int, repeats: int) -> None:
     path = load_path(TRENT).points_mm(2.0)
+    tf = TipFollower(arm, 2.0)
     ours = tf.plan(path)
+    fns = _slsqp_functions(tf)
     L = arm.total_length_mm
-    rows = []
-    for k in range(every, len(ours), every):
-        st, prev = ours[k], ours[k - 1]
-        q, ms = slsqp_step(arm, tf, st.insertion_mm, prev.q.reshape(-1))
-        bb = kinematics.forward_kinematics(arm, q.reshape(arm.n_sections, 2)).backbone_mm - [L - st.insertion_mm, 0.0, 0.0]
-        pts = np.vstack([np.zeros(3), [s.target_mm for s in ours[: k + 1]]])
-        d = drift_mm(pts, bb)[0]
-        e = float(np.linalg.norm(bb[-1] - st.target_mm))
-        rows.append((st.insertion_mm, ms, d, e, st.solve_ms, st.drift_mm, st.tip_error_mm))
-    R = np.array(rows)
+    ks = list(range(every, len(ours), every))
+    names = ["onwing", "SLSQP, exact gradient", "SLSQP, finite differences"]
+    wall = {n: np.zeros((repeats, len(ks))) for n in names}
+    cpu = {n: np.zeros((repeats, len(ks))) for n in names}
+    sol: dict[str, list[np.ndarray]] = {n: [] for n in names[1:]}
+    for r in range(repeats):  # interleaved, so a change of load hits both
+        _steps, w, c = _timed_plan(arm, path)
+        wall["onwing"][r], cpu["onwing"][r] = w[ks], c[ks]
+        for name, analytic in ((names[1], True), (names[2], False)):
+            for j, k in enumerate(ks):
+                q, wall[name][r, j], cpu[name][r, j] = slsqp_step(tf, fns, ours[k].insertion_mm, ours[k - 1].q.reshape(-1), analytic)
+                if r == 0:
+                    sol[name].append(q)
     print(
-        f"baseline: scipy SLSQP on every {every}th step of the Trent path ({len(R)} steps; each warm-started from onwing's previous step):"
+        f"baseline: scipy SLSQP (same residuals, weights, bounds and active set) on every {every}th step of the Trent path"
+        f" ({len(ks)} steps, each warm-started from onwing's previous step), {repeats} interleaved repeats:"
     )
-    print("                 median step ms   max drift mm   max tip error mm")
-    print(f"  scipy SLSQP    {np.median(R[:, 1]):14.2f}   {R[:, 2].max():12.3f}   {R[:, 3].max():16.4f}")
-    print(f"  onwing         {np.median(R[:, 4]):14.3f}   {R[:, 5].max():12.3f}   {R[:, 6].max():16.4f}")
-    print(f"  speed ratio    {np.median(R[:, 1]) / np.median(R[:, 4]):.0f}x (medians, same steps, same run)")
+    print(
+        "                              median solve ms (wall / CPU)   max drift mm   max tip error mm   ratio (wall, CPU; median of repeats [range])"
+    )
+    on_w = np.median(wall["onwing"], axis=1)
+    on_c = np.median(cpu["onwing"], axis=1)
+    for name in names:
+        if name == "onwing":
+            d = max(ours[k].drift_mm for k in ks)
+            e = max(ours[k].tip_error_mm for k in ks)
+            ratio = ""
+        else:
+            ds, es = [], []
+            for k, q in zip(ks, sol[name], strict=True):
+                bb = kinematics.forward_kinematics(arm, q.reshape(arm.n_sections, 2)).backbone_mm - [L - ours[k].insertion_mm, 0.0, 0.0]
+                pts = np.vstack([np.zeros(3), [s.target_mm for s in ours[: k + 1]]])
+                ds.append(drift_mm(pts, bb)[0])
+                es.append(float(np.linalg.norm(bb[-1] - ours[k].target_mm)))
+            d, e = max(ds), max(es)
+            rw = np.median(wall[name], axis=1) / on_w
+            rc = np.median(cpu[name], axis=1) / on_c
+            ratio = f"{np.median(rw):5.0f}x [{rw.min():.0f}-{rw.max():.0f}], {np.median(rc):5.0f}x [{rc.min():.0f}-{rc.max():.0f}]"
+        mw, mc = np.median(wall[name]), np.median(cpu[name])
+        print(f"  {name:26s}  {mw:12.3f} / {mc:8.3f}            {d:8.3f}       {e:12.4f}       {ratio}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--slsqp-every", type=int, default=20, help="run SLSQP on every Nth step")
+    ap.add_argument("--repeats", type=int, default=5, help="interleaved repeats of the onwing plan and the SLSQP steps")
+    ap.add_argument("--only-baseline", action="store_true", help="skip the other figures")
     a = ap.parse_args()
     arm = Arm.default()
-    bench_steps(arm)
-    bench_1000(arm)
-    bench_machining(arm)
-    bench_baseline(arm, a.slsqp_every)
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
+    if not a.only_baseline:
+        bench_steps(arm)
+        bench_1000(arm)
+        bench_machining(arm)
+    bench_baseline(arm, a.slsqp_every, a.repeats)
 
 
 if __name__ == "__main__":

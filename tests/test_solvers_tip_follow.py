@@ -53,6 +53,61 @@ def test_drift_does_not_grow_with_insertion(trent_plan: list[FollowStep]) -> Non
         assert drift_mm(near, st.backbone_mm)[0] <= 3.0
 
 
+def _max_drift_by_exit_section(arm: Arm, steps: list[FollowStep]) -> dict[int, float]:
+    """The largest drift while each section straddles the guide exit (the one held straight inside)."""
+    f = np.array([s.insertion_mm for s in steps])
+    d = np.array([s.drift_mm for s in steps])
+    k = np.searchsorted(arm.section_starts_mm, arm.total_length_mm - f, side="right") - 1
+    return {int(j): float(d[k == j].max()) for j in np.unique(k)}
+
+
+def test_drift_is_set_by_the_section_at_the_exit_not_by_insertion(arm: Arm) -> None:
+    # a long constant-curvature arc from the exit: the geometry is the same at every insertion,
+    # except for which section straddles the exit (straight inside the guide, curved outside,
+    # one curvature for both). The drift is that section's kappa l^2 / ~18 at any insertion: equal
+    # sections give equal drift early and late, which fails if anything accumulates with insertion
+    kappa = np.radians(90.0) / 1200.0
+    steps = TipFollower(arm, 2.0).plan(path_from_segments([{"arc": {"angle_deg": 90, "length_mm": 1200, "toward": [0, 0, 1]}}]))
+    assert all(s.ok for s in steps) and len(steps) == 600
+    by = _max_drift_by_exit_section(arm, steps)
+    lengths = arm.section_lengths_mm
+    for j, d in by.items():
+        assert 0.04 <= d / (kappa * lengths[j] ** 2) <= 0.07, (j, d)
+    # the three base sections (149 mm) straddle the exit over the last 440 mm of insertion,
+    # the three 122 mm ones before them: the last of each group drifts no more than the first
+    assert by[0] <= 1.08 * by[2]
+    assert by[3] <= 1.08 * by[5]
+    # and the body does not lag: the same step solved without the closeness term (to its own
+    # optimum) drifts as much, to 0.05 mm, early and late
+    _check_no_lag(arm, steps, [150, 300, 450, 599])
+
+
+def _check_no_lag(arm: Arm, steps: list[FollowStep], idx: list[int]) -> None:
+    tf = TipFollower(arm, 2.0)
+    pts_all = np.vstack([np.zeros(3), [s.target_mm for s in steps]])
+    tf.start(pts_all)
+    for i in idx:
+        st = steps[i]
+        q = st.q.reshape(-1).copy()
+        for _ in range(20):  # proximal iterations: q_prev = q removes the closeness term at the fixed point
+            q, _tip, bb, *_ = tf.solve_at(st.insertion_mm, st.target_mm, q, q)
+        pts = pts_all[: i + 2]
+        assert st.drift_mm <= drift_mm(pts, bb)[0] + 0.05, i
+
+
+def test_trent_drift_is_what_the_section_at_the_exit_forces(arm: Arm, trent_plan: list[FollowStep]) -> None:
+    # the Trent path's first arc (19 deg over 132 mm) starts at the exit: every section crosses
+    # it, and the drift while a section straddles the exit is its kappa l^2 / 13-21, the same
+    # law as on the constant-curvature arc; the growth along the path is the sections' lengths
+    # (50 mm at the tip, 149 mm at the base), not insertion
+    kappa = np.radians(19.0) / 132.0
+    by = _max_drift_by_exit_section(arm, trent_plan)
+    for j, d in by.items():
+        assert d <= 0.075 * kappa * arm.section_lengths_mm[j] ** 2, (j, d)
+    assert by[0] <= by[2]  # the last base section to straddle drifts no more than the first
+    _check_no_lag(arm, trent_plan, [100, 300, 500, 580])
+
+
 def test_reported_drift_is_the_paper_measure(arm: Arm, trent_plan: list[FollowStep]) -> None:
     st = trent_plan[400]
     pts = np.vstack([np.zeros(3), np.array([s.target_mm for s in trent_plan[:401]])])
