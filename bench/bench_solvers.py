@@ -198,7 +198,7 @@ def bench_baseline(arm: Arm, every: int, repeats: int) -> None:
         f" ({len(ks)} steps, each warm-started from onwing's previous step), {repeats} interleaved repeats:"
     )
     print(
-        "                              median solve ms (wall / CPU)   max drift mm   max tip error mm   ratio (wall, CPU; median of repeats [range])"
+        "                              median solve ms (wall / CPU)   max drift mm   max tip error mm   ratio (wall, CPU: per-step medians of the repeats [range of the repeats])"
     )
     on_w = np.median(wall["onwing"], axis=1)
     on_c = np.median(cpu["onwing"], axis=1)
@@ -215,9 +215,14 @@ def bench_baseline(arm: Arm, every: int, repeats: int) -> None:
                 ds.append(drift_mm(pts, bb)[0])
                 es.append(float(np.linalg.norm(bb[-1] - ours[k].target_mm)))
             d, e = max(ds), max(es)
+            # headline: each step's median over the repeats, then the median over the steps (robust to
+            # a repeat that a load change slowed); in brackets the range of the repeats' own ratios
+            pw = np.median(np.median(wall[name], axis=0)) / np.median(np.median(wall["onwing"], axis=0))
+            pc = np.median(np.median(cpu[name], axis=0)) / np.median(np.median(cpu["onwing"], axis=0))
             rw = np.median(wall[name], axis=1) / on_w
             rc = np.median(cpu[name], axis=1) / on_c
-            ratio = f"{np.median(rw):5.0f}x [{rw.min():.0f}-{rw.max():.0f}], {np.median(rc):5.0f}x [{rc.min():.0f}-{rc.max():.0f}]"
+            ratio = f"{pw:5.0f}x [{rw.min():.0f}-{rw.max():.0f}], {pc:5.0f}x [{rc.min():.0f}-{rc.max():.0f}]"
+            ratio += f"; total time {wall[name].sum() / wall['onwing'].sum():.0f}x wall, {cpu[name].sum() / cpu['onwing'].sum():.0f}x CPU"
         mw, mc = np.median(wall[name]), np.median(cpu[name])
         print(f"  {name:26s}  {mw:12.3f} / {mc:8.3f}            {d:8.3f}       {e:12.4f}       {ratio}")
 

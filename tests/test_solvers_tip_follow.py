@@ -73,7 +73,7 @@ def test_drift_is_set_by_the_section_at_the_exit_not_by_insertion(arm: Arm) -> N
     lengths = arm.section_lengths_mm
     for j, d in by.items():
         assert 0.04 <= d / (kappa * lengths[j] ** 2) <= 0.07, (j, d)
-    # the three base sections (149 mm) straddle the exit over the last 440 mm of insertion,
+    # the three base sections (149 mm) straddle the exit over the last 380 mm of insertion,
     # the three 122 mm ones before them: the last of each group drifts no more than the first
     assert by[0] <= 1.08 * by[2]
     assert by[3] <= 1.08 * by[5]
