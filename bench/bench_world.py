@@ -132,11 +132,16 @@ def main() -> int:
     )
 
     # measurement error vs stand-off
+    from skills.blend import edge_frame
+    from skills.inspect import defect_record
+
     (d,) = world.defects
     span = world.row(d.blade.split("/")[0]).span_mm
     Eb = world.edge_frame(d.blade, d.span_position, base=False)
     print(f"measurement of the notch (true depth {d.depth_mm:.3f} mm, length {d.width_mm:.3f} mm):")
-    print("  stand-off  yaw   |depth err|  |length err|  |span err|  uncertainty  budget   (mm)")
+    print("  signed errors, measured - true; 'edge' = where the measured edge line (less its silhouette offset) puts the")
+    print("  leading edge along the chord (+ into the chord); 'replay' = the same with the old section-plane silhouette model")
+    print("  stand-off  yaw   depth err  length err  span err   edge   | replay: depth err  edge  | uncertainty  budget   (mm)")
     t_meas = []
     for so in (10.0, 15.0, 20.0, 25.0, 30.0, 40.0):
         for yaw in (0.0, 12.0):
@@ -148,17 +153,60 @@ def main() -> int:
             T = np.eye(4)
             T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = v, np.cross(z, v), z, Eb[:3, 3] - so * v
             sp = r.render_stereo(world.base_from_engine @ T, seed=int(so))
-            t = time.perf_counter()
-            m = measure_defect(
-                sp.left, sp.right, world=world, blade=d.blade, left_pose=sp.left_pose, intrinsics=sp.intrinsics, baseline_mm=sp.baseline_mm
-            )
-            t_meas.append(time.perf_counter() - t)
+            res = {}
+            for ref in (True, False):
+                t = time.perf_counter()
+                m = measure_defect(
+                    sp.left,
+                    sp.right,
+                    world=world,
+                    blade=d.blade,
+                    left_pose=sp.left_pose,
+                    intrinsics=sp.intrinsics,
+                    baseline_mm=sp.baseline_mm,
+                    reference=ref,
+                )
+                if ref:
+                    t_meas.append(time.perf_counter() - t)
+                fr = edge_frame(defect_record(m), world, arm)
+                true_edge = world.to_base(world.blade_local_to_engine(d.blade, np.array([[0.0, 0.0, m.span_position * span]])))
+                res[ref] = (m, -float(fr.to_edge(true_edge)[0, 1]))
+            (m, edge), (m0, edge0) = res[True], res[False]
             budget = 0.05 * max(1.0, (so / 15.0) ** 2)
             print(
-                f"  {so:7.1f}  {yaw:5.1f}   {abs(m.depth_mm - d.depth_mm):9.3f}  {abs(m.length_mm - d.width_mm):11.3f}"
-                f"  {abs(m.span_position - d.span_position) * span:10.3f}  {m.uncertainty_mm:11.3f}  {budget:6.3f}"
+                f"  {so:7.1f}  {yaw:5.1f}   {m.depth_mm - d.depth_mm:+9.3f}  {m.length_mm - d.width_mm:+10.3f}"
+                f"  {(m.span_position - d.span_position) * span:+8.3f}  {edge:+6.3f}   |  {m0.depth_mm - d.depth_mm:+9.3f}     {edge0:+6.3f}"
+                f"  |  {m.uncertainty_mm:9.3f}  {budget:6.3f}"
             )
-    print(f"  measure_defect median {statistics.median(t_meas) * 1e3:.0f} ms")
+    # cost at one pose (an inspection measures from where the arm stands: the reference scene is built once)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = [1.0, 0.0, 0.0], np.cross(Eb[:3, 0], [1.0, 0.0, 0.0]), Eb[:3, 0], Eb[:3, 3] - [15.0, 0.0, 0.0]
+    sp = r.render_stereo(world.base_from_engine @ T, seed=1)
+    cost = {}
+    for ref in (True, False):
+
+        def once(ref: bool = ref) -> None:
+            measure_defect(
+                sp.left,
+                sp.right,
+                world=world,
+                blade=d.blade,
+                left_pose=sp.left_pose,
+                intrinsics=sp.intrinsics,
+                baseline_mm=sp.baseline_mm,
+                reference=ref,
+            )
+
+        once()
+        c0 = time.process_time()
+        wall = _median_s(once, 7)
+        cost[ref] = (wall, (time.process_time() - c0) / 7)
+    print(
+        f"  measure_defect at 15 mm, one pose: median {cost[True][0] * 1e3:.0f} ms wall, {cost[True][1] * 1e3:.0f} ms CPU "
+        f"(the nominal blade imaged for the silhouette: two more frames); section-plane replay {cost[False][0] * 1e3:.0f} ms wall, "
+        f"{cost[False][1] * 1e3:.0f} ms CPU: ratio {cost[True][0] / cost[False][0]:.1f} (wall)"
+    )
+    print(f"  (in the table above, a new pose each time: median {statistics.median(t_meas) * 1e3:.0f} ms with the reference scene rebuilt)")
     return 0
 
 

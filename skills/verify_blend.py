@@ -71,7 +71,8 @@ def expected_of_plan(world: Any, blade: str, left: Any, right: Any, plan: bp.Ble
         return None
     w_c = plan.span_position * float(span_length_mm)
     u = np.linspace(-0.5 * plan.length_mm - 0.2, 0.5 * plan.length_mm + 0.2, 2001)
-    return expected_measurement(world, blade, Lp, K, float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3])), w_c + u, bp.arc_depth_mm(plan, u))
+    B = float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3]))
+    return expected_measurement(world, blade, Lp, K, B, w_c + u, bp.arc_depth_mm(plan, u), right_pose_base=Rp)
 
 
 def compare_profiles(
@@ -131,13 +132,19 @@ class VerifyBlend(ReplaySkill):
     measured (the blend's approach brought the cutter to the edge, too close for the
     cameras). The pair is then captured and measured off the tick
     (``skills.world.measure_defect`` on the blended edge: the blend is the new recess). The error is the largest
-    difference between the measured and the planned depth over the blend's length
-    (``skills.blendplan.profile_error_mm``); without a measured profile, the larger of the
-    depth and length differences.
+    difference between the measured depth and the measurement of a cut exactly to the plan,
+    imaged from the same pose with the camera model (``skills.world.measure.expected_measurement``),
+    over the blend's length: so the ends of the blend, where it is shallower than the depth at
+    which the cameras see an edge cut back at all, are not counted as errors, nor are the
+    measurement's own small biases (:func:`compare_profiles`). Without a renderer, the largest
+    |measured - planned| over the length (``skills.blendplan.profile_error_mm``); without a
+    measured profile, the larger of the depth and length differences.
 
     Reads: ``blend_result`` (the plan and what was cut), ``{defect_key}`` (blade, span, feed).
     Writes: ``q_cmd``, ``feed_cmd_mm``, ``insertion_record`` (trimmed), ``blend_verified`` (bool), ``blend_error_mm``, ``blend_check`` {measured_depth_mm,
-    measured_length_mm, planned_depth_mm, planned_length_mm, error_mm, uncertainty_mm}.
+    measured_length_mm, planned_depth_mm, planned_length_mm, error_mm, uncertainty_mm,
+    error_vs_plan_mm (|measured - planned| where the edge is resolved), error_vs_plan_all_mm
+    (over the whole length), resolved_fraction, compared}.
     Fails: a camera that does not answer, no recess found where the blend should be, or an
     error over ``max_error_mm`` (saying by how much).
     """

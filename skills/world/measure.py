@@ -321,26 +321,36 @@ def render_reference_pair(
     baseline_mm: float,
     gamma: float = 2.2,
     profile: tuple[np.ndarray, np.ndarray] | None = None,
+    cam_right_engine: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """The pair the cameras would see from these poses (camera model: pinhole, the tip's light,
     the renderer's shading, no noise) if ``blade``'s leading edge were undamaged, or cut to
-    ``profile`` (span stations mm from the hub, depth mm); None without a renderer."""
+    ``profile`` (span stations mm from the hub, depth mm); None without a renderer.
+
+    The right camera is where its frame says (``cam_right_engine``: the two images of a pair
+    are captured one after the other, and an arm still settling has moved a little between
+    them), else ``baseline_mm`` along the left camera's x. Each image is lit from the TCP at
+    its own pose (half the baseline beside its camera)."""
     ref = _reference_renderer(world, blade, K, baseline_mm, gamma)
     if ref is None:
         return None
     r, nominal, expected = ref
     C = np.asarray(cam_left_engine, dtype=float)
-    CR = C.copy()
-    CR[:3, 3] = C[:3, 3] + baseline_mm * C[:3, 0]  # the right camera: +x of the left (rectified pair)
-    light = C[:3, 3] + 0.5 * baseline_mm * C[:3, 0]  # the light at the TCP, between the cameras
+    if cam_right_engine is None:
+        CR = C.copy()
+        CR[:3, 3] = C[:3, 3] + baseline_mm * C[:3, 0]  # the right camera: +x of the left (rectified pair)
+    else:
+        CR = np.asarray(cam_right_engine, dtype=float)
+    light_l = C[:3, 3] + 0.5 * baseline_mm * C[:3, 0]  # the light at the TCP, between the cameras
+    light_r = CR[:3, 3] - 0.5 * baseline_mm * CR[:3, 0]
     with _REFERENCE_LOCK:
         if profile is None:
             r.set_blade_state({blade: nominal})
         else:
             expected.set_profile(*profile)
             r.set_blade_state({blade: expected})
-        imgL, _ = r.render(C, light)
-        imgR, _ = r.render(CR, light)
+        imgL, _ = r.render(C, light_l)
+        imgR, _ = r.render(CR, light_r)
     return imgL, imgR
 
 
@@ -354,6 +364,7 @@ def reference_edge_u(
     side: int,
     disparity_pred: float,
     gamma: float = 2.2,
+    cam_right_engine: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Where this stereo pair places the blade's undamaged leading edge, row by row.
 
@@ -365,7 +376,7 @@ def reference_edge_u(
     hundredths of a mm of depth). Only nominal geometry and the images' own poses are used,
     nothing of the defect. None when no renderer is available (embreex missing).
     """
-    pair = render_reference_pair(world, blade, cam_left_engine, K, baseline_mm, gamma)
+    pair = render_reference_pair(world, blade, cam_left_engine, K, baseline_mm, gamma, cam_right_engine=cam_right_engine)
     if pair is None:
         return None
     pts = edge_points(pair[0], pair[1], K, baseline_mm, x_pred, side, disparity_pred, gamma)
@@ -386,6 +397,7 @@ def expected_measurement(
     w_mm: np.ndarray,
     depth_mm: np.ndarray,
     gamma: float = 2.2,
+    right_pose_base: np.ndarray | None = None,
 ) -> Defect | None:
     """What :func:`measure_defect` would report from this camera pose if the blade's edge were
     cut exactly to (w_mm, depth_mm): the pair rendered with the camera model and measured the
@@ -394,7 +406,10 @@ def expected_measurement(
     measurement's own small biases. None without a renderer or when the synthetic pair shows
     no measurable edge."""
     cam_e = world.engine_from_base @ np.asarray(left_pose_base, dtype=float)
-    pair = render_reference_pair(world, blade, cam_e, intrinsics, baseline_mm, gamma, profile=(np.asarray(w_mm), np.asarray(depth_mm)))
+    cam_r = None if right_pose_base is None else world.engine_from_base @ np.asarray(right_pose_base, dtype=float)
+    pair = render_reference_pair(
+        world, blade, cam_e, intrinsics, baseline_mm, gamma, profile=(np.asarray(w_mm), np.asarray(depth_mm)), cam_right_engine=cam_r
+    )
     if pair is None:
         return None
     try:
@@ -404,6 +419,7 @@ def expected_measurement(
             world=world,
             blade=blade,
             left_pose=left_pose_base,
+            right_pose=right_pose_base,
             intrinsics=intrinsics,
             baseline_mm=baseline_mm,
             gamma=gamma,
@@ -423,6 +439,7 @@ def measure_defect(
     baseline_mm: float | None = None,
     gamma: float = 2.2,
     reference: bool = True,
+    right_pose: np.ndarray | None = None,
 ) -> Defect:
     """Find and measure the notch on a blade's leading edge from a stereo pair.
 
@@ -435,6 +452,8 @@ def measure_defect(
         intrinsics: for plain images.
         baseline_mm: for plain images.
         gamma: the sensor's encoding gamma.
+        right_pose: right camera pose, base frame (4x4), for plain images (default: the
+            baseline along the left camera's x); with frames, the right frame's own pose.
         reference: locate the undamaged edge's silhouette by imaging the nominal blade with
             the camera model (:func:`reference_edge_u`); False: the faster section-plane
             replay (``_edge_bias_u``, biased by ~0.04 mm at 15 mm).
@@ -459,6 +478,7 @@ def measure_defect(
             raise ValueError("plain images need left_pose, intrinsics and baseline_mm")
         imgL, imgR = np.asarray(left), np.asarray(right)
         Lp, K, B = np.asarray(left_pose, dtype=float), intrinsics, float(baseline_mm)
+        Rp = None if right_pose is None else np.asarray(right_pose, dtype=float)
     row, _k = world.blade(blade)
     cam_e = world.engine_from_base @ Lp  # left camera in the engine frame
     eye = cam_e[:3, 3]
@@ -540,7 +560,12 @@ def measure_defect(
     wc0 = 0.5 * (prof_w[i0] + prof_w[i1])
     L0 = max(prof_w[i1] - prof_w[i0], 4 * px_mm)
     D0 = float(prof_d[i0 : i1 + 1].max())
-    ref = reference_edge_u(world, blade, cam_e, K, B, x_pred, side, K.fx * B / max(z_mid, 1.0), gamma) if reference else None
+    cam_r_e = None if Rp is None else world.engine_from_base @ Rp
+    ref = (
+        reference_edge_u(world, blade, cam_e, K, B, x_pred, side, K.fx * B / max(z_mid, 1.0), gamma, cam_right_engine=cam_r_e)
+        if reference
+        else None
+    )
     if ref is not None:
         # the undamaged edge as the pair sees it, from the nominal blade imaged the same way
         w_r, u_r = ref
