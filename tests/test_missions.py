@@ -271,13 +271,32 @@ def _check_back_out(res: RunResult, root: Any, link: SimFakeLink | FakeLink) -> 
     assert not link.spindle_on and link.spindle_target_rpm == 0.0
 
 
+def _followed_path_mm(root: Any) -> float:
+    """Length of the path the tip_follow that succeeded followed (a path file, or a plan on the blackboard), mm."""
+    import py_trees
+
+    from skills.paths import load_path, path_from_points
+    from skills.tip_follow import TipFollow
+
+    done = [b for b in root.iterate() if isinstance(b, TipFollow) and b.status == py_trees.common.Status.SUCCESS]
+    assert len(done) == 1, f"{len(done)} tip_follow nodes succeeded"
+    p = done[0].params
+    if p["path_key"]:
+        pts = np.asarray(path_from_points(np.asarray(_bb(p["path_key"])["points_mm"], dtype=float)).dense_mm, dtype=float)
+    else:
+        pts = np.asarray(load_path(Path(str(p["path_file"]))).dense_mm, dtype=float)
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+
 def _check_inspection(res: RunResult, root: Any, link: SimFakeLink, mission: Path) -> None:
-    """Navigation inside its drift bound, the notch found and measured near its true depth."""
+    """The whole path followed inside the drift bound, the notch found and measured near its true depth."""
     nav = _bb("navigation")
     limits = [float(p.get("drift_limit_mm", 10.0)) for p in _tip_follows(mission)]
     assert nav is not None and limits, _explain(res, root)
     print(f"navigation: {nav!r}; defect: {_bb('defect')!r}")
-    assert nav["steps"] > 500 and nav["feed_mm"] > 1100.0  # the whole path was followed
+    path_mm = _followed_path_mm(root)
+    assert nav["feed_mm"] == pytest.approx(path_mm, abs=0.5)  # the whole path was followed
+    assert nav["steps"] >= (path_mm - 20.0) / 2.0 - 1  # in 2 mm steps after the 20 mm uncoiled
     assert 0.0 < nav["max_drift_mm"] <= min(limits)
     assert nav["min_clearance_mm"] >= 0.5
     d = _bb("defect")
