@@ -176,6 +176,21 @@ def tool_stage_q(arm: Arm, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return q, o, R, rms
 
 
+def _tool_jacobian(arm: Arm, q: np.ndarray, n0: int, dq: float = 1e-6) -> np.ndarray:
+    """3 x 6 Jacobian of the TCP position with respect to the tool stage's angles (central
+    differences of the compiled forward kinematics: no symbolic Jacobian to build)."""
+    from skills.kinematics import forward_kinematics
+
+    J = np.zeros((3, 2 * N_TOOL))
+    for j in range(2 * N_TOOL):
+        qp, qm = q.copy(), q.copy()
+        k, a = n0 + j // 2, j % 2
+        qp[k, a] += dq
+        qm[k, a] -= dq
+        J[:, j] = (forward_kinematics(arm, qp).tcp_pose[:3, 3] - forward_kinematics(arm, qm).tcp_pose[:3, 3]) / (2 * dq)
+    return J
+
+
 def _line(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
     n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step)))
     return a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)
@@ -200,7 +215,7 @@ def blend_reach(
         tolerance_mm: the blend's ``ik_tolerance_mm``.
         step_mm: spacing of the cutter's targets (the blend's ``path_step_mm``).
     """
-    from skills.kinematics import forward_kinematics, tip_jacobian
+    from skills.kinematics import forward_kinematics
     from skills.solvers.machining import MachiningIK
 
     P = np.asarray(points_mm, dtype=float)
@@ -241,8 +256,7 @@ def blend_reach(
             _q6, err = ik.update(t)
             worst = max(worst, err)
             if i % 25 == 0:
-                J = tip_jacobian(arm, ik.q, tcp=True)[:3, 2 * n0 :]
-                sigma = min(sigma, float(np.linalg.svd(J, compute_uv=False)[-1]))
+                sigma = min(sigma, float(np.linalg.svd(_tool_jacobian(arm, ik.q, n0), compute_uv=False)[-1]))
         last = tg[-1]
     bend = float(np.degrees(np.sum(np.linalg.norm(q[n0:], axis=1))))
     ok = worst <= tolerance_mm
