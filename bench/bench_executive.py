@@ -7,7 +7,9 @@ baseline measured in the same run:
 - one tick-loop iteration with a fake in-process link (baseline: py_trees ``tick_once`` of
   the same tree): the cost of safety checks, status, journal and change tracking;
 - one lockstep tick against the simulated pack subprocess, a skill sending a setpoint each
-  tick (baseline: a bare ``advance`` round trip on the same link).
+  tick (baseline: a bare ``advance`` round trip on the same link), with the setpoint and the
+  heartbeat riding on the advance (one round trip per tick, the default) and, for the ratio,
+  sent as their own commands (``batch_setpoints`` off: three round trips every few ticks).
 """
 
 from __future__ import annotations
@@ -92,23 +94,30 @@ def bench_pack(tmp: Path) -> None:
             link.wait_alive(10)
             link.state()
             adv = median_s(lambda: link.advance(0.02), 300)
-            ex = Executive(
-                T.build_tree(m.root),
-                link,
-                MissionClock("lockstep", 50, source=link.pack_time_s),
-                safety=SafetyMonitor(SafetyLimits(120.0), lockstep=True),
-            )
-            ex.setup()
-            for _ in range(20):
+            ticks = {}
+            for batch in (True, False):
+                ex = Executive(
+                    T.build_tree(m.root),
+                    link,
+                    MissionClock("lockstep", 50, source=link.pack_time_s),
+                    safety=SafetyMonitor(SafetyLimits(120.0), lockstep=True),
+                )
+                link.batch_setpoints = batch  # the Executive turns it on in lockstep
+                ex.setup()
+                for _ in range(20):
+                    ex.iterate()
+                ticks[batch] = median_s(ex.iterate, 300)
+                ex.post("abort")
                 ex.iterate()
-            tick = median_s(ex.iterate, 300)
-            ex.post("abort")
-            ex.iterate()
+            tick, old = ticks[True], ticks[False]
         finally:
             link.close()
     print(
-        f"lockstep tick vs simulated pack (setpoint + advance + heartbeat/5): median {tick * 1e3:6.2f} ms "
+        f"lockstep tick vs simulated pack (setpoint + heartbeat on the advance): median {tick * 1e3:6.2f} ms "
         f"= {1 / tick:5.0f} ticks/s = x{0.02 / tick:.0f} real time   (bare advance {adv * 1e3:.2f} ms, ratio {tick / adv:.1f})"
+    )
+    print(
+        f"  the same tick with setpoint, heartbeat/5 and advance as separate commands: median {old * 1e3:6.2f} ms (ratio {old / tick:.2f})"
     )
 
 

@@ -359,6 +359,7 @@ class Recorder:
         self._auto_pending: list[tuple[int, Sequence[float], float]] = []
         self._tel: list[tuple[int, Sequence[float], Sequence[float], float, float]] = []
         self._scalars: dict[str, list[tuple[int, float]]] = {}
+        self._bb_texts: list[tuple[int, str]] = []  # (row, "key = value") for tree/blackboard, sent with the batch
         self._trace: list[np.ndarray] = []
         self._trace_dirty = False
         # on-change state
@@ -623,9 +624,13 @@ class Recorder:
             if changes or active != self._tree_active:
                 self._tree_active = active
                 self.rec.log("tree/status", rr.TextDocument(self._tree_markdown(), media_type=rr.MediaType.MARKDOWN))
+            row = len(self._rows_tick) - 1
             for key, text in bb:
                 self._bb[key] = text
-                self.rec.log("tree/blackboard", rr.TextLog(f"{key} = {text}", level="DEBUG"))
+                if row >= 0:  # buffered with the tick's other data (one chunk per flush, not one log call each)
+                    self._bb_texts.append((row, f"{key} = {text}"))
+                else:
+                    self.rec.log("tree/blackboard", rr.TextLog(f"{key} = {text}", level="DEBUG"))
 
     def _tree_markdown(self) -> str:
         """Every node in tree order (parents first, siblings as given), the active path marked."""
@@ -833,7 +838,7 @@ class Recorder:
         return True
 
     def _has_buffered(self) -> bool:
-        return bool(self._est or self._truth or self._tel or self._trace_dirty or any(self._scalars.values()))
+        return bool(self._est or self._truth or self._tel or self._trace_dirty or self._bb_texts or any(self._scalars.values()))
 
     def _send_buffered(self, between_ticks: bool = True) -> None:
         n = len(self._rows_tick)
@@ -953,6 +958,11 @@ class Recorder:
             if vals:
                 send_scalars(path, [v[0] for v in vals], np.array([v[1] for v in vals]))
         self._scalars = {}
+        if self._bb_texts:
+            texts = [t for _r, t in self._bb_texts]
+            cols = rr.TextLog.columns(text=texts, level=["DEBUG"] * len(texts))
+            send("tree/blackboard", indexes=indexes([r for r, _t in self._bb_texts]), columns=cols, recording=rec)
+            self._bb_texts = []
         if self._trace_dirty:
             self._set_times()
             rec.log("world/arm/tip_trace", rr.LineStrips3D([np.asarray(self._trace)], radii=0.3, colors=[_TRACE_RGB]))

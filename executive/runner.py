@@ -32,6 +32,7 @@ the arm. Long work never blocks a tick: skills submit it to the worker pool they
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 import time
 import traceback
@@ -43,6 +44,11 @@ from typing import Any
 import numpy as np
 import py_trees
 from py_trees.common import Status
+
+try:  # the formatter np.array2string uses for floats (an internal: summarise falls back without it)
+    from numpy._core.arrayprint import FloatingFormat as _FloatingFormat  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - another numpy layout
+    _FloatingFormat = None  # type: ignore[assignment,misc]
 
 from executive import tree as T
 from executive.clock import MissionClock
@@ -68,10 +74,23 @@ SETTLE_S = 0.1
 MAX_NUDGE_RAD = 0.35
 
 
+def _head_text(head: np.ndarray) -> str:
+    """``np.array2string(head, precision=3, separator=",")`` for up to 6 values, faster for finite floats."""
+    if _FloatingFormat is not None and head.dtype.kind == "f" and head.size > 0 and bool(np.all(np.isfinite(head))):
+        try:
+            fmt = _FloatingFormat(head, 3, "maxprec", False, "-", legacy=sys.maxsize)
+            text = "[" + ",".join(fmt(x) for x in head) + "]"
+            if len(text) <= 70:  # no line wrapping to mimic
+                return text
+        except Exception:  # noqa: BLE001 - numpy's internals moved: the public function below
+            pass
+    return np.array2string(head, precision=3, separator=",")
+
+
 def summarise(value: Any, n: int = 100) -> str:
     """A short, readable rendering of a blackboard value."""
     if isinstance(value, np.ndarray):
-        s = f"array{value.shape} " + np.array2string(value.ravel()[:6], precision=3, separator=",")
+        s = f"array{value.shape} " + _head_text(value.ravel()[:6])
     elif isinstance(value, float):
         s = f"{value:.6g}"
     else:
@@ -219,6 +238,7 @@ class Executive:
         self.failures: list[tuple[str, str]] = []  # (node path, reason) of every skill failure, in order
         self._advance_sent = False
         self._advance_error: LinkError | None = None
+        self._deferred_status: P.ExecStatus | None = None
         if clock.lockstep and hasattr(link, "batch_setpoints") and hasattr(link, "advance_begin"):
             link.batch_setpoints = True  # one round trip per tick (see the module docstring)
         self._bb = py_trees.blackboard.Client(name="executive")
@@ -516,6 +536,9 @@ class Executive:
                 self._finish("halted", f"pack did not advance the clock: {exc}")
         finally:
             self.journal.flush()
+            st, self._deferred_status = self._deferred_status, None
+            if st is not None and not self.finished:
+                self._publish(status=st)
 
     def _begin_advance(self) -> tuple[Any, Any]:
         """Lockstep pipelining: take the telemetry and truth this tick is recorded with, then send
@@ -561,6 +584,10 @@ class Executive:
                 first = self.failures[0]
                 reason += f" (first failure: {first[0].rsplit('/', 1)[-1]}: {first[1]})"
             self._finish("failed", reason)
+        elif self._advance_sent:
+            # the tick is done once its setpoint's record (written when the advance's reply comes)
+            # is in the journal: its status goes out then (a status never runs ahead of the journal)
+            self._deferred_status = self._make_status(fresh=False)
         else:
             self._publish()
 
@@ -646,9 +673,9 @@ class Executive:
         cache = self._summaries
         for k, v in py_trees.blackboard.Blackboard.storage.items():
             key = k.lstrip("/")
-            if isinstance(v, np.ndarray) and v.size <= 4096 and not v.dtype.hasobject:
-                # an array's summary (array2string) costs ~50 us: redo it only when its bytes change
-                raw = v.tobytes()
+            if isinstance(v, np.ndarray) and not v.dtype.hasobject:
+                # an array's summary (its shape and first 6 values) costs ~50 us: redo it only when those change
+                raw = v.ravel()[:6].tobytes()
                 hit = cache.get(key)
                 if hit is not None and hit[0] == v.dtype.num and hit[1] == raw and len(hit) == 4 and hit[3] == v.shape:
                     out[key] = hit[2]
@@ -724,8 +751,8 @@ class Executive:
             reason=self.reason,
         )
 
-    def _publish(self, force: bool = False) -> None:
-        st = self._make_status(fresh=force)
+    def _publish(self, force: bool = False, status: P.ExecStatus | None = None) -> None:
+        st = status if status is not None else self._make_status(fresh=force)
         with self._status_lock:
             self._status = st
         for fn in list(self.listeners):

@@ -372,3 +372,19 @@ def test_lockstep_refused_setpoint_on_the_advance_reaches_the_skill(real_pack: i
         assert sum(1 for rec in journal.records if rec["kind"] == "warning" and "advance did not happen" in rec["text"]) == 1
     finally:
         link.close()
+
+
+def test_blackboard_array_summaries_match_numpys_text() -> None:
+    import numpy as np
+
+    from executive.runner import summarise
+
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        k = int(rng.integers(1, 30))
+        a = rng.normal(size=k) * 10.0 ** int(rng.integers(-6, 9))
+        a[rng.random(k) < 0.3] = 0.0
+        ref = f"array{a.shape} " + np.array2string(a.ravel()[:6], precision=3, separator=",")
+        assert summarise(a) == (ref if len(ref) <= 100 else ref[:97] + "...")
+    assert summarise(np.array([np.nan, 1.0])) == "array(2,) [nan, 1.]"
+    assert summarise(np.arange(3)) == "array(3,) [0,1,2]"
