@@ -1,11 +1,16 @@
 """Solver speed: tip-following steps, a 1000-step plan, machining IK rate, and an SLSQP baseline.
 
-Run: ``python bench/bench_solvers.py [--slsqp-every 20]``. Prints medians (and p95) measured
-in this run; the baseline is a straightforward ``scipy.optimize.minimize(method="SLSQP")`` of the
-same tip-following objective (same residuals: tip, body-to-path correspondence, closeness to
-the previous q; same bounds and active set), with finite-difference gradients and the compiled
-forward kinematics, run on every ``--slsqp-every``-th step of the same path (it is slow), each
-warm-started from onwing's previous step, with both drifts side by side.
+Run: ``python bench/bench_solvers.py [--slsqp-every 20] [--repeats 5] [--only-baseline]``. Prints
+the load average, then medians (and p95), wall and CPU (thread) time, measured in this run. The
+baseline is a straightforward ``scipy.optimize.minimize(method="SLSQP")`` of the same
+tip-following objective (same residuals: tip, body-to-path correspondence, closeness to the
+previous q; same weights and bounds; the sections out of the guide are the variables), its cost
+in units of 100 mm^2 (see ``SCALE``), written two ways: with the exact gradient from the same
+CasADi expression (CasADi's virtual machine) and with scipy's finite differences over the
+compiled forward kinematics. It runs on every ``--slsqp-every``-th step of the same path, each
+warm-started from onwing's previous step, interleaved with onwing's plan ``--repeats`` times (so
+a change of load hits both); the ratio is of per-step medians over the repeats, with both drifts
+and tip errors side by side.
 """
 
 from __future__ import annotations
