@@ -332,7 +332,9 @@ def test_mission_ipc_stage1_inspect_and_blend() -> None:
     _check_back_out(res, root, link)
 
 
-@MISSION_TIMEOUT
+# about 150 s CPU, most of it executive.runner.summarise rendering plan_path's entry (a plain
+# dict of arrays, whose repr prints them: ~2 ms) once a tick for the status and journal
+@pytest.mark.timeout(1800)
 def test_mission_ipc_stage1_inspect_planned() -> None:
     path = MISSIONS / "ipc_stage1_inspect_planned.yaml"
     res, root, link = _run(path)
