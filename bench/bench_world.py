@@ -131,6 +131,22 @@ def main() -> int:
         f"render: 640x480 frame median {t_frame * 1e3:.1f} ms wall, {statistics.median(cpu) * 1e3:.1f} ms CPU over both threads ({r.last_stats})"
     )
 
+    # the anti-aliasing's cost: 16 rays per edge pixel against the earlier 8 (interleaved, same run)
+    import skills.world.cameras as cameras_mod
+
+    s16 = cameras_mod._EDGE_SAMPLES
+    s8 = np.column_stack([(np.arange(8) + 0.5) / 8, ((3 * np.arange(8)) % 8 + 0.5) / 8])
+    cpu_aa: dict[int, list[float]] = {8: [], 16: []}
+    for _ in range(12):
+        for n_aa, pattern in ((8, s8), (16, s16)):
+            cameras_mod._EDGE_SAMPLES = pattern
+            c0 = time.process_time()
+            r.render(C, light)
+            cpu_aa[n_aa].append(time.process_time() - c0)
+    cameras_mod._EDGE_SAMPLES = s16
+    m8, m16 = statistics.median(cpu_aa[8]), statistics.median(cpu_aa[16])
+    print(f"  anti-aliasing: 16 rays per edge pixel {m16 * 1e3:.1f} ms CPU, 8 rays {m8 * 1e3:.1f} ms: ratio {m16 / m8:.2f}")
+
     # measurement error vs stand-off
     from skills.blend import edge_frame
     from skills.inspect import defect_record

@@ -154,19 +154,41 @@ def edge_points(
     side: int,
     disparity_pred: float,
     gamma: float = 2.2,
+    right_in_left: np.ndarray | None = None,
 ) -> np.ndarray:
     """Triangulated leading-edge points, one per row, in the left camera's frame (N, 5):
-    (row, X, Y, Z mm, dark/bright ratio of the step in the left image)."""
+    (row, X, Y, Z mm, dark/bright ratio of the step in the left image).
+
+    The right camera is ``baseline_mm`` along the left's x (a rectified pair), or where
+    ``right_in_left`` (its 4x4 pose in the left camera's frame) says: then each point is the
+    midpoint of the shortest segment between the two rays (the edge is searched on the same row
+    in both images; a pair a fraction of a pixel off rectification moves a near-vertical edge
+    along the row by much less than that)."""
     EL, ER = _linear(left, gamma), _linear(right, gamma)
     xl, lev = _row_edges(EL, x_pred, side, 60.0)
     xr, _lev = _row_edges(ER, xl - disparity_pred, side, max(12.0, 0.15 * disparity_pred))
     v = np.arange(len(xl), dtype=float)
     ok = np.isfinite(xl) & np.isfinite(xr) & (xl - xr > 1.0)
-    d = xl[ok] - xr[ok]
-    Z = K.fx * baseline_mm / d
-    X = (xl[ok] - K.cx) * Z / K.fx
-    Y = (v[ok] - K.cy) * Z / K.fy
-    return np.column_stack([v[ok], X, Y, Z, lev[ok, 0] / lev[ok, 1]])
+    if right_in_left is None:
+        d = xl[ok] - xr[ok]
+        Z = K.fx * baseline_mm / d
+        X = (xl[ok] - K.cx) * Z / K.fx
+        Y = (v[ok] - K.cy) * Z / K.fy
+        return np.column_stack([v[ok], X, Y, Z, lev[ok, 0] / lev[ok, 1]])
+    M = np.asarray(right_in_left, dtype=float)
+    yv = (v[ok] - K.cy) / K.fy
+    dl = np.column_stack([(xl[ok] - K.cx) / K.fx, yv, np.ones(ok.sum())])
+    dr = np.column_stack([(xr[ok] - K.cx) / K.fx, yv, np.ones(ok.sum())]) @ M[:3, :3].T
+    o = M[:3, 3]
+    a = np.einsum("ij,ij->i", dl, dl)
+    b = np.einsum("ij,ij->i", dl, dr)
+    c = np.einsum("ij,ij->i", dr, dr)
+    e1, e2 = dl @ o, dr @ o
+    den = np.maximum(a * c - b * b, 1e-15)
+    s_l = (c * e1 - b * e2) / den
+    s_r = (b * e1 - a * e2) / den
+    P = 0.5 * (s_l[:, None] * dl + o + s_r[:, None] * dr)
+    return np.column_stack([v[ok], P, lev[ok, 0] / lev[ok, 1]])
 
 
 PROFILE_ROWS = 7  # rows averaged along the span for the edge profile (a local quadratic)
@@ -379,10 +401,11 @@ def reference_edge_u(
     pair = render_reference_pair(world, blade, cam_left_engine, K, baseline_mm, gamma, cam_right_engine=cam_right_engine)
     if pair is None:
         return None
-    pts = edge_points(pair[0], pair[1], K, baseline_mm, x_pred, side, disparity_pred, gamma)
+    C = np.asarray(cam_left_engine, dtype=float)
+    rel = None if cam_right_engine is None else np.linalg.inv(C) @ np.asarray(cam_right_engine, dtype=float)
+    pts = edge_points(pair[0], pair[1], K, baseline_mm, x_pred, side, disparity_pred, gamma, right_in_left=rel)
     if len(pts) < 10:
         return None
-    C = np.asarray(cam_left_engine, dtype=float)
     P_e = pts[:, 1:4] @ C[:3, :3].T + C[:3, 3]
     unw = world.point_to_blade_local(blade, P_e)
     return unw[:, 2], unw[:, 0]
@@ -506,7 +529,8 @@ def measure_defect(
     le_mid = world.blade_local_to_engine(blade, np.array([[0.0, 0.0, 0.5 * row.span_mm], [2.0, 0.0, 0.5 * row.span_mm]]))
     c2 = (le_mid - eye) @ cam_e[:3, :3]
     side = 1 if (c2[1, 0] / c2[1, 2] - c2[0, 0] / c2[0, 2]) > 0 else -1
-    pts = edge_points(imgL, imgR, K, B, x_pred, side, K.fx * B / max(z_mid, 1.0), gamma)
+    rel = None if Rp is None else np.linalg.inv(Lp) @ Rp  # the right camera in the left's frame
+    pts = edge_points(imgL, imgR, K, B, x_pred, side, K.fx * B / max(z_mid, 1.0), gamma, right_in_left=rel)
     if len(pts) < 20:
         raise MeasurementError(f"only {len(pts)} image rows show the leading edge in both cameras (need 20)")
     P_e = pts[:, 1:4] @ cam_e[:3, :3].T + eye
