@@ -153,7 +153,6 @@ class PackLink:
         self.setpoint_refusal: str | None = None
         self._inflight: Any = None  # (handler, advance message, setpoint message or None, what, timeout)
         self._tokens: set[Any] = set()  # cancellation tokens of the queries waiting for a reply
-        self._adv_querier: Any = None  # declared on the first advance (one key, one timeout)
         self._subs: list[Any] = []
         try:
             self._subs.append(self.session.declare_subscriber(self.keys.telemetry, self._on_telemetry))
@@ -285,9 +284,8 @@ class PackLink:
             self._seq += 1
             return self._seq
 
-    def _send(self, key: str, payload: bytes, timeout_s: float, what: str, querier: Any = None) -> tuple[Any, Any]:
-        """Send a query (through ``querier``, declared for ``key`` with ``timeout_s``, if given);
-        returns (reply handler, cancellation token). Raises LinkError."""
+    def _send(self, key: str, payload: bytes, timeout_s: float, what: str) -> tuple[Any, Any]:
+        """Send a query; returns (reply handler, cancellation token). Raises LinkError."""
         if self._closed:
             raise LinkError(f"{what}: the link is closed")
         tok = zenoh.CancellationToken()
@@ -299,10 +297,7 @@ class PackLink:
         if not alive:
             raise LinkError(f"{what} not sent: no pack is listening as {self.robot_id!r} (its liveliness token is absent)")
         try:
-            if querier is not None:
-                handler = querier.get(payload=payload, cancellation_token=tok)
-            else:
-                handler = self.session.get(key, payload=payload, timeout=timeout_s, cancellation_token=tok)
+            handler = self.session.get(key, payload=payload, timeout=timeout_s, cancellation_token=tok)
         except Exception as exc:  # noqa: BLE001 - zenoh errors are plain exceptions
             self._forget(tok)
             raise LinkError(f"{what}: query failed: {exc}") from None
@@ -507,11 +502,9 @@ class PackLink:
         else:
             msg = P.Advance(schema=P.SCHEMA, seq=seq, dt_s=float(dt_s))
         key = self.keys.pack_cmd("advance")
-        if self._adv_querier is None and not self._closed:
-            with contextlib.suppress(Exception):  # without it, session.get does the same (a little slower)
-                self._adv_querier = self.session.declare_querier(key, timeout=self.advance_timeout_s)
         try:
-            handler, tok = self._send(key, P.encode(msg), self.advance_timeout_s, "advance", self._adv_querier)
+            # (not a declared Querier: with one, the secured deployment's test (access control) stalled)
+            handler, tok = self._send(key, P.encode(msg), self.advance_timeout_s, "advance")
         except LinkError as exc:
             self.last_failure_wall = time.monotonic()
             if sp is not None:
@@ -609,10 +602,6 @@ class PackLink:
             with contextlib.suppress(Exception):
                 tok.cancel()
         self._inflight = None
-        if self._adv_querier is not None:
-            with contextlib.suppress(Exception):
-                self._adv_querier.undeclare()
-            self._adv_querier = None
         for s in self._subs:
             with contextlib.suppress(Exception):
                 s.undeclare()
