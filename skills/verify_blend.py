@@ -17,7 +17,8 @@ from skills.retract import reverse_record
 
 __all__ = ["VerifyBlend", "plan_from_record", "measured_profile", "expected_of_plan", "compare_profiles"]
 
-VISIBLE_TOLERANCE_MM = 0.01  # where the image of a perfect cut reads the plan within this, the cameras resolve the edge
+PROBE_MM = 0.02  # the image of a cut this much deeper than the plan tells where the measurement responds to depth
+UNBIASED_MM = 0.01  # error_vs_plan_mm counts the rows where the image of a perfect cut reads the plan within this
 
 
 def plan_from_record(rec: dict[str, Any]) -> bp.BlendPlan:
@@ -52,9 +53,12 @@ def measured_profile(m: Any, plan: bp.BlendPlan, span_length_mm: float | None) -
     return np.asarray(u, dtype=float), np.asarray(depth, dtype=float)
 
 
-def expected_of_plan(world: Any, blade: str, left: Any, right: Any, plan: bp.BlendPlan, span_length_mm: float) -> Any:
-    """What the measurement would report of a cut exactly to ``plan`` from the pose of this
-    pair (``skills.world.measure.expected_measurement``), or None (no renderer, no frames)."""
+def expected_of_plan(
+    world: Any, blade: str, left: Any, right: Any, plan: bp.BlendPlan, span_length_mm: float, deeper_mm: float = 0.0
+) -> Any:
+    """What the measurement would report of a cut exactly to ``plan`` (``deeper_mm`` deeper)
+    from the pose of this pair (``skills.world.measure.expected_measurement``), or None (no
+    renderer, no frames)."""
     try:
         from skills.world.cameras import Intrinsics
         from skills.world.measure import expected_measurement
@@ -72,20 +76,27 @@ def expected_of_plan(world: Any, blade: str, left: Any, right: Any, plan: bp.Ble
     w_c = plan.span_position * float(span_length_mm)
     u = np.linspace(-0.5 * plan.length_mm - 0.2, 0.5 * plan.length_mm + 0.2, 2001)
     B = float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3]))
-    return expected_measurement(world, blade, Lp, K, B, w_c + u, bp.arc_depth_mm(plan, u), right_pose_base=Rp)
+    return expected_measurement(world, blade, Lp, K, B, w_c + u, bp.arc_depth_mm(plan, u, plan.depth_mm + deeper_mm), right_pose_base=Rp)
 
 
 def compare_profiles(
-    plan: bp.BlendPlan, measured: tuple[np.ndarray, np.ndarray], expected: tuple[np.ndarray, np.ndarray] | None
+    plan: bp.BlendPlan,
+    measured: tuple[np.ndarray, np.ndarray],
+    expected: tuple[np.ndarray, np.ndarray] | None,
+    probe: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, float]:
     """The blend's profile error from a measured profile (u mm from the blend's centre, depth mm).
 
-    With ``expected`` (the measurement of a perfect cut imaged from the same pose): ``error_mm``
-    is the largest |measured - expected| over the blend's length; ``error_vs_plan_mm`` the
-    largest |measured - planned| where the image of a perfect cut reads the plan within
-    ``VISIBLE_TOLERANCE_MM`` (the cameras resolve the edge there: not where the cut is shallower
-    than the silhouette's tangent point, near the blend's ends), and ``resolved_fraction`` the
-    share of the blend's rows that is. Without it, both are |measured - planned| over the whole length.
+    ``expected`` is the measurement of a cut exactly to the plan imaged from the same pose,
+    ``probe`` that of a cut ``PROBE_MM`` deeper. The edge is resolved in a row where the probe
+    reads between half and one and a half times ``PROBE_MM`` deeper than the expected (the
+    measurement responds to the depth there: not where the cut is shallower than the
+    silhouette's tangent point, or hidden behind the undamaged edge, near the blend's ends).
+    ``error_mm`` is the largest |measured - expected| over the resolved rows (over all rows of
+    the blend's length without a probe), ``error_all_mm`` over all of them, ``error_vs_plan_mm``
+    the largest |measured - planned| over the resolved rows where the image of a perfect cut
+    reads the plan within ``UNBIASED_MM``, ``error_vs_plan_all_mm`` over all of them, ``resolved_fraction`` the share of the blend's rows resolved. Without ``expected``,
+    every error is |measured - planned| over the whole length.
     """
     u, d = measured
     sel = np.abs(u) <= 0.5 * plan.length_mm
@@ -94,14 +105,35 @@ def compare_profiles(
     planned = bp.arc_depth_mm(plan, u[sel])
     direct = float(np.max(np.abs(d[sel] - planned)))
     if expected is None:
-        return {"error_mm": direct, "error_vs_plan_mm": direct, "error_vs_plan_all_mm": direct, "resolved_fraction": 1.0}
-    ue, de = expected
-    order = np.argsort(ue)
-    exp_at = np.interp(u[sel], ue[order], de[order])
-    err = float(np.max(np.abs(d[sel] - exp_at)))
-    seen = np.abs(exp_at - planned) <= VISIBLE_TOLERANCE_MM
-    vs_plan = float(np.max(np.abs(d[sel][seen] - planned[seen]))) if seen.any() else direct
-    return {"error_mm": err, "error_vs_plan_mm": vs_plan, "error_vs_plan_all_mm": direct, "resolved_fraction": float(seen.mean())}
+        return {
+            "error_mm": direct,
+            "error_all_mm": direct,
+            "error_vs_plan_mm": direct,
+            "error_vs_plan_all_mm": direct,
+            "resolved_fraction": 1.0,
+        }
+
+    def at(p: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        o = np.argsort(p[0])
+        return np.interp(u[sel], p[0][o], p[1][o])
+
+    exp_at = at(expected)
+    diff = np.abs(d[sel] - exp_at)
+    if probe is not None:
+        resp = (at(probe) - exp_at) / PROBE_MM
+        seen = (resp > 0.5) & (resp < 1.5)
+    else:
+        seen = np.ones(len(exp_at), dtype=bool)
+    err = float(np.max(diff[seen])) if seen.any() else float(np.max(diff))
+    true_to_plan = seen & (np.abs(exp_at - planned) <= UNBIASED_MM)  # where the image of the plan reads the plan
+    vs_plan = float(np.max(np.abs(d[sel][true_to_plan] - planned[true_to_plan]))) if true_to_plan.any() else direct
+    return {
+        "error_mm": err,
+        "error_all_mm": float(np.max(diff)),
+        "error_vs_plan_mm": vs_plan,
+        "error_vs_plan_all_mm": direct,
+        "resolved_fraction": float(seen.mean()),
+    }
 
 
 @register(
@@ -134,17 +166,20 @@ class VerifyBlend(ReplaySkill):
     (``skills.world.measure_defect`` on the blended edge: the blend is the new recess). The error is the largest
     difference between the measured depth and the measurement of a cut exactly to the plan,
     imaged from the same pose with the camera model (``skills.world.measure.expected_measurement``),
-    over the blend's length: so the ends of the blend, where it is shallower than the depth at
-    which the cameras see an edge cut back at all, are not counted as errors, nor are the
-    measurement's own small biases (:func:`compare_profiles`). Without a renderer, the largest
+    over the rows where the measurement responds to depth (a cut ``PROBE_MM`` deeper, imaged the
+    same way, reads about that much deeper): so the ends of the blend, where it is shallower
+    than the depth at which the cameras see an edge cut back at all or hidden behind the
+    undamaged edge, are not counted as errors, nor are the measurement's own small biases
+    (:func:`compare_profiles`; ``resolved_fraction`` says how much of the blend was compared). Without a renderer, the largest
     |measured - planned| over the length (``skills.blendplan.profile_error_mm``); without a
     measured profile, the larger of the depth and length differences.
 
     Reads: ``blend_result`` (the plan and what was cut), ``{defect_key}`` (blade, span, feed).
     Writes: ``q_cmd``, ``feed_cmd_mm``, ``insertion_record`` (trimmed), ``blend_verified`` (bool), ``blend_error_mm``, ``blend_check`` {measured_depth_mm,
     measured_length_mm, planned_depth_mm, planned_length_mm, error_mm, uncertainty_mm,
-    error_vs_plan_mm (|measured - planned| where the edge is resolved), error_vs_plan_all_mm
-    (over the whole length), resolved_fraction, compared}.
+    error_all_mm (against the expected image over the whole length), error_vs_plan_mm
+    (|measured - planned| where the edge is resolved), error_vs_plan_all_mm (over the whole
+    length), resolved_fraction, compared}.
     Fails: a camera that does not answer, no recess found where the blend should be, or an
     error over ``max_error_mm`` (saying by how much).
     """
@@ -201,11 +236,13 @@ class VerifyBlend(ReplaySkill):
         if not blade:
             raise ValueError(f"{key!r} names no blade to re-measure")
         m = measure(left, right, self.world, blade)
-        exp = None
+        exp = probe = None
         plan, span_len = self._plan_for_work
         if m is not None and plan is not None and span_len:
             exp = expected_of_plan(self.world, blade, left, right, plan, float(span_len))
-        return left, right, (m, exp)
+            if exp is not None:
+                probe = expected_of_plan(self.world, blade, left, right, plan, float(span_len), deeper_mm=PROBE_MM)
+        return left, right, (m, exp, probe)
 
     def measure_update(self) -> py_trees.common.Status:
         """Wait for the re-measurement and compare it with the plan."""
@@ -217,7 +254,7 @@ class VerifyBlend(ReplaySkill):
         fut, self._mfuture = self._mfuture, None
         self.bb.set("blend_verified", False)
         try:
-            left, right, (m, m_exp) = fut.result()
+            left, right, (m, m_exp, m_probe) = fut.result()
         except LinkError as exc:
             return self.fail(f"camera: {exc}")
         except Exception as exc:  # noqa: BLE001
@@ -240,7 +277,8 @@ class VerifyBlend(ReplaySkill):
         extra: dict[str, float] = {}
         if prof is not None:
             exp = measured_profile(m_exp, plan, span_len) if m_exp is not None else None
-            extra = compare_profiles(plan, prof, exp)
+            probe = measured_profile(m_probe, plan, span_len) if m_probe is not None else None
+            extra = compare_profiles(plan, prof, exp, probe)
             err = extra.pop("error_mm")
             how = "profile against the image of the plan" if exp is not None else "profile"
         else:

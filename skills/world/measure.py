@@ -178,7 +178,17 @@ def edge_points(
     M = np.asarray(right_in_left, dtype=float)
     yv = (v[ok] - K.cy) / K.fy
     dl = np.column_stack([(xl[ok] - K.cx) / K.fx, yv, np.ones(ok.sum())])
-    dr = np.column_stack([(xr[ok] - K.cx) / K.fx, yv, np.ones(ok.sum())]) @ M[:3, :3].T
+    # the right image's row of each point (its epipolar line is a fraction of a pixel off the
+    # left's row when the pair is off rectification; a sloping edge, a blend's flank, moves
+    # along the row by that much times its slope): at the rectified depth estimate
+    Z0 = K.fx * baseline_mm / (xl[ok] - xr[ok])
+    P_r = (dl * Z0[:, None] - M[:3, 3]) @ M[:3, :3]  # the point in the right camera's frame
+    v_r = K.fy * P_r[:, 1] / P_r[:, 2] + K.cy
+    fin = np.isfinite(xr)
+    xr_at = np.interp(v_r, v[fin], xr[fin])
+    near = np.abs(v_r - v[ok]) < 2.0  # (a larger offset is not a settling arm: keep the row)
+    xr_at = np.where(near & np.isfinite(xr_at), xr_at, xr[ok])
+    dr = np.column_stack([(xr_at - K.cx) / K.fx, (v_r - K.cy) / K.fy, np.ones(ok.sum())]) @ M[:3, :3].T
     o = M[:3, 3]
     a = np.einsum("ij,ij->i", dl, dl)
     b = np.einsum("ij,ij->i", dl, dr)
