@@ -9,6 +9,7 @@ import numpy as np
 import py_trees
 
 from skills.base import Skill
+from skills.motion import Report
 from skills.registry import Param, register
 
 __all__ = ["PlanPath", "PLANNED_PATH_KEY"]
@@ -118,14 +119,18 @@ class PlanPath(Skill):
         self._show(result)
         if not rep.ok:
             return self.fail(f"no path to {rep.target}: {rep.reason}")
-        entry = {
-            "points_mm": np.asarray(result.points_mm, dtype=float),
-            "length_mm": float(rep.length_mm),
-            "tcp_mm": None if result.tcp_mm is None else np.asarray(result.tcp_mm, dtype=float),
-            "heading": None if result.heading is None else np.asarray(result.heading, dtype=float),
-            "target": rep.target,
-            "report": rep.as_dict(),
-        }
+        # A Report: the journal and the recorder summarise the blackboard every tick, and a plain dict's
+        # repr would print the whole (N, 3) path each time (1-2 ms a tick).
+        entry = Report(
+            {
+                "points_mm": np.asarray(result.points_mm, dtype=float),
+                "length_mm": float(rep.length_mm),
+                "tcp_mm": None if result.tcp_mm is None else np.asarray(result.tcp_mm, dtype=float),
+                "heading": None if result.heading is None else np.asarray(result.heading, dtype=float),
+                "target": rep.target,
+                "report": rep.as_dict(),
+            }
+        )
         self.bb.set(str(self.params["path_key"]), entry, overwrite=True)
         drift = "" if rep.max_drift_mm is None else f", tip-following drift {rep.max_drift_mm:.2f} mm"
         if rep.blend_error_mm is not None:

@@ -180,6 +180,12 @@ def test_skill_and_cli_take_a_blend_target(world, arm: Arm, tmp_path: Path, caps
     entry = py_trees.blackboard.Blackboard.get("/planned_path")
     assert entry["report"]["blend_error_mm"] <= 0.02 and entry["report"]["tool_bend_deg"] > 20.0
     assert any("blend reachable from the stand-off" in t for t in ev.texts())
+    # The journal and the recorder summarise the blackboard every tick: the path's entry shows its
+    # scalars, not its (N, 3) points (printing those cost 1-2 ms a tick).
+    from executive.runner import summarise
+
+    line = summarise(entry)
+    assert "length_mm=" in line and "array" not in line and len(line) < 120, line
 
     out = tmp_path / "p.yaml"
     rc = cli_main(
