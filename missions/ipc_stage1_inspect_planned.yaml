@@ -11,7 +11,9 @@ description: plan a path to the notch, uncoil, navigate (planned, or the hand-ma
 robot: robots/slender_25dof.yaml
 world: worlds/trent_ipc_mockup.yaml
 pack: embedded
-tick_hz: 50
+# 25 Hz, as the other Trent missions: the drum feeds 2 mm/s, so a tick moves the arm 0.08 mm; 25 and
+# 50 Hz give the same navigation and measurement figures, at half the executive's ticks.
+tick_hz: 25
 blackboard:
   defect_found: false
   use_planned: false
