@@ -499,6 +499,7 @@ def measure_defect(
     """
     from skills.protocol import CameraFrame
 
+    Rp: np.ndarray | None
     if isinstance(left, CameraFrame) and isinstance(right, CameraFrame):
         imgL = np.frombuffer(left.pixels, dtype=np.uint8).reshape(left.height, left.width)
         imgR = np.frombuffer(right.pixels, dtype=np.uint8).reshape(right.height, right.width)
