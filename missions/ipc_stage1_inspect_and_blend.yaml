@@ -15,13 +15,12 @@
 # fails, the fallback retracts along the recorded insertion and the mission fails with the
 # first failure's reason.
 #
-# verify_blend's tolerance: the goal in simulation is 0.02 mm; it is not reached yet. Measured:
-# on the in-process simulator (tests/test_missions.py::test_repair_at_the_standoff) the blend
-# comes out ~0.04 mm deeper than planned all along, because the stereo measurement places the
-# undamaged edge ~0.04 mm into the chord (it reads the 0.8 mm notch as ~0.75-0.78 mm); the
-# re-measured profile error is 0.04-0.05 mm there, and 0.11 mm on the simulated pack (`onwing
-# run`, with its backlash, sag and servo lag). Until that is closed the mission accepts 0.15 mm
-# (the paper achieved 0.2 mm on its arc); an operator sets the engine manual's figure here.
+# verify_blend's tolerance is the simulation goal, 0.02 mm (the paper achieved 0.2 mm on its arc;
+# an operator sets the engine manual's figure here). Measured: the cut lands within 0.001 mm of
+# the plan on the in-process simulator (tests/test_blend_accuracy.py), and verify_blend measures
+# it within 0.003-0.006 mm on the simulated pack. The stereo pair cannot see the last ~0.07 mm
+# at each end of the blend from one stand-off; verify compares the rows where its measurement
+# responds to depth and reports the share compared (blend_check.resolved_fraction).
 mission: ipc_stage1_inspect_and_blend
 description: uncoil, navigate to IPC stage 1, inspect, blend the notch, verify, retract
 robot: robots/slender_25dof.yaml
@@ -83,7 +82,7 @@ tree:
                 limit_span_min: 0.1
                 limit_span_max: 0.9
                 rpm: 8000
-            - verify_blend: {max_error_mm: 0.15}   # goal 0.02 mm; see the note above
+            - verify_blend: {max_error_mm: 0.02}   # the goal in simulation; see the note above
             - retract: {}
       - sequence:
           name: fallback

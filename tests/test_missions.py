@@ -327,14 +327,13 @@ def test_mission_ipc_stage1_inspect_and_blend() -> None:
     assert float(blend["depth_mm"]) > NOTCH_DEPTH_MM  # the notch and its cleanup margin are gone
     assert link.env.materials["ipc_r1/00"].version > 0  # material was removed
     assert _bb("blend_verified") is True
-    assert float(_bb("blend_error_mm")) <= 0.15
+    assert float(_bb("blend_error_mm")) <= 0.02
     assert any(c.startswith("spindle True") for c in link.commands)
     _check_back_out(res, root, link)
 
 
-# about 150 s CPU, most of it executive.runner.summarise rendering plan_path's entry (a plain
-# dict of arrays, whose repr prints them: ~2 ms) once a tick for the status and journal
-@pytest.mark.timeout(1800)
+# ~23 s CPU at 25 Hz (28 639 ticks); the timeout leaves room for a loaded machine
+@pytest.mark.timeout(900)
 def test_mission_ipc_stage1_inspect_planned() -> None:
     path = MISSIONS / "ipc_stage1_inspect_planned.yaml"
     res, root, link = _run(path)
