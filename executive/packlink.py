@@ -507,11 +507,15 @@ class PackLink:
             handler, tok = self._send(key, P.encode(msg), self.advance_timeout_s, "advance")
         except LinkError as exc:
             self.last_failure_wall = time.monotonic()
-            if sp is not None:
-                self._journal_cmd("setpoint", sp, None, str(exc))
-            self._journal_cmd("advance", msg, None, str(exc))
+            self._journal_advance(sp, msg, None, str(exc))
             raise
         self._inflight = (handler, tok, msg, sp)
+
+    def _journal_advance(self, sp: Any, msg: Any, ack: P.Ack | None, error: str) -> None:
+        """Journal an advance, and the setpoint it carried (if any) first, with their outcome."""
+        if sp is not None:
+            self._journal_cmd("setpoint", sp, ack, error)
+        self._journal_cmd("advance", msg, ack, error)
 
     def advance_end(self) -> P.Ack:
         """Wait for the reply of the advance :meth:`advance_begin` sent.
@@ -534,13 +538,9 @@ class PackLink:
                 raise LinkError(f"advance: {exc}") from None
         except LinkError as exc:
             self.last_failure_wall = time.monotonic()
-            if sp is not None:
-                self._journal_cmd("setpoint", sp, None, str(exc))
-            self._journal_cmd("advance", msg, None, str(exc))
+            self._journal_advance(sp, msg, None, str(exc))
             raise
-        if sp is not None:
-            self._journal_cmd("setpoint", sp, ack, "")
-        self._journal_cmd("advance", msg, ack, "")
+        self._journal_advance(sp, msg, ack, "")
         self._took_ack(ack)
         if not ack.ok:
             if sp is not None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import socket
 from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 import py_trees
 import pytest
@@ -29,3 +31,22 @@ def free_port() -> int:
 def port() -> int:
     """A free loopback port for this test."""
     return free_port()
+
+
+@pytest.fixture(scope="session")
+def at_standoff() -> dict[str, Any]:
+    """The arm and the insertion record of following the shipped Trent path to the stand-off
+    (planned once per test session; treat it as read-only)."""
+    import numpy as np
+
+    from skills.arm import Arm
+    from skills.drum import exit_transform
+    from skills.paths import load_path
+    from skills.solvers.tip_follow import TipFollower
+
+    arm = Arm.default()
+    tf = TipFollower(arm, 4.0, exit_transform=lambda f: exit_transform(arm, f))
+    steps = tf.plan(load_path(Path(__file__).resolve().parents[1] / "missions" / "paths" / "trent_xwb_ipc_stage1.yaml"), arm.zero_q(), 0.0)
+    assert steps[-1].ok
+    rec = [(0.0, arm.zero_q())] + [(float(s.insertion_mm), np.asarray(s.q)) for s in steps]
+    return {"arm": arm, "record": rec}

@@ -40,22 +40,6 @@ GOAL_MM = 0.02
 
 
 @pytest.fixture(scope="module")
-def at_standoff() -> dict[str, Any]:
-    """The arm and the insertion record of following the shipped path to the stand-off."""
-    from skills.arm import Arm
-    from skills.drum import exit_transform
-    from skills.paths import load_path
-    from skills.solvers.tip_follow import TipFollower
-
-    arm = Arm.default()
-    tf = TipFollower(arm, 4.0, exit_transform=lambda f: exit_transform(arm, f))
-    steps = tf.plan(load_path(MISSIONS / "paths" / "trent_xwb_ipc_stage1.yaml"), arm.zero_q(), 0.0)
-    assert steps[-1].ok
-    rec = [(0.0, arm.zero_q())] + [(float(s.insertion_mm), np.asarray(s.q)) for s in steps]
-    return {"arm": arm, "record": rec}
-
-
-@pytest.fixture(scope="module")
 def world() -> Any:
     return load_world()
 

@@ -74,22 +74,6 @@ def test_shipped_missions_validate(name: str) -> None:
 
 
 # --------------------------------------------------------------------- at the stand-off
-@pytest.fixture(scope="module")
-def at_standoff() -> dict[str, Any]:
-    """The insertion record of following the shipped path to the stand-off (planned once)."""
-    from skills.arm import Arm
-    from skills.drum import exit_transform
-    from skills.paths import load_path
-    from skills.solvers.tip_follow import TipFollower
-
-    arm = Arm.default()
-    tf = TipFollower(arm, 4.0, exit_transform=lambda f: exit_transform(arm, f))
-    steps = tf.plan(load_path(MISSIONS / "paths" / "trent_xwb_ipc_stage1.yaml"), arm.zero_q(), 0.0)
-    assert steps[-1].ok
-    rec = [(0.0, arm.zero_q())] + [(float(s.insertion_mm), np.asarray(s.q)) for s in steps]
-    return {"arm": arm, "record": rec}
-
-
 def _standoff_link(st: dict[str, Any], world_file: Path, **kw: Any) -> tuple[SimFakeLink, dict[str, Any]]:
     from skills.cables import spool_positions
     from skills.world import load_world
