@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import signal
 import statistics
 import subprocess
 import sys
@@ -76,6 +77,10 @@ def _tokens(c: PackClient) -> list[str]:
     return sorted(str(r.ok.key_expr) for r in c.session.liveliness().get("onwing/@v1/**", timeout=1.0) if r.ok is not None)
 
 
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def _run_once(mission: Path, port: int, robot_id: str, out: Path, timeout_s: float) -> tuple[str, float, float, str]:
     """(outcome line, wall s, peak executive RSS MB, stderr tail)."""
     cmd = [sys.executable, "-m", "executive.cli", "run", str(mission), "--headless", "--connect", f"tcp/127.0.0.1:{port}"]
@@ -121,10 +126,20 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
     ap.add_argument("--short", action="store_true", help="use a short built-in mission (uncoil 5 mm, spindle, retract)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds one mission may take")
     ap.add_argument("--keep", action="store_true", help="keep every run's recording and journal (default: only the last)")
+    ap.add_argument(
+        "--stop-after-min",
+        type=float,
+        default=0.0,
+        help="start no new mission after this many minutes (0: no limit); the verdict then covers the missions run and says so",
+    )
     args = ap.parse_args(argv)
     if args.missions < 1:
         ap.error("--missions must be at least 1")
     robot_id = "soak"
+    # A SIGTERM (a job runner's stop) unwinds like Ctrl-C, so the router, the pack and a running
+    # executive are stopped by the context managers below instead of being left behind.
+    signal.signal(signal.SIGTERM, _interrupt)
+    tick_hz = 50.0
     with tempfile.TemporaryDirectory(prefix="onwing-soak-") as td:
         tmp = Path(td)
         if args.short:
@@ -141,18 +156,22 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
                     print(e, file=sys.stderr)
                 return 2
             world = m.world_file
+            tick_hz = float(m.tick_hz)
         port = free_port()
         print(f"soak: {args.missions} x {mission.name} on one router (port {port}) and one lockstep pack {robot_id!r}")
         rows: list[dict[str, Any]] = []
         t_all = time.monotonic()
         with (
             start_router(port) as router,
-            start_pack(port, robot_id, clock="lockstep", world=world, extra_args=["--telemetry-hz", "50"]) as pack,
+            start_pack(port, robot_id, clock="lockstep", world=world, extra_args=["--telemetry-hz", f"{tick_hz:g}"]) as pack,
             PackClient(port, robot_id) as c,
         ):
             rp, pp = psutil.Process(router.pid), psutil.Process(pack.proc.pid)
             base_tokens = _tokens(c)
             for i in range(args.missions):
+                if args.stop_after_min > 0 and time.monotonic() - t_all > 60.0 * args.stop_after_min:
+                    print(f"  stopped after {i} missions: --stop-after-min {args.stop_after_min:g} reached", flush=True)
+                    break
                 out = tmp / "runs" / f"{i:03d}"
                 line, wall, peak, err = _run_once(mission, port, robot_id, out, args.timeout)
                 if not args.keep and i > 0:
@@ -203,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
     if last["tokens"] != base_tokens:
         problems.append(f"liveliness tokens {base_tokens} -> {last['tokens']}")
     walls = [r["wall_s"] for r in rows]
+    if len(rows) < args.missions:
+        problems.append(f"only {len(rows)} of the {args.missions} missions asked for were run")
     print(
         f"\nmissions {len(rows)}: {sum(r['ok'] for r in rows)} succeeded; wall per mission median {statistics.median(walls):.1f} s "
         f"(min {min(walls):.1f}, max {max(walls):.1f}); total {total:.0f} s"
