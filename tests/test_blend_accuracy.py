@@ -102,7 +102,8 @@ def test_blend_at_the_standoff_is_within_002_mm_true_and_measured(at_standoff: d
     """inspect -> blend -> verify_blend (max 0.02 mm) -> retract: (a) the material left vs the
     plan and (b) the re-measured profile vs the material are each within 0.02 mm."""
     link, bb = _link(at_standoff, world)
-    m = load_mission(_mission(tmp_path, bb[FEED_KEY] - 30.0))
+    to = bb[FEED_KEY] - 30.0
+    m = load_mission(_mission(tmp_path, to))
     root = build_tree(m.root)
     clock = MissionClock("lockstep", m.tick_hz, source=lambda: link.t)
     ex = Executive(root, link, clock, arm=m.arm, world=m.world, blackboard={**m.blackboard, **bb}, heartbeat_s=None)
@@ -122,6 +123,8 @@ def test_blend_at_the_standoff_is_within_002_mm_true_and_measured(at_standoff: d
     assert float(check["error_vs_plan_mm"]) <= GOAL_MM  # where the cameras resolve the edge
     assert float(check["resolved_fraction"]) >= 0.6  # 70-80 % of the rows here: the blind ends are the rest
     assert S["/blend_verified"] is True
+    assert link.env.materials["ipc_r1/00"].version > 0  # material was removed
+    assert link.feed == pytest.approx(to, abs=0.1)  # and the arm retracted 30 mm
 
 
 def test_a_cut_off_the_plan_is_seen_off_the_plan(at_standoff: dict[str, Any], world: Any) -> None:

@@ -192,28 +192,8 @@ def _tip_points(arm: Any, record: list[tuple[float, np.ndarray]]) -> list[np.nda
     return out
 
 
-def test_repair_at_the_standoff(at_standoff: dict[str, Any], tmp_path: Path) -> None:
-    """inspect -> blend -> verify -> retract from the stand-off on the simulated engine."""
-    link, bb = _standoff_link(at_standoff, MISSIONS / "worlds/trent_ipc_mockup.yaml")
-    to = bb[FEED_KEY] - 30.0
-    res, root, link = _run(_mission(tmp_path, REPAIR_TREE % {"to": to}), link, bb)
-    assert res.outcome == "succeeded", _explain(res, root)
-    err = float(res.results["blend_error_mm"])
-    import py_trees
-
-    from skills import blendplan as bp
-    from skills.verify_blend import plan_from_record
-
-    plan = plan_from_record(py_trees.blackboard.Blackboard.storage["/blend_result"])
-    u, depth = link.env.materials["ipc_r1/00"].edge_profile(plan.span_position)
-    true_err = bp.profile_error_mm(plan, u, depth)
-    sel = np.abs(u) <= 0.5 * plan.length_mm
-    e = depth[sel] - bp.arc_depth_mm(plan, u[sel])
-    print("true error by u:", [(round(float(a), 2), round(float(b), 3)) for a, b in zip(u[sel][::15], e[::15], strict=False)])
-    print(f"blend: measured error against the plan {err:.4f} mm, true {true_err:.4f} mm;", res.results["blend_check"])
-    assert err <= 0.1 and true_err <= 0.1
-    assert link.env.materials["ipc_r1/00"].version > 0  # material was removed
-    assert link.feed == pytest.approx(to, abs=0.1)
+# inspect -> blend -> verify -> retract from the stand-off is tests/test_blend_accuracy.py's
+# test_blend_at_the_standoff_is_within_002_mm_true_and_measured (with the 0.02 mm goal).
 
 
 # --------------------------------------------------------------------- whole shipped missions
