@@ -361,11 +361,7 @@ class PackLink:
         if self._pending_sp is not None and name != "setpoint":
             self._flush_setpoint()  # the pack gets the commands in the order they were made
         try:
-            raw = self._query(self.keys.pack_cmd(name), P.encode(cmd), timeout_s or self.command_timeout_s, name)
-            try:
-                ack = P.decode_ack(raw)
-            except P.ProtocolError as exc:
-                raise LinkError(f"{name}: {exc}") from None
+            ack = _decode_ack(self._query(self.keys.pack_cmd(name), P.encode(cmd), timeout_s or self.command_timeout_s, name), name)
         except LinkError as exc:
             self.last_failure_wall = time.monotonic()
             self._journal_cmd(name, cmd, None, str(exc))
@@ -531,11 +527,7 @@ class PackLink:
         self._inflight = None
         key = self.keys.pack_cmd("advance")
         try:
-            raw = self._receive(handler, tok, key, self.advance_timeout_s, "advance")
-            try:
-                ack = P.decode_ack(raw)
-            except P.ProtocolError as exc:
-                raise LinkError(f"advance: {exc}") from None
+            ack = _decode_ack(self._receive(handler, tok, key, self.advance_timeout_s, "advance"), "advance")
         except LinkError as exc:
             self.last_failure_wall = time.monotonic()
             self._journal_advance(sp, msg, None, str(exc))
@@ -615,3 +607,11 @@ class PackLink:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _decode_ack(raw: bytes, name: str) -> P.Ack:
+    """The pack's reply to command ``name``, validated (a malformed reply is a LinkError)."""
+    try:
+        return P.decode_ack(raw)
+    except P.ProtocolError as exc:
+        raise LinkError(f"{name}: {exc}") from None
