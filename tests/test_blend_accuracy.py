@@ -33,7 +33,7 @@ from skills.world import load_world
 from skills.world.cameras import Renderer
 from skills.world.material import BladeMaterial
 from skills.world.measure import expected_measurement, measure_defect
-from tests.fakes import SimFakeLink
+from tests.fakes import SimFakeLink, lockstep_executor
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 GOAL_MM = 0.02
@@ -107,6 +107,9 @@ def test_blend_at_the_standoff_is_within_002_mm_true_and_measured(at_standoff: d
     root = build_tree(m.root)
     clock = MissionClock("lockstep", m.tick_hz, source=lambda: link.t)
     ex = Executive(root, link, clock, arm=m.arm, world=m.world, blackboard={**m.blackboard, **bb}, heartbeat_s=None)
+    # The in-process pack steps in microseconds: without this the tick loop can starve the
+    # measuring worker of the GIL and run mission time out (CI did: 200 000 ticks in inspect).
+    lockstep_executor(ex, link)
     res = ex.run(max_ticks=200_000)
     assert res.outcome == "succeeded", f"{res.outcome}: {res.reason}\n{render(root)}"
     S = py_trees.blackboard.Blackboard.storage
