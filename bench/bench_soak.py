@@ -4,7 +4,11 @@ Not a test (too long for the suite). Starts a router and a simulated pack (locks
 mission's world), then runs ``onwing run MISSION --connect ... --headless`` N times in a row (each
 run a fresh executive process, recording and journal on; the pack publishes one frame per tick,
 as the embedded lockstep pack of ``onwing run`` does). A mission that fails with the arm out is
-followed by ``onwing recover --yes`` so the next one starts at feed 0. After every mission it samples, with
+followed by ``onwing recover --yes`` so the next one starts at feed 0. With a world, the pack runs
+with its test control on (``--fault-injection``) and, after every mission, gets its simulated
+blades back as built (``restore_blades``): every demo then inspects and blends the same notch, as
+it would on the next engine, instead of re-blending a blade that earlier missions already cut (after
+six blends the seventh would be refused as deeper than the limit). After every mission it samples, with
 psutil, the resident memory, threads and open files of the router and the pack (and the peak
 memory of that mission's executive), the router's established TCP connections and the
 liveliness tokens on the router (sessions). At the end it prints medians and a verdict:
@@ -163,7 +167,14 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
         t_all = time.monotonic()
         with (
             start_router(port) as router,
-            start_pack(port, robot_id, clock="lockstep", world=world, extra_args=["--telemetry-hz", f"{tick_hz:g}"]) as pack,
+            start_pack(
+                port,
+                robot_id,
+                clock="lockstep",
+                world=world,
+                fault_injection=world is not None,
+                extra_args=["--telemetry-hz", f"{tick_hz:g}"],
+            ) as pack,
             PackClient(port, robot_id) as c,
         ):
             rp, pp = psutil.Process(router.pid), psutil.Process(pack.proc.pid)
@@ -203,6 +214,10 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
                         j = sorted(out.glob("*.jsonl"))
                         rc = _recover(j[-1], port, robot_id) if j else None
                         print(f"      onwing recover: exit {rc}; feed now {c.state().drum_feed_mm:.2f} mm")
+                if world is not None:  # the next mission meets the blade as built, not as this one left it
+                    ack = c.send("fault", kind="restore_blades")
+                    if not ack.ok:
+                        print(f"      restore_blades refused: {ack.error}")
         total = time.monotonic() - t_all
     first, last = rows[0], rows[-1]
     problems: list[str] = []

@@ -106,6 +106,14 @@ class SimEnvironment:
         self.removed_mm = max(self.removed_mm, inc)
         return inc
 
+    def restore_blades(self) -> int:
+        """Put every blade's material back as the world file builds it (the cuts are forgotten);
+        a simulator's reset between missions. Returns the number of blades restored."""
+        for mat in self.materials.values():
+            mat.restore()
+        self.removed_mm = 0.0
+        return len(self.materials)
+
     def profile(self, blade: str) -> tuple[np.ndarray, np.ndarray]:
         """A blade's leading-edge profile: (span stations mm from the hub, cut-back depth mm)."""
         mat = self.materials.get(blade)

@@ -470,9 +470,21 @@ class PackSim:
             raise P.ProtocolError(f"motor index {i} out of range 0..24 (spools 0..23, drum 24)")
         if kind in ("snap_cable", "over_tension") and not 0 <= i < P.N_CABLES:
             raise P.ProtocolError(f"cable index {i} out of range 0..{P.N_CABLES - 1}")
+        if kind == "restore_blades":
+            self._restore_blades()
+            return
         log.warning("fault injection: %s index %d value %g duration %g s", kind, i, msg.value, msg.duration_s)
         self._apply_injection(kind, i, msg.value, until)
         self.motors.wake()
+
+    def _restore_blades(self) -> None:
+        if self.env is None:
+            raise P.ProtocolError("restore_blades: this pack has no world (start it with --world)")
+        if self.spindle.on or self.spindle.rpm > 0.0:
+            raise P.ProtocolError("restore_blades: the spindle is running; switch it off and wait until it has stopped")
+        with self.env_lock:
+            n = self.env.restore_blades()
+        log.warning("test control: %d simulated blade(s) restored as built (their cuts forgotten)", n)
 
     def _apply_injection(self, kind: str, i: int, value: float, until: int) -> None:
         if kind == "stall":

@@ -74,7 +74,7 @@ SCHEMA = 1
 N_SPOOLS = 24
 N_CABLES = 48
 N_MOTORS = 26  # 24 spools, the drum (24), the spindle (25)
-FAULT_KINDS = ("stall", "encoder_jump", "snap_cable", "freeze_telemetry", "drop_telemetry", "over_tension", "clear")
+FAULT_KINDS = ("stall", "encoder_jump", "snap_cable", "freeze_telemetry", "drop_telemetry", "over_tension", "clear", "restore_blades")
 MAX_FRAME_BYTES = 64 * 1024  # commands larger than this are refused unread
 
 TELEMETRY_STATES = ("ok", "hold", "fault", "estop")
@@ -175,7 +175,8 @@ class StateQuery(_Msg, tag="state"):
 
 class FaultInject(_Msg, tag="fault"):
     """Tests only: inject a fault. kind: stall, encoder_jump, snap_cable, freeze_telemetry,
-    drop_telemetry, over_tension, clear. ``index`` is a motor (0..25) or cable (0..47)."""
+    drop_telemetry, over_tension, clear; or restore_blades (a simulator's reset between
+    missions: the simulated blades lose their cuts). ``index`` is a motor (0..25) or cable (0..47)."""
 
     kind: str
     index: int = 0

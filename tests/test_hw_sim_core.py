@@ -435,3 +435,29 @@ def test_estop_reason_is_in_the_telemetry_until_reset(arm: Arm) -> None:
     assert t.state == "estop" and len(t.estop_reason) == 200 and t.estop_reason.endswith("..."), "bounded"
     assert _cmd(sim, "reset").ok
     assert _cmd(sim, "state").telemetry.estop_reason == ""
+
+
+def test_restore_blades_is_test_control_refused_without_a_world_or_with_the_spindle_on(arm: Arm) -> None:
+    from hw_sim.environment import SimEnvironment
+    from skills.world import load_world
+
+    sim, _ = _sim(arm)
+    assert "fault injection is off" in _cmd(sim, "fault", kind="restore_blades").error
+    sim, _ = _sim(arm, fault_injection=True)
+    assert "no world" in _cmd(sim, "fault", kind="restore_blades").error
+    world = load_world()
+    env = SimEnvironment(world, arm)
+    (d,) = world.defects
+    env.materials[d.blade].set_profile(np.array([0.0, world.row(d.blade.split("/")[0]).span_mm]), np.array([1.4, 1.4]))
+    sim, _ = _sim(arm, fault_injection=True, env=env, lockstep=True)
+    assert _cmd(sim, "reset").ok and _cmd(sim, "spindle", on=True, rpm=5000.0).ok
+    for _ in range(10):
+        _cmd(sim, "advance", dt_s=0.02)
+    ack = _cmd(sim, "fault", kind="restore_blades")
+    assert not ack.ok and "spindle is running" in ack.error and env.profile(d.blade)[1].max() > 1.39
+    assert _cmd(sim, "spindle", on=False, rpm=0.0).ok
+    assert "spindle is running" in _cmd(sim, "fault", kind="restore_blades").error  # still spinning down
+    for _ in range(100):
+        _cmd(sim, "advance", dt_s=0.02)
+    assert _cmd(sim, "fault", kind="restore_blades").ok
+    assert math.isclose(env.profile(d.blade)[1].max(), d.depth_mm, abs_tol=1e-9)

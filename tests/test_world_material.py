@@ -124,3 +124,33 @@ def test_sim_environment_reports_contacts(world, arm):
     env = SimEnvironment(world, arm)
     res = env.clearance(forward_kinematics(arm, arm.zero_q()).backbone_mm)
     assert res.contacts and all(isinstance(c.surface, str) and 0 <= c.section < 12 for c in res.contacts)
+
+
+def test_restore_blades_gives_back_the_blades_as_built_and_the_cameras_see_it(world, arm):
+    """The simulator's reset between missions (bench_soak): cuts on the notched blade and on a
+    blade first cut in this run are forgotten, and the next image is the image of a fresh pack."""
+    from hw_sim.environment import SimEnvironment
+
+    env = SimEnvironment(world, arm, noise_dn=0.0)
+    (d,) = world.defects
+    as_built = env.profile(d.blade)[1].copy()
+    E = world.edge_frame(d.blade, d.span_position, base=True)
+    eye = np.eye(4)
+    eye[:3, :3] = E[:3, :3]
+    eye[:3, 3] = E[:3, 3] - 15.0 * E[:3, 1]  # 15 mm in front of the notch, looking along the chord
+    for blade, v in ((d.blade, 1.0), ("ipc_r1/07", 0.2)):
+        Eb = world.edge_frame(blade, d.span_position if blade == d.blade else 0.3, base=True)
+        p0, p1 = np.eye(4), np.eye(4)
+        p0[:3, 3] = Eb[:3, 3] - 3.0 * Eb[:3, 1]
+        p1[:3, 3] = Eb[:3, 3] + v * Eb[:3, 1]
+        env.step(p0, 10000.0, 0.01)
+        assert env.step(p1, 10000.0, 0.01) > 0.0
+    cut_img = env.capture("left", eye, 1.0).pixels
+    v_notch = env.materials[d.blade].version
+    assert env.restore_blades() == 2
+    assert env.removed_mm == 0.0 and env.materials[d.blade].version > v_notch
+    assert np.array_equal(env.profile(d.blade)[1], as_built)
+    assert not env.profile("ipc_r1/07")[1].any()
+    img = env.capture("left", eye, 1.0).pixels
+    fresh = SimEnvironment(world, arm, noise_dn=0.0).capture("left", eye, 1.0).pixels
+    assert img == fresh and img != cut_img

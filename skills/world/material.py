@@ -60,11 +60,23 @@ class BladeMaterial:
             raise ValueError(f"window {window_mm} mm must lie within the {span:.1f} mm span of {blade}")
         n = int(round((w1 - w0) / resolution_mm)) + 1
         self.w_mm = np.linspace(w0, w1, n)
-        self._depth = np.zeros(n)
-        for d in defects if as_built else ():
-            self._depth = np.maximum(self._depth, d.depth_at(self.w_mm, span))
+        self.as_built = bool(as_built)
+        self._depth = self._initial_depth()
         self.version = 0
         self.outside_window_cuts = 0
+
+    def _initial_depth(self) -> np.ndarray:
+        depth = np.zeros(len(self.w_mm))
+        for d in self.world.defects_on(self.blade) if self.as_built else ():
+            depth = np.maximum(depth, d.depth_at(self.w_mm, self.span_mm))
+        return depth
+
+    def restore(self) -> None:
+        """Forget every cut: the edge is again as it was made (the world's defects, or the
+        nominal edge when ``as_built`` is False). The version moves on, so images re-mesh it."""
+        self._depth = self._initial_depth()
+        self.outside_window_cuts = 0
+        self.version += 1
 
     # ------------------------------------------------------------------ queries
     @property
