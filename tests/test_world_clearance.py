@@ -151,3 +151,44 @@ def test_a_bad_backbone_is_refused(clearance):
     bad[2, 1] = np.nan
     with pytest.raises(ValueError, match="non-finite"):
         clearance.check(bad)
+
+
+def test_the_check_gives_what_the_pre_change_check_gave_bit_for_bit(world, arm, path):
+    """The faster check (issue 6) keeps every figure of the one it replaced (kept as the bench's
+    baseline, bench/clearance_baseline.py): distances, nearest surfaces and contacts, along the
+    insertion, off it, and pushed into the walls and a vane, with and without a contact margin."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "clearance_baseline", Path(__file__).resolve().parents[1] / "bench" / "clearance_baseline.py"
+    )
+    assert spec is not None and spec.loader is not None
+    baseline = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(baseline)
+    BaselineClearance = baseline.BaselineClearance
+
+    rng = np.random.default_rng(7)
+    feed_end = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    cases = []
+    for feed in np.linspace(0.0, feed_end, 12):
+        pts, rad, sec = follow_the_leader_body(
+            path, feed, arm.total_length_mm, arm.section_starts_mm, arm.section_outer_radii_mm, arm.end_effector.length_mm, step_mm=2.64
+        )
+        cases += [(pts, rad, sec), (pts + rng.normal(0.0, 4.0, pts.shape), rad, sec), (pts, None, None)]
+    fk = forward_kinematics(arm, arm.zero_q())
+    cases.append((fk.backbone_mm, None, None))
+    row = world.row("igv")
+    le = world.blade_local_to_engine("igv/10", np.array([[-3.0, 0.0, 0.5 * row.span_mm]]))[0]
+    cases.append((world.to_base(le - np.outer(np.linspace(40.0, 0.0, 21), [1.0, 0.0, 0.0])), np.full(21, 6.5), np.full(21, 11)))
+    cases.append((np.vstack([np.column_stack([np.linspace(-30.0, -1.0, 5), np.zeros(5), np.zeros(5)]), fk.backbone_mm[:40]]), None, None))
+    n_contacts = 0
+    for margin in (0.0, 12.0):
+        new, old = Clearance(world, arm, contact_margin_mm=margin), BaselineClearance(world, arm, contact_margin_mm=margin)
+        for pts, rad, sec in cases:
+            a, b = new.check(pts, rad, sec), old.check(pts, rad, sec)
+            assert np.array_equal(a.min_distance_mm, b.min_distance_mm) and a.nearest_surface == b.nearest_surface
+            assert np.array_equal(a.point_distance_mm, b.point_distance_mm, equal_nan=True)
+            assert [tuple(vars(c).values()) for c in a.contacts] == [tuple(vars(c).values()) for c in b.contacts]
+            n_contacts += len(a.contacts)
+    assert n_contacts > 10

@@ -72,28 +72,39 @@ class SectionField:
             vals[far] += float(np.median(exact[ring] - vals[near][ring])) * np.sign(vals[far])
         vals[near] = exact
         self.grid = vals.reshape(self.shape)
+        self._flat = self.grid.reshape(-1)
         self.box = (self.outline.min(axis=0), self.outline.max(axis=0))
 
     def __call__(self, at: np.ndarray) -> np.ndarray:
         """Signed distance (negative inside) at (N, 2) points (a, t), mm."""
-        g = (at - self.lo) / self.res
-        ja, it = g[:, 0], g[:, 1]
+        ja = (at[:, 0] - self.lo[0]) / self.res
+        it = (at[:, 1] - self.lo[1]) / self.res
         ok = (ja >= 0) & (it >= 0) & (ja < self.shape[1] - 1) & (it < self.shape[0] - 1)
+        if ok.all():
+            return self._bilinear(ja, it)
         out = np.empty(len(at))
         if ok.any():
-            j0 = ja[ok].astype(int)
-            i0 = it[ok].astype(int)
-            fa = ja[ok] - j0
-            ft = it[ok] - i0
-            G = self.grid
-            out[ok] = (G[i0, j0] * (1 - fa) + G[i0, j0 + 1] * fa) * (1 - ft) + (G[i0 + 1, j0] * (1 - fa) + G[i0 + 1, j0 + 1] * fa) * ft
-        if not ok.all():  # far away: the distance to the outline's bounding box (a lower bound)
-            lo, hi = self.box
-            q = at[~ok]
-            out[~ok] = np.hypot(
-                np.maximum(np.maximum(lo[0] - q[:, 0], q[:, 0] - hi[0]), 0.0), np.maximum(np.maximum(lo[1] - q[:, 1], q[:, 1] - hi[1]), 0.0)
-            )
+            out[ok] = self._bilinear(ja[ok], it[ok])
+        # far away: the distance to the outline's bounding box (a lower bound)
+        lo, hi = self.box
+        q = at[~ok]
+        out[~ok] = np.hypot(
+            np.maximum(np.maximum(lo[0] - q[:, 0], q[:, 0] - hi[0]), 0.0), np.maximum(np.maximum(lo[1] - q[:, 1], q[:, 1] - hi[1]), 0.0)
+        )
         return out
+
+    def _bilinear(self, ja: np.ndarray, it: np.ndarray) -> np.ndarray:
+        j0 = ja.astype(np.intp)
+        i0 = it.astype(np.intp)
+        fa = ja - j0
+        ft = it - i0
+        k = i0 * self.shape[1] + j0
+        G = self._flat
+        g00, g01 = G.take(k), G.take(k + 1)
+        k += self.shape[1]
+        g10, g11 = G.take(k), G.take(k + 1)
+        ga = 1 - fa
+        return (g00 * ga + g01 * fa) * (1 - ft) + (g10 * ga + g11 * fa) * ft
 
 
 @dataclass(frozen=True)
@@ -186,6 +197,8 @@ class Clearance:
         segs_a = np.vstack([self._inner[:-1], self._outer[:-1]])
         segs_ab = np.vstack([np.diff(self._inner, axis=0), np.diff(self._outer, axis=0)])
         self._wall_segs = (segs_a, segs_ab, np.maximum((segs_ab**2).sum(axis=1), 1e-300), len(self._inner) - 1)
+        a, ab, L2, k = self._wall_segs
+        self._wall_cols = (a[:, 0:1], a[:, 1:2], ab[:, 0:1], ab[:, 1:2], L2[:, None], k)
         self._rows = []
         for row in world.rows:
             a0, a1 = row.aerofoil.axial_extent_mm
@@ -208,15 +221,23 @@ class Clearance:
         self._section_radii = np.asarray(arm.section_outer_radii_mm)
 
     # ------------------------------------------------------------------ core
-    def _wall_distances(self, xr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Unsigned distance of (x, r) points to the hub and casing profiles (one pass over both)."""
-        a, ab, L2, k = self._wall_segs
-        px, py = xr[:, 0:1], xr[:, 1:2]
-        dx, dy = px - a[:, 0], py - a[:, 1]
-        t = np.clip((dx * ab[:, 0] + dy * ab[:, 1]) / L2, 0.0, 1.0)
-        ex, ey = dx - t * ab[:, 0], dy - t * ab[:, 1]
-        d2 = ex * ex + ey * ey
-        return np.sqrt(d2[:, :k].min(axis=1)), np.sqrt(d2[:, k:].min(axis=1))
+    def _wall_distances(self, x: np.ndarray, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unsigned distance of (x, r) points to the hub and casing profiles (one pass over both;
+        segments along the first axis, so that the minimum over them is elementwise)."""
+        ax, ay, abx, aby, L2, k = self._wall_cols
+        dx = x - ax  # (segments, N)
+        dy = rho - ay
+        t = dx * abx
+        t += dy * aby
+        t /= L2
+        np.maximum(t, 0.0, out=t)
+        np.minimum(t, 1.0, out=t)
+        ex = dx - t * abx
+        ey = dy - t * aby
+        ex *= ex
+        ey *= ey
+        ex += ey
+        return np.sqrt(ex[:k].min(axis=0)), np.sqrt(ex[k:].min(axis=0))
 
     def distances(self, points_base_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Centreline distance of points (N, 3, base frame) to the world and the surface code.
@@ -228,8 +249,7 @@ class Clearance:
         P = np.asarray(points_base_mm, dtype=float) @ self._R + self._t
         x = P[:, 0]
         rho = np.hypot(P[:, 1], P[:, 2])
-        xr = np.column_stack([x, rho])
-        d_in, d_out = self._wall_distances(xr)
+        d_in, d_out = self._wall_distances(x, rho)
         within = (x >= self._x_range[0]) & (x <= self._x_range[1])
         r_in = np.interp(x, self._inner[:, 0], self._inner[:, 1])
         r_out = np.interp(x, self._outer[:, 0], self._outer[:, 1])
@@ -238,7 +258,10 @@ class Clearance:
         best = np.where(d_in <= d_out, d_in, d_out)
         code = np.where(d_in <= d_out, -1, -2)
         phi = None
+        x_lo, x_hi = float(x.min()), float(x.max())
         for ri, (row, poly, x0, x1, tan_st, (a0, a1), fld) in enumerate(self._rows):
+            if max(x0 - x_hi, x_lo - x1) >= float(best.max()):
+                continue  # every point is axially farther from the row than from the walls
             gap = np.maximum(x0 - x, x - x1)
             sel = np.nonzero(gap < best)[0]
             if sel.size == 0:
@@ -247,7 +270,7 @@ class Clearance:
                 phi = np.arctan2(-P[:, 1], P[:, 2])
             xs, rs, ps = x[sel], rho[sel], phi[sel]
             a = xs - row.axial_position_mm
-            t_mid = np.clip(a, a0, a1) * tan_st
+            t_mid = np.minimum(np.maximum(a, a0), a1) * tan_st
             rel = ps - row.phase_rad - t_mid / rs
             kf = np.floor(rel / row.pitch_rad)
             n_s = sel.size
@@ -321,18 +344,25 @@ class Clearance:
         contacts: list[Contact] = []
         if idx.size == 0:
             return ClearanceResult(mins, tuple(nearest), tuple(contacts), dist)
-        pair = idx[:-1][np.diff(idx) == 1]  # segments with both ends outside the guide
-        Q = np.vstack([B[idx], 0.5 * (B[pair] + B[pair + 1])]) if self.refine_within_mm > 0 else B[idx]
+        if idx.size == n:  # the whole arm out of the guide (the usual case): slices, not gathers
+            pair = idx[:-1]
+            Q = np.concatenate([B, 0.5 * (B[:-1] + B[1:])]) if self.refine_within_mm > 0 else B
+        else:
+            pair = idx[:-1][np.diff(idx) == 1]  # segments with both ends outside the guide
+            Q = np.vstack([B[idx], 0.5 * (B[pair] + B[pair + 1])]) if self.refine_within_mm > 0 else B[idx]
         d, c = self.distances(Q)
         m = idx.size
         dist[idx] = d[:m] - rad[idx]
         all_d = d - np.concatenate([rad[idx], np.maximum(rad[pair], rad[pair + 1])])[: len(d)]
         all_s = np.concatenate([sec[idx], np.where(rad[pair] >= rad[pair + 1], sec[pair], sec[pair + 1])])[: len(d)]
-        order = np.argsort(all_d, kind="stable")
-        secs, first = np.unique(all_s[order], return_index=True)
-        for s_, j in zip(secs, order[first]):
-            mins[s_] = all_d[j]
-            nearest[s_] = self.surface_name(int(c[j]))
+        # each section's nearest: its smallest distance, the first such on a tie
+        np.minimum.at(mins, all_s, all_d)
+        cand = np.flatnonzero(all_d == mins[all_s])
+        first = np.full(n_sec, len(all_d))
+        np.minimum.at(first, all_s[cand], cand)
+        for s_, j in enumerate(first.tolist()):
+            if j < len(all_d):
+                nearest[s_] = self.surface_name(int(c[j]))
         hit = np.nonzero(all_d <= self.contact_margin_mm)[0]
         if hit.size:
             seen: dict[tuple[int, int], int] = {}
