@@ -1,15 +1,20 @@
 """Benchmarks of the engine mock-up: clearance check, tip-camera render, notch measurement.
 
-Run: ``python bench/bench_world.py`` (about a minute). Prints medians, and the clearance check
-against a python-fcl baseline (capsules vs the world's BVH meshes) measured in the same run.
-Wall times depend on what else the machine runs; the render's CPU time (both threads) does
-much less.
+Run: ``python bench/bench_world.py [--hog] [--no-table]`` (about a minute; ``--hog`` measures
+the check and the frame again with one core taken by a busy loop). Prints medians, and ratios
+measured in the same run: the clearance check against a python-fcl baseline (capsules vs the
+world's BVH meshes) and against the check before issue 6's CPU work
+(``bench/clearance_baseline.py``), the frame against the renderer before it
+(``bench/render_baseline.py``). Wall times depend on what else the machine runs; CPU times
+(``time.process_time``: every thread of the process) much less.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -17,11 +22,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from skills.arm import Arm  # noqa: E402
 from skills.world import load_world  # noqa: E402
 from skills.world.cameras import Renderer  # noqa: E402
-from skills.world.clearance import Clearance, body_radii  # noqa: E402
+from skills.world.clearance import Clearance  # noqa: E402
 from skills.world.design import follow_the_leader_body, load_paper_path, path_frames  # noqa: E402
 from skills.world.measure import measure_defect  # noqa: E402
 
@@ -75,61 +81,114 @@ def _fcl_baseline(world, pts: np.ndarray, rad: np.ndarray, sec: np.ndarray, n_se
     return run, len(caps)
 
 
+def _frame_costs(renderers: dict, C: np.ndarray, light: np.ndarray, n: int = 12) -> dict[str, tuple[float, float, float]]:
+    """Median wall, CPU over all threads (``process_time``) and the calling thread's CPU of a
+    frame, per renderer, in blocks (A, B, A, B...) a second apart: the pre-change renderer's
+    BLAS threads spin on after it, which must not be billed to the next one."""
+    out: dict[str, list[tuple[float, float, float]]] = {k: [] for k in renderers}
+    for _ in range(2):
+        for k, rr in renderers.items():
+            time.sleep(1.0)
+            for _ in range(n // 2):
+                w, c, m = time.perf_counter(), time.process_time(), time.thread_time()
+                rr.render(C, light)
+                out[k].append((time.perf_counter() - w, time.process_time() - c, time.thread_time() - m))
+    return {k: tuple(float(np.median([v[i] for v in vals])) for i in range(3)) for k, vals in out.items()}  # type: ignore[misc]
+
+
+def _check_costs(checks: dict, pts: np.ndarray, rad: np.ndarray, sec: np.ndarray, n: int = 100) -> dict[str, tuple[float, float]]:
+    """Median wall and CPU of ``check`` per implementation, in interleaved blocks of ``n``."""
+    out: dict[str, list[tuple[float, float]]] = {k: [] for k in checks}
+    for _ in range(5):
+        for k, c in checks.items():
+            w, c0 = time.perf_counter(), time.process_time()
+            for _ in range(n):
+                c.check(pts, rad, sec)
+            out[k].append(((time.perf_counter() - w) / n, (time.process_time() - c0) / n))
+    return {k: (float(np.median([v[0] for v in vals])), float(np.median([v[1] for v in vals]))) for k, vals in out.items()}
+
+
+def _speed(cl, cl0, pts, rad, sec, r, r0, C, light, label: str) -> None:
+    """The clearance check and the frame, this implementation and the pre-change one, same run."""
+    chk = _check_costs({"this": cl, "before": cl0}, pts, rad, sec)
+    (tw, tc), (bw, bc) = chk["this"], chk["before"]
+    print(f"{label}:")
+    print(
+        f"  Clearance.check median {tw * 1e3:.3f} ms wall, {tc * 1e3:.3f} ms CPU; before (same run) {bw * 1e3:.3f} ms wall, "
+        f"{bc * 1e3:.3f} ms CPU: ratio {bc / tc:.2f}x CPU"
+    )
+    frames = _frame_costs({"this": r, "before": r0}, C, light)
+    (w1, c1, m1), (w0, c0_, m0) = frames["this"], frames["before"]
+    print(
+        f"  640x480 frame median {w1 * 1e3:.1f} ms wall, {c1 * 1e3:.1f} ms CPU over all threads ({m1 * 1e3:.1f} ms of it the calling "
+        f"thread's); before (same run) {w0 * 1e3:.1f} ms wall, {c0_ * 1e3:.1f} ms CPU ({m0 * 1e3:.1f} ms): ratio {c0_ / c1:.1f}x CPU, "
+        f"{w0 / w1:.1f}x wall"
+    )
+
+
 def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hog", action="store_true", help="measure the check and the frame again with one core taken by a busy loop")
+    ap.add_argument("--no-table", action="store_true", help="skip the measurement table")
+    args = ap.parse_args()
+    from clearance_baseline import BaselineClearance
+    from render_baseline import BaselineRenderer
+
+    from skills.world.cameras import camera_poses
+
     arm = Arm.default()
     world = load_world()
     path = load_paper_path(1.0)
     t0 = time.perf_counter()
     cl = Clearance(world, arm)
     t_build = time.perf_counter() - t0
+    cl0 = BaselineClearance(world, arm)
     feed = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
-    # the arm at the end of the insertion, sampled like the FK backbone (481 points)
-    idx, _r = body_radii(arm)
+    # the arm at the end of the insertion, sampled like the FK backbone
     pts, rad, sec = follow_the_leader_body(
         path, feed, arm.total_length_mm, arm.section_starts_mm, arm.section_outer_radii_mm, arm.end_effector.length_mm, step_mm=2.64
     )
     n = len(pts)
-    cl.check(pts, rad, sec)
-    t_check = _median_s(lambda: cl.check(pts, rad, sec), 300)
-    c0 = time.process_time()
-    for _ in range(300):
-        cl.check(pts, rad, sec)
-    cpu_check = (time.process_time() - c0) / 300
     res = cl.check(pts, rad, sec)
     print(f"clearance: {n}-point arm, world fields built in {t_build * 1e3:.0f} ms")
-    print(
-        f"  Clearance.check median {t_check * 1e3:.3f} ms wall, {cpu_check * 1e3:.3f} ms CPU (min clearance {res.min_mm:.2f} mm to {res.nearest_surface[int(np.argmin(res.min_distance_mm))]})"
-    )
+    print(f"  min clearance {res.min_mm:.2f} mm to {res.nearest_surface[int(np.argmin(res.min_distance_mm))]}")
+    t_check = _median_s(lambda: cl.check(pts, rad, sec), 300)
     try:
         run, ncap = _fcl_baseline(world, pts, rad, sec, arm.n_sections)
         t_fcl = _median_s(run, 3)
         print(
-            f"  python-fcl baseline ({ncap} capsules vs BVH meshes, broad phase) median {t_fcl * 1e3:.1f} ms: ratio {t_fcl / t_check:.0f}x"
+            f"  python-fcl baseline ({ncap} capsules vs BVH meshes, broad phase) median {t_fcl * 1e3:.1f} ms, "
+            f"Clearance.check {t_check * 1e3:.3f} ms (wall): ratio {t_fcl / t_check:.0f}x"
         )
     except Exception as exc:  # pragma: no cover - only if fcl is missing
         print(f"  python-fcl baseline not run: {exc}")
 
-    # render
+    # render: this renderer against the pre-change one (bench/render_baseline.py) in the same run
     r = Renderer(world, arm.end_effector.cameras)
+    r0 = BaselineRenderer(world, arm.end_effector.cameras)
     F = path_frames(path)[-1]
     tcp = np.eye(4)
     tcp[:3, :3] = F
     tcp[:3, 3] = path[-1] + arm.end_effector.length_mm * F[:, 0]
     r.render_stereo(tcp)
+    r0.render_stereo(tcp)
     E = world.engine_from_base
-    from skills.world.cameras import camera_poses
-
     C = E @ camera_poses(tcp, arm.end_effector.cameras)["left"]
     light = (E @ np.append(tcp[:3, 3], 1.0))[:3]
-    t_frame = _median_s(lambda: r.render(C, light), 15)
-    cpu = []
-    for _ in range(15):
-        c0 = time.process_time()
-        r.render(C, light)
-        cpu.append(time.process_time() - c0)
+    a, b = r.render(C, light, seed=3)[0], r0.render(C, light, seed=3)[0]
+    print(f"render: 640x480 frame at the end of the insertion ({r.last_stats}; before: {r0.last_stats})")
     print(
-        f"render: 640x480 frame median {t_frame * 1e3:.1f} ms wall, {statistics.median(cpu) * 1e3:.1f} ms CPU over both threads ({r.last_stats})"
+        f"  images: {np.mean(a != b) * 100:.2f} % of pixels differ from before's, by at most {np.max(np.abs(a.astype(int) - b))} grey levels"
     )
+    _speed(cl, cl0, pts, rad, sec, r, r0, C, light, "speed, as the machine is")
+    if args.hog:
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        try:
+            time.sleep(0.5)
+            _speed(cl, cl0, pts, rad, sec, r, r0, C, light, "speed with one core taken by a busy loop")
+        finally:
+            hog.kill()
+            hog.wait(timeout=10)
 
     # the anti-aliasing's cost: 16 rays per edge pixel against the earlier 8 (interleaved, same run)
     import skills.world.cameras as cameras_mod
@@ -147,6 +206,8 @@ def main() -> int:
     m8, m16 = statistics.median(cpu_aa[8]), statistics.median(cpu_aa[16])
     print(f"  anti-aliasing: 16 rays per edge pixel {m16 * 1e3:.1f} ms CPU, 8 rays {m8 * 1e3:.1f} ms: ratio {m16 / m8:.2f}")
 
+    if args.no_table:
+        return 0
     # measurement error vs stand-off
     from skills.blend import edge_frame
     from skills.inspect import defect_record

@@ -190,3 +190,83 @@ def test_camera_frames_are_accepted_and_a_blade_out_of_view_is_an_error(world, a
         measure_defect(fl, fr, world=world, blade="ipc_r1/18")  # the blade at the bottom of the engine
     with pytest.raises(KeyError, match="left, right"):
         env.capture("middle", tcp, 1.0)
+
+
+def _bench_view(world, arm) -> tuple[np.ndarray, np.ndarray]:
+    """Left camera pose and light (engine frame) at the end of the paper's insertion."""
+    path = load_paper_path(1.0)
+    F = path_frames(path)[-1]
+    tcp = np.eye(4)
+    tcp[:3, :3] = F
+    tcp[:3, 3] = path[-1] + arm.end_effector.length_mm * F[:, 0]
+    E = world.engine_from_base
+    return E @ camera_poses(tcp, arm.end_effector.cameras)["left"], (E @ np.append(tcp[:3, 3], 1.0))[:3]
+
+
+def test_runs_of_one_cut_depth_are_lofted_through_their_ends_and_image_the_same(world, arm):
+    """The notched blade's 0.02 mm material stations are merged where the depth does not change:
+    every station where it changes is kept, no gap exceeds 4 mm, and the depth the cameras see
+    of the blade is the same surface (within 0.001 mm) as with every station lofted."""
+    from skills.world.meshes import MERGE_FLAT_MM, aerofoil_mesh, flat_stations_merged
+
+    (d,) = world.defects
+    mat = BladeMaterial(world, d.blade)
+    w, u0 = mat.mesh_stations()
+    keep = flat_stations_merged(w, u0)
+    changes = np.flatnonzero(np.diff(u0) != 0)
+    assert set(changes) <= set(keep) and set(changes + 1) <= set(keep) and keep[0] == 0 and keep[-1] == len(w) - 1
+    assert np.max(np.diff(w[keep])) <= MERGE_FLAT_MM + 1e-9
+    row, k = world.blade(d.blade)
+    merged, full = aerofoil_mesh(world, row, k, mat), aerofoil_mesh(world, row, k, mat, merge_flat=False)
+    assert len(merged.faces) * 3 < len(full.faces)
+
+    class EveryStation(Renderer):
+        _merge_flat = False
+
+    r1, r2 = Renderer(world, arm.end_effector.cameras, noise_dn=0.0), EveryStation(world, arm.end_effector.cameras, noise_dn=0.0)
+    for r in (r1, r2):
+        r.set_blade_state({d.blade: BladeMaterial(world, d.blade)})
+    C, light = _bench_view(world, arm)
+    img1, t1 = r1.render(C, light)
+    blade = np.array([r1.surface_name(int(i)) == d.blade for i in r1.last_surfaces.ravel()]).reshape(t1.shape)
+    img2, t2 = r2.render(C, light)
+    both = blade & np.isfinite(t2) & (r2.last_surfaces == r1.last_surfaces)
+    assert both.sum() > 0.95 * blade.sum() > 50_000
+    assert np.max(np.abs(t1[both] - t2[both])) < 1e-3
+    diff = np.abs(img1.astype(int) - img2)
+    assert np.mean(diff > 0) < 0.002 and np.mean(diff[blade]) < 0.01  # a few pixels a grey level apart (rounding)
+
+
+def test_the_far_field_from_every_4th_pixel_keeps_the_near_image_and_saves_rays(world, arm):
+    """Casting the far field's half-resolution samples only at every 4th pixel leaves the image
+    of the near blade as it was with every half-resolution sample cast, and the far field
+    within a grey level on average."""
+    cams = arm.end_effector.cameras
+    r4, r2 = Renderer(world, cams, noise_dn=0.0), Renderer(world, cams, noise_dn=0.0, quarter_far=False)
+    tcp = tcp_looking_at_notch(world, 22.0, 12.0, 0.0)
+    E = world.engine_from_base
+    for C, light in (_bench_view(world, arm), (E @ camera_poses(tcp, cams)["left"], (E @ np.append(tcp[:3, 3], 1.0))[:3])):
+        a, ta = r4.render(C, light)
+        n4 = r4.last_stats["coarse_rays"]
+        b, tb = r2.render(C, light)
+        assert n4 < 0.8 * r2.last_stats["coarse_rays"] and r2.last_stats["coarse_rays"] == 320 * 240
+        assert r4.last_stats["edge_pixels"] == r2.last_stats["edge_pixels"]  # the same edges anti-aliased
+        near = _min_around(np.where(np.isfinite(tb), tb, 1e6), 9) < r2.detail_mm - 5.0  # 4 px from the far field
+        assert near.sum() > 20_000 and np.array_equal(a[near], b[near])
+        assert np.mean(np.abs(a.astype(int) - b)) < 1.0
+
+
+def _min_around(a: np.ndarray, k: int) -> np.ndarray:
+    """Minimum over a k x k neighbourhood."""
+    import cv2
+
+    return cv2.erode(a.astype(np.float32), np.ones((k, k), np.uint8))
+
+
+def test_rays_are_rotated_as_the_matrix_product_does():
+    from skills.world.cameras import _rotate
+
+    rng = np.random.default_rng(4)
+    d = rng.normal(size=(5000, 3)).astype(np.float32)
+    R = _rot(rng.normal(size=3), 0.7).T.astype(np.float32)
+    assert np.allclose(_rotate(d, R), d @ R, rtol=0, atol=2e-6)

@@ -19,7 +19,7 @@ from skills.world.model import Annulus, Row, World
 if TYPE_CHECKING:
     from skills.world.material import BladeMaterial
 
-__all__ = ["RING_POINTS", "section_rings_un", "aerofoil_mesh", "wall_mesh", "world_meshes", "loft"]
+__all__ = ["RING_POINTS", "MERGE_FLAT_MM", "section_rings_un", "aerofoil_mesh", "flat_stations_merged", "wall_mesh", "world_meshes", "loft"]
 
 RING_POINTS = 32  # chordwise stations per side of an outline (clustered at the leading edge)
 
@@ -73,13 +73,53 @@ def _rings_engine(world: World, row: Row, k: int, w_mm: np.ndarray, u_start_mm: 
     return np.stack([x, -r * np.sin(phi), r * np.cos(phi)], axis=-1)
 
 
-def aerofoil_mesh(world: World, row: Row, k: int, material: BladeMaterial | None = None, n_span: int = 6) -> trimesh.Trimesh:
-    """Mesh of aerofoil k of a row; cut to ``material``'s leading-edge profile if given."""
+MERGE_FLAT_MM = 4.0  # longest run of uncut-depth stations lofted as one (the material's coarse spacing)
+
+
+def flat_stations_merged(w_mm: np.ndarray, u_start_mm: np.ndarray, max_gap_mm: float = MERGE_FLAT_MM) -> np.ndarray:
+    """Indices of the span stations to loft through: every station where the cut depth changes
+    on either side, the two ends, and, along a run of one depth, stations at most
+    ``max_gap_mm`` apart.
+
+    Along a run of one depth the outlines differ only in radius, so the loft through the run's
+    ends is the same surface to within the sagitta of ``t / r`` over the gap (t^2 L^2 / (8 r^3),
+    under 0.0001 mm here), while the 0.02 mm material stations made long sliver triangles (most
+    of a frame's ray-casting time went on the notched blade).
+    """
+    w = np.asarray(w_mm, dtype=float)
+    u = np.asarray(u_start_mm, dtype=float)
+    n = len(w)
+    keep = np.zeros(n, dtype=bool)
+    keep[[0, -1]] = True
+    change = u[1:] != u[:-1]
+    keep[1:] |= change
+    keep[:-1] |= change
+    idx = np.flatnonzero(keep)
+    out = [int(idx[0])]
+    for b in idx[1:]:
+        while w[b] - w[out[-1]] > max_gap_mm:  # fill a long run: the farthest station within the gap
+            out.append(max(int(np.searchsorted(w, w[out[-1]] + max_gap_mm, side="right")) - 1, out[-1] + 1))
+        if b != out[-1]:
+            out.append(int(b))
+    return np.asarray(out)
+
+
+def aerofoil_mesh(
+    world: World, row: Row, k: int, material: BladeMaterial | None = None, n_span: int = 6, merge_flat: bool = True
+) -> trimesh.Trimesh:
+    """Mesh of aerofoil k of a row; cut to ``material``'s leading-edge profile if given.
+
+    ``merge_flat``: loft a run of material stations of one depth through its ends only
+    (:func:`flat_stations_merged`); False lofts through every material station.
+    """
     if material is None:
         w = np.linspace(-2.0, row.span_mm, n_span)  # 2 mm into the hub
         u0 = np.zeros_like(w)
     else:
         w, u0 = material.mesh_stations()
+        if merge_flat:
+            keep = flat_stations_merged(w, u0)
+            w, u0 = w[keep], u0[keep]
     rings = _rings_engine(world, row, k, w, u0, RING_POINTS)
     V, F = loft(rings)
     return trimesh.Trimesh(vertices=V, faces=F, process=False)
