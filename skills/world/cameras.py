@@ -35,6 +35,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from skills.arm import Cameras
 from skills.world.material import BladeMaterial
@@ -188,9 +189,6 @@ class Renderer:
         self._versions: dict[str, tuple[int, int]] = {d.blade: (0, -1) for d in world.defects}  # (material id, version)
         self._materials: dict[str, BladeMaterial] = {}
         self._scene: Any = None
-        self._o_buf = np.empty((0, 3), dtype=np.float32)  # ray origins (all the camera's), reused
-        self._o_filled = 0
-        self._o_value = np.full(3, np.nan, dtype=np.float32)
         self._origin = np.zeros(3)
         self._albedo = {
             n: 0.55 if n.startswith("annulus") else (0.85 if world.row(n.split("/")[0]).kind == "blade" else 0.7) for n in self._names
@@ -291,18 +289,10 @@ class Renderer:
         self._scene = sc
 
     def _origins(self, o: np.ndarray, n: int) -> np.ndarray:
-        """(n, 3) float32 ray origins, all ``o`` in the scene's frame (a buffer kept between casts)."""
+        """(n, 3) float32 ray origins, all ``o`` in the scene's frame: one row seen n times
+        (a zero-stride view; Embree's ``run`` reads it row by row)."""
         o32 = (o - self._origin).astype(np.float32)
-        buf = self._o_buf
-        if len(buf) < n:
-            buf = self._o_buf = np.empty((max(n, 2 * len(buf)), 3), dtype=np.float32)
-            self._o_filled = 0
-        if self._o_filled < n or not np.array_equal(self._o_value, o32):
-            if not np.array_equal(self._o_value, o32):
-                self._o_filled = 0
-            buf[self._o_filled : n] = o32
-            self._o_filled, self._o_value = n, o32
-        return buf[:n]
+        return as_strided(o32, shape=(n, 3), strides=(0, o32.strides[0]), writeable=True)
 
     def _cast(self, o: np.ndarray, d32: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rays from one origin ``o`` (engine frame) along unit ``d32`` (N, 3) float32: hit
@@ -348,7 +338,7 @@ class Renderer:
         l0 = (light - o).astype(np.float32)
         n = len(d32)
         org = self._origins(o, n)
-        if self._pool is None or n <= 20000:
+        if self._pool is None or n <= 8000:
             return self._shade_part(org, d32, l0)
         cuts = np.linspace(0, n, self._threads + 1).astype(int)
         parts = list(
@@ -428,7 +418,7 @@ class Renderer:
         near_c = cv2.erode(f_c, self._kernel) < self.detail_mm
         unsafe_c = cv2.dilate((_steps(o_c, f_c, 0.05) & near_c).astype(np.uint8), self._kernel)
         unsafe = cv2.resize(unsafe_c, (W, H), interpolation=cv2.INTER_NEAREST)
-        flat = np.flatnonzero(unsafe)
+        flat = np.flatnonzero(unsafe.view(bool))  # 0 or 1
         val_f, tt_f, ob_f = val.reshape(-1), tt.reshape(-1), ob.reshape(-1)
         n_edge = 0
         if flat.size:
