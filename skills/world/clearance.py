@@ -77,20 +77,22 @@ class SectionField:
 
     def __call__(self, at: np.ndarray) -> np.ndarray:
         """Signed distance (negative inside) at (N, 2) points (a, t), mm."""
-        ja = (at[:, 0] - self.lo[0]) / self.res
-        it = (at[:, 1] - self.lo[1]) / self.res
-        ok = (ja >= 0) & (it >= 0) & (ja < self.shape[1] - 1) & (it < self.shape[0] - 1)
-        if ok.all():
+        return self.lookup(at[:, 0], at[:, 1])
+
+    def lookup(self, a: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """:meth:`__call__` with the coordinates apart: (N,) a and (N,) t, mm."""
+        ja = (a - self.lo[0]) / self.res
+        it = (t - self.lo[1]) / self.res
+        if ja.min() >= 0 and it.min() >= 0 and ja.max() < self.shape[1] - 1 and it.max() < self.shape[0] - 1:
             return self._bilinear(ja, it)
-        out = np.empty(len(at))
+        ok = (ja >= 0) & (it >= 0) & (ja < self.shape[1] - 1) & (it < self.shape[0] - 1)
+        out = np.empty(len(a))
         if ok.any():
             out[ok] = self._bilinear(ja[ok], it[ok])
         # far away: the distance to the outline's bounding box (a lower bound)
         lo, hi = self.box
-        q = at[~ok]
-        out[~ok] = np.hypot(
-            np.maximum(np.maximum(lo[0] - q[:, 0], q[:, 0] - hi[0]), 0.0), np.maximum(np.maximum(lo[1] - q[:, 1], q[:, 1] - hi[1]), 0.0)
-        )
+        qa, qt = a[~ok], t[~ok]
+        out[~ok] = np.hypot(np.maximum(np.maximum(lo[0] - qa, qa - hi[0]), 0.0), np.maximum(np.maximum(lo[1] - qt, qt - hi[1]), 0.0))
         return out
 
     def _bilinear(self, ja: np.ndarray, it: np.ndarray) -> np.ndarray:
@@ -255,8 +257,9 @@ class Clearance:
         r_out = np.interp(x, self._outer[:, 0], self._outer[:, 1])
         d_in = np.where(within & (rho < r_in), -d_in, d_in)
         d_out = np.where(within & (rho > r_out), -d_out, d_out)
-        best = np.where(d_in <= d_out, d_in, d_out)
-        code = np.where(d_in <= d_out, -1, -2)
+        inner = d_in <= d_out
+        best = np.where(inner, d_in, d_out)
+        code = np.where(inner, -1, -2)
         phi = None
         x_lo, x_hi = float(x.min()), float(x.max())
         for ri, (row, poly, x0, x1, tan_st, (a0, a1), fld) in enumerate(self._rows):
@@ -278,13 +281,10 @@ class Clearance:
             ps2 = np.concatenate([ps, ps])
             rs2 = np.concatenate([rs, rs])
             dphi = (ps2 - (row.phase_rad + k * row.pitch_rad) + math.pi) % (2.0 * math.pi) - math.pi
-            at = np.empty((2 * n_s, 2))
-            at[:n_s, 0] = a
-            at[n_s:, 0] = a
-            at[:, 1] = rs2 * dphi
-            d2 = fld(at) if fld is not None else signed_distance_polygon(at, poly)[0]
-            excess = np.maximum(np.maximum(rs2 - row.tip_radius_mm, row.hub_radius_mm - rs2), 0.0)
-            if excess.any():
+            a2, t2 = np.concatenate([a, a]), rs2 * dphi
+            d2 = fld.lookup(a2, t2) if fld is not None else signed_distance_polygon(np.column_stack([a2, t2]), poly)[0]
+            if rs.max() > row.tip_radius_mm or rs.min() < row.hub_radius_mm:  # beyond the tip or the hub
+                excess = np.maximum(np.maximum(rs2 - row.tip_radius_mm, row.hub_radius_mm - rs2), 0.0)
                 d2 = np.where(excess > 0.0, np.where(d2 > 0.0, np.hypot(d2, excess), excess), d2)
             second = d2[n_s:] < d2[:n_s]
             best_s = np.where(second, d2[n_s:], d2[:n_s])
