@@ -57,6 +57,7 @@ from executive.safety import SafetyMonitor
 from executive.schema import EXEC_PROVIDED_KEYS, NUDGE_KEY
 from skills import protocol as P
 from skills.base import Skill
+from skills.heap import HeapTrimmer
 from skills.link import LinkError, SetpointRefused
 
 __all__ = ["Executive", "RunResult", "RunEvents", "summarise", "EXIT_CODES", "MAX_NUDGE_RAD"]
@@ -72,6 +73,9 @@ SETTLE_S = 0.1
 
 #: largest single nudge, rad (about 20 deg): bigger steps are refused
 MAX_NUDGE_RAD = 0.35
+
+#: wall time between two returns of the C heap's free memory to the system, s (skills.heap)
+TRIM_PERIOD_S = 5.0
 
 
 def _head_text(head: np.ndarray) -> str:
@@ -441,9 +445,11 @@ class Executive:
             assert self.result is not None
             return self.result
         t0 = time.monotonic()
+        trimmer = HeapTrimmer(TRIM_PERIOD_S)  # glibc keeps freed memory; give it back now and then
         try:
             while not self.finished:
                 self.iterate()
+                trimmer.maybe_trim()
                 if max_ticks is not None and self.tick_count >= max_ticks and not self.finished:
                     self._finish("halted", f"stopped after {max_ticks} ticks (limit)")
                 if max_wall_s is not None and time.monotonic() - t0 > max_wall_s and not self.finished:

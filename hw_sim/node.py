@@ -6,6 +6,10 @@ The main thread owns the :class:`~hw_sim.sim.PackSim` and does everything else: 
 and carries out commands, steps the physics and publishes. Camera captures, which render
 images, run on a worker thread of their own so that they never delay a command.
 
+Memory: the main loop gives the C heap's free memory back to the system every 5 s of wall
+time (:class:`skills.heap.HeapTrimmer`); without it the pack's resident size crept up by
+5-7 MB per demo mission served (freed memory glibc kept, not a leak).
+
 Clocks: ``lockstep`` (time moves only by ``advance`` commands), ``realtime`` and ``xN``
 (N times faster than the wall clock; telemetry frames stay at the telemetry rate of wall
 time, each covering N periods of simulated time).
@@ -28,6 +32,7 @@ import zenoh
 
 from hw_sim.sim import PackSim
 from skills import protocol as P
+from skills.heap import HeapTrimmer
 from skills.netconfig import zenoh_error_text
 
 __all__ = ["PackNode", "ClockSpec", "parse_clock"]
@@ -35,6 +40,8 @@ __all__ = ["PackNode", "ClockSpec", "parse_clock"]
 log = logging.getLogger("hw_sim")
 
 _POLL_S = 0.05
+#: wall time between two returns of the C heap's free memory to the system, s (skills.heap)
+_TRIM_PERIOD_S = 5.0
 _JSON = "application/json"
 _MSGPACK = "application/msgpack"
 
@@ -207,6 +214,7 @@ class PackNode:
 
     # ------------------------------------------------------------------ loops
     def _loop_lockstep(self) -> None:
+        trimmer = HeapTrimmer(_TRIM_PERIOD_S)
         while not self._stop.is_set():
             try:
                 name, q = self.inbox.get(timeout=_POLL_S)
@@ -214,13 +222,16 @@ class PackNode:
                 continue
             if q is not None:
                 self._serve(name, q)
+                trimmer.maybe_trim()
 
     def _loop_clocked(self) -> None:
         sim = self.sim
         period = sim.period_ns / 1e9
         sim_dt = period * self.clock.factor
         deadline = time.monotonic() + period
+        trimmer = HeapTrimmer(_TRIM_PERIOD_S)
         while not self._stop.is_set():
+            trimmer.maybe_trim()
             now = time.monotonic()
             wait = deadline - now
             if wait > 0:
