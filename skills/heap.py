@@ -2,10 +2,12 @@
 
 glibc's malloc keeps memory that Python, numpy and the Zenoh bindings have freed inside its
 heaps for reuse; a live block above a free region keeps the region mapped, and with many
-threads allocating (Zenoh's, the camera worker, the tick loop) the resident size of a pack that
-serves mission after mission creeps up. Measured on the simulated pack in a soak of demos:
-+5-7 MB per demo, all of it given back by one ``malloc_trim(0)`` (348 -> 299 MB). A dynamic
-mmap threshold is not the cause: fixing it (``MALLOC_MMAP_THRESHOLD_``) left the growth as it was.
+threads allocating (Zenoh's, the camera worker, the tick loop) the resident size of a process
+that serves mission after mission carries freed memory along. Measured on the simulated pack
+in a soak of demos: one ``malloc_trim(0)`` took it from 348 to 299 MB. With the trim every 5 s
+its resident size is a sawtooth instead (up 5-7 MB per demo for several demos, then back to
+where it started); Python's view of it stays flat (``docs/safety.md``, Load and soak). A
+dynamic mmap threshold is not the cause: fixing it (``MALLOC_MMAP_THRESHOLD_``) changed nothing.
 
 :class:`HeapTrimmer` calls ``malloc_trim(0)`` at most once per period of wall time; a call
 takes well under a millisecond. Where the C library has no ``malloc_trim`` (not glibc) it does
