@@ -74,9 +74,6 @@ SETTLE_S = 0.1
 #: largest single nudge, rad (about 20 deg): bigger steps are refused
 MAX_NUDGE_RAD = 0.35
 
-#: wall time between two returns of the C heap's free memory to the system, s (skills.heap)
-TRIM_PERIOD_S = 5.0
-
 
 def _head_text(head: np.ndarray) -> str:
     """``np.array2string(head, precision=3, separator=",")`` for up to 6 values, faster for finite floats."""
@@ -445,7 +442,7 @@ class Executive:
             assert self.result is not None
             return self.result
         t0 = time.monotonic()
-        trimmer = HeapTrimmer(TRIM_PERIOD_S)  # glibc keeps freed memory; give it back now and then
+        trimmer = HeapTrimmer()  # glibc keeps freed memory; give it back now and then
         try:
             while not self.finished:
                 self.iterate()

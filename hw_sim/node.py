@@ -41,8 +41,6 @@ __all__ = ["PackNode", "ClockSpec", "parse_clock"]
 log = logging.getLogger("hw_sim")
 
 _POLL_S = 0.05
-#: wall time between two returns of the C heap's free memory to the system, s (skills.heap)
-_TRIM_PERIOD_S = 5.0
 _JSON = "application/json"
 _MSGPACK = "application/msgpack"
 
@@ -215,7 +213,7 @@ class PackNode:
 
     # ------------------------------------------------------------------ loops
     def _loop_lockstep(self) -> None:
-        trimmer = HeapTrimmer(_TRIM_PERIOD_S)
+        trimmer = HeapTrimmer()
         while not self._stop.is_set():
             try:
                 name, q = self.inbox.get(timeout=_POLL_S)
@@ -230,7 +228,7 @@ class PackNode:
         period = sim.period_ns / 1e9
         sim_dt = period * self.clock.factor
         deadline = time.monotonic() + period
-        trimmer = HeapTrimmer(_TRIM_PERIOD_S)
+        trimmer = HeapTrimmer()
         while not self._stop.is_set():
             trimmer.maybe_trim()
             now = time.monotonic()

@@ -55,7 +55,8 @@ class HeapTrimmer:
     """Trims the heap at most once every ``period_s`` of wall time.
 
     Args:
-        period_s: shortest wall time between two trims, s (> 0).
+        period_s: shortest wall time between two trims, s (> 0); the pack's loop and the
+            executive's use the default.
     """
 
     def __init__(self, period_s: float = 5.0) -> None:
