@@ -270,3 +270,39 @@ def test_rays_are_rotated_as_the_matrix_product_does():
     d = rng.normal(size=(5000, 3)).astype(np.float32)
     R = _rot(rng.normal(size=3), 0.7).T.astype(np.float32)
     assert np.allclose(_rotate(d, R), d @ R, rtol=0, atol=2e-6)
+
+
+def test_re_meshing_a_cut_blade_leaves_no_garbage_for_the_full_collection(world, arm):
+    """The cameras re-mesh a blade after every cut. What they drop must be freed when dropped:
+    a ``trimesh.Trimesh`` is a nest of reference cycles, freed only by Python's full collection,
+    which the pack, serving mission after mission, reaches every few demos (its memory grew
+    ~5 MB a demo in a soak until it came). Here nothing the re-meshing drops is cyclic garbage,
+    and the triangles are the mesh's."""
+    import gc
+
+    from skills.world.meshes import aerofoil_mesh, aerofoil_triangles
+
+    (d,) = world.defects
+    row, k = world.blade(d.blade)
+    r = Renderer(world, arm.end_effector.cameras, noise_dn=0.0)
+    mat = BladeMaterial(world, d.blade)
+    C, light = _bench_view(world, arm)
+    r.set_blade_state({d.blade: mat})
+    r.render(C, light)
+    gc.collect()
+    flags = gc.get_debug()
+    gc.set_debug(gc.DEBUG_SAVEALL)  # what a collection finds unreachable is kept in gc.garbage
+    try:
+        w, dep = mat.profile()
+        for extra in (0.2, 0.4):  # two cuts (a new version each), two re-meshes, two frames
+            mat.set_profile(w, dep + extra * (np.abs(w - w.mean()) < 3.0))
+            r.set_blade_state({d.blade: mat})
+            r.render(C, light)
+        gc.collect()
+        kinds = {type(o).__module__.split(".")[0] for o in gc.garbage}
+        held = sum(o.nbytes for o in gc.garbage if isinstance(o, np.ndarray))
+        assert "trimesh" not in kinds and held < 100_000, (kinds, held)
+    finally:
+        gc.set_debug(flags)
+        gc.garbage.clear()
+    assert np.array_equal(aerofoil_triangles(world, row, k, mat), aerofoil_mesh(world, row, k, mat).triangles)

@@ -241,16 +241,15 @@ class Renderer:
     # ------------------------------------------------------------------ scene
     def set_blade_state(self, blade_state: dict[str, BladeMaterial] | None) -> None:
         """Use these blades' current material (re-meshed when it is another material or its version changed)."""
-        from skills.world.meshes import aerofoil_mesh
+        from skills.world.meshes import aerofoil_triangles
 
         for name, mat in (blade_state or {}).items():
             self._materials[name] = mat
         for name, mat in self._materials.items():
             if self._versions.get(name) != (id(mat), mat.version):
                 row, k = self.world.blade(name)
-                self._tris[name] = np.asarray(
-                    aerofoil_mesh(self.world, row, k, mat, merge_flat=self._merge_flat).triangles, dtype=np.float64
-                )
+                # plain arrays, no trimesh.Trimesh: a dropped Trimesh is cyclic garbage (meshes.aerofoil_triangles)
+                self._tris[name] = np.asarray(aerofoil_triangles(self.world, row, k, mat, merge_flat=self._merge_flat), dtype=np.float64)
                 self._boxes.pop(name, None)
                 self._versions[name] = (id(mat), mat.version)
                 if name in self._selected:

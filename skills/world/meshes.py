@@ -19,7 +19,17 @@ from skills.world.model import Annulus, Row, World
 if TYPE_CHECKING:
     from skills.world.material import BladeMaterial
 
-__all__ = ["RING_POINTS", "MERGE_FLAT_MM", "section_rings_un", "aerofoil_mesh", "flat_stations_merged", "wall_mesh", "world_meshes", "loft"]
+__all__ = [
+    "RING_POINTS",
+    "MERGE_FLAT_MM",
+    "section_rings_un",
+    "aerofoil_mesh",
+    "aerofoil_triangles",
+    "flat_stations_merged",
+    "wall_mesh",
+    "world_meshes",
+    "loft",
+]
 
 RING_POINTS = 32  # chordwise stations per side of an outline (clustered at the leading edge)
 
@@ -104,14 +114,9 @@ def flat_stations_merged(w_mm: np.ndarray, u_start_mm: np.ndarray, max_gap_mm: f
     return np.asarray(out)
 
 
-def aerofoil_mesh(
-    world: World, row: Row, k: int, material: BladeMaterial | None = None, n_span: int = 6, merge_flat: bool = True
-) -> trimesh.Trimesh:
-    """Mesh of aerofoil k of a row; cut to ``material``'s leading-edge profile if given.
-
-    ``merge_flat``: loft a run of material stations of one depth through its ends only
-    (:func:`flat_stations_merged`); False lofts through every material station.
-    """
+def _aerofoil_loft(
+    world: World, row: Row, k: int, material: BladeMaterial | None, n_span: int, merge_flat: bool
+) -> tuple[np.ndarray, np.ndarray]:
     if material is None:
         w = np.linspace(-2.0, row.span_mm, n_span)  # 2 mm into the hub
         u0 = np.zeros_like(w)
@@ -121,8 +126,33 @@ def aerofoil_mesh(
             keep = flat_stations_merged(w, u0)
             w, u0 = w[keep], u0[keep]
     rings = _rings_engine(world, row, k, w, u0, RING_POINTS)
-    V, F = loft(rings)
+    return loft(rings)
+
+
+def aerofoil_mesh(
+    world: World, row: Row, k: int, material: BladeMaterial | None = None, n_span: int = 6, merge_flat: bool = True
+) -> trimesh.Trimesh:
+    """Mesh of aerofoil k of a row; cut to ``material``'s leading-edge profile if given.
+
+    ``merge_flat``: loft a run of material stations of one depth through its ends only
+    (:func:`flat_stations_merged`); False lofts through every material station.
+    """
+    V, F = _aerofoil_loft(world, row, k, material, n_span, merge_flat)
     return trimesh.Trimesh(vertices=V, faces=F, process=False)
+
+
+def aerofoil_triangles(
+    world: World, row: Row, k: int, material: BladeMaterial | None = None, n_span: int = 6, merge_flat: bool = True
+) -> np.ndarray:
+    """The triangles (T, 3, 3) of :func:`aerofoil_mesh`, mm, without making a ``trimesh.Trimesh``.
+
+    For code that re-meshes a blade again and again (the tip cameras after every cut): a
+    ``Trimesh`` holds reference cycles (its caches, ray and proximity helpers), so each one
+    dropped is freed only by Python's full garbage collection, which a long-running process
+    reaches rarely; the simulated pack grew by about 5 MB a demo that way until it came.
+    """
+    V, F = _aerofoil_loft(world, row, k, material, n_span, merge_flat)
+    return V[F]
 
 
 def wall_mesh(annulus: Annulus, which: str, n_theta: int = 360, dx_mm: float = 20.0) -> trimesh.Trimesh:
