@@ -15,8 +15,12 @@ liveliness tokens on the router (sessions). At the end it prints medians and a v
 
 - every mission succeeded;
 - memory of the router and the pack flat within 10 % (last sample against the one after the
-  first mission, the warm-up), and the executives' peak memory too (last against first);
-- threads, open files, connections and tokens back to their level after the first mission.
+  first mission, the warm-up), and the executives' peak memory too (last against first). For
+  the router and the pack that is private memory (``RssAnon``) where Linux reports it: resident
+  size also counts the touched pages of Zenoh's shared-memory pools (16 MB per sender), which
+  fill as traffic passes and stop there (both are printed);
+- threads, open files, connections and tokens back to their level after the first mission
+  (threads and files: the fewest of the last three samples, as Zenoh starts and ends workers).
 
 Usage::
 
@@ -64,9 +68,33 @@ tree:
 """
 
 
+def _status_mb(pid: int) -> dict[str, float]:
+    """Private (``RssAnon``) and shared-memory (``RssShmem``) resident sizes, MB (Linux; else {})."""
+    out: dict[str, float] = {}
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                key, _, rest = line.partition(":")
+                if key in ("RssAnon", "RssShmem"):
+                    out["private_mb" if key == "RssAnon" else "shm_mb"] = int(rest.split()[0]) / 1024
+    except (OSError, ValueError, IndexError):
+        return {}
+    return out
+
+
 def _sample(p: psutil.Process) -> dict[str, float]:
     with p.oneshot():
-        return {"rss_mb": p.memory_info().rss / 2**20, "threads": p.num_threads(), "files": len(p.open_files()), "fds": p.num_fds()}
+        row = {"rss_mb": p.memory_info().rss / 2**20, "threads": p.num_threads(), "files": len(p.open_files()), "fds": p.num_fds()}
+    row.update(_status_mb(p.pid))
+    return row
+
+
+def _memory_key(a: dict[str, float], b: dict[str, float]) -> str:
+    """What flatness is judged on: private memory where the system reports it. Resident size
+    also counts the pages of Zenoh's shared-memory pools (16 MB per sending process by default,
+    mapped by every receiver) that a process has touched; they fill as traffic passes and stop
+    at the pool's size, so they are not a leak."""
+    return "private_mb" if "private_mb" in a and "private_mb" in b else "rss_mb"
 
 
 def _connections(p: psutil.Process, port: int) -> int:
@@ -205,6 +233,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
                     f"  {i + 1:3d} {'ok ' if row['ok'] else 'BAD'} {wall:7.1f} s  exec peak {peak:6.0f} MB  "
                     f"router {row['router']['rss_mb']:6.1f} MB {row['router']['threads']:3d} thr {row['router']['fds']:3d} fds  "
                     f"pack {row['pack']['rss_mb']:6.1f} MB {row['pack']['threads']:3d} thr {row['pack']['fds']:3d} fds  "
+                    f"private router {row['router'].get('private_mb', float('nan')):5.1f} pack {row['pack'].get('private_mb', float('nan')):5.1f} MB  "
                     f"conns {row['conns']}  tokens {len(row['tokens'])}  feed {row['feed_mm']:.2f} mm",
                     flush=True,
                 )
@@ -225,11 +254,15 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
         problems.append(f"{sum(not r['ok'] for r in rows)} of {len(rows)} missions did not succeed")
     for who in ("router", "pack"):
         a, b = first[who], last[who]
-        if not _flat(a["rss_mb"], b["rss_mb"]):
-            problems.append(f"{who} memory grew {a['rss_mb']:.1f} -> {b['rss_mb']:.1f} MB (> 10 %)")
+        mk = _memory_key(a, b)
+        if not _flat(a[mk], b[mk]):
+            problems.append(f"{who} {mk[:-3]} memory grew {a[mk]:.1f} -> {b[mk]:.1f} MB (> 10 %)")
         for k in ("threads", "fds", "files"):
-            if b[k] > a[k]:
-                problems.append(f"{who} {k} grew {a[k]} -> {b[k]}")
+            # a leaked thread or file stays; Zenoh starts a worker thread now and then and ends it:
+            # the fewest of the last three samples is what stayed
+            stayed = min(r[who][k] for r in rows[-3:])
+            if stayed > a[k]:
+                problems.append(f"{who} {k} grew {a[k]} -> {stayed} (the fewest of the last 3 samples)")
     if len(rows) > 1 and not _flat(first["exec_peak_mb"], last["exec_peak_mb"]):
         problems.append(f"executive peak memory grew {first['exec_peak_mb']:.0f} -> {last['exec_peak_mb']:.0f} MB (> 10 %)")
     if last["conns"] > first["conns"]:
@@ -245,8 +278,14 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
     )
     for who in ("router", "pack"):
         a, b = first[who], last[who]
+        private = ""
+        if _memory_key(a, b) == "private_mb":
+            private = (
+                f"private {a['private_mb']:.1f} -> {b['private_mb']:.1f} MB ({(b['private_mb'] / a['private_mb'] - 1) * 100:+.1f} %), "
+                f"Zenoh shared memory {a.get('shm_mb', 0.0):.1f} -> {b.get('shm_mb', 0.0):.1f} MB, "
+            )
         print(
-            f"{who:<9} RSS {a['rss_mb']:.1f} -> {b['rss_mb']:.1f} MB ({(b['rss_mb'] / a['rss_mb'] - 1) * 100:+.1f} %), "
+            f"{who:<9} RSS {a['rss_mb']:.1f} -> {b['rss_mb']:.1f} MB ({(b['rss_mb'] / a['rss_mb'] - 1) * 100:+.1f} %), {private}"
             f"threads {a['threads']} -> {b['threads']}, fds {a['fds']} -> {b['fds']}"
         )
     peaks = [r["exec_peak_mb"] for r in rows]
