@@ -8,8 +8,8 @@ images, run on a worker thread of their own so that they never delay a command.
 
 Memory: the main loop gives the C heap's free memory back to the system every 5 s of wall
 time (:class:`skills.heap.HeapTrimmer`): freed memory that glibc would otherwise keep (49 MB
-after nine demos in a soak); with it the resident size over a soak is a sawtooth of native
-memory (``docs/safety.md``, Load and soak).
+after nine demos in a soak). Over a soak of 35 demos the pack's resident size stayed within
+287.6-291.9 MB from the 5th on (``docs/safety.md``, Load and soak).
 
 Clocks: ``lockstep`` (time moves only by ``advance`` commands), ``realtime`` and ``xN``
 (N times faster than the wall clock; telemetry frames stay at the telemetry rate of wall
