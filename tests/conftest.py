@@ -1,14 +1,31 @@
-"""Shared test fixtures: a clean py_trees blackboard per test, free loopback ports."""
+"""Shared test fixtures: a clean py_trees blackboard per test, free loopback ports.
+
+Also: a SIGTERM to the test run (a CI job's timeout, ``kill``) becomes a KeyboardInterrupt, so
+pytest unwinds and every fixture and ``with start_router(...)`` block stops its subprocesses;
+Python's default would end the run at once and leave the routers and packs running.
+"""
 
 from __future__ import annotations
 
+import signal
 import socket
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import py_trees
 import pytest
+
+
+def _sigterm_unwinds(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum} (SIGTERM): stopping the test run and its subprocesses")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Turn SIGTERM into a KeyboardInterrupt (module docstring) unless someone else handles it."""
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _sigterm_unwinds)
 
 
 @pytest.fixture(autouse=True)
