@@ -9,8 +9,11 @@
    reports the rate, the inter-arrival jitter and the pack's CPU share.
 3. Lockstep cost: CPU time of one 20 ms ``advance`` in process (motors + shape + frames),
    and the wall time of an ``advance`` round trip over Zenoh.
+4. Large replies through the router with Zenoh's shared-memory transport off (onwing's
+   configs) against on (zenoh's default), interleaved in the same run: the round trip of a
+   13 kB reply (a truth frame's size) and of a 700 kB one (a stereo capture's).
 
-Run: ``python bench/bench_pack.py [--seconds 60] [--round-trips 5000]``.
+Run: ``python bench/bench_pack.py [--seconds 60] [--round-trips 5000] [--only large]``.
 """
 
 from __future__ import annotations
@@ -137,6 +140,62 @@ def bench_telemetry(port: int, seconds: float) -> None:
     )
 
 
+BIG_ECHO = textwrap.dedent(
+    """
+    import json, sys, threading, signal, zenoh
+    from skills import netconfig as nc
+    shm = {"transport": {"shared_memory": {"enabled": sys.argv[2] == "on"}}}
+    s = zenoh.open(nc.zenoh_config(nc.client_config([sys.argv[1]], extra=shm)))
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *a: stop.set())
+    blobs = {}
+    def reply(q):
+        n = int(q.payload.to_bytes())
+        q.reply(q.key_expr, blobs.setdefault(n, bytes(n)))
+    q = s.declare_queryable("onwing/@v1/big/pack/cmd/echo", reply, complete=True)
+    t = s.liveliness().declare_token("onwing/@v1/big/alive/pack")
+    while not stop.wait(0.05):
+        pass
+    s.close()
+    """
+)
+
+
+def bench_large_replies(n: int = 300, repeats: int = 3) -> None:
+    """Round trips of 13 kB and 700 kB replies, shared memory off (onwing) and on (zenoh's default)."""
+    import tempfile
+
+    sizes = {"13 kB (truth frame)": 13_000, "700 kB (stereo capture)": 700_000}
+    res: dict[tuple[str, str], list[float]] = {}
+    with tempfile.TemporaryDirectory() as td:
+        on_file = Path(td) / "router-shm-on.json5"
+        on_file.write_text(nc.to_json5(nc.merge(nc.router_config(), {"transport": {"shared_memory": {"enabled": True}}})))
+        for _rep in range(repeats):
+            for mode in ("off", "on"):
+                port = free_port()
+                extra = ["--config", str(on_file)] if mode == "on" else []
+                with start_router(port, extra_args=extra):
+                    ep = nc.loopback_endpoint(port)
+                    echo = subprocess.Popen([sys.executable, "-c", BIG_ECHO, ep, mode], cwd=str(REPO))
+                    try:
+                        shm = {"transport": {"shared_memory": {"enabled": mode == "on"}}}
+                        s = zenoh.open(nc.zenoh_config(nc.client_config([ep], extra=shm)))
+                        try:
+                            if not wait_alive(s, "big", 10.0, echo):
+                                raise RuntimeError("echo process did not come up")
+                            for label, size in sizes.items():
+                                rt = _round_trips(s, "onwing/@v1/big/pack/cmd/echo", lambda i, size=size: str(size).encode(), n)
+                                res.setdefault((label, mode), []).append(statistics.median(rt))
+                        finally:
+                            s.close()
+                    finally:
+                        stop_process(echo)
+    print(f"large replies through the router, {n} queries x {repeats} interleaved runs (median of each run's median):")
+    for label in sizes:
+        off, on = statistics.median(res[(label, "off")]), statistics.median(res[(label, "on")])
+        print(f"  {label:24s} shared memory off (onwing) {off:.3f} ms   on (zenoh default) {on:.3f} ms   off/on {off / on:.2f}")
+
+
 def bench_advance_cpu(n: int = 500) -> None:
     import logging
 
@@ -166,12 +225,17 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0, help="telemetry run length (default 60)")
     ap.add_argument("--round-trips", type=int, default=5000, help="queries per round-trip measurement")
+    ap.add_argument("--only", choices=["large"], help="run only one part: large = the shared-memory comparison")
     args = ap.parse_args()
+    if args.only == "large":
+        bench_large_replies()
+        return 0
     bench_advance_cpu()
     port = free_port()
     with start_router(port):
         bench_round_trip(port, args.round_trips)
         bench_telemetry(port, args.seconds)
+    bench_large_replies()
     return 0
 
 

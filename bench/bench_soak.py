@@ -17,8 +17,8 @@ liveliness tokens on the router (sessions). At the end it prints medians and a v
 - memory of the router and the pack flat within 10 % (last sample against the one after the
   first mission, the warm-up), and the executives' peak memory too (last against first). For
   the router and the pack that is private memory (``RssAnon``) where Linux reports it: resident
-  size also counts the touched pages of Zenoh's shared-memory pools (16 MB per sender), which
-  fill as traffic passes and stop there (both are printed);
+  size also counts the touched pages of Zenoh's shared-memory pools, which fill as traffic
+  passes and stop there (onwing's configs turn shared memory off; both are printed);
 - threads, open files, connections and tokens back to their level after the first mission
   (threads and files: the fewest of the last three samples, as Zenoh starts and ends workers).
 

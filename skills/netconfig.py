@@ -8,6 +8,14 @@ session from a config built here, so that all of them agree on the few settings 
 - multicast scouting off (nothing is discovered on the LAN by accident);
 - gossip scouting off (a router does not tell its clients about each other, so nobody can
   bypass the router's access control by connecting to a peer directly);
+- Zenoh's shared-memory transport off (``transport/shared_memory/enabled``): messages go over
+  the link as bytes. With it on (zenoh's default) each sender maps a 16 MB pool, the router
+  maps its clients' pools (and kept a dead executive's segment mapped), and the first routed
+  put over 3 kB starts the router's shared-memory watchdog thread, +9 MB of private memory
+  for the rest of its life: the one step in the router's memory in each demo soak, at a
+  random demo (docs/safety.md). Nothing onwing sends needs it: the largest messages are
+  the tip cameras' frames (~0.7 MB, four a demo), and a real pack sits at the end of a cable
+  where shared memory does not reach;
 - optional user name and password (``transport/auth/usrpwd``), and optional extra settings
   merged in (TLS, access control: the security work in ``deploy/``).
 
@@ -97,6 +105,8 @@ def _base(
             "multicast": {"enabled": False},
             "gossip": {"enabled": False},
         },
+        # bytes over the link, no shared-memory pools (module docstring)
+        "transport": {"shared_memory": {"enabled": False}},
     }
     if connect_timeout_ms is not None:
         # how long opening the session waits for the connect endpoints (-1: for ever)
@@ -104,7 +114,7 @@ def _base(
     if (user is None) != (password is None):
         raise ValueError("give both user and password, or neither")
     if user is not None:
-        cfg["transport"] = {"auth": {"usrpwd": {"user": user, "password": password}}}
+        cfg["transport"]["auth"] = {"usrpwd": {"user": user, "password": password}}
     return cfg
 
 

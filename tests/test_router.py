@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import subprocess
 import sys
 import time
@@ -30,6 +32,71 @@ def test_client_config_is_explicit_and_quiet() -> None:
     z = nc.zenoh_config(cfg)
     assert _get(z, "scouting/multicast/enabled") is False
     assert _get(z, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
+
+
+def test_every_config_turns_shared_memory_off_with_or_without_credentials() -> None:
+    assert _get(nc.zenoh_config({"mode": "client"}), "transport/shared_memory/enabled") is True  # zenoh's default
+    configs = [
+        nc.client_config(["tcp/127.0.0.1:7447"]),
+        nc.client_config(["tcp/127.0.0.1:7447"], user="pack", password="s3cret"),
+        nc.router_config(["tcp/127.0.0.1:7447"]),
+        nc.peer_config(listen_endpoints=["tcp/127.0.0.1:7447"]),
+    ]
+    for cfg in configs:
+        assert _get(nc.zenoh_config(cfg), "transport/shared_memory/enabled") is False, cfg
+    assert _get(nc.zenoh_config(configs[1]), "transport/auth/usrpwd/user") == "pack"
+
+
+@pytest.mark.parametrize("path", sorted(str(p.relative_to(REPO)) for p in (REPO / "deploy").rglob("*.json5")))
+def test_shipped_configs_turn_shared_memory_off(path: str) -> None:
+    assert _get(zenoh.Config.from_file(str(REPO / path)), "transport/shared_memory/enabled") is False
+
+
+def _router_state(pid: int) -> tuple[list[str], list[str], float]:
+    """The router's thread names, the Zenoh shared-memory files it holds open, its private memory (MB)."""
+    threads = [Path(f"/proc/{pid}/task/{t}/comm").read_text().strip() for t in os.listdir(f"/proc/{pid}/task")]
+    fds = []
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        with contextlib.suppress(OSError):
+            fds.append(os.readlink(f"/proc/{pid}/fd/{fd}"))
+    status = Path(f"/proc/{pid}/status").read_text().splitlines()
+    anon_kb = next(int(line.split()[1]) for line in status if line.startswith("RssAnon:"))
+    return threads, [f for f in fds if f.startswith("/dev/shm/") and f.endswith(".zenoh")], anon_kb / 1024
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the router's threads and files in /proc")
+def test_large_samples_routed_between_clients_leave_the_router_as_it_was() -> None:
+    """50 samples of 10 kB through the router: no shared memory mapped, no watchdog thread, no memory step.
+
+    With zenoh's shared-memory transport on (its default) the first routed put over 3 kB
+    maps the sender's pool in the router and starts its ``Watchdog Validator`` thread, and
+    the router's private memory steps up ~9 MB for good (9.5 -> 18.8 MB when measured): the
+    step every demo soak saw once. onwing's configs turn shared memory off.
+    """
+    port = free_port()
+    with start_router(port) as proc:
+        a, b = _client(port), _client(port)
+        try:
+            got: list[int] = []
+            sub = b.declare_subscriber("onwing/@v1/t/big", lambda sample: got.append(len(sample.payload.to_bytes())))
+            pub = a.declare_publisher("onwing/@v1/t/big", congestion_control=zenoh.CongestionControl.BLOCK)
+            time.sleep(0.3)
+            threads0, shm0, private0 = _router_state(proc.pid)
+            for _ in range(50):
+                pub.put(b"x" * 10_000)
+            deadline = time.monotonic() + 5.0
+            while len(got) < 50 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            threads1, shm1, private1 = _router_state(proc.pid)
+            pub.undeclare()
+            sub.undeclare()
+        finally:
+            a.close()
+            b.close()
+    assert got == [10_000] * 50
+    assert shm0 == [] and shm1 == [], f"the router maps shared memory: {shm1}"
+    assert not any(t.startswith("Watchdog") for t in threads1), f"shared-memory watchdog threads in the router: {threads1}"
+    assert private1 - private0 < 3.0, f"router private memory {private0:.1f} -> {private1:.1f} MB"
 
 
 def test_router_and_peer_configs_zenoh_accepts() -> None:
