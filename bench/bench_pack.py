@@ -142,7 +142,7 @@ def bench_telemetry(port: int, seconds: float) -> None:
 
 BIG_ECHO = textwrap.dedent(
     """
-    import json, sys, threading, signal, zenoh
+    import sys, threading, signal, zenoh
     from skills import netconfig as nc
     shm = {"transport": {"shared_memory": {"enabled": sys.argv[2] == "on"}}}
     s = zenoh.open(nc.zenoh_config(nc.client_config([sys.argv[1]], extra=shm)))

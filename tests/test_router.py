@@ -81,7 +81,7 @@ def test_large_samples_routed_between_clients_leave_the_router_as_it_was() -> No
             sub = b.declare_subscriber("onwing/@v1/t/big", lambda sample: got.append(len(sample.payload.to_bytes())))
             pub = a.declare_publisher("onwing/@v1/t/big", congestion_control=zenoh.CongestionControl.BLOCK)
             time.sleep(0.3)
-            threads0, shm0, private0 = _router_state(proc.pid)
+            _threads0, shm0, private0 = _router_state(proc.pid)
             for _ in range(50):
                 pub.put(b"x" * 10_000)
             deadline = time.monotonic() + 5.0
