@@ -45,7 +45,9 @@ def env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[PackEnv]:
     with pack_env(tmp_path_factory.mktemp("faults")) as e:
         yield e
     if REACTIONS:
-        print("\nreaction (fault -> the executive decides to stop; executive SIGKILL: kill -> the pack holds): case, sim ms, wall ms")
+        print(
+            "\nreaction (fault -> the executive decides to stop; executive SIGKILL: its last command or the kill -> the pack holds; wall ms from the kill): case, sim ms, wall ms"
+        )
         for case, sim_ms, wall_ms in REACTIONS:
             print(f"  {case:<22} {'-' if sim_ms is None else f'{sim_ms:6.1f}'} {wall_ms:7.1f}")
 
@@ -182,7 +184,7 @@ def test_executive_sigkill_the_pack_watchdog_holds_and_stops_the_spindle(env: Pa
     sub = c.subscribe("telemetry")
     try:
         before = _spinning(c, run)
-        t_kill_sim = c.state().sim_time_s  # the executive's last command was before this
+        t_kill_sim = c.state().sim_time_s  # the pack's time just before the kill
         t_kill = time.monotonic()
         run.proc.send_signal(signal.SIGKILL)
         t = wait_until(lambda: (s := c.state()).state == "hold" and not s.spindle_on and s, 10, 0.005)
@@ -194,10 +196,22 @@ def test_executive_sigkill_the_pack_watchdog_holds_and_stops_the_spindle(env: Pa
         while (smp := sub.try_recv()) is not None:
             frames.append(decode_msgpack(smp.payload.to_bytes(), Telemetry))
         trip = next(f for f in frames if f.sim_time_s >= t_kill_sim and f.state == "hold" and not f.spindle_on)
-        sim_ms = (trip.sim_time_s - t_kill_sim) * 1000
-        REACTIONS.append(("executive SIGKILL", sim_ms, wall_ms))
-        # the watchdog trips 200 ms of pack time after the last command, at the latest 200 ms after the kill
-        assert sim_ms <= 200 + 2 * 2, f"the watchdog held {sim_ms:.0f} ms of pack time after the executive was killed"
+        # The executive may still have sent a command between the state read and the kill: time
+        # the watchdog from the last command the pack took (the seq it acknowledged last), first
+        # seen in the frame at the end of the period it arrived in. The test's own state queries
+        # do not feed the watchdog.
+        i_fed = next(i for i, f in enumerate(frames) if f.last_cmd_seq == trip.last_cmd_seq)
+        fed = frames[i_fed]
+        period_ms = 1000.0 / 500.0  # the pack's telemetry period (500 Hz): the watchdog is checked at least this often
+        sim_ms = (trip.sim_time_s - fed.sim_time_s) * 1000
+        REACTIONS.append(("executive SIGKILL (from its last command)", sim_ms, wall_ms))
+        REACTIONS.append(("executive SIGKILL (from the kill)", (trip.sim_time_s - t_kill_sim) * 1000, wall_ms))
+        # no command or heartbeat for 200 ms of pack time: hold, within one period (1e-6 ms: float time)
+        assert sim_ms <= 200.0 + period_ms + 1e-6, (
+            f"the watchdog held {sim_ms:.1f} ms of pack time after the last command (seq {trip.last_cmd_seq}); expected 200"
+        )
+        if i_fed > 0 and frames[i_fed - 1].seq == fed.seq - 1:  # the frame before is there: the command came after it
+            assert sim_ms >= 200.0 - period_ms - 1e-6, f"the watchdog tripped {sim_ms:.1f} ms after the last command, before 200"
         holds(c, ["hold"], ref=before)
     finally:
         sub.undeclare()
