@@ -7,8 +7,9 @@ and CPU: the machine is shared, so the load average is printed before and after)
 length and the smallest clearance of the tapered body beyond its radius over the insertion.
 Each run starts with an empty distance grid (nothing carried over from the run before). Then, once per
 reachable target, it runs tip-following (``skills.solvers.tip_follow.TipFollower``, 2 mm steps)
-on the plan (replanning when the actual body comes within the margin) and prints the largest
-drift and the actual body's smallest clearance.
+on the plan (replanning when the actual body comes within the margin or the drift is over the
+limit) and prints the largest drift, the actual body's smallest clearance and how many plans
+were refused before the one shown.
 
 Baseline, measured in the same run: the same search answering every validity question with
 an exact distance query instead of the Lipschitz grid cache (``--no-baseline`` skips it).
@@ -129,8 +130,13 @@ def main() -> None:
         print(f"  {REACHABLE[0][0]}: cached {mc:.2f} s CPU, exact {mb:.2f} s CPU: ratio {mb / max(mc, 1e-9):.1f}x")
 
     if not args.no_follow:
-        print("\nwith the tip-following check (TipFollower, 2 mm steps; a plan whose actual body comes within the margin is replanned)")
-        print(f"{'target':28s} {'ok':>3s} {'plan s':>6s} {'follow s':>8s} {'length':>8s} {'drift':>6s} {'tip err':>7s} {'clear':>6s}  why")
+        print(
+            "\nwith the tip-following check (TipFollower, 2 mm steps; a plan whose actual body comes within the margin, "
+            "or whose drift is over 5 mm, is replanned: 'refused' counts those)"
+        )
+        print(
+            f"{'target':28s} {'ok':>3s} {'plan s':>6s} {'follow s':>8s} {'length':>8s} {'drift':>6s} {'tip err':>7s} {'clear':>6s} {'refused':>7s}  why"
+        )
         for label, text in reachable:
             res = plan_path(world, arm, parse_target(text), PlanOptions(follow=True), distance=dist)
             rep = res.report
@@ -139,7 +145,7 @@ def main() -> None:
             clear = float("nan") if rep.follow_min_clearance_mm is None else rep.follow_min_clearance_mm
             print(
                 f"{label:28s} {'yes' if rep.ok else 'no':>3s} {rep.plan_s:6.2f} {rep.follow_s:8.1f} {rep.length_mm:8.1f} "
-                f"{drift:6.2f} {terr:7.3f} {clear:6.2f}  {rep.reason}"
+                f"{drift:6.2f} {terr:7.3f} {clear:6.2f} {rep.plans_refused:7d}  {rep.reason}"
             )
 
     print("load average (1, 5, 15 min) at the end: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))

@@ -4,6 +4,7 @@ reasons targets fail (inside a vane, behind the annulus wall, past the arm's len
 from __future__ import annotations
 
 import math
+import types
 from pathlib import Path
 
 import numpy as np
@@ -104,6 +105,69 @@ def test_notch_path_under_tip_following_keeps_drift_and_body_clearance(world, ar
     assert result.follow_steps and result.follow_steps[-1].insertion_mm == pytest.approx(rep.length_mm, abs=1e-6)
     # the actual body at the end really is that clear (recomputed with the world's model)
     assert Clearance(world, arm).check(result.follow_steps[-1].backbone_mm).min_mm >= MARGIN
+
+
+@pytest.mark.timeout(600)  # the first use of TipFollower may compile its solver
+@pytest.mark.parametrize(
+    "text",
+    [
+        "blade=ipc_r1/01 span=60%",
+        "blade=ipc_r1/35 span=60%",
+        "blade=ipc_r1/34 span=50%",
+        "blade=ipc_r2/36 span=80%",
+        "blade=ipc_r2/00 span=80%",
+    ],
+)
+def test_other_blades_keep_drift_and_body_clearance_under_tip_following(world, arm: Arm, text: str) -> None:  # noqa: ANN001
+    # the issue's goal for the notched blade's neighbours and stage 2: drift <= 5 mm at 2 mm steps
+    # (a fresh distance grid: the result does not depend on which test ran before)
+    result = plan_path(world, arm, parse_target(text), PlanOptions(time_budget_s=60.0), distance=WorldDistance(world, arm))
+    rep = result.report
+    assert rep.ok, rep.summary()
+    assert rep.max_drift_mm is not None and rep.max_drift_mm <= 5.0
+    assert rep.follow_min_clearance_mm is not None and rep.follow_min_clearance_mm >= MARGIN - 1e-6
+    assert result.follow_steps and max(s.drift_mm for s in result.follow_steps) == pytest.approx(rep.max_drift_mm)
+
+
+def _drifting_follow(monkeypatch: pytest.MonkeyPatch, drifts: list[float]) -> list[int]:
+    """Make the planner's tip-following check report these drifts, one per path it checks."""
+    from skills.planning import planner
+
+    calls: list[int] = []
+
+    def fake(result, dist, arm, opt):  # noqa: ANN001, ANN202
+        d = drifts[min(len(calls), len(drifts) - 1)]
+        calls.append(1)
+        rep = result.report
+        rep.max_drift_mm, rep.max_tip_error_mm, rep.follow_min_clearance_mm = d, 0.05, 5.0
+        result.follow_steps = [types.SimpleNamespace(ok=True, drift_mm=d)]
+        if d > opt.drift_limit_mm:
+            rep.ok, rep.failure, rep.reason = False, "drift", f"tip-following drift {d:.2f} mm exceeds {opt.drift_limit_mm:g} mm"
+
+    monkeypatch.setattr(planner, "_follow", fake)
+    return calls
+
+
+def test_a_path_that_drifts_over_the_limit_is_replanned(world, arm: Arm, dist: WorldDistance, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
+    calls = _drifting_follow(monkeypatch, [6.2, 3.1])
+    result = plan_path(world, arm, parse_target("blade=ipc_r1/34 span=50%"), PlanOptions(time_budget_s=60.0), distance=dist)
+    assert len(calls) == 2, "the drifting path was not replanned"
+    assert result.report.ok and result.report.max_drift_mm == 3.1
+    assert result.report.plans_refused == 1
+    assert "1 earlier path(s) refused under tip-following" in result.report.summary()
+
+
+def test_when_every_path_drifts_the_least_drifting_one_is_reported(
+    world, arm: Arm, dist: WorldDistance, monkeypatch: pytest.MonkeyPatch
+) -> None:  # noqa: ANN001
+    calls = _drifting_follow(monkeypatch, [6.2, 5.4, 7.0])
+    opt = PlanOptions(time_budget_s=60.0, attempts=2)
+    result = plan_path(world, arm, parse_target("blade=ipc_r1/34 span=50%"), opt, distance=dist)
+    assert len(calls) == 3  # every attempt of the schedule (2 + the wider last one)
+    rep = result.report
+    assert not rep.ok and rep.failure == "drift" and rep.max_drift_mm == 5.4
+    assert "5.40 mm exceeds 5 mm" in rep.reason and rep.plans_refused == 2
+    assert len(result.points_mm) > 0  # the path is there to look at, with its figures
 
 
 def test_target_inside_a_vane_fails_naming_it(world, arm: Arm, dist: WorldDistance) -> None:  # noqa: ANN001

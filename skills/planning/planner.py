@@ -144,6 +144,8 @@ class PlanReport:
         blend_margin_mm_rad: the reach margin there (smallest singular value of the tool
             stage's TCP Jacobian along the cut, mm/rad).
         tool_bend_deg: the tool stage's bend at the stand-off.
+        plans_refused: paths found before this one and refused under tip-following (the
+            actual body too close, or the drift over the limit), each followed by a fresh search.
     """
 
     ok: bool
@@ -169,6 +171,7 @@ class PlanReport:
     blend_error_mm: float | None = None
     blend_margin_mm_rad: float | None = None
     tool_bend_deg: float | None = None
+    plans_refused: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         """A JSON-ready dict."""
@@ -194,6 +197,8 @@ class PlanReport:
                 f"  tip-following: max drift {self.max_drift_mm:.2f} mm, max tip error {self.max_tip_error_mm:.3f} mm, "
                 f"actual body clearance min {self.follow_min_clearance_mm:.2f} mm"
             )
+        if self.plans_refused:
+            lines.append(f"  {self.plans_refused} earlier path(s) refused under tip-following, each replanned")
         if self.blend_error_mm is not None:
             lines.append(
                 f"  blend from the stand-off: tool stage bent {self.tool_bend_deg:.0f} deg, cutter path missed by at most "
@@ -473,6 +478,8 @@ def _plan(world: Any, arm: Arm, target: Target, options: PlanOptions | None, dis
     last_prob: SearchProblem | None = None
     t_attempt = 0.0  # longest attempt so far (search, rounding, smoothing, checks), CPU s
     follow_cpu = 0.0
+    refused = 0  # paths refused under tip-following, each followed by a fresh search
+    best_drift: PlanResult | None = None  # the refused path with the least drift, if the attempts run out
     for attempt, extra0 in enumerate(schedule):
         extra = extra0 + boost
         spent = time.thread_time() - c0 - follow_cpu
@@ -565,11 +572,27 @@ def _plan(world: Any, arm: Arm, target: Target, options: PlanOptions | None, dis
             result._follow_cpu_s = follow_cpu
             follow_time += result.report.follow_s
             result.report.follow_s = follow_time
-            if not result.report.ok and result.report.failure == "body_clearance" and attempt < len(schedule) - 1:
-                last_fail = (result.report.failure, result.report.reason)
+            result.report.plans_refused = refused
+            failure = result.report.failure
+            if not result.report.ok and failure == "drift":
+                # the drift comes from where the path's bends meet the long base sections: a
+                # fresh random tree gives other bends (on stage 2, about one path in four drifts
+                # 5-6 mm, the rest 3.0-3.2 mm)
+                last_fail = (failure, result.report.reason)
+                refused += 1
+                if best_drift is None or _drift_of(result) < _drift_of(best_drift):
+                    best_drift = result
+                continue
+            if not result.report.ok and failure == "body_clearance" and attempt < len(schedule) - 1:
+                last_fail = (failure, result.report.reason)
+                refused += 1
                 boost += 1.5
                 continue
         return result
+    if best_drift is not None and last_fail[0] == "drift":  # the budget ran out: the best refused path, with its figures
+        best_drift.report.plans_refused = refused - 1
+        best_drift.report.follow_s = follow_time
+        return best_drift
     kind, why = last_fail
     if kind == "search" and last_prob is not None:
         kind, why = _diagnose_no_path(dist, profile, opt, last_prob, make_valid(0.0, thin=True), pres, L)
@@ -791,6 +814,14 @@ def _round_and_check(
         "no_gap",
         f"no gap wide enough for section {sec + 1} to turn: {names[0]} at {d[j]:.1f} mm where it needs {need[j]:.1f} mm",
     )
+
+
+def _drift_of(result: PlanResult) -> float:
+    """The tip-following drift of a checked plan (inf when tip-following did not finish)."""
+    d = result.report.max_drift_mm
+    steps = result.follow_steps
+    last_ok = steps is not None and len(steps) > 0 and bool(steps[-1].ok)
+    return d if d is not None and last_ok else math.inf
 
 
 def _follow(result: PlanResult, dist: WorldDistance, arm: Arm, opt: PlanOptions) -> None:
