@@ -144,8 +144,8 @@ class PlanReport:
         blend_margin_mm_rad: the reach margin there (smallest singular value of the tool
             stage's TCP Jacobian along the cut, mm/rad).
         tool_bend_deg: the tool stage's bend at the stand-off.
-        plans_refused: paths found before this one and refused under tip-following (the
-            actual body too close, or the drift over the limit), each followed by a fresh search.
+        plans_refused: other paths found and refused under tip-following (the actual body
+            too close, or the drift over the limit), each followed by a fresh search.
     """
 
     ok: bool
@@ -589,7 +589,7 @@ def _plan(world: Any, arm: Arm, target: Target, options: PlanOptions | None, dis
                 boost += 1.5
                 continue
         return result
-    if best_drift is not None and last_fail[0] == "drift":  # the budget ran out: the best refused path, with its figures
+    if best_drift is not None:  # the attempts or the budget ran out: the least-drifting refused path, with its figures
         best_drift.report.plans_refused = refused - 1
         best_drift.report.follow_s = follow_time
         return best_drift
