@@ -28,6 +28,10 @@ Usage::
     python bench/bench_soak.py --missions 5 --short  # a 5-mission check with a short mission (uncoil, spindle, retract)
     python bench/bench_soak.py --mission FILE --missions 20
 
+The runs are written in a temporary directory; a failed mission's recording, journal and pack
+log are copied to ``--keep-dir`` (default ``runs/soak-<time>/``) before it is removed, so a
+failure can be replayed after the soak (``--keep`` copies every run).
+
 Exit 0 if the verdict is clean, 1 otherwise.
 """
 
@@ -35,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import shutil
 import signal
 import statistics
 import subprocess
@@ -157,7 +162,10 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
     ap.add_argument("--mission", type=Path, default=DEMO, help="mission file (default the demo)")
     ap.add_argument("--short", action="store_true", help="use a short built-in mission (uncoil 5 mm, spindle, retract)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds one mission may take")
-    ap.add_argument("--keep", action="store_true", help="keep every run's recording and journal (default: only the last)")
+    ap.add_argument("--keep", action="store_true", help="copy every run's recording and journal to --keep-dir (default: the failed ones)")
+    ap.add_argument(
+        "--keep-dir", type=Path, default=None, help="where kept runs go (default runs/soak-<time>/ under the current directory)"
+    )
     ap.add_argument(
         "--stop-after-min",
         type=float,
@@ -172,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
     # executive are stopped by the context managers below instead of being left behind.
     signal.signal(signal.SIGTERM, _interrupt)
     tick_hz = 50.0
+    keep_dir = (args.keep_dir or Path("runs") / time.strftime("soak-%Y%m%d-%H%M%S")).resolve()
     with tempfile.TemporaryDirectory(prefix="onwing-soak-") as td:
         tmp = Path(td)
         if args.short:
@@ -213,13 +222,16 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
                     break
                 out = tmp / "runs" / f"{i:03d}"
                 line, wall, peak, err = _run_once(mission, port, robot_id, out, args.timeout)
-                if not args.keep and i > 0:
+                ok = "SUCCEEDED" in line
+                if (args.keep or not ok) and out.exists():  # a failure's recording and journal outlive the temporary directory
+                    shutil.copytree(out, keep_dir / f"{i + 1:03d}", dirs_exist_ok=True)
+                if i > 0:  # the previous run's files: kept above if they had to be
                     for f in (tmp / "runs" / f"{i - 1:03d}").glob("*"):
                         f.unlink()
                 time.sleep(0.3)  # let the router drop the executive's session
                 row: dict[str, Any] = {
                     "i": i + 1,
-                    "ok": "SUCCEEDED" in line,
+                    "ok": ok,
                     "wall_s": wall,
                     "exec_peak_mb": peak,
                     "router": _sample(rp),
@@ -239,6 +251,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - the steps of the
                 )
                 if not row["ok"]:
                     print(f"      {line}\n      {err.strip()[-600:]}")
+                    print(f"      recording and journal kept in {keep_dir / f'{i + 1:03d}'}")
                     if row["feed_mm"] > 0.5:  # bring the arm out the way it went in, so the soak goes on
                         j = sorted(out.glob("*.jsonl"))
                         rc = _recover(j[-1], port, robot_id) if j else None
