@@ -28,8 +28,8 @@ Usage::
     python bench/bench_soak.py --missions 5 --short  # a 5-mission check with a short mission (uncoil, spindle, retract)
     python bench/bench_soak.py --mission FILE --missions 20
 
-The runs are written in a temporary directory; a failed mission's recording, journal and pack
-log are copied to ``--keep-dir`` (default ``runs/soak-<time>/``) before it is removed, so a
+The runs are written in a temporary directory; a failed mission's recording and journal are
+copied to ``--keep-dir`` (default ``runs/soak-<time>/``) before it is removed, so a
 failure can be replayed after the soak (``--keep`` copies every run).
 
 Exit 0 if the verdict is clean, 1 otherwise.
