@@ -15,10 +15,11 @@ from skills.motion import RECORD_KEY, ReplaySkill, Report
 from skills.registry import Param, register
 from skills.retract import reverse_record
 
-__all__ = ["VerifyBlend", "plan_from_record", "measured_profile", "expected_of_plan", "compare_profiles"]
+__all__ = ["VerifyBlend", "plan_from_record", "measured_profile", "expected_of_plan", "compare_profiles", "compare_with_plan"]
 
 PROBE_MM = 0.02  # the image of a cut this much deeper than the plan tells where the measurement responds to depth
 UNBIASED_MM = 0.01  # error_vs_plan_mm counts the rows where the image of a perfect cut reads the plan within this
+CLEAN_SIGMAS = 3.0  # a compared row's window must be set back past the notch threshold by this many of the edge's sigmas
 
 
 def plan_from_record(rec: dict[str, Any]) -> bp.BlendPlan:
@@ -54,18 +55,83 @@ def measured_profile(m: Any, plan: bp.BlendPlan, span_length_mm: float | None) -
 
 
 def expected_of_plan(
-    world: Any, blade: str, left: Any, right: Any, plan: bp.BlendPlan, span_length_mm: float, deeper_mm: float = 0.0
+    world: Any,
+    blade: str,
+    left_pose: np.ndarray,
+    right_pose: np.ndarray,
+    K: Any,
+    plan: bp.BlendPlan,
+    span_length_mm: float,
+    deeper_mm: float = 0.0,
+    like: Any = None,
 ) -> Any:
     """What the measurement would report of a cut exactly to ``plan`` (``deeper_mm`` deeper)
-    from the pose of this pair (``skills.world.measure.expected_measurement``), or None (no
-    renderer, no frames)."""
+    from this pair's poses (base frame, 4x4) and intrinsics ``K``
+    (``skills.world.measure.expected_measurement``), or None (no renderer). ``like``: the real
+    measurement, whose notch threshold the image of the plan then uses (so both class each row
+    alike), with its rows marked clean past that threshold by ``CLEAN_SIGMAS`` of the real
+    edge's scatter."""
     try:
-        from skills.world.cameras import Intrinsics
         from skills.world.measure import expected_measurement
         from skills.world.model import World
     except ImportError:  # pragma: no cover - depends on the install
         return None
     if not isinstance(world, World):
+        return None
+    Lp, Rp = np.asarray(left_pose, dtype=float), np.asarray(right_pose, dtype=float)
+    w_c = plan.span_position * float(span_length_mm)
+    u = np.linspace(-0.5 * plan.length_mm - 0.2, 0.5 * plan.length_mm + 0.2, 2001)
+    B = float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3]))
+    thr = getattr(like, "notch_threshold_mm", None) or None
+    margin = CLEAN_SIGMAS * float(getattr(like, "edge_noise_mm", 0.0) or 0.0)
+    return expected_measurement(
+        world,
+        blade,
+        Lp,
+        K,
+        B,
+        w_c + u,
+        bp.arc_depth_mm(plan, u, plan.depth_mm + deeper_mm),
+        right_pose_base=Rp,
+        notch_threshold_mm=thr,
+        clean_margin_mm=margin,
+    )
+
+
+def compare_with_plan(
+    world: Any,
+    blade: str,
+    m: Any,
+    left_pose: np.ndarray,
+    right_pose: np.ndarray,
+    K: Any,
+    plan: bp.BlendPlan,
+    span_length_mm: float | None,
+) -> tuple[dict[str, float], str] | None:
+    """The profile comparison of measurement ``m`` with the plan (:func:`compare_profiles`),
+    against the image of the plan and of a ``PROBE_MM`` deeper cut from this pair's poses when
+    they can be rendered, else directly; with how it was compared. None if ``m`` gives no
+    profile. Renders two pairs: call it off the tick."""
+    prof = measured_profile(m, plan, span_length_mm)
+    if prof is None:
+        return None
+    exp = probe = clean = None
+    if span_length_mm:
+        m_exp = expected_of_plan(world, blade, left_pose, right_pose, K, plan, float(span_length_mm), like=m)
+        if m_exp is not None:
+            exp = measured_profile(m_exp, plan, span_length_mm)
+            m_pr = expected_of_plan(world, blade, left_pose, right_pose, K, plan, float(span_length_mm), PROBE_MM, like=m)
+            probe = measured_profile(m_pr, plan, span_length_mm) if m_pr is not None else None
+            clean = getattr(m_exp, "profile_clean", None)
+    got = compare_profiles(plan, prof, exp, probe, expected_clean=clean)
+    return got, ("profile against the image of the plan" if exp is not None else "profile")
+
+
+def _pair_geometry(left: Any, right: Any) -> tuple[np.ndarray, np.ndarray, Any] | None:
+    """(left pose, right pose, intrinsics) of two camera frames, or None if they lack them."""
+    try:
+        from skills.world.cameras import Intrinsics
+    except ImportError:  # pragma: no cover - depends on the install
         return None
     try:
         Lp = np.array(left.pose, dtype=float).reshape(4, 4)
@@ -73,10 +139,7 @@ def expected_of_plan(
         K = Intrinsics(int(left.width), int(left.height), float(left.fx), float(left.fy), float(left.cx), float(left.cy))
     except (AttributeError, TypeError, ValueError):
         return None
-    w_c = plan.span_position * float(span_length_mm)
-    u = np.linspace(-0.5 * plan.length_mm - 0.2, 0.5 * plan.length_mm + 0.2, 2001)
-    B = float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3]))
-    return expected_measurement(world, blade, Lp, K, B, w_c + u, bp.arc_depth_mm(plan, u, plan.depth_mm + deeper_mm), right_pose_base=Rp)
+    return Lp, Rp, K
 
 
 def compare_profiles(
@@ -84,6 +147,7 @@ def compare_profiles(
     measured: tuple[np.ndarray, np.ndarray],
     expected: tuple[np.ndarray, np.ndarray] | None,
     probe: tuple[np.ndarray, np.ndarray] | None = None,
+    expected_clean: np.ndarray | None = None,
 ) -> dict[str, float]:
     """The blend's profile error from a measured profile (u mm from the blend's centre, depth mm).
 
@@ -91,7 +155,11 @@ def compare_profiles(
     ``probe`` that of a cut ``PROBE_MM`` deeper. The edge is resolved in a row where the probe
     reads between half and one and a half times ``PROBE_MM`` deeper than the expected (the
     measurement responds to the depth there: not where the cut is shallower than the
-    silhouette's tangent point, or hidden behind the undamaged edge, near the blend's ends).
+    silhouette's tangent point, or hidden behind the undamaged edge, near the blend's ends)
+    and, given ``expected_clean`` (per row of ``expected``: its whole averaging window set back
+    clearly past the notch threshold), where the image of the plan is clean on both sides: toward
+    the ends a row's side of the threshold flips with the noise and moves the averaged profile
+    by a share of the silhouette offset, ~0.02 mm, whatever the cut.
     ``error_mm`` is the largest |measured - expected| over the resolved rows (over all rows of
     the blend's length without a probe), ``error_all_mm`` over all of them, ``error_vs_plan_mm``
     the largest |measured - planned| over the resolved rows where the image of a perfect cut
@@ -124,6 +192,9 @@ def compare_profiles(
         seen = (resp > 0.5) & (resp < 1.5)
     else:
         seen = np.ones(len(exp_at), dtype=bool)
+    if expected is not None and expected_clean is not None and len(expected_clean) == len(expected[0]):
+        o = np.argsort(expected[0])
+        seen &= np.interp(u[sel], expected[0][o], np.asarray(expected_clean, dtype=float)[o], left=0.0, right=0.0) > 0.999
     err = float(np.max(diff[seen])) if seen.any() else float(np.max(diff))
     true_to_plan = seen & (np.abs(exp_at - planned) <= UNBIASED_MM)  # where the image of the plan reads the plan
     vs_plan = float(np.max(np.abs(d[sel][true_to_plan] - planned[true_to_plan]))) if true_to_plan.any() else direct
@@ -169,8 +240,10 @@ class VerifyBlend(ReplaySkill):
     over the rows where the measurement responds to depth (a cut ``PROBE_MM`` deeper, imaged the
     same way, reads about that much deeper): so the ends of the blend, where it is shallower
     than the depth at which the cameras see an edge cut back at all or hidden behind the
-    undamaged edge, are not counted as errors, nor are the measurement's own small biases
-    (:func:`compare_profiles`; ``resolved_fraction`` says how much of the blend was compared). Without a renderer, the largest
+    undamaged edge, are not counted as errors, nor are the measurement's own small biases, nor
+    rows whose averaging window reaches a row at the notch threshold (the image of the plan is
+    measured with the real measurement's threshold; :func:`compare_profiles`,
+    ``resolved_fraction`` says how much of the blend was compared). Without a renderer, the largest
     |measured - planned| over the length (``skills.blendplan.profile_error_mm``); without a
     measured profile, the larger of the depth and length differences.
 
@@ -227,7 +300,7 @@ class VerifyBlend(ReplaySkill):
             self._mfuture = self.submit(self._work)
         return self.measure_update()
 
-    def _work(self) -> tuple[Any, Any, Any]:
+    def _work(self) -> tuple[Any, Any, Any, tuple[dict[str, float], str] | None]:
         p = self.params
         key = str(p["defect_key"])
         d = self._defect
@@ -236,13 +309,17 @@ class VerifyBlend(ReplaySkill):
         if not blade:
             raise ValueError(f"{key!r} names no blade to re-measure")
         m = measure(left, right, self.world, blade)
-        exp = probe = None
+        if m is not None and getattr(m, "profile_depth_mm", None) is not None and len(m.profile_depth_mm) == 0:
+            m = type("M", (), {"depth_mm": m.depth_mm, "length_mm": m.length_mm, "uncertainty_mm": m.uncertainty_mm})()
+        cmp = None
         plan, span_len = self._plan_for_work
-        if m is not None and plan is not None and span_len:
-            exp = expected_of_plan(self.world, blade, left, right, plan, float(span_len))
-            if exp is not None:
-                probe = expected_of_plan(self.world, blade, left, right, plan, float(span_len), deeper_mm=PROBE_MM)
-        return left, right, (m, exp, probe)
+        geom = _pair_geometry(left, right)
+        if m is not None and plan is not None:
+            if geom is None:
+                cmp = compare_with_plan(None, blade, m, np.eye(4), np.eye(4), None, plan, span_len)
+            else:
+                cmp = compare_with_plan(self.world, blade, m, geom[0], geom[1], geom[2], plan, span_len)
+        return left, right, m, cmp
 
     def measure_update(self) -> py_trees.common.Status:
         """Wait for the re-measurement and compare it with the plan."""
@@ -254,7 +331,7 @@ class VerifyBlend(ReplaySkill):
         fut, self._mfuture = self._mfuture, None
         self.bb.set("blend_verified", False)
         try:
-            left, right, (m, m_exp, m_probe) = fut.result()
+            left, right, m, cmp = fut.result()
         except LinkError as exc:
             return self.fail(f"camera: {exc}")
         except Exception as exc:  # noqa: BLE001
@@ -268,19 +345,10 @@ class VerifyBlend(ReplaySkill):
         plan = plan_from_record(res)
         if m is None:
             return self.fail("no recess found on the edge where the blend should be")
-        if getattr(m, "profile_depth_mm", None) is not None and len(m.profile_depth_mm) == 0:
-            m = type("M", (), {"depth_mm": m.depth_mm, "length_mm": m.length_mm, "uncertainty_mm": m.uncertainty_mm})()
-        key = str(self.params["defect_key"])
-        d = self.bb.get(key) if self.bb.exists(key) else None
-        span_len = (d or {}).get("span_length_mm") if isinstance(d, dict) else None
-        prof = measured_profile(m, plan, span_len)
         extra: dict[str, float] = {}
-        if prof is not None:
-            exp = measured_profile(m_exp, plan, span_len) if m_exp is not None else None
-            probe = measured_profile(m_probe, plan, span_len) if m_probe is not None else None
-            extra = compare_profiles(plan, prof, exp, probe)
+        if cmp is not None:
+            extra, how = dict(cmp[0]), cmp[1]
             err = extra.pop("error_mm")
-            how = "profile against the image of the plan" if exp is not None else "profile"
         else:
             err = max(abs(float(m.depth_mm) - plan.depth_mm), abs(float(m.length_mm) - plan.length_mm))
             how = "depth and length"

@@ -28,11 +28,11 @@ from skills import blendplan as bp
 from skills.blend import edge_frame
 from skills.inspect import defect_record
 from skills.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecord, tcp_pose_base
-from skills.verify_blend import PROBE_MM, compare_profiles, measured_profile, plan_from_record
+from skills.verify_blend import compare_with_plan, plan_from_record
 from skills.world import load_world
 from skills.world.cameras import Renderer
 from skills.world.material import BladeMaterial
-from skills.world.measure import expected_measurement, measure_defect
+from skills.world.measure import measure_defect
 from tests.fakes import SimFakeLink, lockstep_executor
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -130,35 +130,66 @@ def test_blend_at_the_standoff_is_within_002_mm_true_and_measured(at_standoff: d
     assert link.feed == pytest.approx(to, abs=0.1)  # and the arm retracted 30 mm
 
 
-def test_a_cut_off_the_plan_is_seen_off_the_plan(at_standoff: dict[str, Any], world: Any) -> None:
-    """The comparison with the image of the plan does not hide an error: a blend cut 0.05 mm
-    deeper than planned reads 0.04-0.08 mm off, the planned cut within 0.02 mm."""
+def _measure_cut(at_standoff: dict[str, Any], world: Any, extra_mm: float, feed_offset_mm: float = 0.0, seed: int = 7) -> dict[str, float]:
+    """verify's comparison (:func:`compare_with_plan`) of a blend cut ``extra_mm`` deeper than
+    the plan for the shipped notch, imaged from the stand-off moved ``feed_offset_mm``."""
     arm = at_standoff["arm"]
     feed, q = at_standoff["record"][-1]
     (d,) = world.defects
     span = world.row(d.blade.split("/")[0]).span_mm
     plan = bp.plan_blend(d.depth_mm, d.width_mm, d.span_position, ratio=4.0, cleanup_margin_mm=0.1)
-    r = Renderer(world, arm.end_effector.cameras)
     w_c = plan.span_position * span
     uu = np.linspace(-0.5 * plan.length_mm - 0.5, 0.5 * plan.length_mm + 0.5, 3001)
-    out = {}
-    for extra in (0.0, 0.05):
-        mat = BladeMaterial(world, d.blade)
-        mat.set_profile(w_c + uu, bp.arc_depth_mm(plan, uu, plan.depth_mm + extra))
-        sp = r.render_stereo(tcp_pose_base(arm, q, feed), blade_state={d.blade: mat}, seed=7)
-        m = measure_defect(
-            sp.left, sp.right, world=world, blade=d.blade, left_pose=sp.left_pose, intrinsics=sp.intrinsics, baseline_mm=sp.baseline_mm
-        )
-        e = expected_measurement(world, d.blade, sp.left_pose, sp.intrinsics, sp.baseline_mm, w_c + uu, bp.arc_depth_mm(plan, uu))
-        pr = expected_measurement(
-            world, d.blade, sp.left_pose, sp.intrinsics, sp.baseline_mm, w_c + uu, bp.arc_depth_mm(plan, uu, plan.depth_mm + PROBE_MM)
-        )
-        assert e is not None and pr is not None
-        got = compare_profiles(plan, measured_profile(m, plan, span), measured_profile(e, plan, span), measured_profile(pr, plan, span))
-        out[extra] = got
+    mat = BladeMaterial(world, d.blade)
+    mat.set_profile(w_c + uu, bp.arc_depth_mm(plan, uu, plan.depth_mm + extra_mm))
+    sp = Renderer(world, arm.end_effector.cameras).render_stereo(
+        tcp_pose_base(arm, q, feed + feed_offset_mm), blade_state={d.blade: mat}, seed=seed
+    )
+    m = measure_defect(
+        sp.left, sp.right, world=world, blade=d.blade, left_pose=sp.left_pose, intrinsics=sp.intrinsics, baseline_mm=sp.baseline_mm
+    )
+    got = compare_with_plan(world, d.blade, m, sp.left_pose, sp.right_pose, sp.intrinsics, plan, span)
+    assert got is not None and got[1] == "profile against the image of the plan"
+    return got[0]
+
+
+def test_a_cut_off_the_plan_is_seen_off_the_plan(at_standoff: dict[str, Any], world: Any) -> None:
+    """The comparison with the image of the plan does not hide an error: a blend cut 0.05 mm
+    deeper than planned reads 0.04-0.08 mm off, the planned cut within 0.02 mm."""
+    out = {extra: _measure_cut(at_standoff, world, extra) for extra in (0.0, 0.05)}
     print(out)
     assert out[0.0]["error_mm"] <= GOAL_MM and out[0.0]["error_vs_plan_mm"] <= GOAL_MM
     # 0.05 mm everywhere the edge is resolved (the deeper arc also runs a little wider, into the
     # plan's unresolved ends): verify at 0.02 mm refuses it
     assert 0.04 <= out[0.05]["error_vs_plan_mm"] <= 0.075
     assert 0.04 <= out[0.05]["error_mm"] <= 0.08
+
+
+def test_rows_at_the_notch_threshold_do_not_fail_a_perfect_cut(at_standoff: dict[str, Any], world: Any) -> None:
+    """From 0.2 mm past the stand-off, toward the blend's ends a few rows' set-back lies at the
+    notch threshold: the real pair and the image of the plan classed them apart (the image's
+    threshold came from its own, noiseless edge), a step of the silhouette offset in the
+    averaged profile, and a perfect cut read 0.017 mm off (0.003 mm from most stand-offs; the
+    one refusal of a 50-demo soak read 0.021). The image of the plan now uses the real
+    measurement's threshold, and rows whose averaging window is not clearly past it are not
+    compared; a cut 0.03 mm too deep or too shallow is still refused from there."""
+    perfect = _measure_cut(at_standoff, world, 0.0, feed_offset_mm=0.2, seed=1)
+    deep = _measure_cut(at_standoff, world, 0.03, feed_offset_mm=0.2, seed=1)
+    shallow = _measure_cut(at_standoff, world, -0.03, feed_offset_mm=0.2, seed=1)
+    print({"perfect": perfect, "deep": deep, "shallow": shallow})
+    assert perfect["error_mm"] <= 0.01
+    assert perfect["resolved_fraction"] >= 0.5
+    assert deep["error_mm"] > GOAL_MM and shallow["error_mm"] > GOAL_MM
+
+
+def test_clean_rows_need_their_whole_averaging_window_in_the_notch() -> None:
+    from skills.world.measure import PROFILE_ROWS, _clean_rows
+
+    in_notch = np.zeros(30, dtype=bool)
+    in_notch[5:20] = True
+    clean = _clean_rows(in_notch)
+    h = PROFILE_ROWS // 2
+    assert np.flatnonzero(clean).tolist() == list(range(5 + h, 20 - h))
+    in_notch[12] = False  # one row at the threshold spoils the windows around it
+    assert not _clean_rows(in_notch)[12 - h : 12 + h + 1].any()
+    assert not _clean_rows(np.ones(PROFILE_ROWS - 1, dtype=bool)).any()

@@ -68,6 +68,13 @@ class Defect:
             the hub; where the edge is set back, the set-back plus ``edge_offset_mm``), averaged
             over 7 rows (a local quadratic, about 0.23 mm of span at 15 mm: one row alone
             scatters by ~0.01 mm); ``profile_depth_raw_mm`` row by row.
+        profile_clean: per profile row, True where it and every row averaged into it are set
+            back by more than ``notch_threshold_mm`` plus the margin asked for: there the
+            profile is the cut's edge alone. Where a row averaged in is not (toward a notch's
+            ends) the profile mixes the cut corner with the undamaged nose, a step of
+            ``edge_offset_mm``, and a row's side of the threshold can flip with the noise.
+        notch_threshold_mm: the set-back (mm) beyond which a row counts as in the notch.
+        edge_noise_mm: the scatter (1 sigma, mm) of the undamaged edge's rows about its line.
         blade, span_length_mm: the blade measured and its span.
         edge_point_mm: the centre on the undamaged edge line, base frame (= centre_base_mm).
         span_dir, chord_dir: unit vectors along the edge (toward the tip) and into the chord
@@ -86,6 +93,9 @@ class Defect:
     profile_w_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     profile_depth_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     profile_depth_raw_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    profile_clean: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)
+    notch_threshold_mm: float = 0.0
+    edge_noise_mm: float = 0.0
     edge_offset_mm: float = 0.0
     blade: str = ""
     span_length_mm: float = 0.0
@@ -211,6 +221,19 @@ def _smooth_profile(d: np.ndarray) -> np.ndarray:
     from scipy.signal import savgol_filter
 
     return np.asarray(savgol_filter(d, PROFILE_ROWS, 2, mode="interp"))
+
+
+def _clean_rows(in_notch: np.ndarray) -> np.ndarray:
+    """Rows (sorted along the span) whose whole ``PROFILE_ROWS`` window lies in the notch."""
+    h = PROFILE_ROWS // 2
+    n = len(in_notch)
+    out = np.zeros(n, dtype=bool)
+    if n < PROFILE_ROWS:
+        return out
+    c = np.concatenate([[0], np.cumsum(in_notch.astype(int))])
+    idx = np.arange(h, n - h)
+    out[idx] = (c[idx + h + 1] - c[idx - h]) == PROFILE_ROWS
+    return out
 
 
 def _shape_f(shape: str, x: np.ndarray, depth_over_length: float = 0.25) -> np.ndarray:
@@ -431,13 +454,16 @@ def expected_measurement(
     depth_mm: np.ndarray,
     gamma: float = 2.2,
     right_pose_base: np.ndarray | None = None,
+    notch_threshold_mm: float | None = None,
+    clean_margin_mm: float = 0.0,
 ) -> Defect | None:
     """What :func:`measure_defect` would report from this camera pose if the blade's edge were
     cut exactly to (w_mm, depth_mm): the pair rendered with the camera model and measured the
     same way. Comparing a measurement with it leaves out what the cameras cannot see (an edge
     cut back less than the depth of its silhouette's tangent point reads as undamaged) and the
-    measurement's own small biases. None without a renderer or when the synthetic pair shows
-    no measurable edge."""
+    measurement's own small biases. ``notch_threshold_mm`` and ``clean_margin_mm`` go to
+    :func:`measure_defect` (pass the real measurement's threshold, so that both class the rows
+    alike). None without a renderer or when the synthetic pair shows no measurable edge."""
     cam_e = world.engine_from_base @ np.asarray(left_pose_base, dtype=float)
     cam_r = None if right_pose_base is None else world.engine_from_base @ np.asarray(right_pose_base, dtype=float)
     pair = render_reference_pair(
@@ -456,6 +482,8 @@ def expected_measurement(
             intrinsics=intrinsics,
             baseline_mm=baseline_mm,
             gamma=gamma,
+            notch_threshold_mm=notch_threshold_mm,
+            clean_margin_mm=clean_margin_mm,
         )
     except MeasurementError:
         return None
@@ -473,6 +501,8 @@ def measure_defect(
     gamma: float = 2.2,
     reference: bool = True,
     right_pose: np.ndarray | None = None,
+    notch_threshold_mm: float | None = None,
+    clean_margin_mm: float = 0.0,
 ) -> Defect:
     """Find and measure the notch on a blade's leading edge from a stereo pair.
 
@@ -490,6 +520,10 @@ def measure_defect(
         reference: locate the undamaged edge's silhouette by imaging the nominal blade with
             the camera model (:func:`reference_edge_u`); False: the faster section-plane
             replay (``_edge_bias_u``, biased by ~0.04 mm at 15 mm).
+        notch_threshold_mm: the set-back (mm) beyond which a row is in the notch; default
+            five times the edge's own scatter, at least 0.03 mm.
+        clean_margin_mm: how far past the threshold (mm) a row must be set back to count in
+            ``profile_clean``.
 
     Returns:
         :class:`Defect` (``found`` False when the edge shows no notch).
@@ -562,10 +596,11 @@ def measure_defect(
     sig = float(np.std(res[keep])) + 1e-4
     dark_ratio = float(np.median(pts[keep, 4]))
     px_mm = z_mid / K.fx
-    thr = max(5.0 * sig, 0.03)
+    thr = max(5.0 * sig, 0.03) if notch_threshold_mm is None else float(notch_threshold_mm)
     notch = res > thr
     w_sorted = np.argsort(w)
     prof_w, prof_d = w[w_sorted], res[w_sorted]
+    clean = _clean_rows(prof_d > thr + clean_margin_mm)
     if notch.sum() < 3:
         return Defect(
             0.0,
@@ -576,6 +611,9 @@ def measure_defect(
             rows=len(u),
             profile_w_mm=prof_w,
             profile_depth_mm=prof_d,
+            profile_clean=clean,
+            notch_threshold_mm=thr,
+            edge_noise_mm=sig,
             blade=blade,
             span_length_mm=row.span_mm,
         )
@@ -664,6 +702,9 @@ def measure_defect(
         profile_w_mm=prof_w,
         profile_depth_mm=prof_d,
         profile_depth_raw_mm=prof_raw,
+        profile_clean=clean,
+        notch_threshold_mm=thr,
+        edge_noise_mm=sig,
         edge_offset_mm=u_sil,
         blade=blade,
         span_length_mm=row.span_mm,
