@@ -228,3 +228,19 @@ def test_a_busy_port_is_reported_without_rust_source_paths() -> None:
             timeout=30,
         )
     assert proc.returncode == 2 and "Address already in use" in proc.stderr and ".rs:" not in proc.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_the_router_bounds_glibcs_allocator() -> None:
+    """``bound_allocator`` sets glibc's arena cap and mmap threshold (mallopt returns 1 for each);
+    run in a fresh interpreter, as ``onwing router`` runs it, before zenoh starts its threads."""
+    code = "from executive.commands.router import bound_allocator; print(bound_allocator())"
+    out = subprocess.run([sys.executable, "-c", code], cwd=str(REPO), capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "True"
+
+
+def test_router_with_the_system_allocator_starts_and_stops() -> None:
+    port = free_port()
+    with start_router(port, extra_args=("--malloc", "system")) as proc:
+        assert proc.poll() is None

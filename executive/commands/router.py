@@ -15,11 +15,41 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import ctypes
 import signal
 import sys
 import threading
 
-__all__ = ["add_arguments", "main"]
+__all__ = ["add_arguments", "main", "bound_allocator"]
+
+M_MMAP_THRESHOLD = -3  # glibc mallopt parameters (malloc.h)
+M_ARENA_MAX = -8
+ARENA_MAX = 2
+MMAP_THRESHOLD_BYTES = 128 * 1024
+
+
+def bound_allocator() -> bool:
+    """Bound glibc's allocator for this process: at most ``ARENA_MAX`` arenas and a fixed
+    ``MMAP_THRESHOLD_BYTES`` mmap threshold. Call it before Zenoh starts its threads.
+
+    By default glibc gives each thread that contends for the heap an arena of its own and raises
+    the mmap threshold after the first large free, so blocks the size of a camera frame come
+    from arenas afterwards and stay there. Through the router, each new session (one per
+    mission) grew its private memory for the first ~10 sessions and kept it (9.4 -> 11.1 MB,
+    11.4 after 100; ``bench/bench_router_churn.py``), what the 50-demo soak saw as a creep;
+    bounded, 9.3 -> 9.9 MB, 9.9 after 100. Returns False where there is no glibc (nothing done).
+    The same holds for ``zenohd``: run it with ``MALLOC_ARENA_MAX=2 MALLOC_MMAP_THRESHOLD_=131072``.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(M_ARENA_MAX, ARENA_MAX)) and bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,10 +63,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--config", metavar="FILE", help="zenoh JSON5 config file (the zenohd format); --listen overrides its endpoints")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    parser.add_argument(
+        "--malloc",
+        choices=("bounded", "system"),
+        default="bounded",
+        help="bounded (default): 2 glibc arenas and a fixed 128 KiB mmap threshold, so the router's memory stays flat "
+        "over many sessions; system: glibc's defaults (for comparison)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
     """Run the router until SIGTERM or SIGINT. Exit code 0, or 2 for a bad config or a busy port."""
+    if getattr(args, "malloc", "bounded") == "bounded":
+        bound_allocator()  # before zenoh is imported and starts its runtime's threads
     import zenoh
 
     from skills import netconfig
