@@ -18,7 +18,7 @@
 # verify_blend's tolerance is the simulation goal, 0.02 mm (the paper achieved 0.2 mm on its arc;
 # an operator sets the engine manual's figure here). Measured: the cut lands within 0.001 mm of
 # the plan on the in-process simulator (tests/test_blend_accuracy.py), and verify_blend measures
-# it within 0.003-0.006 mm on the simulated pack. The stereo pair cannot see the last ~0.07 mm
+# it within 0.003-0.007 mm on the simulated pack. The stereo pair cannot see the last ~0.07 mm
 # at each end of the blend from one stand-off; verify compares the rows where its measurement
 # responds to depth and reports the share compared (blend_check.resolved_fraction).
 mission: ipc_stage1_inspect_and_blend
