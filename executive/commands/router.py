@@ -35,10 +35,11 @@ def bound_allocator() -> bool:
     By default glibc gives each thread that contends for the heap an arena of its own and raises
     the mmap threshold after the first large free, so blocks the size of a camera frame come
     from arenas afterwards and stay there. Through the router, each new session (one per
-    mission) grew its private memory for the first ~10 sessions and kept it (9.4 -> 11.1 MB,
-    11.4 after 100; ``bench/bench_router_churn.py``), what the 50-demo soak saw as a creep;
-    bounded, 9.3 -> 9.9 MB, 9.9 after 100. Returns False where there is no glibc (nothing done).
-    The same holds for ``zenohd``: run it with ``MALLOC_ARENA_MAX=2 MALLOC_MMAP_THRESHOLD_=131072``.
+    mission) grew its private memory for the first ~10 sessions and kept it (9.6 -> 10.8-11.1 MB,
+    11.3-11.6 after 100; ``bench/bench_router_churn.py``), what the 50-demo soak saw as a creep;
+    bounded here, 9.4-9.5 -> 10.1-10.4 MB, 10.3-10.5 after 100 (set in the environment before the
+    process starts, as for ``zenohd``: ``MALLOC_ARENA_MAX=2 MALLOC_MMAP_THRESHOLD_=131072``,
+    9.3 -> 9.9 MB, 9.9 after 100). Returns False where there is no glibc (nothing done).
     """
     if not sys.platform.startswith("linux"):
         return False
