@@ -4,7 +4,7 @@ Each of ``--sessions`` client sessions does what one mission's executive does th
 router, in small: subscribes to the pack's telemetry, declares its liveliness token and its
 command queryable, queries six camera-sized (300 kB) replies and receives 1800 telemetry
 frames, then closes. The router's private memory (``RssAnon``) is sampled every tenth of the
-run; the two allocator settings run one after the other in the same process, the order
+run; the two allocator settings run one after the other in the same run (a fresh router each), the order
 alternating with ``--repeat``. Also the median wall time of one session (the cost, if any, of
 fewer arenas). Prints figures; asserts nothing.
 
