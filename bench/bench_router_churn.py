@@ -20,28 +20,14 @@ import sys
 import time
 from pathlib import Path
 
-import zenoh
-
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from skills import netconfig as nc  # noqa: E402
 from tests.conftest import free_port  # noqa: E402
-from tests.packproc import stop_process, wait_port  # noqa: E402
+from tests.packproc import open_client_session, status_mb, stop_process, wait_port  # noqa: E402
 
 FRAME = bytes(640 * 480)  # one camera frame's pixels
 TELEMETRY = bytes(600)
-
-
-def _private_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("RssAnon:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def _client(port: int) -> zenoh.Session:
-    return zenoh.open(nc.zenoh_config(nc.client_config([nc.loopback_endpoint(port)])))
 
 
 def run(malloc: str, sessions: int) -> tuple[list[tuple[int, float]], float]:
@@ -53,15 +39,15 @@ def run(malloc: str, sessions: int) -> tuple[list[tuple[int, float]], float]:
     walls: list[float] = []
     try:
         wait_port(port, 10.0, proc)
-        pack = _client(port)
+        pack = open_client_session(port)
         try:
             queryable = pack.declare_queryable("churn/pack/cam", lambda q: q.reply("churn/pack/cam", FRAME))
             telemetry = pack.declare_publisher("churn/pack/telemetry")
             time.sleep(0.3)
-            samples.append((0, _private_mb(proc.pid)))
+            samples.append((0, status_mb(proc.pid).get("private_mb", float("nan"))))
             for i in range(sessions):
                 t0 = time.perf_counter()
-                ex = _client(port)
+                ex = open_client_session(port)
                 try:
                     ex.declare_subscriber("churn/pack/telemetry", lambda s: None)
                     ex.liveliness().declare_token("churn/alive/exec")
@@ -76,7 +62,7 @@ def run(malloc: str, sessions: int) -> tuple[list[tuple[int, float]], float]:
                 walls.append(time.perf_counter() - t0)
                 if (i + 1) % max(1, sessions // 10) == 0:
                     time.sleep(0.3)  # let the router drop the session
-                    samples.append((i + 1, _private_mb(proc.pid)))
+                    samples.append((i + 1, status_mb(proc.pid).get("private_mb", float("nan"))))
             queryable.undeclare()
         finally:
             pack.close()

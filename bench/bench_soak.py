@@ -55,7 +55,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from tests.conftest import free_port  # noqa: E402
-from tests.packproc import PackClient, start_pack, start_router  # noqa: E402
+from tests.packproc import PackClient, start_pack, start_router, status_mb  # noqa: E402
 
 DEMO = REPO / "missions" / "ipc_stage1_inspect_and_blend.yaml"
 ROBOT = REPO / "missions" / "robots" / "slender_25dof.yaml"
@@ -73,24 +73,10 @@ tree:
 """
 
 
-def _status_mb(pid: int) -> dict[str, float]:
-    """Private (``RssAnon``) and shared-memory (``RssShmem``) resident sizes, MB (Linux; else {})."""
-    out: dict[str, float] = {}
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                key, _, rest = line.partition(":")
-                if key in ("RssAnon", "RssShmem"):
-                    out["private_mb" if key == "RssAnon" else "shm_mb"] = int(rest.split()[0]) / 1024
-    except (OSError, ValueError, IndexError):
-        return {}
-    return out
-
-
 def _sample(p: psutil.Process) -> dict[str, float]:
     with p.oneshot():
         row = {"rss_mb": p.memory_info().rss / 2**20, "threads": p.num_threads(), "files": len(p.open_files()), "fds": p.num_fds()}
-    row.update(_status_mb(p.pid))
+    row.update(status_mb(p.pid))
     return row
 
 

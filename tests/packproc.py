@@ -114,10 +114,26 @@ class PackProcess:
         return _read(self.log_file)
 
 
-def _open_session(port: int) -> Any:
+def open_client_session(port: int) -> Any:
+    """A Zenoh client session of the router on loopback ``port`` (onwing's client config)."""
     import zenoh
 
     return zenoh.open(netconfig.zenoh_config(netconfig.client_config([netconfig.loopback_endpoint(port)])))
+
+
+def status_mb(pid: int) -> dict[str, float]:
+    """Private (``RssAnon``: ``private_mb``) and shared-memory (``RssShmem``: ``shm_mb``) resident
+    sizes of a process, MB (Linux; else {})."""
+    out: dict[str, float] = {}
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                key, _, rest = line.partition(":")
+                if key in ("RssAnon", "RssShmem"):
+                    out["private_mb" if key == "RssAnon" else "shm_mb"] = int(rest.split()[0]) / 1024
+    except (OSError, ValueError, IndexError):
+        return {}
+    return out
 
 
 def wait_alive(session: Any, robot_id: str, timeout_s: float, proc: subprocess.Popen[Any] | None = None) -> bool:
@@ -178,7 +194,7 @@ def start_pack(
     with tempfile.TemporaryFile() as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=_env(), cwd=str(REPO))
         try:
-            session = _open_session(connect_port)
+            session = open_client_session(connect_port)
             try:
                 ok = wait_alive(session, robot_id, timeout_s, proc)
             finally:
@@ -199,7 +215,7 @@ class PackClient:
     def __init__(self, port: int, robot_id: str = "r1", timeout_s: float = 5.0) -> None:
         self.keys = P.Keys(robot_id)
         self.timeout_s = timeout_s
-        self.session = _open_session(port)
+        self.session = open_client_session(port)
         self.seq = 0
 
     def __enter__(self) -> PackClient:

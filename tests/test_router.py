@@ -15,7 +15,7 @@ import zenoh
 
 from skills import netconfig as nc
 from tests.conftest import free_port
-from tests.packproc import REPO, start_router, stop_process, wait_port
+from tests.packproc import REPO, open_client_session, start_router, status_mb, stop_process, wait_port
 
 
 def _get(conf: zenoh.Config, key: str) -> object:
@@ -59,9 +59,7 @@ def _router_state(pid: int) -> tuple[list[str], list[str], float]:
     for fd in os.listdir(f"/proc/{pid}/fd"):
         with contextlib.suppress(OSError):
             fds.append(os.readlink(f"/proc/{pid}/fd/{fd}"))
-    status = Path(f"/proc/{pid}/status").read_text().splitlines()
-    anon_kb = next(int(line.split()[1]) for line in status if line.startswith("RssAnon:"))
-    return threads, [f for f in fds if f.startswith("/dev/shm/") and f.endswith(".zenoh")], anon_kb / 1024
+    return threads, [f for f in fds if f.startswith("/dev/shm/") and f.endswith(".zenoh")], status_mb(pid)["private_mb"]
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the router's threads and files in /proc")
@@ -75,7 +73,7 @@ def test_large_samples_routed_between_clients_leave_the_router_as_it_was() -> No
     """
     port = free_port()
     with start_router(port) as proc:
-        a, b = _client(port), _client(port)
+        a, b = open_client_session(port), open_client_session(port)
         try:
             got: list[int] = []
             sub = b.declare_subscriber("onwing/@v1/t/big", lambda sample: got.append(len(sample.payload.to_bytes())))
@@ -149,14 +147,10 @@ def test_shipped_router_config_loads_and_cli_overrides_its_endpoint() -> None:
     assert _get(z2, "listen/endpoints") == ["tcp/127.0.0.1:7600"]
 
 
-def _client(port: int) -> zenoh.Session:
-    return zenoh.open(nc.zenoh_config(nc.client_config([nc.loopback_endpoint(port)])))
-
-
 def test_two_clients_meet_through_the_router_subprocess() -> None:
     port = free_port()
     with start_router(port):
-        a, b = _client(port), _client(port)
+        a, b = open_client_session(port), open_client_session(port)
         try:
             q = a.declare_queryable("onwing/@v1/t/echo", lambda query: query.reply(query.key_expr, b"pong"), complete=True)
             time.sleep(0.1)
@@ -183,7 +177,7 @@ def test_router_from_the_shipped_config_file_with_listen_override() -> None:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=str(REPO))
     try:
         wait_port(port, 10.0, proc)
-        s = _client(port)
+        s = open_client_session(port)
         s.close()
     finally:
         code = stop_process(proc)
