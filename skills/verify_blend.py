@@ -102,21 +102,20 @@ def compare_with_plan(
     world: Any,
     blade: str,
     m: Any,
-    left_pose: np.ndarray,
-    right_pose: np.ndarray,
-    K: Any,
+    pair: tuple[np.ndarray, np.ndarray, Any] | None,
     plan: bp.BlendPlan,
     span_length_mm: float | None,
 ) -> tuple[dict[str, float], str] | None:
     """The profile comparison of measurement ``m`` with the plan (:func:`compare_profiles`),
-    against the image of the plan and of a ``PROBE_MM`` deeper cut from this pair's poses when
-    they can be rendered, else directly; with how it was compared. None if ``m`` gives no
-    profile. Renders two pairs: call it off the tick."""
+    against the image of the plan and of a ``PROBE_MM`` deeper cut from the ``pair``'s (left
+    pose, right pose, intrinsics) when they can be rendered, else directly; with how it was
+    compared. None if ``m`` gives no profile. Renders two pairs: call it off the tick."""
     prof = measured_profile(m, plan, span_length_mm)
     if prof is None:
         return None
     exp = probe = clean = None
-    if span_length_mm:
+    if span_length_mm and pair is not None:
+        left_pose, right_pose, K = pair
         m_exp = expected_of_plan(world, blade, left_pose, right_pose, K, plan, float(span_length_mm), like=m)
         if m_exp is not None:
             exp = measured_profile(m_exp, plan, span_length_mm)
@@ -313,12 +312,8 @@ class VerifyBlend(ReplaySkill):
             m = type("M", (), {"depth_mm": m.depth_mm, "length_mm": m.length_mm, "uncertainty_mm": m.uncertainty_mm})()
         cmp = None
         plan, span_len = self._plan_for_work
-        geom = _pair_geometry(left, right)
         if m is not None and plan is not None:
-            if geom is None:
-                cmp = compare_with_plan(None, blade, m, np.eye(4), np.eye(4), None, plan, span_len)
-            else:
-                cmp = compare_with_plan(self.world, blade, m, geom[0], geom[1], geom[2], plan, span_len)
+            cmp = compare_with_plan(self.world, blade, m, _pair_geometry(left, right), plan, span_len)
         return left, right, m, cmp
 
     def measure_update(self) -> py_trees.common.Status:

@@ -148,7 +148,7 @@ def _measure_cut(at_standoff: dict[str, Any], world: Any, extra_mm: float, feed_
     m = measure_defect(
         sp.left, sp.right, world=world, blade=d.blade, left_pose=sp.left_pose, intrinsics=sp.intrinsics, baseline_mm=sp.baseline_mm
     )
-    got = compare_with_plan(world, d.blade, m, sp.left_pose, sp.right_pose, sp.intrinsics, plan, span)
+    got = compare_with_plan(world, d.blade, m, (sp.left_pose, sp.right_pose, sp.intrinsics), plan, span)
     assert got is not None and got[1] == "profile against the image of the plan"
     return got[0]
 
