@@ -15,8 +15,8 @@ import numpy as np
 
 def main() -> None:
     t0 = time.perf_counter()
-    from skills import cables, kinematics, statics
-    from skills.arm import Arm
+    from skills.models import cables, kinematics, statics
+    from skills.models.arm import Arm
 
     arm = Arm.default()
     q = np.zeros((arm.n_sections, 2))
@@ -31,9 +31,9 @@ def main() -> None:
     statics.cable_tensions_n(arm, q, s, 0.0)
     print(f"warm: models {time.perf_counter() - t0:.1f} s", flush=True)
 
-    from skills.solvers.machining import MachiningIK, line_path
-    from skills.solvers.tip_follow import TipFollower
-    from skills.solvers.uncoil import solve_sbend
+    from skills.solvers.machining_ik import MachiningIK, line_path
+    from skills.solvers.sbend import solve_sbend
+    from skills.solvers.tip_follower import TipFollower
 
     solve_sbend(arm, 150.0, arm.zero_q())
     ik = MachiningIK(arm, q)

@@ -27,7 +27,7 @@ from executive.clock import MissionClock  # noqa: E402
 from executive.mission import check_mission, load_mission  # noqa: E402
 from executive.runner import Executive  # noqa: E402
 from executive.safety import SafetyLimits, SafetyMonitor  # noqa: E402
-from skills import registry  # noqa: E402
+from skills.behaviours import registry  # noqa: E402
 from skills.yamlio import load_yaml  # noqa: E402
 
 

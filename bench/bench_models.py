@@ -14,8 +14,8 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from skills import cables, kinematics, statics
-from skills.arm import Arm
+from skills.models import cables, kinematics, statics
+from skills.models.arm import Arm
 
 
 def median_us(fn: Callable[[], object], n: int, warmup: int = 20) -> float:

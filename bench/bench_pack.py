@@ -32,15 +32,15 @@ import zenoh
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from skills import netconfig as nc  # noqa: E402
-from skills import protocol as P  # noqa: E402
+from skills.pack import netconfig as nc  # noqa: E402
+from skills.pack import protocol as P  # noqa: E402
 from tests.conftest import free_port  # noqa: E402
 from tests.packproc import PackClient, start_pack, start_router, stop_process, wait_alive  # noqa: E402
 
 ECHO = textwrap.dedent(
     """
     import sys, threading, signal, zenoh
-    from skills import netconfig as nc
+    from skills.pack import netconfig as nc
     s = zenoh.open(nc.zenoh_config(nc.client_config([sys.argv[1]])))
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
@@ -143,7 +143,7 @@ def bench_telemetry(port: int, seconds: float) -> None:
 BIG_ECHO = textwrap.dedent(
     """
     import sys, threading, signal, zenoh
-    from skills import netconfig as nc
+    from skills.pack import netconfig as nc
     shm = {"transport": {"shared_memory": {"enabled": sys.argv[2] == "on"}}}
     s = zenoh.open(nc.zenoh_config(nc.client_config([sys.argv[1]], extra=shm)))
     stop = threading.Event()
@@ -200,7 +200,7 @@ def bench_advance_cpu(n: int = 500) -> None:
     import logging
 
     from hw_sim.sim import PackSim
-    from skills.arm import Arm
+    from skills.models.arm import Arm
 
     logging.getLogger("hw_sim").setLevel(logging.ERROR)
     arm = Arm.default()

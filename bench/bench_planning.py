@@ -6,7 +6,7 @@ stage-1 blades, three stage-2 blades, and the three kinds of impossible target) 
 and CPU: the machine is shared, so the load average is printed before and after), the path
 length and the smallest clearance of the tapered body beyond its radius over the insertion.
 Each run starts with an empty distance grid (nothing carried over from the run before). Then, once per
-reachable target, it runs tip-following (``skills.solvers.tip_follow.TipFollower``, 2 mm steps)
+reachable target, it runs tip-following (``skills.solvers.tip_follower.TipFollower``, 2 mm steps)
 on the plan (replanning when the actual body comes within the margin or the drift is over the
 limit) and prints the largest drift, the actual body's smallest clearance and how many plans
 were refused before the one shown.
@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from skills.arm import Arm
+from skills.models.arm import Arm
 from skills.planning import PlanOptions, PlanResult, PoseTarget, parse_target, plan_path
 from skills.planning import field as field_mod
 from skills.planning.field import WorldDistance

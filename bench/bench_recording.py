@@ -23,9 +23,9 @@ import numpy as np
 import rerun as rr
 
 from executive.recording import CABLES_ENTITY, SPOOLS_ENTITY, Recorder, section_path
-from skills import cables, kinematics
-from skills.arm import Arm
-from skills.protocol import SCHEMA, Telemetry, Truth
+from skills.models import cables, kinematics
+from skills.models.arm import Arm
+from skills.pack.protocol import SCHEMA, Telemetry, Truth
 
 TICK_PERIOD_S = 0.020
 

@@ -19,8 +19,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from skills.arm import Arm  # noqa: E402
-from skills.tip_follow import TipFollow  # noqa: E402
+from skills.behaviours.tip_follow import TipFollow  # noqa: E402
+from skills.models.arm import Arm  # noqa: E402
 from skills.world import load_world  # noqa: E402
 from tests.fakes import FakeClock, FakeEvents, FakeLink  # noqa: E402
 

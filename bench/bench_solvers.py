@@ -31,11 +31,11 @@ from scipy.optimize import minimize
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from skills import kinematics  # noqa: E402
-from skills.arm import Arm  # noqa: E402
-from skills.paths import load_path  # noqa: E402
-from skills.solvers.machining import MachiningIK  # noqa: E402
-from skills.solvers.tip_follow import FollowStep, TipFollower, drift_mm  # noqa: E402
+from skills.models import kinematics  # noqa: E402
+from skills.models.arm import Arm  # noqa: E402
+from skills.models.paths import load_path  # noqa: E402
+from skills.solvers.machining_ik import MachiningIK  # noqa: E402
+from skills.solvers.tip_follower import FollowStep, TipFollower, drift_mm  # noqa: E402
 
 TRENT = ROOT / "missions" / "paths" / "trent_xwb_ipc_stage1.yaml"
 
@@ -67,7 +67,7 @@ def bench_1000(arm: Arm) -> None:
     step = load_path(TRENT).length_mm / 1000.0
     code = (
         "import time; t=time.perf_counter();"
-        "from skills.arm import Arm; from skills.paths import load_path; from skills.solvers.tip_follow import TipFollower;"
+        "from skills.models.arm import Arm; from skills.models.paths import load_path; from skills.solvers.tip_follower import TipFollower;"
         f"p=load_path({str(TRENT)!r}); tf=TipFollower(Arm.default(), {step!r}); s=tf.plan(p);"
         "print(len(s), 'steps, all ok:', all(x.ok for x in s), '%.2f s wall, %.2f s CPU' % (time.perf_counter()-t, time.process_time()))"
     )

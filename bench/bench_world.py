@@ -24,7 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from skills.arm import Arm  # noqa: E402
+from skills.models.arm import Arm  # noqa: E402
 from skills.world import load_world  # noqa: E402
 from skills.world.cameras import Renderer  # noqa: E402
 from skills.world.clearance import Clearance  # noqa: E402
@@ -209,8 +209,8 @@ def main() -> int:
     if args.no_table:
         return 0
     # measurement error vs stand-off
-    from skills.blend import edge_frame
-    from skills.inspect import defect_record
+    from skills.behaviours.blend import edge_frame
+    from skills.behaviours.inspect import defect_record
 
     (d,) = world.defects
     span = world.row(d.blade.split("/")[0]).span_mm

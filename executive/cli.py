@@ -20,18 +20,18 @@ from executive import __version__
 
 #: subcommand -> (module, one-line help). The module provides add_arguments() and main().
 COMMANDS: dict[str, tuple[str, str]] = {
-    "robot": ("executive.commands.robot", "inspect a robot file (onwing robot show [FILE])"),
-    "plan": ("executive.commands.plan", "plan tip-following along a path file, without hardware"),
-    "sim": ("hw_sim.cli", "run the simulated actuation pack as a Zenoh node"),
-    "router": ("executive.commands.router", "run a Zenoh router for pack, executive and operators"),
-    "validate": ("executive.commands.validate", "check a mission file before anything moves"),
-    "run": ("executive.commands.run", "validate and run a mission"),
-    "remote": ("executive.commands.remote", "operator's client: status, pause, resume, abort, step, nudge"),
-    "replay": ("executive.commands.replay", "open a recording in the Rerun viewer"),
-    "recover": ("executive.commands.recover", "attach to a pack after a crash and retract along the journal"),
-    "plan-path": ("executive.commands.plan_path", "plan a path through the engine model to a target"),
-    "characterise": ("executive.commands.characterise", "qualify the arm: payload, navigation, pose tests"),
-    "docs": ("executive.commands.docs", "regenerate docs generated from the code (docs/missions.md)"),
+    "robot": ("executive.commands.robot_cmd", "inspect a robot file (onwing robot show [FILE])"),
+    "plan": ("executive.commands.plan_cmd", "plan tip-following along a path file, without hardware"),
+    "sim": ("hw_sim.launch", "run the simulated actuation pack as a Zenoh node"),
+    "router": ("executive.commands.router_cmd", "run a Zenoh router for pack, executive and operators"),
+    "validate": ("executive.commands.validate_cmd", "check a mission file before anything moves"),
+    "run": ("executive.commands.run_cmd", "validate and run a mission"),
+    "remote": ("executive.commands.remote_cmd", "operator's client: status, pause, resume, abort, step, nudge"),
+    "replay": ("executive.commands.replay_cmd", "open a recording in the Rerun viewer"),
+    "recover": ("executive.commands.recover_cmd", "attach to a pack after a crash and retract along the journal"),
+    "plan-path": ("executive.commands.plan_path_cmd", "plan a path through the engine model to a target"),
+    "characterise": ("executive.commands.characterise_cmd", "qualify the arm: payload, navigation, pose tests"),
+    "docs": ("executive.commands.docs_cmd", "regenerate docs generated from the code (docs/missions.md)"),
 }
 
 

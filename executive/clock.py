@@ -42,7 +42,7 @@ def parse_clock_mode(text: str) -> tuple[str, float]:
 
 
 class MissionClock:
-    """Mission time and the tick schedule (implements :class:`skills.link.ClockLike`).
+    """Mission time and the tick schedule (implements :class:`skills.pack.link.ClockLike`).
 
     Args:
         mode: ``lockstep``, ``realtime`` or ``xN``.

@@ -2,7 +2,7 @@
 
 Nothing in the generated file is written by hand: the mission's own keys and the composites,
 decorators and leaves come from :mod:`executive.schema`, the skills from
-:mod:`skills.registry` (only skills of the product's ``skills`` package are listed, not test
+:mod:`skills.behaviours.registry` (only skills of the product's ``skills`` package are listed, not test
 skills). ``onwing docs`` writes it; a test checks the committed file is up to date.
 """
 
@@ -14,8 +14,8 @@ from typing import Any
 import yaml
 
 from executive.schema import COMMON_FIELDS, EXEC_PROVIDED_KEYS, NODES, NUDGE_KEY, TOP_LEVEL
-from skills import registry
-from skills.registry import REQUIRED, Param, SkillSpec
+from skills.behaviours import registry
+from skills.behaviours.registry import REQUIRED, Param, SkillSpec
 
 __all__ = ["missions_markdown", "DOC_PATH", "product_skills"]
 

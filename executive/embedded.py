@@ -91,10 +91,10 @@ class EmbeddedPack:
         """Open the router and start the pack; returns the endpoint to connect to.
 
         Raises:
-            skills.link.LinkError: the router cannot listen on the endpoint.
+            skills.pack.link.LinkError: the router cannot listen on the endpoint.
         """
         from executive.packlink import open_session
-        from skills import netconfig
+        from skills.pack import netconfig
 
         self.router = open_session(netconfig.router_config([self.endpoint]))
         self.start_pack()

@@ -29,8 +29,8 @@ from pathlib import Path
 from typing import Any
 
 from executive.schema import COMMON_FIELDS, EXEC_PROVIDED_KEYS, NODES, TOP_LEVEL, Expression, ExpressionError, NodeSpec
-from skills import registry
-from skills.registry import Param, SkillSpec
+from skills.behaviours import registry
+from skills.behaviours.registry import Param, SkillSpec
 from skills.yamlio import Doc, FileError, dotted, load_yaml
 
 __all__ = ["MissionError", "Node", "PackSpec", "Mission", "load_mission", "check_mission"]
@@ -565,7 +565,14 @@ def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Missio
         _skills()
     except ImportError as exc:
         return None, [
-            FileError(str(path), 0, 0, "", f"the skill catalogue cannot be imported ({exc})", "reinstall onwing or fix skills/catalog.py")
+            FileError(
+                str(path),
+                0,
+                0,
+                "",
+                f"the skill catalogue cannot be imported ({exc})",
+                "reinstall onwing or fix skills/behaviours/catalog.py",
+            )
         ]
     try:
         doc = load_yaml(p)
@@ -617,7 +624,7 @@ def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Missio
     arm = world = None
     if load_models and "robot" in vals:
         try:
-            from skills.arm import Arm
+            from skills.models.arm import Arm
 
             arm = Arm.load(vals["robot"])
         except FileError as exc:
@@ -666,8 +673,8 @@ def doc_text(p: Path) -> str:
 
 
 def _pack(ctx: _Ctx, doc: Doc, val: Any) -> PackSpec:
-    from skills.netconfig import check_endpoint
-    from skills.protocol import Keys
+    from skills.pack.netconfig import check_endpoint
+    from skills.pack.protocol import Keys
 
     if val == "embedded" or val is None:
         return PackSpec()

@@ -1,12 +1,12 @@
 """The executive's link to one actuation pack: the one object that owns the Zenoh session.
 
-:class:`PackLink` (implements :class:`skills.link.PackLinkLike`, plus ``advance`` for the
+:class:`PackLink` (implements :class:`skills.pack.link.PackLinkLike`, plus ``advance`` for the
 lockstep clock) opens a client session to explicit endpoints (multicast scouting off, see
-:mod:`skills.netconfig`), and:
+:mod:`skills.pack.netconfig`), and:
 
-- sends commands as queries (JSON, :mod:`skills.protocol`) with a timeout, and refuses to
+- sends commands as queries (JSON, :mod:`skills.pack.protocol`) with a timeout, and refuses to
   send when the pack's liveliness token (``onwing/@v1/<id>/alive/pack``) is absent: a
-  :class:`~skills.link.LinkError` says why;
+  :class:`~skills.pack.link.LinkError` says why;
 - receives telemetry (msgpack), keeps the newest frame and checks it: sequence gaps,
   time going backwards, and frames that stop coming while the link is up (``stale``);
 - follows the liveliness token (gone in ~2 ms when the pack process dies);
@@ -35,15 +35,15 @@ from typing import Any
 import msgspec
 import zenoh
 
-from skills import netconfig
-from skills import protocol as P
-from skills.link import LinkError, SetpointRefused
+from skills.pack import netconfig
+from skills.pack import protocol as P
+from skills.pack.link import LinkError, SetpointRefused
 
 __all__ = ["PackLink", "TelemetryHealth", "open_session", "LinkError", "SetpointRefused", "PACK_LOST"]
 
 
 def open_session(config: dict[str, Any], config_file: str | None = None) -> zenoh.Session:
-    """Open a Zenoh session from a :mod:`skills.netconfig` dict, optionally over a JSON5 file.
+    """Open a Zenoh session from a :mod:`skills.pack.netconfig` dict, optionally over a JSON5 file.
 
     ``config_file`` (zenoh's format, e.g. ``deploy/secure/clients/executive.json5``) carries the
     credentials, TLS and the like; the dict's endpoints are set over it.

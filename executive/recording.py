@@ -1,7 +1,7 @@
 """Every step of a run streamed to Rerun: the recording file, the live viewer and the default layout.
 
 The executive's tick loop owns one :class:`Recorder` per run and passes it to the skills as
-their ``events`` sink (:class:`skills.link.EventSinkLike`). Entity paths read like the robot
+their ``events`` sink (:class:`skills.pack.link.EventSinkLike`). Entity paths read like the robot
 (``docs/recording.md`` lists them all)::
 
     world                          base frame of the arm (mm, +x along the guide exit, +z up)
@@ -49,7 +49,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from skills.protocol import N_CABLES, N_SPOOLS, CameraFrame, Telemetry, Truth
+from skills.pack.protocol import N_CABLES, N_SPOOLS, CameraFrame, Telemetry, Truth
 
 __all__ = [
     "Recorder",
@@ -411,14 +411,14 @@ class Recorder:
         """Log what does not change during the run.
 
         Args:
-            arm: the :class:`skills.arm.Arm` (radii of the tube, backbone layout, frames).
+            arm: the :class:`skills.models.arm.Arm` (radii of the tube, backbone layout, frames).
             world: a ``skills.world.World`` (its ``meshes()`` in the engine frame and
                 ``engine_from_base``), or None.
             mission_text: the mission file's text.
             robot_text: the robot file's text (a summary of ``arm`` when empty).
             path_points_mm: the desired path (N, 3) in the base frame, or None.
         """
-        from skills.kinematics import backbone_layout
+        from skills.models.kinematics import backbone_layout
 
         with self._lock:
             self._arm = arm
@@ -566,8 +566,8 @@ class Recorder:
 
     def _estimate_from(self, spools_mm: Sequence[float], feed: float, row: int) -> None:
         """The shape the executive believes in: q from the measured spools, the insertion model, the exit transform."""
-        from skills import cables, drum
-        from skills.kinematics import forward_kinematics
+        from skills.models import cables, drum
+        from skills.models.kinematics import forward_kinematics
 
         arm = self._arm
         try:
@@ -994,7 +994,7 @@ class Recorder:
         """Section tip frames (x, y, z arrows) of the sections whose tip is out of the guide."""
         if self._arm is None or self._layout is None or any(e[2] is None for e in est):
             return
-        from skills.kinematics import forward_kinematics
+        from skills.models.kinematics import forward_kinematics
 
         arm = self._arm
         n_sec = arm.n_sections

@@ -5,9 +5,9 @@ feed, accepted or not). The way out is the way in, backwards: from the last acce
 walking back, every setpoint whose feed is at or below the lowest feed seen so far (so a part
 of the run that went deeper and came back is skipped, and spool-only motion at one feed, such
 as machining, is undone in reverse). The path the tip took in is rebuilt from the same
-setpoints (inverse cable map and forward kinematics, :mod:`skills.cables`,
-:mod:`skills.kinematics`); during the retraction the measured shape's drift from that path is
-bounded exactly as tip-following bounds it on the way in (:func:`skills.solvers.tip_follow.drift_mm`).
+setpoints (inverse cable map and forward kinematics, :mod:`skills.models.cables`,
+:mod:`skills.models.kinematics`); during the retraction the measured shape's drift from that path is
+bounded exactly as tip-following bounds it on the way in (:func:`skills.solvers.tip_follower.drift_mm`).
 
 Pure functions (no I/O, no Zenoh) but :func:`load_journal`, which reads the file.
 """
@@ -182,8 +182,8 @@ def retract_order(setpoints: list[Setpoint], measured_feed_mm: float | None = No
 
 def shape_estimate(arm: Any, spools_mm: Any, feed_mm: float, q0: Any = None) -> tuple[np.ndarray, np.ndarray]:
     """(q (12, 2), backbone (N, 3) mm in the base frame, the part out of the guide) from measured spools and feed."""
-    from skills.cables import q_from_spools
-    from skills.kinematics import forward_kinematics
+    from skills.models.cables import q_from_spools
+    from skills.models.kinematics import forward_kinematics
 
     q = q_from_spools(arm, np.asarray(spools_mm, dtype=float), q0=q0)
     bb = np.asarray(forward_kinematics(arm, q).backbone_mm, dtype=float).copy()
@@ -210,7 +210,7 @@ def tip_path_mm(arm: Any, setpoints: list[Setpoint], step_mm: float = 1.0) -> tu
 
 def drift_from_path_mm(path_feeds: np.ndarray, path_pts: np.ndarray, backbone_mm: np.ndarray, feed_mm: float) -> float:
     """Drift of the measured body (the part out of the guide) from the way-in tip path up to the present feed, mm."""
-    from skills.solvers.tip_follow import drift_mm
+    from skills.solvers.tip_follower import drift_mm
 
     sel = path_pts[path_feeds <= feed_mm + 1e-6]
     if len(sel) == 0:

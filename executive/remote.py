@@ -2,13 +2,13 @@
 
 The executive (:class:`RemoteServer`) serves ``onwing/@v1/<id>/exec/cmd/<command>``
 (status, pause, resume, abort, step, nudge) as queryables, publishes its status
-(:class:`skills.protocol.ExecStatus`, JSON) at ``onwing/@v1/<id>/exec/status`` (at most
+(:class:`skills.pack.protocol.ExecStatus`, JSON) at ``onwing/@v1/<id>/exec/status`` (at most
 every ``min_period_s`` of wall time, and at once on every state change), and holds the
 liveliness token ``onwing/@v1/<id>/alive/exec``.
 
-Requests are JSON :class:`skills.protocol.ExecCommand` (an empty payload is the same as
+Requests are JSON :class:`skills.pack.protocol.ExecCommand` (an empty payload is the same as
 ``{"schema": 1}``; one larger than ``MAX_FRAME_BYTES`` is refused unread). ``status``
-replies with the ExecStatus; the others reply with an :class:`skills.protocol.Ack` whose
+replies with the ExecStatus; the others reply with an :class:`skills.pack.protocol.Ack` whose
 ``state`` is the executive's state. A malformed payload, an unknown command or a command
 that cannot be carried out gets an error reply (an Ack with ``ok: false`` and the reason)
 and changes nothing.
@@ -26,7 +26,7 @@ from typing import Any
 import msgspec
 import zenoh
 
-from skills import protocol as P
+from skills.pack import protocol as P
 
 __all__ = ["RemoteServer", "send_command", "RemoteReply"]
 

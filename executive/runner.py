@@ -55,10 +55,10 @@ from executive.clock import MissionClock
 from executive.journal import Journal
 from executive.safety import SafetyMonitor
 from executive.schema import EXEC_PROVIDED_KEYS, NUDGE_KEY
-from skills import protocol as P
-from skills.base import Skill
-from skills.heap import HeapTrimmer
-from skills.link import LinkError, SetpointRefused
+from skills.behaviours.base import Skill
+from skills.pack import protocol as P
+from skills.pack.heap import HeapTrimmer
+from skills.pack.link import LinkError, SetpointRefused
 
 __all__ = ["Executive", "RunResult", "RunEvents", "summarise", "EXIT_CODES", "MAX_NUDGE_RAD"]
 
@@ -658,8 +658,8 @@ class Executive:
         if not self._estimate_ok or self.recorder is None:
             return
         try:
-            from skills.cables import q_from_spools
-            from skills.kinematics import forward_kinematics
+            from skills.models.cables import q_from_spools
+            from skills.models.kinematics import forward_kinematics
 
             q = q_from_spools(self.arm, np.asarray(tel.spool_pos_mm, dtype=float), q0=self._q_est)
             fk = forward_kinematics(self.arm, q)

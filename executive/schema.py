@@ -1,6 +1,6 @@
 """The mission-file schema outside the skills: top-level keys, composites, decorators, leaves.
 
-Skills come from :mod:`skills.registry`; everything else a mission file may contain is
+Skills come from :mod:`skills.behaviours.registry`; everything else a mission file may contain is
 declared here, once, as data: :data:`TOP_LEVEL` (the mission's own keys) and
 :data:`NODES` (``sequence``, ``selector``, ``parallel``, ``retry``, ``timeout``, ``repeat``,
 ``invert``, ``guard``, ``include``, ``check``, ``set``). The validator
@@ -29,7 +29,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from skills.registry import Param
+from skills.behaviours.registry import Param
 
 __all__ = [
     "NodeSpec",

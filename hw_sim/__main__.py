@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from hw_sim.cli import add_arguments, main
+from hw_sim.launch import add_arguments, main
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(prog="python -m hw_sim", description="run the simulated actuation pack as a Zenoh node")

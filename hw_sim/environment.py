@@ -1,7 +1,7 @@
 """The simulated pack's environment: the engine mock-up as ground truth.
 
 :class:`SimEnvironment` gives the pack what the real engine would: what the tip cameras see
-(:meth:`~SimEnvironment.capture` -> ``skills.protocol.CameraFrame``), the blade material the
+(:meth:`~SimEnvironment.capture` -> ``skills.pack.protocol.CameraFrame``), the blade material the
 spinning cutter removes (:meth:`~SimEnvironment.step`), the blades' leading-edge profiles
 (:meth:`~SimEnvironment.profile`) and the arm's clearance and contacts
 (:meth:`~SimEnvironment.clearance`). All poses are in the arm's base frame, lengths in mm.
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from skills.arm import Arm
-from skills.protocol import SCHEMA, CameraFrame
+from skills.models.arm import Arm
+from skills.pack.protocol import SCHEMA, CameraFrame
 from skills.world.cameras import CAMERA_NAMES, Renderer
 from skills.world.clearance import Clearance, ClearanceResult
 from skills.world.material import BladeMaterial

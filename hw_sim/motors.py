@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from skills.arm import Arm
+from skills.models.arm import Arm
 
 __all__ = ["Motors", "Spindle", "N_AXES", "DRUM", "SERVO_TAU_S", "STALL_TIME_S", "MOTOR_SPEED_FACTOR"]
 

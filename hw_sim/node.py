@@ -7,7 +7,7 @@ and carries out commands, steps the physics and publishes. Camera captures, whic
 images, run on a worker thread of their own so that they never delay a command.
 
 Memory: the main loop gives the C heap's free memory back to the system every 5 s of wall
-time (:class:`skills.heap.HeapTrimmer`): freed memory that glibc would otherwise keep (49 MB
+time (:class:`skills.pack.heap.HeapTrimmer`): freed memory that glibc would otherwise keep (49 MB
 after nine demos in a soak). Over a soak of 35 demos the pack's resident size stayed within
 287.6-291.9 MB from the 5th on (``docs/safety.md``, Load and soak).
 
@@ -32,9 +32,9 @@ from typing import Any
 import zenoh
 
 from hw_sim.sim import PackSim
-from skills import protocol as P
-from skills.heap import HeapTrimmer
-from skills.netconfig import zenoh_error_text
+from skills.pack import protocol as P
+from skills.pack.heap import HeapTrimmer
+from skills.pack.netconfig import zenoh_error_text
 
 __all__ = ["PackNode", "ClockSpec", "parse_clock"]
 

@@ -1,7 +1,7 @@
 """The simulated arm's true shape from its true spool positions and drum feed.
 
-This is the one place where the simulator enters the robot models (``skills.cables``,
-``skills.statics``, ``skills.drum``, ``skills.kinematics``). The pack calls
+This is the one place where the simulator enters the robot models (``skills.models.cables``,
+``skills.models.statics``, ``skills.models.drum``, ``skills.models.kinematics``). The pack calls
 :meth:`ShapeModel.compute` once per advance (and at the shape rate in real time), never
 per motor substep; when no spool and not the drum has moved since the last call, the last
 shape is returned as it is:
@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skills import cables, drum, kinematics, statics
-from skills.arm import Arm
+from skills.models import cables, drum, kinematics, statics
+from skills.models.arm import Arm
 
 __all__ = ["ArmShape", "ShapeModel"]
 

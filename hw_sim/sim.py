@@ -25,8 +25,8 @@ import msgspec
 import numpy as np
 
 from hw_sim.motors import DRUM, STALL_TIME_S, Motors, Spindle
-from skills import protocol as P
-from skills.arm import Arm
+from skills.models.arm import Arm
+from skills.pack import protocol as P
 
 __all__ = ["PackSim", "FAULT_KINDS"]
 

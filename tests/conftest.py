@@ -56,10 +56,10 @@ def at_standoff() -> dict[str, Any]:
     (planned once per test session; treat it as read-only)."""
     import numpy as np
 
-    from skills.arm import Arm
-    from skills.drum import exit_transform
-    from skills.paths import load_path
-    from skills.solvers.tip_follow import TipFollower
+    from skills.models.arm import Arm
+    from skills.models.drum import exit_transform
+    from skills.models.paths import load_path
+    from skills.solvers.tip_follower import TipFollower
 
     arm = Arm.default()
     tf = TipFollower(arm, 4.0, exit_transform=lambda f: exit_transform(arm, f))

@@ -1,10 +1,10 @@
 """In-process fakes of the pack link, the mission clock and the event sink, for skill tests.
 
-:class:`FakeLink` implements :class:`skills.link.PackLinkLike`: every motor tracks its
+:class:`FakeLink` implements :class:`skills.pack.link.PackLinkLike`: every motor tracks its
 setpoint as a first-order lag (time constant ``tau_s``) capped at its speed limit, advanced
 by :meth:`FakeLink.advance` (the lockstep clock of the real pack). Cable tensions are the
 pretension plus an optional extra the test sets; cameras answer through a function the test
-gives (``capture_fn``) or raise :class:`~skills.link.LinkError`. :func:`tick_tree` ticks a
+gives (``capture_fn``) or raise :class:`~skills.pack.link.LinkError`. :func:`tick_tree` ticks a
 behaviour (tree) with the clock and link advancing in lockstep, as the executive does.
 
 Lockstep and the skills' worker threads: the real pack in lockstep is another process, so
@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 import py_trees
 
-from skills.link import LinkError
-from skills.protocol import N_CABLES, N_SPOOLS, SCHEMA, Ack, CameraFrame, Telemetry
+from skills.pack.link import LinkError
+from skills.pack.protocol import N_CABLES, N_SPOOLS, SCHEMA, Ack, CameraFrame, Telemetry
 
 __all__ = [
     "FakeLink",
@@ -349,8 +349,8 @@ class SimFakeLink(FakeLink):
 
     def tcp_pose(self) -> np.ndarray:
         """The TCP pose (base frame) of the tracked spools and feed."""
-        from skills.cables import q_from_spools
-        from skills.motion import tcp_pose_base
+        from skills.behaviours.motion import tcp_pose_base
+        from skills.models.cables import q_from_spools
 
         self._q = q_from_spools(self.arm, self.spools, self._q)
         return tcp_pose_base(self.arm, self._q, self.feed)

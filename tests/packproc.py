@@ -33,8 +33,8 @@ import msgspec
 import numpy as np
 
 from executive.embedded import stop_process
-from skills import netconfig
-from skills import protocol as P
+from skills.pack import netconfig
+from skills.pack import protocol as P
 
 __all__ = [
     "start_router",
@@ -160,7 +160,7 @@ def warm_models(robot_file: str | None = None) -> None:
     if key in _WARM:
         return
     from hw_sim.shape import ShapeModel
-    from skills.arm import Arm
+    from skills.models.arm import Arm
 
     arm = Arm.load(robot_file) if robot_file else Arm.default()
     ShapeModel(arm, 0.0).compute(np.zeros(arm.n_dof), arm.total_length_mm * 0.5)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skills.arm import DEFAULT_ROBOT, Arm
+from skills.models.arm import DEFAULT_ROBOT, Arm
 from skills.yamlio import FileError
 
 TEXT = DEFAULT_ROBOT.read_text()

@@ -24,11 +24,11 @@ from executive.clock import MissionClock
 from executive.mission import load_mission
 from executive.runner import Executive
 from executive.tree import build_tree, render
-from skills import blendplan as bp
-from skills.blend import edge_frame
-from skills.inspect import defect_record
-from skills.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecord, tcp_pose_base
-from skills.verify_blend import compare_with_plan, plan_from_record
+from skills.behaviours.blend import edge_frame
+from skills.behaviours.inspect import defect_record
+from skills.behaviours.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecord, tcp_pose_base
+from skills.behaviours.verify_blend import compare_with_plan, plan_from_record
+from skills.models import blendplan as bp
 from skills.world import load_world
 from skills.world.cameras import Renderer
 from skills.world.material import BladeMaterial
@@ -45,7 +45,7 @@ def world() -> Any:
 
 
 def _link(st: dict[str, Any], world: Any) -> tuple[SimFakeLink, dict[str, Any]]:
-    from skills.cables import spool_positions
+    from skills.models.cables import spool_positions
 
     arm = st["arm"]
     feed, q = st["record"][-1]

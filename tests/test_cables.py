@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skills import cables as C
-from skills import kinematics as K
-from skills.arm import DEFAULT_ROBOT, Arm
+from skills.models import cables as C
+from skills.models import kinematics as K
+from skills.models.arm import DEFAULT_ROBOT, Arm
 
 
 @pytest.fixture(scope="module")
@@ -232,7 +232,7 @@ def test_thread_safe(arm: Arm) -> None:
 
 def test_vm_fallback_matches_compiled(arm: Arm) -> None:
     """Without a compiler the CasADi Function is used: same numbers."""
-    from skills.kinematics import FastEval
+    from skills.models.kinematics import FastEval
 
     ev = FastEval(C.spool_function(arm))
     q = _random_q(arm, np.random.default_rng(10))

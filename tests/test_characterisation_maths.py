@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from executive.characterisation import linear_fit, navigation_stats, point_to_polyline_mm, pose_stats
+from executive.characterisation.iso9283 import linear_fit, navigation_stats, point_to_polyline_mm, pose_stats
 
 
 def test_linear_fit_recovers_known_slope_and_r2() -> None:

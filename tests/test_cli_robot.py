@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from executive.cli import main
-from executive.commands.robot import design_case
-from skills.arm import DEFAULT_ROBOT, Arm
+from executive.commands.robot_cmd import design_case
+from skills.models.arm import DEFAULT_ROBOT, Arm
 
 
 def test_show_default_prints_every_section_and_totals(capsys: pytest.CaptureFixture[str]) -> None:

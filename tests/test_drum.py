@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from skills import drum
-from skills.arm import Arm
+from skills.models import drum
+from skills.models.arm import Arm
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from skills.protocol import Telemetry
+from skills.pack.protocol import Telemetry
 from tests.packproc import decode_msgpack
 from tests.test_faults_support import (
     PackEnv,

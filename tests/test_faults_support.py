@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from executive.journal import read_journal
-from skills import protocol as P
+from skills.pack import protocol as P
 from tests.conftest import free_port
 from tests.packproc import REPO, PackClient, PackProcess, ProcessError, start_pack, start_router, stop_process
 

@@ -40,7 +40,7 @@ from executive.packlink import PackLink
 from executive.remote import RemoteServer
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
-from skills import protocol as P
+from skills.pack import protocol as P
 from tests.conftest import free_port
 from tests.packproc import REPO, PackClient, PackProcess, ProcessError, start_pack, start_router
 
@@ -300,7 +300,7 @@ def paused_executive(pack: tuple[int, PackProcess, PackClient], tmp_path_factory
 
 
 def _client_cfg(port: int) -> dict[str, Any]:
-    from skills import netconfig
+    from skills.pack import netconfig
 
     return netconfig.client_config([netconfig.loopback_endpoint(port)])
 

@@ -1,4 +1,4 @@
-"""skills.heap: the C heap's free memory goes back to the system, at most once per period."""
+"""skills.pack.heap: the C heap's free memory goes back to the system, at most once per period."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import psutil
 import pytest
 
-from skills import heap
+from skills.pack import heap
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc_trim")

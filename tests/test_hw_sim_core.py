@@ -10,8 +10,8 @@ import pytest
 
 from hw_sim.motors import DRUM, Motors, Spindle
 from hw_sim.sim import PackSim
-from skills import protocol as P
-from skills.arm import Arm
+from skills.models.arm import Arm
+from skills.pack import protocol as P
 
 
 @pytest.fixture(scope="module")
@@ -286,7 +286,7 @@ def test_resting_axes_skip_work_and_wake_on_a_change(arm: Arm) -> None:
 
 
 def test_payload_sags_the_true_arm_as_in_table_iv(arm: Arm) -> None:
-    from skills import cables, statics
+    from skills.models import cables, statics
 
     spools = cables.spool_positions(arm, statics.table_iv_q(arm)).tolist()
     tcp = {}
@@ -303,7 +303,7 @@ def test_payload_sags_the_true_arm_as_in_table_iv(arm: Arm) -> None:
 
 
 def test_true_shape_leaves_the_guide_with_the_drum_exit_error(arm: Arm) -> None:
-    from skills import drum, kinematics
+    from skills.models import drum, kinematics
 
     feed = 300.0
     sim, out = _sim(arm, feed0_mm=feed)

@@ -20,9 +20,9 @@ import zenoh
 
 from hw_sim.node import PackNode, parse_clock
 from hw_sim.sim import PackSim
-from skills import netconfig as nc
-from skills import protocol as P
-from skills.arm import Arm
+from skills.models.arm import Arm
+from skills.pack import netconfig as nc
+from skills.pack import protocol as P
 from tests.conftest import free_port
 from tests.packproc import wait_alive
 

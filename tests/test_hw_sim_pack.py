@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from skills import protocol as P
-from skills.arm import Arm
+from skills.models.arm import Arm
+from skills.pack import protocol as P
 from tests.conftest import free_port
 from tests.packproc import PackClient, ProcessError, start_pack, start_router
 

@@ -8,8 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from skills import kinematics as K
-from skills.arm import Arm
+from skills.models import kinematics as K
+from skills.models.arm import Arm
 
 
 @pytest.fixture(scope="module")

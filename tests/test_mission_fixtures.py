@@ -16,11 +16,11 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-from skills import protocol as P
-from skills import registry
-from skills.base import Skill
-from skills.link import LinkError
-from skills.registry import Param
+from skills.behaviours import registry
+from skills.behaviours.base import Skill
+from skills.behaviours.registry import Param
+from skills.pack import protocol as P
+from skills.pack.link import LinkError
 
 ROBOT = Path(__file__).resolve().parents[1] / "missions" / "robots" / "slender_25dof.yaml"
 

@@ -33,7 +33,7 @@ from executive.clock import MissionClock
 from executive.mission import load_mission
 from executive.runner import Executive, RunResult
 from executive.tree import build_tree, render
-from skills.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecord
+from skills.behaviours.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecord
 from tests.fakes import FakeLink, SimFakeLink, lockstep_executor
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -75,7 +75,7 @@ def test_shipped_missions_validate(name: str) -> None:
 
 # --------------------------------------------------------------------- at the stand-off
 def _standoff_link(st: dict[str, Any], world_file: Path, **kw: Any) -> tuple[SimFakeLink, dict[str, Any]]:
-    from skills.cables import spool_positions
+    from skills.models.cables import spool_positions
     from skills.world import load_world
 
     arm = st["arm"]
@@ -151,12 +151,12 @@ def test_fault_path_into_a_vane_stops_before_contact(at_standoff: dict[str, Any]
     # from the stand-off, a straight path sideways into the blade row's vanes
     link, bb = _standoff_link(at_standoff, MISSIONS / "worlds/trent_ipc_mockup.yaml")
     arm = at_standoff["arm"]
-    from skills.motion import tcp_pose_base
+    from skills.behaviours.motion import tcp_pose_base
 
     T = tcp_pose_base(arm, bb[Q_KEY], bb[FEED_KEY])
     path = tmp_path / "into_vane.yaml"
     # the path so far (the record's tip targets are the path) then 60 mm along the tool axis
-    from skills.solvers.tip_follow import TipFollower  # noqa: F401 - the solver must be there
+    from skills.solvers.tip_follower import TipFollower  # noqa: F401 - the solver must be there
 
     pts = np.array([p for p in _tip_points(arm, at_standoff["record"])])
     end = pts[-1] + np.outer(np.arange(1, 31) * 2.0, T[:3, 0])
@@ -183,8 +183,8 @@ selector:
 
 
 def _tip_points(arm: Any, record: list[tuple[float, np.ndarray]]) -> list[np.ndarray]:
-    from skills.kinematics import forward_kinematics
-    from skills.motion import fk_to_base
+    from skills.behaviours.motion import fk_to_base
+    from skills.models.kinematics import forward_kinematics
 
     out = [np.zeros(3)]
     for f, q in record[1:]:
@@ -239,8 +239,8 @@ def _followed_path_mm(root: Any) -> float:
     """Length of the path the tip_follow that succeeded followed (a path file, or a plan on the blackboard), mm."""
     import py_trees
 
-    from skills.paths import load_path, path_from_points
-    from skills.tip_follow import TipFollow
+    from skills.behaviours.tip_follow import TipFollow
+    from skills.models.paths import load_path, path_from_points
 
     done = [b for b in root.iterate() if isinstance(b, TipFollow) and b.status == py_trees.common.Status.SUCCESS]
     assert len(done) == 1, f"{len(done)} tip_follow nodes succeeded"
@@ -319,7 +319,7 @@ def test_mission_endoscope_survey_with_scripted_nudges() -> None:
     import threading
 
     from executive.runner import Executive as _Ex
-    from skills.tip_follow import HEADING_KEY
+    from skills.behaviours.tip_follow import HEADING_KEY
 
     nudges = [(np.radians(8.0), np.radians(-3.0)), (np.radians(-4.0), 0.0)]
     answers: list[tuple[bool, str]] = []

@@ -11,7 +11,7 @@ import pytest
 
 from executive.packlink import LinkError, PackLink
 from executive.safety import SafetyLimits, SafetyMonitor
-from skills.link import SetpointRefused
+from skills.pack.link import SetpointRefused
 from tests.conftest import free_port
 from tests.packproc import start_pack, start_router
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skills.paths import load_path, parse_path_text, path_from_points, path_from_segments
+from skills.models.paths import load_path, parse_path_text, path_from_points, path_from_segments
 from skills.yamlio import FileError
 
 TRENT = Path(__file__).resolve().parents[1] / "missions" / "paths" / "trent_xwb_ipc_stage1.yaml"

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skills.arm import Arm
+from skills.models.arm import Arm
 from skills.planning import PlanOptions, PoseTarget, parse_target, path_file_text, plan_path
 from skills.planning.curves import arc_lengths, curvature
 from skills.planning.field import WorldDistance
@@ -210,7 +210,7 @@ def test_no_gap_wide_enough_fails_with_the_reason(arm: Arm) -> None:
 
 
 def test_path_file_loads_with_the_solvers_reader(world, arm: Arm, dist: WorldDistance, tmp_path: Path) -> None:  # noqa: ANN001
-    from skills.paths import load_path
+    from skills.models.paths import load_path
 
     res = plan_path(world, arm, parse_target("blade=ipc_r1/01 span=60%"), FAST, distance=dist)
     assert res.report.ok

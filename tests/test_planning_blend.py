@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from skills.arm import Arm
-from skills.motion import FEED_KEY
+from skills.behaviours.motion import FEED_KEY
+from skills.models.arm import Arm
 from skills.planning import BladeTarget, PlanOptions, TargetError, parse_target, plan_path
 from skills.planning.field import WorldDistance
 from skills.planning.reach import blend_envelope, blend_reach, tool_stage_q
@@ -141,8 +141,8 @@ def test_blend_standoff_refused_when_no_stand_off_leaves_room(world, arm: Arm, d
 
 def test_blend_at_the_planned_standoff_on_the_simulator(arm: Arm, blend_plan: Any, tmp_path: Path) -> None:
     """Follow the planned path (tip-following), then inspect, blend, verify and retract in the tick loop."""
-    from skills.drum import exit_transform
-    from skills.solvers.tip_follow import TipFollower
+    from skills.models.drum import exit_transform
+    from skills.solvers.tip_follower import TipFollower
     from tests.test_missions import REPAIR_TREE, _explain, _mission, _run, _standoff_link
 
     tf = TipFollower(arm, 4.0, exit_transform=lambda f: exit_transform(arm, f))

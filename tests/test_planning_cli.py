@@ -11,7 +11,7 @@ import py_trees
 import pytest
 
 from executive.cli import main as cli_main
-from skills.arm import Arm
+from skills.models.arm import Arm
 from skills.world import DEFAULT_WORLD, load_world
 from tests.fakes import FakeEvents, InlineExecutor
 
@@ -19,7 +19,7 @@ WORLD = str(DEFAULT_WORLD)
 
 
 def test_cli_plans_writes_a_path_file_and_exits_0(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from skills.paths import load_path
+    from skills.models.paths import load_path
 
     out = tmp_path / "notch.yaml"
     rc = cli_main(["plan-path", "--world", WORLD, "--target", "blade=ipc_r1/00 look=notch", "--no-follow", "--out", str(out)])
@@ -62,8 +62,8 @@ def test_cli_bad_world_file_exits_2(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 
 def _skill(**params):  # noqa: ANN003, ANN202
-    import skills.plan_path  # noqa: F401  (registers the skill)
-    from skills.registry import _REGISTRY
+    import skills.behaviours.plan_path  # noqa: F401  (registers the skill)
+    from skills.behaviours.registry import _REGISTRY
 
     cls = _REGISTRY["plan_path"].cls
     return cls("plan", **params)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from skills.arm import Arm
+from skills.models.arm import Arm
 from skills.planning.curves import arc_lengths, curvature, resample
 from skills.planning.field import LipschitzCache
 from skills.planning.fillet import fillet_path

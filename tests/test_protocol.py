@@ -1,11 +1,11 @@
-"""skills.protocol: key expressions, command checks, frame round trips."""
+"""skills.pack.protocol: key expressions, command checks, frame round trips."""
 
 from __future__ import annotations
 
 import msgspec
 import pytest
 
-from skills import protocol as P
+from skills.pack import protocol as P
 
 
 def test_keys_are_versioned_under_the_robot_id() -> None:

@@ -17,9 +17,9 @@ from executive.recording import (
     section_path,
     spool_path,
 )
-from skills import kinematics
-from skills.arm import Arm
-from skills.protocol import SCHEMA, CameraFrame, Telemetry, Truth
+from skills.models import kinematics
+from skills.models.arm import Arm
+from skills.pack.protocol import SCHEMA, CameraFrame, Telemetry, Truth
 
 
 class FakeWorld:
@@ -311,8 +311,8 @@ _CHILD = r"""
 import sys, time
 import numpy as np
 from executive.recording import Recorder
-from skills.arm import Arm
-from skills import kinematics
+from skills.models.arm import Arm
+from skills.models import kinematics
 arm = Arm.default()
 rec = Recorder(sys.argv[1], recording_name="killed")
 rec.log_static(arm)
@@ -374,8 +374,8 @@ def test_a_killed_run_leaves_every_flushed_tick(tmp_path) -> None:
 
 
 def test_the_estimate_from_telemetry_shows_only_the_arm_out_of_the_guide(arm: Arm, tmp_path) -> None:
-    from skills import cables
-    from skills.motion import exposed_backbone
+    from skills.behaviours.motion import exposed_backbone
+    from skills.models import cables
 
     feed = 500.0
     behind = arm.total_length_mm - feed

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from executive.commands import replay
-from skills.arm import Arm
+from executive.commands import replay_cmd as replay
+from skills.models.arm import Arm
 from tests.test_recording import run_fake_mission
 
 

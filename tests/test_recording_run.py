@@ -11,7 +11,7 @@ from executive.clock import MissionClock
 from executive.mission import load_mission
 from executive.recording import Recorder, read_recording
 from executive.runner import Executive
-from skills.arm import Arm
+from skills.models.arm import Arm
 from tests.test_mission_fixtures import FakeLink, test_registry, write_mission  # noqa: F401
 
 pytestmark = pytest.mark.usefixtures("test_registry")

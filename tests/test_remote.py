@@ -23,7 +23,7 @@ from executive.packlink import PackLink
 from executive.remote import RemoteServer, send_command
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
-from skills import protocol as P
+from skills.pack import protocol as P
 from tests.conftest import free_port
 from tests.packproc import start_pack, start_router
 from tests.test_mission_fixtures import test_registry, write_mission  # noqa: F401

@@ -1,4 +1,4 @@
-"""skills.netconfig and ``onwing router``: configs zenoh accepts, nodes meeting through a router subprocess."""
+"""skills.pack.netconfig and ``onwing router``: configs zenoh accepts, nodes meeting through a router subprocess."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from skills import netconfig as nc
+from skills.pack import netconfig as nc
 from tests.conftest import free_port
 from tests.packproc import REPO, open_client_session, start_router, status_mb, stop_process, wait_port
 
@@ -228,7 +228,7 @@ def test_a_busy_port_is_reported_without_rust_source_paths() -> None:
 def test_the_router_bounds_glibcs_allocator() -> None:
     """``bound_allocator`` sets glibc's arena cap and mmap threshold (mallopt returns 1 for each);
     run in a fresh interpreter, as ``onwing router`` runs it, before zenoh starts its threads."""
-    code = "from executive.commands.router import bound_allocator; print(bound_allocator())"
+    code = "from executive.commands.router_cmd import bound_allocator; print(bound_allocator())"
     out = subprocess.run([sys.executable, "-c", code], cwd=str(REPO), capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "True"

@@ -22,11 +22,11 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _catalogue_ok() -> bool:
-    r = subprocess.run([sys.executable, "-c", "import skills.catalog"], capture_output=True, cwd=str(REPO), timeout=60)
+    r = subprocess.run([sys.executable, "-c", "import skills.behaviours.catalog"], capture_output=True, cwd=str(REPO), timeout=60)
     return r.returncode == 0
 
 
-needs_catalogue = pytest.mark.skipif(not _catalogue_ok(), reason="skills/catalog.py does not import yet")
+needs_catalogue = pytest.mark.skipif(not _catalogue_ok(), reason="skills/behaviours/catalog.py does not import yet")
 
 
 def _mission(tmp: Path, tree: str, name: str = "m") -> Path:

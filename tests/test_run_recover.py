@@ -10,7 +10,7 @@ import pytest
 
 from executive import tree as T
 from executive.clock import MissionClock
-from executive.commands.recover import plan_from_journal, start_index
+from executive.commands.recover_cmd import plan_from_journal, start_index
 from executive.journal import Journal, read_journal
 from executive.mission import load_mission
 from executive.packlink import PackLink

@@ -32,9 +32,9 @@ import zenoh
 
 from executive.packlink import PackLink
 from executive.remote import RemoteServer, send_command
-from skills import netconfig as nc
-from skills import protocol as P
-from skills.link import LinkError
+from skills.pack import netconfig as nc
+from skills.pack import protocol as P
+from skills.pack.link import LinkError
 from tests.conftest import free_port
 from tests.packproc import REPO, ProcessError, stop_process, wait_port
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from skills import netconfig as nc
+from skills.pack import netconfig as nc
 from tests.conftest import free_port
 from tests.packproc import REPO, ProcessError, stop_process, wait_port
 

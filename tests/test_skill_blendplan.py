@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from skills import blendplan as bp
+from skills.models import blendplan as bp
 
 
 def test_radius_formula_matches_known_values() -> None:

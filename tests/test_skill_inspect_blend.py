@@ -18,14 +18,14 @@ import py_trees
 import pytest
 
 import skills.world
-from skills import blendplan as bp
-from skills.arm import Arm
-from skills.blend import Blend
-from skills.inspect import Inspect
-from skills.kinematics import forward_kinematics, tip_jacobian
-from skills.motion import FEED_KEY, Q_KEY, fk_to_base
-from skills.protocol import SCHEMA, CameraFrame
-from skills.verify_blend import VerifyBlend
+from skills.behaviours.blend import Blend
+from skills.behaviours.inspect import Inspect
+from skills.behaviours.motion import FEED_KEY, Q_KEY, fk_to_base
+from skills.behaviours.verify_blend import VerifyBlend
+from skills.models import blendplan as bp
+from skills.models.arm import Arm
+from skills.models.kinematics import forward_kinematics, tip_jacobian
+from skills.pack.protocol import SCHEMA, CameraFrame
 from tests.fakes import FakeClock, FakeEvents, FakeLink, tick_tree
 
 S = py_trees.common.Status
@@ -150,9 +150,9 @@ class FakeMachiningIK:
 
 @pytest.fixture
 def machining(monkeypatch: pytest.MonkeyPatch) -> None:
-    mod = types.ModuleType("skills.solvers.machining")
+    mod = types.ModuleType("skills.solvers.machining_ik")
     mod.MachiningIK = FakeMachiningIK  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "skills.solvers.machining", mod)
+    monkeypatch.setitem(sys.modules, "skills.solvers.machining_ik", mod)
 
 
 def _pose_and_defect(arm: Arm, depth: float = 0.4) -> tuple[np.ndarray, float, dict]:

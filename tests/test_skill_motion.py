@@ -19,15 +19,15 @@ import numpy as np
 import py_trees
 import pytest
 
-from skills.arm import Arm
-from skills.cables import spool_positions
-from skills.hold import Hold
-from skills.motion import FEED_KEY, Q_KEY, RECORD_KEY, MotionStreamer, Waypoint
-from skills.retract import Retract
-from skills.spindle import SpindleSkill
-from skills.tip_follow import TipFollow
-from skills.uncoil import Uncoil
-from skills.wait import Wait
+from skills.behaviours.hold import Hold
+from skills.behaviours.motion import FEED_KEY, Q_KEY, RECORD_KEY, MotionStreamer, Waypoint
+from skills.behaviours.retract import Retract
+from skills.behaviours.spindle import SpindleSkill
+from skills.behaviours.tip_follow import TipFollow
+from skills.behaviours.uncoil import Uncoil
+from skills.behaviours.wait import Wait
+from skills.models.arm import Arm
+from skills.models.cables import spool_positions
 from tests.fakes import FakeClock, FakeEvents, FakeLink, LockstepExecutor, setup_tree, tick_tree
 
 S = py_trees.common.Status
@@ -170,9 +170,9 @@ class FakeFollower:
 def fake_solvers(monkeypatch: pytest.MonkeyPatch, tmp_path: object) -> types.SimpleNamespace:
     FakeFollower.drift_at = None
     FakeFollower.instances = []
-    tf = types.ModuleType("skills.solvers.tip_follow")
+    tf = types.ModuleType("skills.solvers.tip_follower")
     tf.TipFollower = FakeFollower  # type: ignore[attr-defined]
-    un = types.ModuleType("skills.solvers.uncoil")
+    un = types.ModuleType("skills.solvers.sbend")
     calls: list[float] = []
 
     def solve_sbend(arm: Arm, feed_mm: float, q_prev: np.ndarray) -> tuple[np.ndarray, dict]:
@@ -185,7 +185,7 @@ def fake_solvers(monkeypatch: pytest.MonkeyPatch, tmp_path: object) -> types.Sim
     un.sbend_sections = lambda arm, feed_mm: (0, 1)  # type: ignore[attr-defined]
     pk = types.ModuleType("skills.solvers")
     pk.__path__ = []  # type: ignore[attr-defined]
-    paths = types.ModuleType("skills.paths")
+    paths = types.ModuleType("skills.models.paths")
 
     class Spec:
         def __init__(self, n: int) -> None:
@@ -197,9 +197,14 @@ def fake_solvers(monkeypatch: pytest.MonkeyPatch, tmp_path: object) -> types.Sim
             return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
 
     paths.load_path = lambda p: Spec(int(str(p).split("_")[-1].split(".")[0]))  # type: ignore[attr-defined]
-    for name, mod in (("skills.solvers", pk), ("skills.solvers.tip_follow", tf), ("skills.solvers.uncoil", un), ("skills.paths", paths)):
+    for name, mod in (
+        ("skills.solvers", pk),
+        ("skills.solvers.tip_follower", tf),
+        ("skills.solvers.sbend", un),
+        ("skills.models.paths", paths),
+    ):
         monkeypatch.setitem(sys.modules, name, mod)
-    monkeypatch.delitem(sys.modules, "skills.solvers.retract", raising=False)
+    monkeypatch.delitem(sys.modules, "skills.solvers.retract_path", raising=False)
     return types.SimpleNamespace(sbend_calls=calls)
 
 
@@ -348,7 +353,7 @@ class _StuckFollower(FakeFollower):
 def test_a_step_that_never_comes_fails_after_the_bound(
     arm: Arm, fake_solvers: types.SimpleNamespace, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(sys.modules["skills.solvers.tip_follow"], "TipFollower", _StuckFollower)
+    monkeypatch.setattr(sys.modules["skills.solvers.tip_follower"], "TipFollower", _StuckFollower)
     _StuckFollower.release = threading.Event()
     pool = ThreadPoolExecutor(max_workers=1)
     try:
@@ -376,7 +381,7 @@ def test_lockstep_executor_lets_the_work_finish_before_the_pack_steps(
     # a solver that takes 20 ms of wall per step, on a worker thread: the fake pack's advance
     # waits for it (as the real pack's round trip gives it the time), so the arm never waits
     # for a step and 40 mm take the 20 s the drum needs, exactly
-    monkeypatch.setattr(sys.modules["skills.solvers.tip_follow"], "TipFollower", _StuckFollower)
+    monkeypatch.setattr(sys.modules["skills.solvers.tip_follower"], "TipFollower", _StuckFollower)
     monkeypatch.setattr(_StuckFollower, "good", 10**9)
     monkeypatch.setattr(_StuckFollower, "delay_s", 0.02)
     pool = LockstepExecutor(max_workers=1)
@@ -410,7 +415,7 @@ def test_retract_refuses_without_record_when_bent(arm: Arm) -> None:
 
 # --------------------------------------------------------------------- endoscope
 def test_apply_nudge_turns_the_heading() -> None:
-    from skills.endoscope import apply_nudge
+    from skills.behaviours.endoscope import apply_nudge
 
     h = apply_nudge(np.array([1.0, 0.0, 0.0]), np.radians(90.0), 0.0)
     assert h == pytest.approx([0.0, 1.0, 0.0], abs=1e-12)
@@ -419,7 +424,7 @@ def test_apply_nudge_turns_the_heading() -> None:
 
 
 def test_endoscope_consumes_nudges_and_advances(arm: Arm, fake_solvers: types.SimpleNamespace, monkeypatch: pytest.MonkeyPatch) -> None:
-    from skills.endoscope import NUDGE_KEY, Endoscope
+    from skills.behaviours.endoscope import NUDGE_KEY, Endoscope
 
     headings: list[np.ndarray] = []
     orig = FakeFollower.extend_straight
@@ -451,7 +456,7 @@ def test_endoscope_consumes_nudges_and_advances(arm: Arm, fake_solvers: types.Si
 
 
 def test_endoscope_rejects_a_malformed_nudge(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
-    from skills.endoscope import NUDGE_KEY, Endoscope
+    from skills.behaviours.endoscope import NUDGE_KEY, Endoscope
 
     link, clock, _ev, kw = _env(arm)
     b = py_trees.blackboard.Client(name="remote")
@@ -465,8 +470,8 @@ def test_endoscope_rejects_a_malformed_nudge(arm: Arm, fake_solvers: types.Simpl
 
 def test_uncoil_with_the_real_sbend_solver(arm: Arm) -> None:
     """Straight until two sections are out of the guide, then the S-bend cancels the exit error."""
-    from skills.drum import exit_error
-    from skills.solvers.uncoil import exit_residuals, sbend_sections
+    from skills.models.drum import exit_error
+    from skills.solvers.sbend import exit_residuals, sbend_sections
 
     link, clock, _ev, kw = _env(arm)
     u = Uncoil("uncoil", feed_mm=120.0, step_mm=10.0)

@@ -19,14 +19,14 @@ from executive.clock import MissionClock
 from executive.packlink import PackLink
 from executive.runner import Executive, RunResult
 from executive.tree import render
-from skills.arm import Arm
-from skills.check_clearance import CheckClearance
-from skills.hold import Hold
-from skills.inspect import Inspect
-from skills.retract import Retract
-from skills.spindle import SpindleSkill
-from skills.tip_follow import TipFollow
-from skills.wait import Wait
+from skills.behaviours.check_clearance import CheckClearance
+from skills.behaviours.hold import Hold
+from skills.behaviours.inspect import Inspect
+from skills.behaviours.retract import Retract
+from skills.behaviours.spindle import SpindleSkill
+from skills.behaviours.tip_follow import TipFollow
+from skills.behaviours.wait import Wait
+from skills.models.arm import Arm
 from skills.world import load_world
 from tests.conftest import free_port
 from tests.packproc import start_pack, start_router

@@ -9,9 +9,9 @@ import numpy as np
 import py_trees
 import pytest
 
-from skills.arm import Arm
-from skills.motion import FEED_KEY
-from skills.tip_follow import TipFollow
+from skills.behaviours.motion import FEED_KEY
+from skills.behaviours.tip_follow import TipFollow
+from skills.models.arm import Arm
 from tests.fakes import tick_tree
 from tests.test_skill_motion import _bb, _env, fake_solvers  # noqa: F401 - the fixture
 
@@ -30,8 +30,8 @@ def _put(key: str, value: object) -> None:
 
 
 def _spline_free_paths(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The fake skills.paths (from the fixture) gets a path_from_points that keeps the points."""
-    paths = sys.modules["skills.paths"]
+    """The fake skills.models.paths (from the fixture) gets a path_from_points that keeps the points."""
+    paths = sys.modules["skills.models.paths"]
     monkeypatch.setattr(paths, "path_from_points", lambda pts, source="": types.SimpleNamespace(dense_mm=np.asarray(pts)), raising=False)
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skills import kinematics
-from skills.arm import Arm
-from skills.solvers.machining import MachiningIK, arc_path, line_path, spline_path
+from skills.models import kinematics
+from skills.models.arm import Arm
+from skills.solvers.machining_ik import MachiningIK, arc_path, line_path, spline_path
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skills.arm import Arm
-from skills.paths import load_path
-from skills.solvers.retract import iter_retract, retract_steps
-from skills.solvers.tip_follow import TipFollower
+from skills.models.arm import Arm
+from skills.models.paths import load_path
+from skills.solvers.retract_path import iter_retract, retract_steps
+from skills.solvers.tip_follower import TipFollower
 
 TRENT = Path(__file__).resolve().parents[1] / "missions" / "paths" / "trent_xwb_ipc_stage1.yaml"
 

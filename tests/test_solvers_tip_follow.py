@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skills import drum, kinematics
-from skills.arm import Arm
-from skills.paths import load_path, path_from_segments
-from skills.solvers.tip_follow import FollowStep, TipFollower, body_world, drift_mm, path_from_configuration
+from skills.models import drum, kinematics
+from skills.models.arm import Arm
+from skills.models.paths import load_path, path_from_segments
+from skills.solvers.tip_follower import FollowStep, TipFollower, body_world, drift_mm, path_from_configuration
 
 TRENT = Path(__file__).resolve().parents[1] / "missions" / "paths" / "trent_xwb_ipc_stage1.yaml"
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skills import drum, kinematics
-from skills.arm import Arm
-from skills.solvers.uncoil import sbend_sections, solve_sbend
+from skills.models import drum, kinematics
+from skills.models.arm import Arm
+from skills.solvers.sbend import sbend_sections, solve_sbend
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from skills import cables as C
-from skills import statics as S
-from skills.arm import Arm
-from skills.kinematics import forward_kinematics
+from skills.models import cables as C
+from skills.models import statics as S
+from skills.models.arm import Arm
+from skills.models.kinematics import forward_kinematics
 
 G = 9.80665e-3  # N per g
 
@@ -122,7 +122,7 @@ def test_holding_pulls_balance_the_arm(arm: Arm) -> None:
 
 def test_holding_pulls_payload_term_matches_the_tip_jacobian(arm: Arm) -> None:
     """The payload's share of the pulls is J_s^-T of its generalised force -J_tcp,z^T (m g)."""
-    from skills.kinematics import tip_jacobian
+    from skills.models.kinematics import tip_jacobian
 
     q = S.table_iv_q(arm)
     d = S.holding_pulls_n(arm, q, 100.0) - S.holding_pulls_n(arm, q, 0.0)

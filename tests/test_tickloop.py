@@ -15,7 +15,7 @@ from executive.journal import Journal, read_journal
 from executive.mission import load_mission
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
-from skills.link import LinkError
+from skills.pack.link import LinkError
 from tests.test_mission_fixtures import FakeLink, TForever, TMove, test_registry, write_mission  # noqa: F401
 
 pytestmark = pytest.mark.usefixtures("test_registry")

@@ -196,13 +196,13 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 
 
 def _real_catalogue_ok() -> bool:
-    r = subprocess.run([sys.executable, "-c", "import skills.catalog"], capture_output=True, cwd=str(REPO), timeout=60)
+    r = subprocess.run([sys.executable, "-c", "import skills.behaviours.catalog"], capture_output=True, cwd=str(REPO), timeout=60)
     return r.returncode == 0
 
 
 def test_cli_validate_and_run_exit_2_without_starting_anything(tmp_path: Path) -> None:
     if not _real_catalogue_ok():
-        pytest.skip("skills/catalog.py does not import yet")
+        pytest.skip("skills/behaviours/catalog.py does not import yet")
     bad = tmp_path / "bad.yaml"
     bad.write_text(f"robot: {ROBOT}\ntree:\n  sequence:\n    children:\n      - no_such_skill: {{}}\n      - sequence: {{children: []}}\n")
     r = _cli("validate", str(bad), cwd=REPO)

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from skills.arm import Arm
-from skills.protocol import CameraFrame
+from skills.models.arm import Arm
+from skills.pack.protocol import CameraFrame
 from skills.world import load_world
 from skills.world.cameras import Renderer, camera_poses, intrinsics
 from skills.world.design import load_paper_path, path_frames

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from skills.arm import Arm
-from skills.kinematics import forward_kinematics
+from skills.models.arm import Arm
+from skills.models.kinematics import forward_kinematics
 from skills.world import load_world
 from skills.world.clearance import Clearance, body_radii
 from skills.world.design import follow_the_leader_body, load_paper_path, path_frames, place_exit

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from skills.arm import Arm
+from skills.models.arm import Arm
 from skills.world import load_world
 from skills.world.material import BladeMaterial
 
@@ -67,7 +67,7 @@ def test_a_ball_cutter_cuts_back_to_its_edge_only_where_it_passes(world):
 
 
 def test_a_planned_circular_blend_leaves_the_planned_arc(world):
-    from skills import blendplan
+    from skills.models import blendplan
 
     (d,) = world.defects
     mat = BladeMaterial(world, d.blade)
@@ -119,7 +119,7 @@ def test_sim_environment_cuts_only_with_the_spindle_running(world, arm):
 
 def test_sim_environment_reports_contacts(world, arm):
     from hw_sim.environment import SimEnvironment
-    from skills.kinematics import forward_kinematics
+    from skills.models.kinematics import forward_kinematics
 
     env = SimEnvironment(world, arm)
     res = env.clearance(forward_kinematics(arm, arm.zero_q()).backbone_mm)

@@ -19,7 +19,7 @@
 #   joint length of 1.0 mm. Middle and base lamellae are 1.5 mm long (paper), all free.
 #   (With flat faces, the rim of a 40 mm disk would close a 1.5 mm gap at 4.3 deg per joint,
 #   half the 9 deg the +-90 deg limit needs: the real disks' faces must be chamfered. The
-#   models ignore disk contact; the cable model stays smooth through it, see skills/cables.py.)
+#   models ignore disk contact; the cable model stays smooth through it, see skills/models/cables.py.)
 # - Cable pitch-circle radii r, their increment per disk dr, cable angles and masses are not
 #   given in the paper: estimates from the stated diameters (cables 1.5 mm inside the rim,
 #   dr from the <= 0.5 deg taper).
@@ -32,7 +32,7 @@
 #   12 GPa; 8 GPa for the solid rods (shape factor 1.7, about 10 % strain). With 75 GPa as
 #   the bending modulus, eq. (21) would ask 600-1260 N per cable at 90 deg with 200 g,
 #   several times the cable's tension limit; with these, 85-110 N (`onwing robot show`).
-# - Compliance scale: the payload sag model (skills/statics.py: joints plus position-held
+# - Compliance scale: the payload sag model (skills/models/statics.py: joints plus position-held
 #   cables, K = K_joints + J_L^T K_cable J_L) is 2.6 times too stiff against the paper's
 #   Table IV; compliance_scale = 2.612 is the least-squares fit (statics.
 #   calibrate_compliance_scale): 5.20 / 10.48 / 15.83 / 21.27 mm at 50..200 g against the
@@ -109,4 +109,4 @@ end_effector:
 
 payload:
   max_g: 250.0                 # paper II (min payload 0.250 kg)
-  compliance_scale: 2.612      # calibrated to Table IV, see the header and skills/statics.py
+  compliance_scale: 2.612      # calibrated to Table IV, see the header and skills/models/statics.py

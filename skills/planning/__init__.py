@@ -2,7 +2,7 @@
 
 ``plan_path(world, arm, target, options)`` (:mod:`skills.planning.planner`) searches with OMPL,
 rounds and smooths with CasADi, and checks the whole tapered body's clearance over the
-insertion and, with :class:`skills.solvers.tip_follow.TipFollower`, the tip-following drift.
+insertion and, with :class:`skills.solvers.tip_follower.TipFollower`, the tip-following drift.
 Targets are given the way an operator thinks of them (:mod:`skills.planning.targets`).
 ``docs/planning.md`` describes the method and its figures.
 """

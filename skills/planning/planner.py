@@ -20,7 +20,7 @@ Pipeline (each step's reason is kept for the report when it fails):
    gently where the long base sections pass, staying inside the room the path has.
 6. **Checks**: the path's curvature against each passing section's limit, the whole tapered
    body's clearance at every step of an ideal follow-the-leader insertion, and (if asked)
-   tip-following with :class:`skills.solvers.tip_follow.TipFollower`: drift and the clearance
+   tip-following with :class:`skills.solvers.tip_follower.TipFollower`: drift and the clearance
    of the arm's actual body at every step.
 
 Pure: no I/O. :func:`path_file_text` renders the result as a ``points_mm`` path file.
@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from skills.arm import Arm
+from skills.models.arm import Arm
 from skills.planning.curves import arc_lengths, curvature, resample
 from skills.planning.field import LipschitzCache, WorldDistance
 from skills.planning.fillet import fillet_path
@@ -826,7 +826,7 @@ def _drift_of(result: PlanResult) -> float:
 
 def _follow(result: PlanResult, dist: WorldDistance, arm: Arm, opt: PlanOptions) -> None:
     """Tip-following on the planned path: drift, tip error and the actual body's clearance."""
-    from skills.solvers.tip_follow import TipFollower
+    from skills.solvers.tip_follower import TipFollower
 
     t0 = time.perf_counter()
     tf = TipFollower(arm, step_mm=opt.follow_step_mm, drift_limit_mm=max(15.0, 3 * opt.drift_limit_mm))
@@ -860,7 +860,7 @@ def _follow(result: PlanResult, dist: WorldDistance, arm: Arm, opt: PlanOptions)
 
 
 def path_file_text(result: PlanResult, *, name: str = "planned", step_mm: float = 5.0) -> str:
-    """A ``points_mm`` path file (``skills.paths`` format) with the report as comments."""
+    """A ``points_mm`` path file (``skills.models.paths`` format) with the report as comments."""
     rep = result.report
     pts = resample(result.points_mm, step_mm)
     lines = [

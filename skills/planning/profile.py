@@ -20,7 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
-from skills.arm import Arm
+from skills.models.arm import Arm
 
 __all__ = ["ArmProfile"]
 

@@ -1,6 +1,6 @@
 """Can the tip stage machine the blend from a planned stand-off? (the planner's machining check)
 
-The ``blend`` skill machines with the last three sections (6 DoF, ``skills.solvers.machining
+The ``blend`` skill machines with the last three sections (6 DoF, ``skills.solvers.machining_ik
 .MachiningIK``) while the other nine hold the pose tip-following left them in. Whether the
 cutter can follow the blend's path from there depends on that pose: a nearly straight tip stage
 cannot move its TCP along its own axis (a singular pose), and the DLS solver then lags the
@@ -9,12 +9,12 @@ moves:
 
 1. **Tip stage on the path.** Under follow-the-leader the arm lies on the path. After the
    blend's own approach (straight along the tool's heading until the cutter is just clear of
-   the edge, as :class:`skills.blend.Blend` does) the tip stage covers the last 150 mm of the
+   the edge, as :class:`skills.behaviours.blend.Blend` does) the tip stage covers the last 150 mm of the
    path so extended. Its six bending angles are fitted to that piece of path (least squares on
    the backbone points, the proximal sections straight in the model).
 2. **The cut.** The blend's cutter-centre targets (lead-in, the circular passes, lead-out and
-   the way back, at the blend's spacing, from :mod:`skills.blendplan`) are tracked from that
-   pose with the solvers' own :class:`~skills.solvers.machining.MachiningIK`, exactly as the
+   the way back, at the blend's spacing, from :mod:`skills.models.blendplan`) are tracked from that
+   pose with the solvers' own :class:`~skills.solvers.machining_ik.MachiningIK`, exactly as the
    skill does; the result is the largest tracking error and the reach margin: the smallest
    singular value of the tool stage's TCP Jacobian along the cut (mm/rad; near 0 = singular).
 
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skills.arm import Arm
+from skills.models.arm import Arm
 from skills.planning.curves import arc_lengths
 
 __all__ = ["BlendEnvelope", "ReachResult", "blend_envelope", "tool_stage_q", "blend_reach"]
@@ -76,12 +76,12 @@ def blend_envelope(
     approach_mm: float = 0.5,
     step_mm: float = 0.05,
 ) -> BlendEnvelope:
-    """The blend ``skills.blend`` would cut over a defect ``depth_mm`` deep and ``length_mm`` long.
+    """The blend ``skills.behaviours.blend`` would cut over a defect ``depth_mm`` deep and ``length_mm`` long.
 
     Raises:
-        ValueError: a blend that cannot be planned (see :func:`skills.blendplan.plan_blend`).
+        ValueError: a blend that cannot be planned (see :func:`skills.models.blendplan.plan_blend`).
     """
-    from skills import blendplan as bp
+    from skills.models import blendplan as bp
 
     plan = bp.plan_blend(
         float(depth_mm),
@@ -146,7 +146,7 @@ def tool_stage_q(arm: Arm, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarra
     """
     from scipy.optimize import least_squares
 
-    from skills.kinematics import backbone_layout, forward_kinematics
+    from skills.models.kinematics import backbone_layout, forward_kinematics
 
     P = np.asarray(points_mm, dtype=float)
     s = arc_lengths(P)
@@ -179,7 +179,7 @@ def tool_stage_q(arm: Arm, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarra
 def _tool_jacobian(arm: Arm, q: np.ndarray, n0: int, dq: float = 1e-6) -> np.ndarray:
     """3 x 6 Jacobian of the TCP position with respect to the tool stage's angles (central
     differences of the compiled forward kinematics: no symbolic Jacobian to build)."""
-    from skills.kinematics import forward_kinematics
+    from skills.models.kinematics import forward_kinematics
 
     J = np.zeros((3, 2 * N_TOOL))
     for j in range(2 * N_TOOL):
@@ -215,8 +215,8 @@ def blend_reach(
         tolerance_mm: the blend's ``ik_tolerance_mm``.
         step_mm: spacing of the cutter's targets (the blend's ``path_step_mm``).
     """
-    from skills.kinematics import forward_kinematics
-    from skills.solvers.machining import MachiningIK
+    from skills.models.kinematics import forward_kinematics
+    from skills.solvers.machining_ik import MachiningIK
 
     P = np.asarray(points_mm, dtype=float)
     h = np.asarray(heading, dtype=float) / np.linalg.norm(heading)

@@ -1,6 +1,6 @@
 """The two tip cameras: a stereo pair rendered from the TCP pose by ray casting the mock-up.
 
-Camera frames (``skills.protocol.CameraFrame``): each camera looks along its +z, image x to the
+Camera frames (``skills.pack.protocol.CameraFrame``): each camera looks along its +z, image x to the
 right, y down. On the end-effector both look along the TCP's +x (the arm's heading); image
 right is the TCP's -y and image down its -z; the left camera sits ``baseline/2`` along the
 TCP's +y, the right one ``baseline/2`` along -y. The pair is therefore rectified: a point at
@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
-from skills.arm import Cameras
+from skills.models.arm import Cameras
 from skills.world.material import BladeMaterial
 from skills.world.model import World
 

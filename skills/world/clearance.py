@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from skills.arm import Arm
-from skills.kinematics import backbone_layout
+from skills.models.arm import Arm
+from skills.models.kinematics import backbone_layout
 from skills.world.geom2d import signed_distance_polygon
 from skills.world.model import World
 

@@ -37,7 +37,7 @@ def _rot(axis: np.ndarray, ang: float) -> np.ndarray:
 def paper_path_points(step_mm: float = 1.0) -> np.ndarray:
     """The paper's navigation path, (N, 3) mm in the base frame from the exit (heading +x).
 
-    Bends are rotations about fixed base axes. Prefer ``skills.paths.load_path`` on
+    Bends are rotations about fixed base axes. Prefer ``skills.models.paths.load_path`` on
     ``missions/paths/trent_xwb_ipc_stage1.yaml`` (:func:`load_paper_path` does that first);
     this is the same description for when that module is absent.
     """
@@ -62,12 +62,12 @@ def paper_path_points(step_mm: float = 1.0) -> np.ndarray:
 
 
 def load_paper_path(step_mm: float = 1.0) -> np.ndarray:
-    """The paper's path from the solvers' path file if ``skills.paths`` exists, else
+    """The paper's path from the solvers' path file if ``skills.models.paths`` exists, else
     :func:`paper_path_points`."""
     try:
         from importlib import resources
 
-        from skills.paths import load_path  # type: ignore[import-not-found]
+        from skills.models.paths import load_path  # type: ignore[import-not-found]
 
         f = resources.files("missions") / "paths" / "trent_xwb_ipc_stage1.yaml"
         return np.asarray(load_path(str(f)).points_mm(step_mm), dtype=float)

@@ -8,7 +8,7 @@ the cameras see the cut edge.
 The cutter is a ball of the cutter's radius at the TCP; wherever it is beside the blade (its
 centre within the blade's half thickness plus its radius of the camber line) it cuts the
 edge back, through the full thickness, to its own edge in the section plane: the envelope of
-its path in the edge frame, as ``skills.blendplan`` plans it.
+its path in the edge frame, as ``skills.models.blendplan`` plans it.
 """
 
 from __future__ import annotations
@@ -93,7 +93,7 @@ class BladeMaterial:
         return np.asarray(np.interp(w_mm, self.w_mm, self._depth, left=0.0, right=0.0))
 
     def edge_profile(self, span_position: float) -> tuple[np.ndarray, np.ndarray]:
-        """The profile in the leading-edge frame of ``skills.blendplan`` centred at
+        """The profile in the leading-edge frame of ``skills.models.blendplan`` centred at
         ``span_position``: (u along the edge mm, v depth into the chord mm)."""
         return self.w_mm - span_position * self.span_mm, self._depth.copy()
 

@@ -344,7 +344,7 @@ def _reference_renderer(world: World, blade: str, K: Intrinsics, baseline_mm: fl
     """A noise-free renderer of the world for the camera model of these intrinsics, with two
     materials of ``blade``: the undamaged nominal edge and one for an expected profile; None
     without Embree or for intrinsics that are not the robot file's pinhole model."""
-    from skills.arm import Cameras
+    from skills.models.arm import Cameras
 
     try:
         from skills.world.cameras import Renderer
@@ -507,7 +507,7 @@ def measure_defect(
     """Find and measure the notch on a blade's leading edge from a stereo pair.
 
     Args:
-        left, right: ``skills.protocol.CameraFrame`` (pose and intrinsics come with them) or
+        left, right: ``skills.pack.protocol.CameraFrame`` (pose and intrinsics come with them) or
             images (H, W) uint8 with ``left_pose``, ``intrinsics`` and ``baseline_mm``.
         world: the world model (nominal blade geometry, engine_from_base).
         blade: the blade looked at, ``<row>/<kk>``.
@@ -531,7 +531,7 @@ def measure_defect(
     Raises:
         MeasurementError: the edge is not in view or too few rows could be triangulated.
     """
-    from skills.protocol import CameraFrame
+    from skills.pack.protocol import CameraFrame
 
     Rp: np.ndarray | None
     if isinstance(left, CameraFrame) and isinstance(right, CameraFrame):

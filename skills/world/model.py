@@ -334,7 +334,7 @@ class World:
     def edge_frame(self, blade: str, span_position: float, base: bool = True) -> np.ndarray:
         """Frame of the leading edge at a span position (0 hub .. 1 tip), 4x4.
 
-        The frame of ``skills.blendplan``: x (u) along the edge toward the tip, y (v) into the
+        The frame of ``skills.models.blendplan``: x (u) along the edge toward the tip, y (v) into the
         chord, z = x cross y; origin on the nominal edge. In the base frame if ``base``, else
         the engine frame.
         """
