@@ -30,6 +30,7 @@ from skills.world.cameras import Renderer  # noqa: E402
 from skills.world.clearance import Clearance  # noqa: E402
 from skills.world.design import follow_the_leader_body, load_paper_path, path_frames  # noqa: E402
 from skills.world.measure import measure_defect  # noqa: E402
+from skills.world.meshes import world_meshes  # noqa: E402
 
 
 def _median_s(f, n: int) -> float:
@@ -46,7 +47,7 @@ def _fcl_baseline(world, pts: np.ndarray, rad: np.ndarray, sec: np.ndarray, n_se
     broad-phase manager of the world's meshes (BVH)."""
     import fcl
 
-    meshes = world.meshes()
+    meshes = world_meshes(world)
     objs = []
     for m in meshes.values():
         bvh = fcl.BVHModel()

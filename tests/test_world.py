@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from skills.world import load_world
+from skills.world.meshes import world_meshes
 from skills.world.model import DEFAULT_WORLD
 from skills.yamlio import FileError
 
@@ -68,7 +69,7 @@ def test_blade_local_coordinates_round_trip_and_edge_frame(world):
 
 
 def test_meshes_cover_every_surface_and_carry_the_notch(world):
-    meshes = world.meshes()
+    meshes = world_meshes(world)
     n_foils = sum(r.count for r in world.rows)
     assert len(meshes) == n_foils + 2 and "annulus/inner" in meshes and "ipc_s1/51" in meshes
     assert meshes["ipc_r1/00"].faces.shape[0] > 10 * meshes["ipc_r1/01"].faces.shape[0]  # fine stations at the notch

@@ -1,6 +1,6 @@
 """The engine mock-up: world geometry, clearance, tip cameras, defect measurement, material.
 
-``load_world(file) -> World`` (immutable geometry, ``World.meshes()`` for viewers and
+``load_world(file) -> World`` (immutable geometry, ``skills.world.meshes.world_meshes(world)`` for viewers and
 planners); ``Clearance(world, arm).check(backbone_mm, radii_mm)`` (per-section distance of the
 arm's tapered body to the walls and aerofoils); ``render_stereo(...)`` / ``Renderer`` (the two
 tip cameras); ``measure_defect(left, right, world=, blade=)`` (a leading-edge notch from the

@@ -39,6 +39,7 @@ from numpy.lib.stride_tricks import as_strided
 
 from skills.models.arm import Cameras
 from skills.world.material import BladeMaterial
+from skills.world.meshes import aerofoil_triangles, world_meshes
 from skills.world.model import World
 
 __all__ = ["Intrinsics", "StereoPair", "Renderer", "camera_poses", "intrinsics", "render_stereo", "CAMERA_NAMES"]
@@ -173,7 +174,7 @@ class Renderer:
         self.detail_mm = float(detail_mm)
         self.quarter_far = bool(quarter_far)
         self.gamma = float(gamma)
-        meshes = world.meshes()
+        meshes = world_meshes(world)
         self._tris: dict[str, np.ndarray] = {}
         for n, m in meshes.items():
             tri = np.asarray(m.triangles, dtype=np.float64)
@@ -241,8 +242,6 @@ class Renderer:
     # ------------------------------------------------------------------ scene
     def set_blade_state(self, blade_state: dict[str, BladeMaterial] | None) -> None:
         """Use these blades' current material (re-meshed when it is another material or its version changed)."""
-        from skills.world.meshes import aerofoil_triangles
-
         for name, mat in (blade_state or {}).items():
             self._materials[name] = mat
         for name, mat in self._materials.items():

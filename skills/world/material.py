@@ -17,7 +17,7 @@ import numpy as np
 
 from skills.world.model import World
 
-__all__ = ["BladeMaterial"]
+__all__ = ["BladeMaterial", "as_built_materials"]
 
 _COARSE_MM = 4.0
 
@@ -181,3 +181,8 @@ class BladeMaterial:
         for q in local:
             self._cut_local(q, radius_mm)
         return float((self._depth - before).max())
+
+
+def as_built_materials(world: World) -> dict[str, BladeMaterial]:
+    """A fresh :class:`BladeMaterial` as built (its defects cut in) for every blade of ``world`` with a defect."""
+    return {d.blade: BladeMaterial(world, d.blade) for d in world.defects}

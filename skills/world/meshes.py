@@ -9,15 +9,13 @@ lofted through section outlines at span stations; an aerofoil whose leading edge
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+import weakref
 
 import numpy as np
 import trimesh
 
+from skills.world.material import BladeMaterial, as_built_materials
 from skills.world.model import Annulus, Row, World
-
-if TYPE_CHECKING:
-    from skills.world.material import BladeMaterial
 
 __all__ = [
     "RING_POINTS",
@@ -180,13 +178,31 @@ def wall_mesh(annulus: Annulus, which: str, n_theta: int = 360, dx_mm: float = 2
 
 
 def world_meshes(world: World, blade_state: dict[str, BladeMaterial] | None = None) -> dict[str, trimesh.Trimesh]:
-    """Every surface of the world by name (see :meth:`World.meshes`)."""
-    from skills.world.material import BladeMaterial
+    """Triangle meshes (trimesh, engine frame, mm) of every surface of ``world``, by surface name.
 
-    state = dict(blade_state or {})
-    for d in world.defects:
-        if d.blade not in state:
-            state[d.blade] = BladeMaterial(world, d.blade)
+    Names: ``annulus/inner``, ``annulus/outer`` and ``<row>/<kk>`` for every aerofoil.
+    ``blade_state`` maps blade names to :class:`~skills.world.material.BladeMaterial` for
+    blades whose leading edge has changed; blades it does not name are as built (their
+    defects cut in, :func:`skills.world.material.as_built_materials`). Without a
+    ``blade_state`` the set is built once per world and shared: do not modify its meshes.
+    """
+    if blade_state:
+        return _build_meshes(world, blade_state)
+    key = id(world)
+    hit = _DEFAULT_MESHES.get(key)
+    if hit is None or hit[0]() is not world:
+        hit = (weakref.ref(world), _build_meshes(world, {}))
+        _DEFAULT_MESHES[key] = hit
+        weakref.finalize(world, _DEFAULT_MESHES.pop, key, None)
+    return dict(hit[1])
+
+
+#: the as-built meshes of each world by id, built once (a World is immutable); dropped with the world
+_DEFAULT_MESHES: dict[int, tuple[weakref.ref[World], dict[str, trimesh.Trimesh]]] = {}
+
+
+def _build_meshes(world: World, blade_state: dict[str, BladeMaterial]) -> dict[str, trimesh.Trimesh]:
+    state = {**as_built_materials(world), **blade_state}
     out: dict[str, trimesh.Trimesh] = {
         "annulus/inner": wall_mesh(world.annulus, "inner"),
         "annulus/outer": wall_mesh(world.annulus, "outer"),

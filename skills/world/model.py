@@ -368,26 +368,6 @@ class World:
         phi = row.angle_of(k) + at[:, 1] / r
         return np.column_stack([row.axial_position_mm + at[:, 0], -r * np.sin(phi), r * np.cos(phi)])
 
-    def meshes(self, blade_state: dict | None = None) -> dict:
-        """Triangle meshes (trimesh, engine frame, mm) of every surface, by surface name.
-
-        Names: ``annulus/inner``, ``annulus/outer`` and ``<row>/<kk>`` for every aerofoil.
-        ``blade_state`` maps blade names to :class:`~skills.world.material.BladeMaterial` for
-        blades whose leading edge has changed (default: the world's defects as built). The
-        default set is built once per world and shared: do not modify its meshes.
-        """
-        from skills.world.meshes import world_meshes
-
-        if blade_state:
-            return world_meshes(self, blade_state)
-        return dict(self._default_meshes)
-
-    @cached_property
-    def _default_meshes(self) -> dict:
-        from skills.world.meshes import world_meshes
-
-        return world_meshes(self, None)
-
 
 # ---------------------------------------------------------------------- loading
 _CACHE: dict[tuple[str, float], World] = {}
