@@ -49,7 +49,9 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from skills.models.insertion import ShapeEstimate, SpoolShapeEstimator
 from skills.pack.protocol import N_CABLES, N_SPOOLS, CameraFrame, Telemetry, Truth
+from skills.world.meshes import world_meshes
 
 __all__ = [
     "Recorder",
@@ -330,8 +332,7 @@ class Recorder:
         self._layout: list[tuple[int, int]] | None = None
         self._n_backbone = 0
         self._arc_mm: np.ndarray | None = None  # arc length of each backbone point from the base
-        self._section_end_mm: np.ndarray | None = None
-        self._q_est: np.ndarray | None = None  # warm start of the estimate from telemetry
+        self._estimator: SpoolShapeEstimator | None = None  # the shape from telemetry (log_static sets it)
         self._feed_mm: float | None = None
         self.auto_estimate = True
         self._tick: int | None = None
@@ -352,7 +353,7 @@ class Recorder:
         self._rows_sim: list[int] = []
         self._rows_wall: list[int] = []
         # (row, backbone (N, 3) base frame, q or None, length behind the exit mm or None, exit rotation or None)
-        self._est: list[tuple[int, np.ndarray, np.ndarray | None, float | None, np.ndarray | None]] = []
+        self._est: list[tuple[int, ShapeEstimate]] = []
         self._truth: list[tuple[int, np.ndarray, np.ndarray, float | None]] = []
         self._contacts: str = ""
         # ticks whose shape is estimated from telemetry at the flush unless log_estimate() gave one
@@ -425,7 +426,7 @@ class Recorder:
             idx, arc = backbone_layout(arm)
             self._n_backbone = len(idx)
             self._arc_mm = np.asarray(arc, dtype=float)
-            self._section_end_mm = np.cumsum(np.asarray(arm.section_lengths_mm, dtype=float))
+            self._estimator = SpoolShapeEstimator(arm)
             layout = []
             for k in range(arm.n_sections):
                 members = np.flatnonzero(idx == k)
@@ -460,7 +461,7 @@ class Recorder:
                 self._log_world(world)
 
     def _log_world(self, world: Any) -> None:
-        meshes = world.meshes()
+        meshes = world_meshes(world)
         items: Iterable[tuple[str, Any]]
         if isinstance(meshes, Mapping):
             items = meshes.items()
@@ -549,45 +550,27 @@ class Recorder:
                 self._text("log", f"contact: {text}" if text else "contact cleared", "WARN" if text else "INFO")
                 self._contacts = text
 
-    def log_estimate(self, q: np.ndarray | None, backbone_mm: np.ndarray) -> None:
-        """The executive's estimate at this tick: q (12, 2) rad and the backbone (N, 3) mm, base frame.
+    def log_estimate(self, estimate: ShapeEstimate) -> None:
+        """The executive's estimate of the arm's shape at this tick (:mod:`skills.models.insertion`).
 
-        Replaces the estimate the recorder makes from telemetry for this tick. Points behind
-        the guide exit (on the drum) are not drawn when the drum feed is known.
+        Replaces the estimate the recorder makes from this tick's telemetry.
         """
         with self._lock:
             row = self._row()
-            bb = np.array(backbone_mm, dtype=np.float32).reshape(-1, 3)
-            qa = None if q is None else np.array(q, dtype=float).reshape(-1, 2)
-            behind = None if self._feed_mm is None or self._arm is None else self._arm.total_length_mm - self._feed_mm
             if self._est and self._est[-1][0] == row:
                 self._est.pop()
-            self._est.append((row, bb, qa, behind, None))
+            self._est.append((row, estimate))
 
     def _estimate_from(self, spools_mm: Sequence[float], feed: float, row: int) -> None:
-        """The shape the executive believes in: q from the measured spools, the insertion model, the exit transform."""
-        from skills.models import cables, drum
-        from skills.models.kinematics import forward_kinematics
-
-        arm = self._arm
+        """The shape the executive believes in, from the measured spools and feed (the insertion model)."""
+        assert self._estimator is not None
         try:
-            q = np.asarray(cables.q_from_spools(arm, np.asarray(spools_mm, dtype=float), q0=self._q_est), dtype=float)
+            est = self._estimator.estimate(np.asarray(spools_mm, dtype=float), feed)
         except Exception as exc:  # noqa: BLE001 - a failed estimate must not stop the recording
             self.auto_estimate = False
             self._text("log", f"recording: no shape estimate from telemetry ({type(exc).__name__}: {exc})", "WARN")
             return
-        q = q.reshape(arm.n_sections, 2)
-        self._q_est = q
-        behind = arm.total_length_mm - feed
-        qd = q.copy()
-        assert self._section_end_mm is not None and self._arc_mm is not None
-        qd[self._section_end_mm <= behind + 1e-9] = 0.0
-        bb = np.array(forward_kinematics(arm, qd).backbone_mm, dtype=float)
-        bb[:, 0] -= behind
-        T = np.asarray(drum.exit_transform(arm, feed), dtype=float)
-        out = self._arc_mm >= behind
-        bb[out] = bb[out] @ T[:3, :3].T + T[:3, 3]
-        self._est.append((row, bb.astype(np.float32), qd, behind, T[:3, :3]))
+        self._est.append((row, est))
 
     def log_metrics(self, **scalars: float | None) -> None:
         """Named scalars at this tick (``drift_mm``, ``tip_error_mm``, ``clearance_mm``, ...) -> ``metrics/<name>``.
@@ -897,16 +880,15 @@ class Recorder:
         # estimated arm: one tapered strip per section (only the part out of the guide), frames, tip, trace
         if self._est:
             rows = [e[0] for e in self._est]
-            bbs = [e[1] for e in self._est]
+            ests = [e[1] for e in self._est]
+            bbs = [np.asarray(s.backbone_mm, dtype=np.float32) for s in ests]
             idx = indexes(rows)
-            if self._layout is not None and all(len(b) == self._n_backbone for b in bbs):
-                shown = [self._exposed(e[3]) for e in self._est]
-                for k, (a, b) in enumerate(self._layout):
-                    segs = [bb[a:b][m[a:b]] if m is not None else bb[a:b] for bb, m in zip(bbs, shown)]
-                    send(section_path(k), indexes=idx, columns=[strips_column(segs)], recording=rec)
-                self._send_frames(idx, self._est, shown)
-            else:  # a backbone of another layout: one strip for the whole arm
-                send("world/arm/backbone", indexes=idx, columns=[strips_column(bbs)], recording=rec)
+            shown = [self._joined(s.exposed) for s in ests]
+            assert self._layout is not None
+            for k, (a, b) in enumerate(self._layout):
+                segs = [bb[a:b][m[a:b]] for bb, m in zip(bbs, shown)]
+                send(section_path(k), indexes=idx, columns=[strips_column(segs)], recording=rec)
+            self._send_frames(idx, ests, shown)
             tips = np.stack([b[-1] for b in bbs])
             self._send_points("world/arm/tip", idx, tips)
             self._extend_trace(tips)
@@ -983,31 +965,30 @@ class Recorder:
         """Mask of the backbone points out of the guide (None: all), with the base point of the exposed part."""
         if behind_mm is None or self._arc_mm is None:
             return None
-        m = self._arc_mm >= behind_mm - 1e-6
+        return self._joined(self._arc_mm >= behind_mm - 1e-6)
+
+    @staticmethod
+    def _joined(m: np.ndarray) -> np.ndarray:
+        """A mask of the points out of the guide with the last point behind it, which joins the strip to the exit."""
         first = int(np.argmax(m)) if m.any() else len(m)
         if 0 < first < len(m):
             m = m.copy()
-            m[first - 1] = True  # join the strip to the guide exit
+            m[first - 1] = True
         return m
 
-    def _send_frames(self, idx: list[_Index], est: list[Any], shown: list[np.ndarray | None]) -> None:
+    def _send_frames(self, idx: list[_Index], ests: list[ShapeEstimate], shown: list[np.ndarray]) -> None:
         """Section tip frames (x, y, z arrows) of the sections whose tip is out of the guide."""
-        if self._arm is None or self._layout is None or any(e[2] is None for e in est):
-            return
-        from skills.models.kinematics import forward_kinematics
-
+        assert self._arm is not None and self._layout is not None
         arm = self._arm
         n_sec = arm.n_sections
         length = 1.2 * float(np.max(arm.section_outer_radii_mm))
         ends = np.array([b - 1 for (_a, b) in self._layout])
         all_o, all_v, counts = [], [], []
-        for (_row, bb, q, _behind, R), m in zip(est, shown):
-            frames = forward_kinematics(arm, np.asarray(q).reshape(n_sec, 2)).section_frames
+        for est, m in zip(ests, shown):
+            frames = np.asarray(est.section_frames, dtype=float)
             axes = frames[:, :3, :3].transpose(0, 2, 1) * length  # (sections, axis, xyz)
-            if R is not None:
-                axes = axes @ R.T
-            vis = np.ones(n_sec, dtype=bool) if m is None else m[ends]
-            all_o.append(np.repeat(bb[ends[vis]], 3, axis=0))
+            vis = m[ends] if len(m) else np.ones(n_sec, dtype=bool)
+            all_o.append(np.repeat(frames[vis, :3, 3], 3, axis=0))
             all_v.append(axes[vis].reshape(-1, 3))
             counts.append(3 * int(vis.sum()))
         o_desc, vt = _desc("Arrows3D:origins")

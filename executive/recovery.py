@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from skills.models.insertion import ShapeEstimate, SpoolShapeEstimator
+
 __all__ = [
     "JournalError",
     "Setpoint",
@@ -28,7 +30,7 @@ __all__ = [
     "load_journal",
     "plan_from_records",
     "retract_order",
-    "shape_estimate",
+    "exposed_body_mm",
     "tip_path_mm",
     "drift_from_path_mm",
     "describe_record",
@@ -180,30 +182,24 @@ def retract_order(setpoints: list[Setpoint], measured_feed_mm: float | None = No
     return out
 
 
-def shape_estimate(arm: Any, spools_mm: Any, feed_mm: float, q0: Any = None) -> tuple[np.ndarray, np.ndarray]:
-    """(q (12, 2), backbone (N, 3) mm in the base frame, the part out of the guide) from measured spools and feed."""
-    from skills.models.cables import q_from_spools
-    from skills.models.kinematics import forward_kinematics
-
-    q = q_from_spools(arm, np.asarray(spools_mm, dtype=float), q0=q0)
-    bb = np.asarray(forward_kinematics(arm, q).backbone_mm, dtype=float).copy()
-    bb[:, 0] -= arm.total_length_mm - float(feed_mm)
-    out = bb[bb[:, 0] >= -1e-6]
-    return q, out if len(out) >= 2 else bb[-2:]
+def exposed_body_mm(estimate: ShapeEstimate) -> np.ndarray:
+    """The part of an estimated backbone out of the guide (N, 3) mm, base frame (at least its last two points)."""
+    out = estimate.backbone_mm[estimate.exposed]
+    return out if len(out) >= 2 else estimate.backbone_mm[-2:]
 
 
 def tip_path_mm(arm: Any, setpoints: list[Setpoint], step_mm: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """(feeds (M,), tip points (M, 3)) of the way in, from the setpoints in the order sent, one point per ``step_mm`` of feed."""
     feeds: list[float] = []
     pts: list[np.ndarray] = []
-    q = None
+    estimator = SpoolShapeEstimator(arm)
     last = -np.inf
     for sp in sorted(setpoints, key=lambda s: s.feed_mm):
         if sp.feed_mm < last + step_mm and feeds:
             continue
-        q, bb = shape_estimate(arm, sp.spools_mm, sp.feed_mm, q)
+        est = estimator.estimate(np.asarray(sp.spools_mm, dtype=float), sp.feed_mm)
         feeds.append(sp.feed_mm)
-        pts.append(bb[-1])
+        pts.append(est.backbone_mm[-1])
         last = sp.feed_mm
     return np.asarray(feeds), np.asarray(pts).reshape(-1, 3)
 

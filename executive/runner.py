@@ -234,8 +234,6 @@ class Executive:
         self.listeners: list[Callable[[P.ExecStatus], None]] = []
         self._nudge_seq = 0
         self.metrics: dict[str, float] = {}  # latest metrics of the running skills (drift_mm, insertion_mm...)
-        self._q_est: Any = None
-        self._estimate_ok = arm is not None
         self.failures: list[tuple[str, str]] = []  # (node path, reason) of every skill failure, in order
         self._advance_sent = False
         self._advance_error: LinkError | None = None
@@ -645,31 +643,12 @@ class Executive:
                 metrics.update({k: float(v) for k, v in lm.items() if isinstance(v, int | float) and not isinstance(v, bool)})
         if tel is not None:
             metrics["insertion_mm"] = float(tel.drum_feed_mm)
-            self._estimate(tel)
         if metrics:
             self.metrics = metrics
             self._rec("log_metrics", **metrics)
         if truth is not None:
             self._rec("log_truth", truth)
         self.journal.flush()
-
-    def _estimate(self, tel: P.Telemetry) -> None:
-        """The executive's estimate of the arm's shape from the measured spools and feed (for the recording)."""
-        if not self._estimate_ok or self.recorder is None:
-            return
-        try:
-            from skills.models.cables import q_from_spools
-            from skills.models.kinematics import forward_kinematics
-
-            q = q_from_spools(self.arm, np.asarray(tel.spool_pos_mm, dtype=float), q0=self._q_est)
-            fk = forward_kinematics(self.arm, q)
-            backbone = np.asarray(fk.backbone_mm, dtype=float).copy()
-            backbone[:, 0] -= self.arm.total_length_mm - float(tel.drum_feed_mm)
-            self._q_est = q
-            self._rec("log_estimate", q, backbone)
-        except Exception as exc:  # noqa: BLE001 - the estimate is for display only
-            self._estimate_ok = False
-            self.journal.write("warning", text=f"shape estimate disabled: {type(exc).__name__}: {exc}")
 
     def _blackboard(self) -> dict[str, str]:
         out = {}

@@ -1,7 +1,7 @@
 """The simulated arm's true shape from its true spool positions and drum feed.
 
 This is the one place where the simulator enters the robot models (``skills.models.cables``,
-``skills.models.statics``, ``skills.models.drum``, ``skills.models.kinematics``). The pack calls
+``skills.models.statics``, ``skills.models.insertion``). The pack calls
 :meth:`ShapeModel.compute` once per advance (and at the shape rate in real time), never
 per motor substep; when no spool and not the drum has moved since the last call, the last
 shape is returned as it is:
@@ -9,9 +9,8 @@ shape is returned as it is:
 1. the cable lengths the spools produce set the configuration through the inverse cable map
    (``cables.q_from_spools``, warm-started from the previous shape; coupling included);
 2. the payload sags it (``statics.payload_sag_q``: the paper's Table IV);
-3. the sections that are fully behind the guide exit are held straight (insertion model,
-   ``docs/frames.md``), and the arm's points behind the exit lie along -x;
-4. the part out of the guide leaves it with the drum's coil exit error
+3. the insertion model (``skills.models.insertion``) places it: the sections wholly behind the
+   guide exit are held straight, and the arm leaves the guide with the drum's coil exit error
    (``drum.exit_transform``), which the uncoil S-bend has to correct;
 5. each cable's tension comes from the statics (``statics.cable_tensions_n``: pretension,
    holding pull and the stretch from pair mismatch and spool error), corrected for the
@@ -27,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skills.models import cables, drum, kinematics, statics
+from skills.models import cables, insertion, statics
 from skills.models.arm import Arm
 
 __all__ = ["ArmShape", "ShapeModel"]
@@ -53,9 +52,6 @@ class ShapeModel:
     def __init__(self, arm: Arm, payload_g: float) -> None:
         self.arm = arm
         self.payload_g = float(payload_g)
-        self._section_end = np.asarray(arm.section_starts_mm) + np.asarray(arm.section_lengths_mm)
-        _idx, s = kinematics.backbone_layout(arm)
-        self._point_s = s
         self._q_prev: np.ndarray | None = None
         self._limits = np.asarray(arm.joint_limits_rad)
         self._last_key: tuple[bytes, float] | None = None
@@ -71,22 +67,10 @@ class ShapeModel:
         q_sp = np.asarray(cables.q_from_spools(arm, spools, q0=self._q_prev), dtype=float).reshape(arm.n_sections, 2)
         self._q_prev = q_sp
         q_free = np.array(statics.payload_sag_q(arm, q_sp, self.payload_g), dtype=float).reshape(arm.n_sections, 2)
-        behind_mm = arm.total_length_mm - float(feed_mm)
-        q = q_free.copy()
-        q[self._section_end <= behind_mm + 1e-9] = 0.0
-        fk = kinematics.forward_kinematics(arm, q)
-        T_exit = np.asarray(drum.exit_transform(arm, float(feed_mm)), dtype=float)
-        shift = np.eye(4)
-        shift[0, 3] = -behind_mm
-        bb = np.array(fk.backbone_mm, dtype=float)
-        bb[:, 0] -= behind_mm
-        out = self._point_s >= behind_mm
-        bb[out] = bb[out] @ T_exit[:3, :3].T + T_exit[:3, 3]
-        T = T_exit @ shift
-        tip = T @ fk.tip_pose
-        tcp = T @ fk.tcp_pose
+        placed = insertion.placed_shape(arm, q_free, float(feed_mm))
+        q = placed.q
         tension = np.asarray(statics.cable_tensions_n(arm, q, spools, self.payload_g), dtype=float).reshape(-1)
-        held = self._section_end <= behind_mm + 1e-9
+        held = insertion.held_sections(arm, float(feed_mm))
         if held.any():
             tension = self._guide_held_tensions(tension, q, q_free, spools, held)
         faults: list[str] = []
@@ -103,9 +87,9 @@ class ShapeModel:
         self._last = ArmShape(
             q_spools=q_sp,
             q_true=q,
-            backbone_mm=bb,
-            tip_pose=tip,
-            tcp_pose=tcp,
+            backbone_mm=placed.backbone_mm,
+            tip_pose=placed.tip_pose,
+            tcp_pose=placed.tcp_pose,
             tension_n=tension,
             feed_mm=float(feed_mm),
             faults=tuple(faults),

@@ -349,8 +349,8 @@ class SimFakeLink(FakeLink):
 
     def tcp_pose(self) -> np.ndarray:
         """The TCP pose (base frame) of the tracked spools and feed."""
-        from skills.behaviours.motion import tcp_pose_base
         from skills.models.cables import q_from_spools
+        from skills.models.insertion import tcp_pose_base
 
         self._q = q_from_spools(self.arm, self.spools, self._q)
         return tcp_pose_base(self.arm, self._q, self.feed)

@@ -26,9 +26,10 @@ from executive.runner import Executive
 from executive.tree import build_tree, render
 from skills.behaviours.blend import edge_frame
 from skills.behaviours.inspect import defect_record
-from skills.behaviours.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecord, tcp_pose_base
+from skills.behaviours.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecord
 from skills.behaviours.verify_blend import compare_with_plan, plan_from_record
 from skills.models import blendplan as bp
+from skills.models.insertion import tcp_pose_base
 from skills.world import load_world
 from skills.world.cameras import Renderer
 from skills.world.material import BladeMaterial

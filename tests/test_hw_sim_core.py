@@ -314,7 +314,10 @@ def test_true_shape_leaves_the_guide_with_the_drum_exit_error(arm: Arm) -> None:
     _idx, s = kinematics.backbone_layout(arm)
     behind = arm.total_length_mm - feed
     inside, outside = s < behind, s >= behind
-    assert np.all(bb[inside, 0] < 0) and np.allclose(bb[inside, 1:], 0.0)  # straight in the guide
+    # the part still in the guide is straight, along the exit's tilted line (skills.models.insertion)
+    T = drum.exit_transform(arm, feed)
+    line = np.column_stack([s[inside] - behind, np.zeros((int(inside.sum()), 2))]) @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(bb[inside], line, atol=1e-6)
     dy, dz, _yaw, _pitch = drum.exit_error(arm, feed)
     first_out = bb[np.flatnonzero(outside)[0]]
     assert first_out[1] == pytest.approx(dy, abs=0.05) and first_out[2] == pytest.approx(dz, abs=0.05)

@@ -151,7 +151,7 @@ def test_fault_path_into_a_vane_stops_before_contact(at_standoff: dict[str, Any]
     # from the stand-off, a straight path sideways into the blade row's vanes
     link, bb = _standoff_link(at_standoff, MISSIONS / "worlds/trent_ipc_mockup.yaml")
     arm = at_standoff["arm"]
-    from skills.behaviours.motion import tcp_pose_base
+    from skills.models.insertion import tcp_pose_base
 
     T = tcp_pose_base(arm, bb[Q_KEY], bb[FEED_KEY])
     path = tmp_path / "into_vane.yaml"
@@ -183,7 +183,7 @@ selector:
 
 
 def _tip_points(arm: Any, record: list[tuple[float, np.ndarray]]) -> list[np.ndarray]:
-    from skills.behaviours.motion import fk_to_base
+    from skills.models.insertion import fk_to_base
     from skills.models.kinematics import forward_kinematics
 
     out = [np.zeros(3)]

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
-import trimesh
 
 from executive.recording import (
     CABLES_ENTITY,
@@ -17,20 +18,10 @@ from executive.recording import (
     section_path,
     spool_path,
 )
-from skills.models import kinematics
+from skills.models import insertion, kinematics
 from skills.models.arm import Arm
 from skills.pack.protocol import SCHEMA, CameraFrame, Telemetry, Truth
-
-
-class FakeWorld:
-    """The part of skills.world.World the recorder uses: meshes() and engine_from_base."""
-
-    def __init__(self) -> None:
-        self.engine_from_base = np.eye(4)
-        self.engine_from_base[:3, 3] = [-200.0, 0.0, 400.0]
-
-    def meshes(self) -> dict[str, trimesh.Trimesh]:
-        return {"annulus/inner": trimesh.creation.box((50.0, 40.0, 30.0)), "ipc1/00": trimesh.creation.box((5.0, 40.0, 60.0))}
+from skills.world import load_world
 
 
 @pytest.fixture(scope="module")
@@ -93,13 +84,19 @@ def frame(camera: str, value: int) -> CameraFrame:
     )
 
 
+def lifted(arm: Arm, dz_mm: float) -> insertion.ShapeEstimate:
+    """The straight arm's estimate, fully out, raised by ``dz_mm``."""
+    est = insertion.placed_shape(arm, np.zeros((12, 2)), arm.total_length_mm)
+    return dataclasses.replace(est, backbone_mm=est.backbone_mm + [0.0, 0.0, dz_mm])
+
+
 def run_fake_mission(
     arm: Arm, path, n_ticks: int, outcome: str = "SUCCESS", captures: int = 2, world=None, channel_entities: bool = False
 ) -> Recorder:
     """A small run: uncoil then inspect, with telemetry, truth and estimate every tick."""
     rec = Recorder(path, recording_name="fake-mission", flush_interval_s=0.05, channel_entities=channel_entities)
     path_pts = np.column_stack([np.linspace(0, 300, 20), np.zeros(20), np.linspace(0, 30, 20)])
-    rec.log_static(arm, world or FakeWorld(), mission_text="mission: fake\n", robot_text="name: slender_25dof\n", path_points_mm=path_pts)
+    rec.log_static(arm, world or load_world(), mission_text="mission: fake\n", robot_text="name: slender_25dof\n", path_points_mm=path_pts)
     half = n_ticks // 2
     captured = 0
     for i in range(n_ticks):
@@ -108,7 +105,7 @@ def run_fake_mission(
         bb = kinematics.forward_kinematics(arm, q).backbone_mm
         rec.log_telemetry(telemetry(i, feed_mm=arm.total_length_mm))  # fully out: every section drawn
         rec.log_truth(truth(i, bb))
-        rec.log_estimate(q, bb)
+        rec.log_estimate(insertion.placed_shape(arm, q, arm.total_length_mm))
         rec.log_metrics(drift_mm=0.01 * i, tip_error_mm=0.02 * i, clearance_mm=5.0 - 0.01 * i, insertion_mm=0.5 * i, unused=None)
         last = i == n_ticks - 1
         nodes = {
@@ -151,7 +148,7 @@ def test_recording_holds_every_entity_tick_and_capture(arm: Arm, tmp_path) -> No
             "/world/plan/cutter_path",
             "/world/engine",
             "/world/engine/annulus/inner",
-            "/world/engine/ipc1/00",
+            "/world/engine/ipc_r1/00",
             "/world/guide/exit",
             "/world/cameras/left",
             "/world/cameras/left/image",
@@ -277,16 +274,6 @@ def test_static_points_and_bad_input(arm: Arm, tmp_path) -> None:
     assert "/world/plan/blade_profile/before" in c.static
 
 
-def test_a_backbone_of_another_layout_is_one_strip(arm: Arm, tmp_path) -> None:
-    rec = Recorder(tmp_path / "b.rrd", recording_name="b")
-    rec.log_static(arm)
-    rec.begin_tick(0, 0.0)
-    rec.log_estimate(np.zeros((12, 2)), np.zeros((50, 3)))
-    rec.close()
-    c = read_recording(rec.path)
-    assert len(c.rows("world/arm/backbone", "LineStrips3D:strips")[0][1][0]) == 50
-
-
 def test_errors_say_what_to_do(tmp_path) -> None:
     with pytest.raises(RecordingError, match="does not exist"):
         read_recording(tmp_path / "missing.rrd")
@@ -312,15 +299,15 @@ import sys, time
 import numpy as np
 from executive.recording import Recorder
 from skills.models.arm import Arm
-from skills.models import kinematics
+from skills.models import insertion
 arm = Arm.default()
 rec = Recorder(sys.argv[1], recording_name="killed")
 rec.log_static(arm)
-bb = kinematics.forward_kinematics(arm, np.zeros((12, 2))).backbone_mm
+est = insertion.placed_shape(arm, np.zeros((12, 2)), arm.total_length_mm)
 i = 0
 while True:
     rec.begin_tick(i, 0.02 * i)
-    rec.log_estimate(np.zeros((12, 2)), bb)
+    rec.log_estimate(est)
     rec.log_metrics(drift_mm=0.01 * i)
     print(i, rec.last_flushed_tick, flush=True)
     i += 1
@@ -374,8 +361,8 @@ def test_a_killed_run_leaves_every_flushed_tick(tmp_path) -> None:
 
 
 def test_the_estimate_from_telemetry_shows_only_the_arm_out_of_the_guide(arm: Arm, tmp_path) -> None:
-    from skills.behaviours.motion import exposed_backbone
     from skills.models import cables
+    from skills.models.insertion import exposed_backbone
 
     feed = 500.0
     behind = arm.total_length_mm - feed
@@ -507,13 +494,12 @@ def test_buffered_ticks_are_flushed_while_the_loop_does_not_tick(arm: Arm, tmp_p
 def test_a_flush_in_the_middle_of_a_tick_does_not_double_the_estimate(arm: Arm, tmp_path) -> None:
     rec = Recorder(tmp_path / "m.rrd", recording_name="m")
     rec.log_static(arm)
-    bb = kinematics.forward_kinematics(arm, np.zeros((12, 2))).backbone_mm
     for i in range(3):
         rec.begin_tick(i, 0.02 * i)
         rec.log_telemetry(telemetry(i, feed_mm=arm.total_length_mm))
         with rec._lock:  # what the watchdog does when a tick takes longer than the flush interval
             rec._send_buffered(between_ticks=False)
-        rec.log_estimate(np.zeros((12, 2)), bb + [0.0, 0.0, 5.0 * i])
+        rec.log_estimate(lifted(arm, 5.0 * i))
     rec.begin_tick(3, 0.06)
     rec.log_telemetry(telemetry(3, feed_mm=arm.total_length_mm))  # no explicit estimate: made from telemetry
     rec.close()

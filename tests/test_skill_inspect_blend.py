@@ -20,10 +20,11 @@ import pytest
 import skills.world
 from skills.behaviours.blend import Blend
 from skills.behaviours.inspect import Inspect
-from skills.behaviours.motion import FEED_KEY, Q_KEY, fk_to_base
+from skills.behaviours.motion import FEED_KEY, Q_KEY
 from skills.behaviours.verify_blend import VerifyBlend
 from skills.models import blendplan as bp
 from skills.models.arm import Arm
+from skills.models.insertion import fk_to_base
 from skills.models.kinematics import forward_kinematics, tip_jacobian
 from skills.pack.protocol import SCHEMA, CameraFrame
 from tests.fakes import FakeClock, FakeEvents, FakeLink, tick_tree

@@ -86,6 +86,7 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
     from executive.clock import MissionClock, parse_clock_mode
     from executive.packlink import PackLink
     from executive.safety import SafetyLimits, SafetyMonitor
+    from skills.models.insertion import SpoolShapeEstimator
     from skills.pack import netconfig
     from skills.pack.link import LinkError
 
@@ -136,9 +137,10 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
         arm = _arm(info)
         order = R.retract_order(plan.setpoints, tel.drum_feed_mm)
         path_feeds, path_pts = R.tip_path_mm(arm, plan.setpoints)
-        q_est, bb = R.shape_estimate(arm, tel.spool_pos_mm, tel.drum_feed_mm)
-        drift0 = R.drift_from_path_mm(path_feeds, path_pts, bb, tel.drum_feed_mm)
-        bends = np.degrees(np.hypot(q_est[:, 0], q_est[:, 1]))
+        estimator = SpoolShapeEstimator(arm)
+        est = estimator.estimate(np.asarray(tel.spool_pos_mm, dtype=float), tel.drum_feed_mm)
+        drift0 = R.drift_from_path_mm(path_feeds, path_pts, R.exposed_body_mm(est), tel.drum_feed_mm)
+        bends = np.degrees(np.hypot(est.q[:, 0], est.q[:, 1]))
         print(
             f"run      {info.get('mission', '?')} ({args.journal.name}): outcome {info.get('outcome') or 'none (the executive crashed)'}"
             + (f": {info['reason']}" if info.get("reason") else "")
@@ -150,7 +152,7 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
         )
         print(f"arm      insertion {tel.drum_feed_mm:.1f} mm measured (last commanded {plan.setpoints[-1].feed_mm:.1f} mm)")
         print(
-            f"shape    tip at ({bb[-1][0]:.1f}, {bb[-1][1]:.1f}, {bb[-1][2]:.1f}) mm; largest section bend {bends.max():.1f} deg "
+            f"shape    tip at ({est.backbone_mm[-1][0]:.1f}, {est.backbone_mm[-1][1]:.1f}, {est.backbone_mm[-1][2]:.1f}) mm; largest section bend {bends.max():.1f} deg "
             f"(section {int(bends.argmax()) + 1}); drift from the way-in path {drift0:.2f} mm"
         )
         print(
@@ -186,11 +188,11 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
         max_drift = drift0
 
         def check_drift() -> str:
-            nonlocal q_est, max_drift
+            nonlocal max_drift
             t = link.latest()
             if t is None:
                 return ""
-            q_est, body = R.shape_estimate(arm, t.spool_pos_mm, t.drum_feed_mm, q_est)
+            body = R.exposed_body_mm(estimator.estimate(np.asarray(t.spool_pos_mm, dtype=float), t.drum_feed_mm))
             d = R.drift_from_path_mm(path_feeds, path_pts, body, t.drum_feed_mm)
             max_drift = max(max_drift, d)
             return (

@@ -7,9 +7,10 @@ from typing import Any
 import numpy as np
 import py_trees
 
-from skills.behaviours.motion import Report, SteppedMotionSkill, StepResult, base_to_fk, tcp_pose_base
+from skills.behaviours.motion import Report, SteppedMotionSkill, StepResult
 from skills.behaviours.registry import Param, register
 from skills.models import blendplan as bp
+from skills.models.insertion import base_to_fk, tcp_pose_base
 from skills.pack.link import LinkError
 
 __all__ = ["Blend", "EdgeFrame", "edge_frame", "envelope_depth_mm"]

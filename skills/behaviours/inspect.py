@@ -196,7 +196,7 @@ def _to_model_frame(rec: dict[str, Any], arm: Any, q: np.ndarray, feed_mm: float
     the edge by (model camera pose) x (reported camera pose)^-1 makes the cut relative to the
     camera, as visual servoing does, so an error of the model's absolute pose cancels.
     """
-    from skills.behaviours.motion import tcp_pose_base
+    from skills.models.insertion import tcp_pose_base
     from skills.world.cameras import camera_poses
 
     try:

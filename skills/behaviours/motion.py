@@ -29,7 +29,9 @@ import numpy as np
 import py_trees
 
 from skills.behaviours.base import Skill
+from skills.models.insertion import exposed_backbone
 from skills.pack.link import LinkError
+from skills.world.clearance import Clearance
 
 __all__ = [
     "Waypoint",
@@ -42,11 +44,7 @@ __all__ = [
     "telemetry_problem",
     "StepResult",
     "SteppedMotionSkill",
-    "exposed_backbone",
-    "fk_to_base",
-    "base_to_fk",
     "InsertionRecord",
-    "tcp_pose_base",
     "clearance_guard",
     "Report",
 ]
@@ -563,62 +561,6 @@ class SteppedMotionSkill(MotionSkill):
             self._future = None
 
 
-def _exit_T(arm: Any, feed_mm: float) -> np.ndarray:
-    try:
-        from skills.models.drum import exit_transform as _xt
-    except ImportError:  # the coil model is optional for the estimate
-        return np.eye(4)
-    return np.asarray(_xt(arm, float(feed_mm)), dtype=float)
-
-
-def fk_to_base(arm: Any, points_fk_mm: np.ndarray, feed_mm: float, *, exit_error: bool = True) -> np.ndarray:
-    """Points of the kinematic model's frame (origin at the arm's base) -> the base frame at the guide exit.
-
-    Insertion model: shift by -(L_total - feed) along x, then the coil's exit transform.
-    """
-    p = np.asarray(points_fk_mm, dtype=float).reshape(-1, 3) - np.array([arm.total_length_mm - float(feed_mm), 0.0, 0.0])
-    if not exit_error:
-        return p
-    T = _exit_T(arm, feed_mm)
-    return p @ T[:3, :3].T + T[:3, 3]
-
-
-def base_to_fk(arm: Any, points_mm: np.ndarray, feed_mm: float, *, exit_error: bool = True) -> np.ndarray:
-    """Inverse of :func:`fk_to_base`."""
-    p = np.asarray(points_mm, dtype=float).reshape(-1, 3)
-    if exit_error:
-        T = _exit_T(arm, feed_mm)
-        p = (p - T[:3, 3]) @ T[:3, :3]
-    return p + np.array([arm.total_length_mm - float(feed_mm), 0.0, 0.0])
-
-
-def tcp_pose_base(arm: Any, q: np.ndarray, feed_mm: float) -> np.ndarray:
-    """The TCP pose (4x4) in the base frame at the guide exit, for (q, feed)."""
-    from skills.models.kinematics import forward_kinematics
-
-    T = forward_kinematics(arm, np.asarray(q, dtype=float).reshape(arm.n_sections, 2)).tcp_pose.copy()
-    T[:3, 3] -= np.array([arm.total_length_mm - float(feed_mm), 0.0, 0.0])
-    return _exit_T(arm, feed_mm) @ T
-
-
-def exposed_backbone(arm: Any, q: np.ndarray, feed_mm: float, *, exit_transform: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The part of the arm out of the guide, in the base frame (insertion model of the interfaces).
-
-    Returns:
-        (points_mm (N, 3), radii_mm (N,), section (N,)) of the backbone points beyond the exit.
-    """
-    from skills.models.kinematics import backbone_layout, forward_kinematics
-
-    fk = forward_kinematics(arm, np.asarray(q, dtype=float).reshape(arm.n_sections, 2))
-    sec, _s = backbone_layout(arm)
-    pts = fk.backbone_mm - np.array([arm.total_length_mm - float(feed_mm), 0.0, 0.0])
-    keep = pts[:, 0] >= -1e-9
-    sec_k = np.asarray(sec)[keep]
-    pts = fk_to_base(arm, fk.backbone_mm[keep], feed_mm, exit_error=exit_transform)
-    radii = np.asarray(arm.section_outer_radii_mm)[np.clip(sec_k, 0, arm.n_sections - 1)]
-    return pts, radii, sec_k
-
-
 def as_q(values: Sequence[float], n_sections: int, *, degrees: bool = True) -> np.ndarray:
     """A (n, 2) configuration from 2n numbers (section-major; degrees unless said otherwise)."""
     a = np.asarray(values, dtype=float).reshape(n_sections, 2)
@@ -644,11 +586,6 @@ class ClearanceGuard:
         self._checker: Any = None
         self.last_result: Any = None
         if world is not None:
-            try:
-                from skills.world import Clearance
-            except ImportError:
-                from skills.world.clearance import Clearance
-
             self._checker = Clearance(world, arm)
 
     def check(self, q: np.ndarray, feed_mm: float) -> tuple[float, str]:

@@ -40,7 +40,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from skills.models import kinematics
+from skills.models import insertion, kinematics
 from skills.models.arm import Arm
 from skills.models.codegen import compiled_or_none
 from skills.models.paths import PathSpec, arc_lengths
@@ -289,12 +289,11 @@ def _problem(arm: Arm, wt: _Weights) -> _Problem:
 
 
 def body_world(arm: Arm, q: np.ndarray, feed_mm: float, exit_T: np.ndarray | None = None) -> np.ndarray:
-    """The backbone (481, 3) in the base frame at a feed: T (FK - (L - f) e_x)."""
-    bb = kinematics.forward_kinematics(arm, q).backbone_mm.copy()
-    bb[:, 0] -= arm.total_length_mm - feed_mm
-    if exit_T is not None:
-        bb = bb @ exit_T[:3, :3].T + exit_T[:3, 3]
-    return bb
+    """The backbone (481, 3) in the base frame at a feed, with the exit transform ``exit_T`` (None: none).
+
+    The insertion model (:func:`skills.models.insertion.backbone_base`) with this solver's own exit transform.
+    """
+    return insertion.backbone_base(arm, q, feed_mm, exit_error=False if exit_T is None else np.asarray(exit_T, dtype=float))
 
 
 def drift_mm(path_pts: np.ndarray, backbone: np.ndarray, corr_idx: np.ndarray | None = None, window: int = 16) -> tuple[float, np.ndarray]:

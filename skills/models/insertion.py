@@ -1,0 +1,204 @@
+"""The insertion model: where the arm is in the base frame at a drum feed, and its shape from the spools.
+
+This is the one place that places the kinematic model (``skills.models.kinematics``, whose frame
+has the arm's base at the origin and the arm straight along +x) in the base frame at the guide
+exit (``docs/frames.md``). Every caller that draws, checks or estimates the arm's shape (the
+skills, the tip-following solver, the executive's runner, recorder and recovery, the simulator)
+uses it, so they agree for the same spools and feed.
+
+At drum feed ``f`` (mm of arm out of the guide):
+
+1. the arm's arc length ``s >= L - f`` is out of the guide; the rest lies behind the exit, in the
+   guide and on the drum;
+2. sections wholly behind the exit are held straight by the guide (their rows of q are zero);
+3. the kinematic model's points shift by ``-(L - f)`` along x, so the exit is the origin;
+4. the whole arm then takes the coil's exit error, a rigid transform ``T(f)``
+   (:func:`skills.models.drum.exit_transform`): the arm leaves the guide offset and tilted
+   within its play, and the part of it still in the guide lies along that tilted line.
+
+Units: mm, rad. Pure functions of arrays, no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from skills.models import cables, drum, kinematics
+from skills.models.arm import Arm
+
+__all__ = [
+    "ShapeEstimate",
+    "SpoolShapeEstimator",
+    "behind_mm",
+    "held_sections",
+    "unfed_sections",
+    "hold_behind",
+    "exit_pose",
+    "fk_to_base",
+    "base_to_fk",
+    "backbone_base",
+    "tcp_pose_base",
+    "exposed_backbone",
+    "shape_from_spools",
+    "placed_shape",
+]
+
+
+def behind_mm(arm: Arm, feed_mm: float) -> float:
+    """Arc length of the arm behind the guide exit at this feed, mm (``L - feed``)."""
+    return float(arm.total_length_mm) - float(feed_mm)
+
+
+def held_sections(arm: Arm, feed_mm: float) -> np.ndarray:
+    """(n,) bool: the sections wholly behind the exit at this feed, which the guide holds straight."""
+    ends = np.asarray(arm.section_starts_mm) + np.asarray(arm.section_lengths_mm)
+    return ends <= behind_mm(arm, feed_mm) + 1e-9
+
+
+def unfed_sections(arm: Arm, feed_mm: float) -> np.ndarray:
+    """(n,) bool: the sections not wholly out of the guide (wholly behind, or straddling the exit).
+
+    A command keeps these straight: a section still partly in the guide cannot bend there.
+    """
+    return np.asarray(arm.section_starts_mm) < behind_mm(arm, feed_mm) - 1e-9
+
+
+def hold_behind(arm: Arm, q: np.ndarray, feed_mm: float) -> np.ndarray:
+    """``q`` (n, 2) with the sections wholly behind the exit straight (a copy)."""
+    out = np.array(q, dtype=float).reshape(arm.n_sections, 2)
+    out[held_sections(arm, feed_mm)] = 0.0
+    return out
+
+
+#: how a caller gives the exit error: True for the coil's (``drum.exit_transform``), False for
+#: none, or a 4x4 transform of its own
+ExitError = bool | np.ndarray
+
+
+def exit_pose(arm: Arm, feed_mm: float, *, exit_error: ExitError = True) -> np.ndarray:
+    """The rigid transform (4x4) the arm takes at the exit at this feed: the coil's exit error, a given one, or I."""
+    if isinstance(exit_error, np.ndarray):
+        return np.asarray(exit_error, dtype=float).reshape(4, 4)
+    if not exit_error:
+        return np.eye(4)
+    return np.asarray(drum.exit_transform(arm, float(feed_mm)), dtype=float)
+
+
+def fk_to_base(arm: Arm, points_fk_mm: np.ndarray, feed_mm: float, *, exit_error: ExitError = True) -> np.ndarray:
+    """Points (N, 3) of the kinematic model's frame -> the base frame at the guide exit at this feed."""
+    p = np.asarray(points_fk_mm, dtype=float).reshape(-1, 3) - np.array([behind_mm(arm, feed_mm), 0.0, 0.0])
+    T = exit_pose(arm, feed_mm, exit_error=exit_error)
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def base_to_fk(arm: Arm, points_mm: np.ndarray, feed_mm: float, *, exit_error: ExitError = True) -> np.ndarray:
+    """Inverse of :func:`fk_to_base`: base-frame points (N, 3) -> the kinematic model's frame."""
+    T = exit_pose(arm, feed_mm, exit_error=exit_error)
+    p = (np.asarray(points_mm, dtype=float).reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
+    return p + np.array([behind_mm(arm, feed_mm), 0.0, 0.0])
+
+
+def _placement(arm: Arm, feed_mm: float, exit_error: ExitError) -> np.ndarray:
+    """The 4x4 that takes the kinematic model's frame to the base frame at this feed."""
+    shift = np.eye(4)
+    shift[0, 3] = -behind_mm(arm, feed_mm)
+    return exit_pose(arm, feed_mm, exit_error=exit_error) @ shift
+
+
+def backbone_base(arm: Arm, q: np.ndarray, feed_mm: float, *, exit_error: ExitError = True) -> np.ndarray:
+    """The whole backbone (481, 3) in the base frame for configuration ``q`` at this feed.
+
+    ``q`` is taken as it is (hold the sections behind the exit straight first with
+    :func:`hold_behind` where that applies).
+    """
+    bb = kinematics.forward_kinematics(arm, np.asarray(q, dtype=float).reshape(arm.n_sections, 2)).backbone_mm
+    return fk_to_base(arm, bb, feed_mm, exit_error=exit_error)
+
+
+def tcp_pose_base(arm: Arm, q: np.ndarray, feed_mm: float, *, exit_error: ExitError = True) -> np.ndarray:
+    """The TCP pose (4x4) in the base frame for configuration ``q`` at this feed."""
+    fk = kinematics.forward_kinematics(arm, np.asarray(q, dtype=float).reshape(arm.n_sections, 2))
+    return _placement(arm, feed_mm, exit_error) @ fk.tcp_pose
+
+
+def exposed_backbone(arm: Arm, q: np.ndarray, feed_mm: float, *, exit_error: ExitError = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The part of the arm out of the guide, in the base frame.
+
+    Returns:
+        (points_mm (N, 3), radii_mm (N,), section (N,)) of the backbone points beyond the exit.
+    """
+    fk = kinematics.forward_kinematics(arm, np.asarray(q, dtype=float).reshape(arm.n_sections, 2))
+    sec, s = kinematics.backbone_layout(arm)
+    keep = np.asarray(s) >= behind_mm(arm, feed_mm) - 1e-9
+    sec_k = np.asarray(sec)[keep]
+    pts = fk_to_base(arm, fk.backbone_mm[keep], feed_mm, exit_error=exit_error)
+    radii = np.asarray(arm.section_outer_radii_mm)[np.clip(sec_k, 0, arm.n_sections - 1)]
+    return pts, radii, sec_k
+
+
+@dataclass(frozen=True)
+class ShapeEstimate:
+    """The arm's shape the insertion model gives for spools and a feed (base frame, mm, rad)."""
+
+    q: np.ndarray  # (n, 2) the configuration, sections behind the exit straight
+    backbone_mm: np.ndarray  # (481, 3) the whole backbone
+    section_frames: np.ndarray  # (n, 4, 4) each section's tip disk
+    tip_pose: np.ndarray  # 4x4
+    tcp_pose: np.ndarray  # 4x4
+    feed_mm: float
+    exposed: np.ndarray  # (481,) bool: the backbone points out of the guide
+
+
+def placed_shape(arm: Arm, q: np.ndarray, feed_mm: float) -> ShapeEstimate:
+    """The shape of configuration ``q`` (n, 2) at this feed: sections behind the exit straight, placed in the base frame."""
+    qh = hold_behind(arm, q, feed_mm)
+    fk = kinematics.forward_kinematics(arm, qh)
+    T = _placement(arm, feed_mm, True)
+    bb = np.asarray(fk.backbone_mm, dtype=float) @ T[:3, :3].T + T[:3, 3]
+    _sec, s = kinematics.backbone_layout(arm)
+    return ShapeEstimate(
+        q=qh,
+        backbone_mm=bb,
+        section_frames=T @ np.asarray(fk.section_frames, dtype=float),
+        tip_pose=T @ fk.tip_pose,
+        tcp_pose=T @ fk.tcp_pose,
+        feed_mm=float(feed_mm),
+        exposed=np.asarray(s) >= behind_mm(arm, feed_mm) - 1e-9,
+    )
+
+
+def shape_from_spools(arm: Arm, spools_mm: np.ndarray, feed_mm: float, q0: np.ndarray | None = None) -> ShapeEstimate:
+    """The shape for spool positions (24,) mm at a feed: the inverse cable map, then the placement.
+
+    Raises:
+        skills.models.cables.ConvergenceError: the inverse cable map did not converge.
+    """
+    q = np.asarray(cables.q_from_spools(arm, np.asarray(spools_mm, dtype=float), q0=q0), dtype=float)
+    return placed_shape(arm, q.reshape(arm.n_sections, 2), feed_mm)
+
+
+class SpoolShapeEstimator:
+    """:func:`shape_from_spools` frame after frame, warm-started from the last configuration.
+
+    The last estimate is returned as it is when neither the spools nor the feed moved.
+    """
+
+    def __init__(self, arm: Arm) -> None:
+        self.arm = arm
+        self._q: np.ndarray | None = None
+        self._key: tuple[bytes, float] | None = None
+        self._last: ShapeEstimate | None = None
+
+    def estimate(self, spools_mm: np.ndarray, feed_mm: float) -> ShapeEstimate:
+        """The shape for these spools (24,) mm and this feed, mm."""
+        sp = np.asarray(spools_mm, dtype=float)
+        key = (sp.tobytes(), float(feed_mm))
+        if key == self._key and self._last is not None:
+            return self._last
+        q = np.asarray(cables.q_from_spools(self.arm, sp, q0=self._q), dtype=float).reshape(self.arm.n_sections, 2)
+        self._q = q
+        self._last = placed_shape(self.arm, q, feed_mm)
+        self._key = key
+        return self._last
