@@ -53,7 +53,7 @@ class Motors:
         feed_out_mm: the true drum feed after the backlash dead band (scalar).
     """
 
-    def __init__(self, arm: Arm, feed0_mm: float = 0.0) -> None:
+    def __init__(self, arm: Arm, feed0_mm: float = 0.0, spools0_mm: np.ndarray | None = None) -> None:
         sp, dr = arm.spool, arm.drum
         self.vmax = np.array([sp.max_speed_mm_s] * 24 + [dr.feed_speed_mm_s])
         self.amax = np.array([sp.max_accel_mm_s2] * 24 + [dr.max_accel_mm_s2])
@@ -76,6 +76,8 @@ class Motors:
         self._dt_cache: dict[float, tuple[np.ndarray, float, np.ndarray, np.ndarray]] = {}
         for a in (self.target, self.ref, self.pos):
             a[DRUM] = feed0_mm
+            if spools0_mm is not None:
+                a[:24] = np.asarray(spools0_mm, dtype=float)
         self.feed_out_mm = float(feed0_mm)
         self.resting = False
         self.brake_pending = False
@@ -158,6 +160,9 @@ class Motors:
         step = (ref - (old + self.enc_offset)) * alpha
         vm = self.vmotor * dt
         new = old + np.minimum(np.maximum(step, -vm), vm)  # the motor's own top speed
+        # the lag converges geometrically and never lands exactly: settle it within a picometre
+        settled = np.abs(ref - (new + self.enc_offset)) < 1e-9
+        new = np.where(settled, ref - self.enc_offset, new)
         if self._stall_watch:
             new = np.where(self.stalled, old, new)
             moving = (np.abs(v_new) > 0.02 * self.vmax) & (np.abs(new - old) < 1e-9 * dt)

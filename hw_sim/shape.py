@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skills.models import cables, insertion, statics
+from skills.models import cables, drum, insertion, statics
 from skills.models.arm import Arm
 
 __all__ = ["ArmShape", "ShapeModel"]
@@ -57,6 +57,10 @@ class ShapeModel:
         self._last_key: tuple[bytes, float] | None = None
         self._last: ArmShape | None = None
 
+    def rest_spools(self, feed_mm: float) -> np.ndarray:
+        """Spool positions (24,) mm of the arm at rest at this feed: coiled behind the exit, straight out of it."""
+        return insertion.spools_for(self.arm, self.arm.zero_q(), feed_mm)
+
     def compute(self, spools_mm: np.ndarray, feed_mm: float) -> ArmShape:
         """The arm's true shape for true spool positions (24,) mm and true drum feed mm."""
         arm = self.arm
@@ -64,20 +68,21 @@ class ShapeModel:
         key = (spools.tobytes(), float(feed_mm))
         if key == self._last_key and self._last is not None:
             return self._last  # nothing moved: the same shape, exactly
-        q_sp = np.asarray(cables.q_from_spools(arm, spools, q0=self._q_prev), dtype=float).reshape(arm.n_sections, 2)
+        q_sp = insertion.config_from_spools(arm, spools, float(feed_mm), self._q_prev)
         self._q_prev = q_sp
         q_free = np.array(statics.payload_sag_q(arm, q_sp, self.payload_g), dtype=float).reshape(arm.n_sections, 2)
         placed = insertion.placed_shape(arm, q_free, float(feed_mm))
         q = placed.q
-        tension = np.asarray(statics.cable_tensions_n(arm, q, spools, self.payload_g), dtype=float).reshape(-1)
+        coil = drum.coil_bend_q(arm, float(feed_mm))  # the joints' real bend adds the coil's behind the exit
+        tension = np.asarray(statics.cable_tensions_n(arm, q + coil, spools, self.payload_g), dtype=float).reshape(-1)
         held = insertion.held_sections(arm, float(feed_mm))
         if held.any():
-            tension = self._guide_held_tensions(tension, q, q_free, spools, held)
+            tension = self._guide_held_tensions(tension, q + coil, q_free + coil, spools, held)
         faults: list[str] = []
-        over = np.abs(q) > self._limits[:, None] + 1e-9
+        over = np.abs(q + coil) > self._limits[:, None] + 1e-9
         for k, j in zip(*np.nonzero(over)):
             faults.append(
-                f"section {int(k)} beta{int(j) + 1} = {math.degrees(q[k, j]):.1f} deg beyond the joint limit of "
+                f"section {int(k)} beta{int(j) + 1} = {math.degrees((q + coil)[k, j]):.1f} deg beyond the joint limit of "
                 f"+-{math.degrees(self._limits[k]):.1f} deg"
             )
         lim = arm.cable.tension_limit_n
@@ -117,3 +122,4 @@ class ShapeModel:
         cab = np.repeat(held, 4)
         t[cab] = arm.cable.pretension_n + kc[cab] * stretch[cab]
         return np.maximum(t, 0.0)
+

@@ -105,9 +105,10 @@ class PackSim:
         self.env = env
         self.env_lock = threading.Lock()  # held while the blades change (cutting) or are rendered
         self.publish = publish or (lambda kind, payload: None)
-        self.motors = Motors(arm, feed0_mm)
-        self.spindle = Spindle(arm)
         self.model = ShapeModel(arm, self.payload_g)
+        # the arm starts at rest at its feed: coiled behind the exit, straight out of it
+        self.motors = Motors(arm, feed0_mm, self.model.rest_spools(feed0_mm))
+        self.spindle = Spindle(arm)
         self.t_ns = 0
         self.state = "hold"
         self.faults: list[str] = []

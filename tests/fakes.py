@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import py_trees
 
+from skills.models import insertion
 from skills.pack.link import LinkError
 from skills.pack.protocol import N_CABLES, N_SPOOLS, SCHEMA, Ack, CameraFrame, Telemetry
 
@@ -163,6 +164,9 @@ class FakeLink:
         tau_s: motor time constant.
         spool_speed_mm_s, drum_speed_mm_s: speed caps.
         capture_fn: ``(camera, link) -> CameraFrame``; None makes capture fail.
+        arm: the robot; with it the spools start where the arm rests at ``feed0_mm`` (coiled behind
+            the exit, straight out of it), else at zero.
+        feed0_mm: the drum's feed at the start, mm.
     """
 
     def __init__(
@@ -175,6 +179,8 @@ class FakeLink:
         pretension_n: float = 10.0,
         capture_fn: Callable[[str, FakeLink], CameraFrame] | None = None,
         spinup_s: float = 0.5,
+        arm: Any = None,
+        feed0_mm: float = 0.0,
     ) -> None:
         self.robot_id = robot_id
         self.tau = tau_s
@@ -187,12 +193,13 @@ class FakeLink:
         self.seq = 0
         self.state = "ok"
         self.faults: list[str] = []
-        self.spools = np.zeros(N_SPOOLS)
+        # the arm starts coiled at feed 0: its spools hold the coil's bend (skills.models.insertion)
+        self.spools = np.zeros(N_SPOOLS) if arm is None else insertion.spools_for(arm, arm.zero_q(), feed0_mm)
         self.spool_vel = np.zeros(N_SPOOLS)
-        self.spool_target = np.zeros(N_SPOOLS)
-        self.feed = 0.0
+        self.spool_target = self.spools.copy()
+        self.feed = float(feed0_mm)
         self.feed_vel = 0.0
-        self.feed_target = 0.0
+        self.feed_target = float(feed0_mm)
         self.spindle_on = False
         self.spindle_target_rpm = 0.0
         self.spindle_rpm = 0.0
@@ -340,7 +347,7 @@ class SimFakeLink(FakeLink):
         from hw_sim.environment import SimEnvironment
 
         super().__init__(
-            capture_fn=self._capture, spool_speed_mm_s=arm.spool.max_speed_mm_s, drum_speed_mm_s=arm.drum.feed_speed_mm_s, **kw
+            capture_fn=self._capture, spool_speed_mm_s=arm.spool.max_speed_mm_s, drum_speed_mm_s=arm.drum.feed_speed_mm_s, arm=arm, **kw
         )
         self.arm = arm
         self.env = SimEnvironment(world, arm, noise_dn=1.0)
@@ -349,10 +356,9 @@ class SimFakeLink(FakeLink):
 
     def tcp_pose(self) -> np.ndarray:
         """The TCP pose (base frame) of the tracked spools and feed."""
-        from skills.models.cables import q_from_spools
-        from skills.models.insertion import tcp_pose_base
+        from skills.models.insertion import config_from_spools, tcp_pose_base
 
-        self._q = q_from_spools(self.arm, self.spools, self._q)
+        self._q = config_from_spools(self.arm, self.spools, self.feed, self._q)
         return tcp_pose_base(self.arm, self._q, self.feed)
 
     def _capture(self, camera: str, _link: FakeLink) -> CameraFrame:

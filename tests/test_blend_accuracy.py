@@ -46,12 +46,12 @@ def world() -> Any:
 
 
 def _link(st: dict[str, Any], world: Any) -> tuple[SimFakeLink, dict[str, Any]]:
-    from skills.models.cables import spool_positions
+    from skills.models.insertion import spools_for
 
     arm = st["arm"]
     feed, q = st["record"][-1]
     link = SimFakeLink(arm, world)
-    link.spools = link.spool_target = spool_positions(arm, q)
+    link.spools = link.spool_target = spools_for(arm, q, feed)
     link.feed = link.feed_target = feed
     rec = InsertionRecord((f, q) for f, q in st["record"] if f >= feed - 40.0)
     return link, {Q_KEY: q.copy(), FEED_KEY: feed, RECORD_KEY: rec}

@@ -43,7 +43,7 @@ def test_show_explicit_file(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_bad_file_one_line_error_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    text = DEFAULT_ROBOT.read_text().replace("  pretension_n: 10.0 ", "  pretension_n: -3 ")
+    text = DEFAULT_ROBOT.read_text().replace("  pretension_n: 20.0 ", "  pretension_n: -3 ")
     p = tmp_path / "bad.yaml"
     p.write_text(text)
     assert main(["robot", "show", str(p)]) == 2

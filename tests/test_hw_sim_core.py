@@ -201,7 +201,7 @@ def test_estop_latches_until_reset(arm: Arm) -> None:
 
 def test_watchdog_holds_in_sim_time(arm: Arm) -> None:
     sim, _ = _sim(arm, watchdog_s=0.2)
-    _cmd(sim, "setpoint", spools_mm=_sp(100.0, 20), drum_feed_mm=arm.total_length_mm)
+    _cmd(sim, "setpoint", spools_mm=_sp(100.0, 12), drum_feed_mm=arm.total_length_mm)
     _cmd(sim, "spindle", on=True, rpm=3000.0)
     _cmd(sim, "advance", dt_s=0.18)
     assert sim.state == "ok" and sim.watchdog_ok
@@ -267,22 +267,26 @@ def test_lockstep_is_deterministic(arm: Arm) -> None:
 
 def test_resting_axes_skip_work_and_wake_on_a_change(arm: Arm) -> None:
     sim, _ = _sim(arm, fault_injection=True)
-    _cmd(sim, "setpoint", spools_mm=_sp(2.0, 4), drum_feed_mm=arm.total_length_mm)
+    rest = sim.motors.pos[:24].copy()  # where the pack starts: the arm at rest
+    sp = rest.copy()
+    sp[4] += 2.0
+    _cmd(sim, "setpoint", spools_mm=sp.tolist(), drum_feed_mm=arm.total_length_mm)
     _cmd(sim, "heartbeat")
     _cmd(sim, "advance", dt_s=1.0)
     m = sim.motors
-    assert m.resting and m.pos[4] == pytest.approx(2.0, abs=1e-9)
+    assert m.resting and m.pos[4] == pytest.approx(rest[4] + 2.0, abs=1e-9)
     # an injected encoder jump wakes the loops: the true axis moves by minus the jump
     _cmd(sim, "fault", kind="encoder_jump", index=4, value=0.5)
     assert not m.resting
     _cmd(sim, "heartbeat")
     _cmd(sim, "advance", dt_s=0.5)
-    assert m.pos[4] == pytest.approx(1.5, abs=1e-6) and sim.telemetry().spool_pos_mm[4] == pytest.approx(2.0, abs=1e-3)
+    assert m.pos[4] == pytest.approx(rest[4] + 1.5, abs=1e-6) and sim.telemetry().spool_pos_mm[4] == pytest.approx(rest[4] + 2.0, abs=1e-3)
     # a new target wakes them too
     assert m.resting
-    _cmd(sim, "setpoint", spools_mm=_sp(3.0, 4), drum_feed_mm=arm.total_length_mm)
+    sp[4] += 1.0
+    _cmd(sim, "setpoint", spools_mm=sp.tolist(), drum_feed_mm=arm.total_length_mm)
     _cmd(sim, "advance", dt_s=0.1)
-    assert m.pos[4] > 1.6
+    assert m.pos[4] > rest[4] + 1.6
 
 
 def test_payload_sags_the_true_arm_as_in_table_iv(arm: Arm) -> None:
@@ -361,12 +365,15 @@ def test_a_huge_encoder_jump_faults_and_the_brakes_stop_the_runaway(arm: Arm) ->
 
 def test_the_guide_holds_coiled_sections_and_bending_them_stretches_their_cables(arm: Arm) -> None:
     sim, _ = _sim(arm, feed0_mm=0.0)
-    # all coiled: the guide carries the arm, the cables only their pretension
-    assert np.allclose(sim.shape.tension_n, arm.cable.pretension_n)
+    # all coiled: the drum and the guide carry the arm: no load on the cables, whatever the payload
+    loaded, _ = _sim(arm, feed0_mm=0.0, payload_g=200.0)
+    np.testing.assert_allclose(loaded.shape.tension_n, sim.shape.tension_n)
+    assert np.all(sim.shape.tension_n >= arm.cable.pretension_n - 1e-9) and sim.state == "hold" and not sim.shape.faults
     free, _ = _sim(arm)  # all out: the base cables hold the cantilever
     assert free.shape.tension_n[0] > arm.cable.pretension_n + 10.0
     # pulling a coiled section's pair cannot bend it: its cable stretches until the limit faults
-    _cmd(sim, "setpoint", spools_mm=_sp(1.0, 2), drum_feed_mm=0.0)
+    rest = sim.model.rest_spools(0.0)
+    _cmd(sim, "setpoint", spools_mm=(rest + np.array(_sp(1.0, 2))).tolist(), drum_feed_mm=0.0)
     for _ in range(20):
         _cmd(sim, "heartbeat")
         _cmd(sim, "advance", dt_s=0.02)

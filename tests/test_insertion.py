@@ -8,7 +8,7 @@ import pytest
 from executive import recovery
 from executive.recording import Recorder, read_recording, section_path
 from hw_sim.shape import ShapeModel
-from skills.models import cables, drum, insertion
+from skills.models import drum, insertion
 from skills.models.arm import Arm
 from skills.pack.protocol import SCHEMA, Telemetry
 from skills.solvers.tip_follower import body_world
@@ -40,7 +40,7 @@ def test_the_exit_error_is_part_of_the_shape_at_these_feeds(arm: Arm, feed_mm: f
 @pytest.mark.parametrize("feed_mm", FEEDS_MM)
 def test_the_simulator_and_the_estimate_agree(arm: Arm, feed_mm: float) -> None:
     q = _bent_out_of_the_guide(arm, feed_mm)
-    spools = cables.spool_positions(arm, q)
+    spools = insertion.spools_for(arm, q, feed_mm)
     est = insertion.shape_from_spools(arm, spools, feed_mm)
     sim = ShapeModel(arm, payload_g=0.0).compute(spools, feed_mm)
     np.testing.assert_allclose(est.q, q, atol=1e-8)
@@ -54,7 +54,7 @@ def test_the_simulator_and_the_estimate_agree(arm: Arm, feed_mm: float) -> None:
 @pytest.mark.parametrize("feed_mm", FEEDS_MM)
 def test_the_recovery_and_the_recorder_see_the_same_tip(arm: Arm, feed_mm: float, tmp_path) -> None:
     q = _bent_out_of_the_guide(arm, feed_mm)
-    spools = cables.spool_positions(arm, q)
+    spools = insertion.spools_for(arm, q, feed_mm)
     est = insertion.shape_from_spools(arm, spools, feed_mm)
 
     sp = recovery.Setpoint(tick=1, spools_mm=tuple(spools.tolist()), feed_mm=feed_mm)

@@ -48,7 +48,7 @@ def _run(
     m = load_mission(path)
     root = build_tree(m.root)
     if link is None:
-        link = SimFakeLink(m.arm, m.world) if m.world is not None else FakeLink()
+        link = SimFakeLink(m.arm, m.world) if m.world is not None else FakeLink(arm=m.arm)
     clock = MissionClock("lockstep", m.tick_hz, source=lambda: link.t)
     ex = Executive(root, link, clock, arm=m.arm, world=m.world, blackboard={**m.blackboard, **(blackboard or {})}, heartbeat_s=None)
     lockstep_executor(ex, link)
@@ -75,13 +75,13 @@ def test_shipped_missions_validate(name: str) -> None:
 
 # --------------------------------------------------------------------- at the stand-off
 def _standoff_link(st: dict[str, Any], world_file: Path, **kw: Any) -> tuple[SimFakeLink, dict[str, Any]]:
-    from skills.models.cables import spool_positions
+    from skills.models.insertion import spools_for
     from skills.world import load_world
 
     arm = st["arm"]
     feed, q = st["record"][-1]
     link = SimFakeLink(arm, load_world(world_file), **kw)
-    link.spools = link.spool_target = spool_positions(arm, q)
+    link.spools = link.spool_target = spools_for(arm, q, feed)
     link.feed = link.feed_target = feed
     # the record's last 40 mm: retract backs out that far (to_feed_mm in the test missions)
     rec = InsertionRecord((f, q) for f, q in st["record"] if f >= feed - 40.0)

@@ -187,7 +187,7 @@ def test_recording_holds_every_entity_tick_and_capture(arm: Arm, tmp_path) -> No
     assert c.column(section_path(11), "LineStrips3D:radii")[0] == [pytest.approx(6.5)]
     strip = c.rows(section_path(11), "LineStrips3D:strips")[-1][1][0]
     assert len(strip) == 41
-    bb_last = kinematics.forward_kinematics(arm, np.full((12, 2), 0.001 * (n - 1))).backbone_mm
+    bb_last = insertion.placed_shape(arm, np.full((12, 2), 0.001 * (n - 1)), arm.total_length_mm).backbone_mm
     assert np.allclose(strip[-1], bb_last[-1], atol=1e-3)
     assert len(c.rows("world/arm/frames", "Arrows3D:vectors")[-1][1]) == 36
     # images for each capture, with their pinhole models
@@ -361,7 +361,6 @@ def test_a_killed_run_leaves_every_flushed_tick(tmp_path) -> None:
 
 
 def test_the_estimate_from_telemetry_shows_only_the_arm_out_of_the_guide(arm: Arm, tmp_path) -> None:
-    from skills.models import cables
     from skills.models.insertion import exposed_backbone
 
     feed = 500.0
@@ -369,7 +368,7 @@ def test_the_estimate_from_telemetry_shows_only_the_arm_out_of_the_guide(arm: Ar
     ends = np.cumsum(arm.section_lengths_mm)
     q = np.zeros((12, 2))
     q[ends > behind] = [0.05, -0.03]  # only the sections out of the guide are bent
-    spools = cables.spool_positions(arm, q).tolist()
+    spools = insertion.spools_for(arm, q, feed).tolist()
     rec = Recorder(tmp_path / "e.rrd", recording_name="e")
     rec.log_static(arm)
     rec.begin_tick(0, 0.0)
@@ -506,4 +505,5 @@ def test_a_flush_in_the_middle_of_a_tick_does_not_double_the_estimate(arm: Arm, 
     c = read_recording(rec.path)
     rows = c.rows(section_path(11), "LineStrips3D:strips")
     assert [t for t, _v in rows] == [0, 1, 2, 3]
-    assert [round(v[0][-1][2], 3) for _t, v in rows[:3]] == [0.0, 5.0, 10.0]  # the explicit estimates
+    z0 = lifted(arm, 0.0).backbone_mm[-1][2]
+    assert [round(v[0][-1][2] - z0, 3) for _t, v in rows[:3]] == [0.0, 5.0, 10.0]  # the explicit estimates

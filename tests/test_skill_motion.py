@@ -20,7 +20,7 @@ import py_trees
 import pytest
 
 from skills.behaviours.hold import Hold
-from skills.behaviours.motion import FEED_KEY, Q_KEY, RECORD_KEY, MotionStreamer, Waypoint
+from skills.behaviours.motion import FEED_KEY, Q_KEY, RECORD_KEY, MotionStreamer, Waypoint, spools_for
 from skills.behaviours.retract import Retract
 from skills.behaviours.spindle import SpindleSkill
 from skills.behaviours.tip_follow import TipFollow
@@ -38,8 +38,8 @@ def arm() -> Arm:
     return Arm.default()
 
 
-def _env(arm: Arm, **kw: object) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
-    link, clock, events = FakeLink(), FakeClock(0.02), FakeEvents()
+def _env(arm: Arm, feed0_mm: float = 0.0, **kw: object) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
+    link, clock, events = FakeLink(arm=arm, feed0_mm=feed0_mm), FakeClock(0.02), FakeEvents()
     return link, clock, events, {"link": link, "clock": clock, "events": events, "arm": arm, "world": None, "executor": None, **kw}
 
 
@@ -80,7 +80,7 @@ def test_streamer_pause_freezes(arm: Arm) -> None:
 
 # --------------------------------------------------------------------- simple skills
 def test_hold_holds_for_its_duration(arm: Arm) -> None:
-    link, clock, _ev, kw = _env(arm)
+    link, clock, _ev, kw = _env(arm, feed0_mm=100.0)
     b = _bb()
     q = arm.zero_q()
     q[5, 1] = 0.2
@@ -91,7 +91,7 @@ def test_hold_holds_for_its_duration(arm: Arm) -> None:
     assert tick_tree(h, link, clock) == S.SUCCESS
     assert clock.t == pytest.approx(1.0)
     assert all(f == pytest.approx(100.0) for _t, _s, f in link.setpoints)
-    assert np.allclose(link.setpoints[-1][1], spool_positions(arm, q))
+    assert np.allclose(link.setpoints[-1][1], spools_for(arm, q, 100.0))
 
 
 def test_wait_uses_the_mission_clock(arm: Arm) -> None:
@@ -223,7 +223,7 @@ def test_uncoil_feeds_out_and_records(arm: Arm, fake_solvers: types.SimpleNamesp
 
 
 def test_uncoil_fails_on_exit_residual_and_stops_before(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
-    link, clock, _ev, kw = _env(arm)
+    link, clock, _ev, kw = _env(arm, feed0_mm=890.0)
     b = _bb()
     b.set(Q_KEY, arm.zero_q())
     b.set(FEED_KEY, 890.0)
@@ -401,7 +401,7 @@ def test_lockstep_executor_lets_the_work_finish_before_the_pack_steps(
 
 
 def test_retract_refuses_without_record_when_bent(arm: Arm) -> None:
-    link, clock, _ev, kw = _env(arm)
+    link, clock, _ev, kw = _env(arm, feed0_mm=300.0)
     b = _bb()
     q = arm.zero_q()
     q[3, 0] = 0.3

@@ -91,7 +91,7 @@ drum:
   max_accel_mm_s2: 10.0        # CHOICE
 
 cable:
-  pretension_n: 10.0           # CHOICE
+  pretension_n: 20.0           # CHOICE: the slack side stays taut to 200 g in Table IV's pose (docs/as-built.md)
   tension_limit_n: 120.0       # CHOICE: 1 mm 7x7 steel rope, well below its breaking load
   stiffness_n_per_mm: 60.0     # CHOICE: axial stiffness of a cable over the arm's length
 

@@ -17,7 +17,6 @@ raises out of ``update``.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from collections import deque
@@ -29,6 +28,7 @@ import numpy as np
 import py_trees
 
 from skills.behaviours.base import Skill
+from skills.models import insertion
 from skills.models.insertion import exposed_backbone
 from skills.pack.link import LinkError
 from skills.world.clearance import Clearance
@@ -58,11 +58,9 @@ RECORD_KEY = "insertion_record"
 SPOOL_SPEED_FRACTION = 0.5
 
 
-def spools_for(arm: Any, q: np.ndarray) -> np.ndarray:
-    """Spool setpoints (24,) mm for configuration ``q`` (skills.models.cables.spool_positions)."""
-    from skills.models.cables import spool_positions
-
-    return np.asarray(spool_positions(arm, np.asarray(q, dtype=float).reshape(arm.n_sections, 2)), dtype=float)
+def spools_for(arm: Any, q: np.ndarray, feed_mm: float) -> np.ndarray:
+    """Spool setpoints (24,) mm for configuration ``q`` at a drum feed (:func:`skills.models.insertion.spools_for`)."""
+    return insertion.spools_for(arm, q, feed_mm)
 
 
 class InsertionRecord(list):  # type: ignore[type-arg]
@@ -273,8 +271,7 @@ class MotionSkill(Skill):
         """Take the links (see :class:`Skill`) and warm the models (compiled once, not on a tick)."""
         super().setup(**kwargs)
         if self.arm is not None:
-            with contextlib.suppress(ImportError):
-                spools_for(self.arm, self.arm.zero_q())
+            spools_for(self.arm, self.arm.zero_q(), 0.0)
 
     # ----------------------------------------------------------------- state
     def commanded_state(self) -> tuple[np.ndarray, float]:
@@ -288,7 +285,7 @@ class MotionSkill(Skill):
     def waypoint(self, feed_mm: float, q: np.ndarray) -> Waypoint:
         """A waypoint with its spool positions."""
         q = np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2)
-        return Waypoint(float(feed_mm), q, spools_for(self.arm, q))
+        return Waypoint(float(feed_mm), q, spools_for(self.arm, q, feed_mm))
 
     def _write_state(self, final: bool = False) -> None:
         """Write the commanded feed (every tick) and configuration (at each waypoint and at the end)."""
@@ -470,7 +467,7 @@ class SteppedMotionSkill(MotionSkill):
     ) -> StepResult:
         """A :class:`StepResult` with its spool positions computed."""
         qq = np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2)
-        return StepResult(float(feed_mm), qq, spools_for(self.arm, qq), reason, dict(metrics), float(min_duration_s))
+        return StepResult(float(feed_mm), qq, spools_for(self.arm, qq, feed_mm), reason, dict(metrics), float(min_duration_s))
 
     def initialise(self) -> None:
         self._future = None

@@ -1,48 +1,64 @@
-"""The coil on the drum, and the errors that coiling leaves where the arm leaves the guide.
+"""The coil on the drum and the guide: what they do to the arm behind the exit, and the exit error.
 
 The arm is fed by a drum (paper IV.A, V.B): behind the guide it is coiled on the drum's
 casing, a helix of radius ``drum.coil_radius_mm`` R and pitch ``drum.helix_pitch_mm`` p. It
-leaves the drum at a tangent point and runs straight through the guide, of length
-``guide_length_mm`` (default 2R: the guide spans the pack), to the guide exit, the origin of
-the base frame. At feed f the arm's arc length at the exit is ``L - f`` and at the drum's
-tangent point ``s_t = L - f - guide_length``.
+leaves the drum at a tangent point, climbing at the helix angle ``alpha = atan(p / (2 pi R))``,
+and runs through the guide, of length ``guide_length_mm`` (default 2R: the guide spans the pack),
+which levels it, to the guide exit, the origin of the base frame. At feed f the arm's arc length
+at the exit is ``L - f`` and at the drum's tangent point ``s_t = L - f - guide_length``.
 
-Coiling leaves errors at the exit (paper V.B: "coiling the system creates lateral errors,
-while ascending the helix creates a vertical shift"). This module models them as smooth
-functions of feed, from two physical causes, each limited by the play of the arm in the guide
-(``play_mm``, default ``p - d_base``: the helix pitch is one base diameter plus clearance, and
-the guide groove shares that clearance):
+Behind the exit the arm is bent by the pack, not by its spools (:func:`coil_bend_q`): on the
+drum toward the drum (-y, curvature ``R / (R^2 + (p / 2 pi)^2)``), in the guide downward by the
+helix angle spread over the guide's length, joint by joint. Every cable of a section further out
+runs through those bends, so the spools must pay out or take in the length the coil takes (the
+reason the paper sizes the spools' stroke at +-200 mm): the insertion model
+(``skills.models.insertion``) adds these bends to the commanded configuration before the spool
+map. A section the tangent point or the exit straddles takes the bends of its joints behind the
+exit, summed into its configuration as the kinematic model shares a section's bend among its joints.
 
-* Lateral (y, toward the drum: -y). The section that straddles the tangent point cannot be
-  both coiled (curvature 1/R) and straight: its joints share one bend, so it keeps a residual
-  curvature toward the drum, largest when half of it is coiled. With c the coiled fraction of
-  that section, the weight ``w = sin^2(pi c)`` is 0 when a section boundary sits at the
-  tangent point and 1 when the tangent point is mid-section; it is C1 across boundaries. The
-  curved arm presses across the guide's play: ``dy = -(play/2) w``, and in a straight sleeve
-  an offset of the exit by ``d`` comes with a tilt ``2 d / guide_length``: ``yaw = 2 dy / l_g``.
-* Vertical (z). The coil climbs the helix at ``alpha = atan(p / (2 pi R))``; the guide
-  levels the arm but within its play, so the arm leaves raised and tilted up by up to
-  ``play/2`` and ``play / l_g`` (scaled by ``tanh(alpha l_g / play)``, which is 1 unless the
-  helix is nearly flat). The straddling section absorbs part of the climb (it can bend out of
-  the coil plane), ``dz = (play/2) h e (1 - w/2)``, ``pitch = 2 dz / l_g``; the envelope
-  ``e = tanh^2(s_t / (pi R))`` fades the climb out as the last half turn leaves the drum.
-
-With the shipped drum (R = 125 mm, p = 42 mm, 40 mm base) the errors are up to 1 mm and
-8 mrad in each direction. Everything is in the base frame: +x along the exit, +z up, the
-drum on the -y side of the guide. :func:`exit_transform` is the pose of the arm's true
-centreline at the exit relative to the ideal one (identity = no error); the simulator applies
-it to its true shape, and the uncoil S-bend and tip-following correct it.
+What is left at the exit (paper V.B: the errors coiling leaves there) is modelled as the tilt of
+the arm within the guide's play under the weight of the part out of the guide: the guide holds
+the arm with a diametral play ``play_mm`` (default ``p - d_base``: the helix pitch is one base
+diameter plus clearance, and the guide shares it), so the moment of the arm and end-effector out
+of the guide, ``M(f)`` (taken straight and level), tilts it down about the guide's middle until
+it rests on the walls: ``pitch = -(play / l_g) tanh(M / M_0)``, ``dz = (l_g / 2) pitch`` at the
+exit, with ``M_0 = GUIDE_SETTLE_MOMENT_NMM``, the moment the guide's friction holds before the
+arm settles. There is no lateral error in this model: the drum is beside the guide, not above.
+With the shipped drum (R = 125 mm, p = 42 mm, 40 mm base) the error is -1 mm and -8 mrad once
+more than a few centimetres are out. Everything is in the base frame: +x along the exit, +z up,
+the drum on the -y side of the guide. :func:`exit_transform` is the pose of the arm's centreline
+at the exit relative to the ideal one (identity = no error); the uncoil S-bend and tip-following
+correct it.
 """
 
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
+from skills.models import kinematics
 from skills.models.arm import Arm
 
-__all__ = ["ExitError", "exit_error", "exit_transform", "coil_centreline", "guide_length_mm", "play_mm", "tangent_arc_mm"]
+__all__ = [
+    "ExitError",
+    "exit_error",
+    "exit_transform",
+    "coil_bend_q",
+    "coil_centreline",
+    "free_arm_moment_nmm",
+    "guide_length_mm",
+    "helix_angle_rad",
+    "play_mm",
+    "tangent_arc_mm",
+    "GUIDE_SETTLE_MOMENT_NMM",
+]
+
+#: moment of the arm out of the guide (N mm) that the guide's friction holds before the arm
+#: tilts onto the walls of its play (CHOICE: a few grams a few centimetres out)
+GUIDE_SETTLE_MOMENT_NMM = 50.0
+_G_N_PER_G = 9.80665e-3
 
 
 class ExitError(tuple):  # type: ignore[type-arg]
@@ -75,7 +91,7 @@ class ExitError(tuple):  # type: ignore[type-arg]
 
 
 def guide_length_mm(arm: Arm) -> float:
-    """Default length of the straight guide from the drum's tangent point to the exit: 2R, mm."""
+    """Default length of the guide from the drum's tangent point to the exit: 2R, mm."""
     return 2.0 * arm.drum.coil_radius_mm
 
 
@@ -84,27 +100,80 @@ def play_mm(arm: Arm) -> float:
     return max(arm.drum.helix_pitch_mm - arm.sections[0].outer_diameter_mm, 0.0)
 
 
+def helix_angle_rad(arm: Arm) -> float:
+    """The angle at which the coil climbs the drum, rad: atan(p / (2 pi R))."""
+    return math.atan2(arm.drum.helix_pitch_mm, 2.0 * math.pi * arm.drum.coil_radius_mm)
+
+
+def coil_curvature_per_mm(arm: Arm) -> float:
+    """Curvature of the coil's helix, 1/mm: R / (R^2 + (p / 2 pi)^2)."""
+    R = arm.drum.coil_radius_mm
+    c = arm.drum.helix_pitch_mm / (2.0 * math.pi)
+    return R / (R * R + c * c)
+
+
 def tangent_arc_mm(arm: Arm, feed_mm: float, guide_mm: float | None = None) -> float:
     """Arc length of the arm (from its base) at the drum's tangent point, mm."""
     lg = guide_length_mm(arm) if guide_mm is None else guide_mm
     return arm.total_length_mm - float(feed_mm) - lg
 
 
-def _straddle_weight(arm: Arm, s_t: float) -> float:
-    """sin^2(pi c) for the coiled fraction c of the section straddling arc length s_t."""
-    if s_t <= 0.0 or s_t >= arm.total_length_mm:
-        return 0.0
-    starts = arm.section_starts_mm
-    k = int(np.searchsorted(starts, s_t, side="right") - 1)
-    c = (s_t - starts[k]) / arm.section_lengths_mm[k]
-    return math.sin(math.pi * c) ** 2
+@lru_cache(maxsize=8)
+def _gap_layout(arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per joint (gap) of the arm, base first: its section, axis (0: beta1, 1: beta2), pivot's arc
+    length, its section's segment length and joint length, mm."""
+    sec, s = kinematics.backbone_layout(arm)
+    pivots = np.asarray(s)[1::2]
+    ks = np.asarray(sec)[1::2]
+    axis = np.tile([0, 1], len(pivots) // 2)
+    seg = np.asarray(arm.section_lengths_mm)[ks] / np.array([arm.sections[k].n_segments for k in ks])
+    lj = np.array([arm.sections[k].joint_length_mm for k in ks])
+    return ks, axis, pivots, seg, lj
+
+
+def coil_bend_q(arm: Arm, feed_mm: float, *, guide_mm: float | None = None) -> np.ndarray:
+    """The bend (n, 2) rad the drum and the guide give each section's part behind the exit.
+
+    The arm bends only at its joints: on the drum each gap-2 joint takes the coil's bend over one
+    segment toward the drum (beta2 < 0), in the guide each gap-1 joint its share of levelling the
+    helix's climb (beta1 < 0); a joint takes its bend smoothly as it crosses the drum's tangent
+    point (over a segment) and the exit (over its own length). Sections wholly out get zero.
+    """
+    f = float(feed_mm)
+    if not math.isfinite(f):
+        raise ValueError(f"feed_mm must be finite, got {feed_mm!r}")
+    lg = guide_length_mm(arm) if guide_mm is None else float(guide_mm)
+    ks, axis, piv, seg, lj = _gap_layout(arm)
+    s_exit = arm.total_length_mm - f
+    s_t = s_exit - lg
+    w_out = np.clip((piv - s_exit) / lj + 0.5, 0.0, 1.0)
+    w_drum = np.clip((s_t - piv) / seg + 0.5, 0.0, 1.0)
+    w_guide = np.clip(1.0 - w_out - w_drum, 0.0, 1.0)
+    bend = np.where(axis == 0, -helix_angle_rad(arm) / lg * seg * w_guide if lg > 0.0 else 0.0, -coil_curvature_per_mm(arm) * seg * w_drum)
+    q = np.zeros((arm.n_sections, 2))
+    np.add.at(q, (ks, axis), bend)
+    return q
+
+
+def free_arm_moment_nmm(arm: Arm, feed_mm: float) -> float:
+    """Moment about the exit (N mm) of the arm and end-effector out of the guide, taken straight and level."""
+    s_exit = arm.total_length_mm - float(feed_mm)
+    m = 0.0
+    for sec, a in zip(arm.sections, arm.section_starts_mm, strict=True):
+        lo, hi = max(float(a), s_exit), float(a) + sec.length_mm
+        if hi > lo:
+            rho = sec.mass_g / sec.length_mm
+            m += rho * 0.5 * ((hi - s_exit) ** 2 - (lo - s_exit) ** 2)
+    ee = arm.end_effector
+    m += ee.mass_g * (float(feed_mm) + 0.5 * ee.length_mm)
+    return _G_N_PER_G * m
 
 
 def exit_error(arm: Arm, feed_mm: float, *, guide_mm: float | None = None, play: float | None = None) -> ExitError:
-    """The errors coiling leaves at the guide exit at a given feed.
+    """The error the guide leaves at its exit at a given feed: the arm tilted down within the play.
 
     Args:
-        arm: the robot (its drum and base section).
+        arm: the robot (its drum, base section, masses).
         feed_mm: length of arm out of the guide exit, mm.
         guide_mm: length of the guide from the tangent point to the exit (default 2R).
         play: diametral play of the arm in the guide, mm (default helix pitch - base diameter).
@@ -113,21 +182,14 @@ def exit_error(arm: Arm, feed_mm: float, *, guide_mm: float | None = None, play:
         :class:`ExitError` (dy_mm, dz_mm, yaw_rad, pitch_rad): offset and heading error of the
         arm's centreline at the exit relative to the ideal exit line (the +x axis).
     """
-    lg = guide_length_mm(arm) if guide_mm is None else float(guide_mm)
-    dl = play_mm(arm) if play is None else float(play)
     if not math.isfinite(float(feed_mm)):
         raise ValueError(f"feed_mm must be finite, got {feed_mm!r}")
+    lg = guide_length_mm(arm) if guide_mm is None else float(guide_mm)
+    dl = play_mm(arm) if play is None else float(play)
     if dl <= 0.0 or lg <= 0.0:
         return ExitError(0.0, 0.0, 0.0, 0.0)
-    R = arm.drum.coil_radius_mm
-    s_t = tangent_arc_mm(arm, feed_mm, lg)
-    w = _straddle_weight(arm, s_t)
-    alpha = math.atan2(arm.drum.helix_pitch_mm, 2.0 * math.pi * R)
-    h = math.tanh(alpha * lg / dl)
-    e = math.tanh(max(s_t, 0.0) / (math.pi * R)) ** 2
-    dy = -0.5 * dl * w
-    dz = 0.5 * dl * h * e * (1.0 - 0.5 * w)
-    return ExitError(dy, dz, 2.0 * dy / lg, 2.0 * dz / lg)
+    pitch = -(dl / lg) * math.tanh(free_arm_moment_nmm(arm, feed_mm) / GUIDE_SETTLE_MOMENT_NMM)
+    return ExitError(0.0, 0.5 * lg * math.sin(pitch), 0.0, pitch)
 
 
 def exit_transform(arm: Arm, feed_mm: float, *, guide_mm: float | None = None, play: float | None = None) -> np.ndarray:

@@ -10,7 +10,12 @@ At drum feed ``f`` (mm of arm out of the guide):
 
 1. the arm's arc length ``s >= L - f`` is out of the guide; the rest lies behind the exit, in the
    guide and on the drum;
-2. sections wholly behind the exit are held straight by the guide (their rows of q are zero);
+2. behind the exit the drum and the guide bend the arm (:func:`skills.models.drum.coil_bend_q`):
+   a configuration ``q`` says how the arm is bent out of the guide, and the spools must add
+   the coil's bend for every cable that runs through it (:func:`spools_for`,
+   :func:`config_from_spools`); sections wholly behind the exit count as straight in ``q``;
+   out of the guide the arm sags under its weight, so the spools command the shape that sags
+   to ``q`` (:func:`sag_q`, the statics' linear model with the robot file's compliance);
 3. the kinematic model's points shift by ``-(L - f)`` along x, so the exit is the origin;
 4. the whole arm then takes the coil's exit error, a rigid transform ``T(f)``
    (:func:`skills.models.drum.exit_transform`): the arm leaves the guide offset and tilted
@@ -25,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skills.models import cables, drum, kinematics
+from skills.models import cables, drum, kinematics, statics
 from skills.models.arm import Arm
 
 __all__ = [
@@ -43,7 +48,52 @@ __all__ = [
     "exposed_backbone",
     "shape_from_spools",
     "placed_shape",
+    "spools_for",
+    "config_from_spools",
+    "sag_q",
 ]
+
+
+def sag_q(arm: Arm, q: np.ndarray, feed_mm: float) -> np.ndarray:
+    """How much the arm commanded to ``q`` (n, 2) sags at this feed under its own weight and the
+    end-effector's (:func:`skills.models.statics.gravity_sag_q` over the sections out of the guide)."""
+    return statics.gravity_sag_q(arm, q, ~unfed_sections(arm, feed_mm))
+
+
+def spools_for(arm: Arm, q: np.ndarray, feed_mm: float, *, weight: bool = True) -> np.ndarray:
+    """Spool positions (24,) mm that put the arm out of the guide at ``q`` (n, 2) at this feed.
+
+    The spool map of the configuration that sags to ``q`` under gravity (its weight compensated,
+    :func:`sag_q`; ``weight=False``: the cables' kinematic positions, as if it weighed nothing),
+    plus the coil's and the guide's bend behind the exit, so that the cables running through the
+    coil do not bend the arm beyond it. ``q``'s rows of sections not wholly out of the guide
+    should be zero (a command keeps them straight).
+    """
+    qd = np.asarray(q, dtype=float).reshape(arm.n_sections, 2)
+    qc = qd
+    if weight:  # the commanded shape qc with qc + sag(qc) = q (the sag changes little with the shape)
+        for _ in range(8):
+            nxt = qd - sag_q(arm, qc, feed_mm)
+            done = float(np.abs(nxt - qc).max()) < 1e-11
+            qc = nxt
+            if done:
+                break
+    return np.asarray(cables.spool_positions(arm, qc + drum.coil_bend_q(arm, feed_mm)), dtype=float)
+
+
+def config_from_spools(arm: Arm, spools_mm: np.ndarray, feed_mm: float, q0: np.ndarray | None = None) -> np.ndarray:
+    """The configuration ``q`` (n, 2) out of the guide that spool positions (24,) mm give at this feed.
+
+    The inverse of :func:`spools_for`: the inverse cable map less the coil's bend, sagged under
+    gravity. ``q0`` (n, 2) is a warm start (a configuration, as returned).
+
+    Raises:
+        skills.models.cables.ConvergenceError: the inverse cable map did not converge.
+    """
+    coil = drum.coil_bend_q(arm, feed_mm)
+    warm = None if q0 is None else np.asarray(q0, dtype=float).reshape(arm.n_sections, 2) + coil
+    qc = np.asarray(cables.q_from_spools(arm, np.asarray(spools_mm, dtype=float), q0=warm), dtype=float).reshape(arm.n_sections, 2) - coil
+    return qc + sag_q(arm, qc, feed_mm)
 
 
 def behind_mm(arm: Arm, feed_mm: float) -> float:
@@ -175,8 +225,7 @@ def shape_from_spools(arm: Arm, spools_mm: np.ndarray, feed_mm: float, q0: np.nd
     Raises:
         skills.models.cables.ConvergenceError: the inverse cable map did not converge.
     """
-    q = np.asarray(cables.q_from_spools(arm, np.asarray(spools_mm, dtype=float), q0=q0), dtype=float)
-    return placed_shape(arm, q.reshape(arm.n_sections, 2), feed_mm)
+    return placed_shape(arm, config_from_spools(arm, spools_mm, feed_mm, q0), feed_mm)
 
 
 class SpoolShapeEstimator:
@@ -197,7 +246,7 @@ class SpoolShapeEstimator:
         key = (sp.tobytes(), float(feed_mm))
         if key == self._key and self._last is not None:
             return self._last
-        q = np.asarray(cables.q_from_spools(self.arm, sp, q0=self._q), dtype=float).reshape(self.arm.n_sections, 2)
+        q = config_from_spools(self.arm, sp, feed_mm, self._q)
         self._q = q
         self._last = placed_shape(self.arm, q, feed_mm)
         self._key = key

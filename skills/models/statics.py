@@ -64,6 +64,7 @@ __all__ = [
     "cable_tensions_n",
     "q_stiffness_nmm_per_rad",
     "payload_sag_q",
+    "gravity_sag_q",
     "table_iv_q",
     "tcp_deflection_mm",
     "calibrate_compliance_scale",
@@ -328,6 +329,31 @@ def payload_sag_q(arm: Arm, q: Any, payload_g: float, compliance_scale: float | 
         _dv, dz = _gravity_grads(arm, qs)
         qs = qa + (compliance @ (-weight * dz)).reshape(qa.shape)
     return qs
+
+
+def gravity_sag_q(
+    arm: Arm, q: Any, free: np.ndarray | None = None, payload_g: float = 0.0, compliance_scale: float | None = None
+) -> np.ndarray:
+    """How much the arm at q sags under its own weight, the end-effector's and a payload, (12, 2) rad.
+
+    ``dq = s K(q)^-1 tau_g(q)`` over the sections in ``free`` (the others are held: in the guide
+    or on the drum, their weight on the guide; default all), ``tau_g`` gravity's generalised
+    force on the sections (each section's mass over its disks), the end-effector (at the middle of
+    tip..TCP) and the payload (at the TCP), s = ``arm.compliance_scale`` unless given. The linear
+    model of :func:`payload_sag_q`, with the arm's own weight as well.
+    """
+    qa = _q(arm, q)
+    fr = np.ones(arm.n_sections, dtype=bool) if free is None else np.asarray(free, dtype=bool)
+    out = np.zeros_like(qa)
+    if not fr.any():
+        return out
+    dofs = np.repeat(fr, 2)
+    s = arm.compliance_scale if compliance_scale is None else float(compliance_scale)
+    dv, dz = _gravity_grads(arm, qa)
+    tau = -(dv + _payload(payload_g) * G_N_PER_G * dz)
+    K = q_stiffness_nmm_per_rad(arm, qa)[np.ix_(dofs, dofs)]
+    out.reshape(-1)[dofs] = s * np.linalg.solve(K, tau[dofs])
+    return out
 
 
 def table_iv_q(arm: Arm) -> np.ndarray:
