@@ -158,3 +158,27 @@ class EmbeddedPack:
             if proc_exited is not None and proc_exited() is not None:
                 return False
         return False
+
+
+#: what ``--as-built`` of ``onwing run``, ``characterise`` and ``calibrate`` take by default: a typical as-built arm
+DEFAULT_AS_BUILT = "0"
+
+
+def as_built_spec(spec: str) -> str:
+    """Check the form of an ``--as-built`` value before a pack is started with it.
+
+    The executive cannot read an as-built file (only the simulator can); it checks that the
+    value is ``nominal``, ``physics``, a seed or a file that exists, and leaves the rest to the pack.
+
+    Raises:
+        ValueError: what is wrong and what to give.
+    """
+    s = str(spec).strip()
+    if s in ("nominal", "physics") or (s.isdigit() and int(s) >= 0):
+        return s
+    if Path(s).is_file():
+        return str(Path(s).resolve())
+    raise ValueError(
+        f"--as-built {spec!r}: give a seed (a whole number >= 0), an as-built file (onwing sim --as-built SEED --write-as-built FILE), "
+        "'physics' (the robot file's arm with the simulator's physics) or 'nominal' (the robot file's perfect arm)"
+    )

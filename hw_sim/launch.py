@@ -20,6 +20,7 @@ import os
 import signal
 import sys
 import threading
+from pathlib import Path
 from typing import Any
 
 __all__ = ["add_arguments", "main"]
@@ -47,6 +48,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--payload-g", type=float, default=0.0, help="payload at the TCP besides the end-effector, g (default 0)")
     parser.add_argument("--feed-mm", type=float, default=0.0, help="initial drum feed, mm (default 0: tip at the guide exit)")
+    parser.add_argument(
+        "--as-built",
+        default="nominal",
+        metavar="SEED|FILE|nominal|physics",
+        help="the arm as built: a seed draws one (docs/as-built.md), a file reads one, 'physics' is the robot file's "
+        "values with the physics the controller leaves out, 'nominal' (default) the robot file's perfect arm",
+    )
+    parser.add_argument(
+        "--write-as-built",
+        metavar="FILE",
+        help="write the --as-built arm to FILE (YAML, to read and edit) and exit without starting the pack",
+    )
     parser.add_argument(
         "--zenoh-config", metavar="FILE", help="zenoh JSON5 config to start from (TLS, credentials); endpoints still come from the options"
     )
@@ -85,6 +98,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threading.Event, holder: list[Any]) -> int:
+    from hw_sim.as_built import resolve as resolve_as_built
     from hw_sim.node import PackNode, parse_clock
     from skills.models.arm import Arm
     from skills.pack import netconfig
@@ -106,7 +120,14 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
             raise ValueError(f"--telemetry-hz {args.telemetry_hz:g} out of range (0, 5000]")
         if args.watchdog_ms < 0:
             raise ValueError("--watchdog-ms must be >= 0")
-    except (ValueError, FileError) as exc:
+        as_built = resolve_as_built(args.as_built, arm)
+        if args.write_as_built:
+            if as_built is None:
+                raise ValueError("--write-as-built needs --as-built SEED, FILE or physics (the nominal arm is the robot file itself)")
+            as_built.write(Path(args.write_as_built))
+            print(f"onwing sim: wrote the as-built arm ({as_built.source}) to {args.write_as_built}")
+            return 0
+    except (ValueError, FileError, OSError) as exc:
         print(f"onwing sim: {exc}", file=sys.stderr)
         return 2
     env: Any = None
@@ -135,6 +156,7 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
             fault_injection=args.fault_injection,
             tracker=args.tracker,
             env=env,
+            as_built=as_built,
         )
     except ImportError as exc:
         print(f"onwing sim: the arm models are not available ({exc})", file=sys.stderr)

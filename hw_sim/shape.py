@@ -26,10 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hw_sim.arm_physics import ArmPhysics, TrueState
+from hw_sim.as_built import AsBuilt
 from skills.models import cables, drum, insertion, statics
 from skills.models.arm import Arm
 
-__all__ = ["ArmShape", "ShapeModel"]
+__all__ = ["ArmShape", "ShapeModel", "TrueShapeModel"]
 
 
 @dataclass(frozen=True)
@@ -123,3 +125,55 @@ class ShapeModel:
         t[cab] = arm.cable.pretension_n + kc[cab] * stretch[cab]
         return np.maximum(t, 0.0)
 
+
+class TrueShapeModel:
+    """The as-built arm's true shape (:mod:`hw_sim.arm_physics`) behind :class:`ShapeModel`'s interface.
+
+    Args:
+        arm: the robot file's arm (what the pack was told it drives).
+        as_built: the arm as built (:mod:`hw_sim.as_built`).
+        payload_g: payload at the TCP besides the end-effector, g.
+    """
+
+    def __init__(self, arm: Arm, as_built: AsBuilt, payload_g: float) -> None:
+        self.arm = arm
+        self.as_built = as_built
+        self.payload_g = float(payload_g)
+        self.physics = ArmPhysics(arm, as_built, payload_g)
+        self._last_key: tuple[bytes, float] | None = None
+        self._last: ArmShape | None = None
+        self.last_state: TrueState | None = None
+
+    def rest_spools(self, feed_mm: float) -> np.ndarray:
+        """The spool positions (24,) mm the pack starts at with the arm at this feed: those the robot file's
+        model gives there (where the controller left them).
+
+        The pack was homed first, as an installer does: the arm fully fed, each pair's two cables
+        tensioned alike, the encoders set to the kinematic reading of the straight arm (the arm
+        sags under its weight while so homed). Behind the exit the arm then rests where the model's
+        coil compensation puts it, not exactly at rest (the truth's coil is not the model's).
+        """
+        full = self.arm.total_length_mm
+        self.physics.home(full, insertion.spools_for(self.arm, self.arm.zero_q(), full, weight=False))
+        return insertion.spools_for(self.arm, self.arm.zero_q(), feed_mm)
+
+    def compute(self, spools_mm: np.ndarray, feed_mm: float) -> ArmShape:
+        """The arm's true shape for the motors' true spool positions (24,) mm and drum feed mm."""
+        spools = np.array(spools_mm, dtype=float)
+        key = (spools.tobytes(), float(feed_mm))
+        if key == self._last_key and self._last is not None:
+            return self._last
+        st = self.physics.solve(spools, float(feed_mm))
+        self.last_state = st
+        self._last_key = key
+        self._last = ArmShape(
+            q_spools=st.q_equiv,
+            q_true=st.q_equiv,
+            backbone_mm=st.backbone_mm,
+            tip_pose=st.tip_pose,
+            tcp_pose=st.tcp_pose,
+            tension_n=st.tension_n,
+            feed_mm=st.feed_mm,
+            faults=st.faults,
+        )
+        return self._last

@@ -24,6 +24,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from hw_sim.as_built import AsBuilt
 from hw_sim.motors import DRUM, STALL_TIME_S, Motors, Spindle
 from skills.models.arm import Arm
 from skills.pack import protocol as P
@@ -65,6 +66,9 @@ class PackSim:
         fault_injection: accept ``fault`` frames.
         tracker: also publish the true TCP position as an external tip tracker would
             (``protocol.TrackerSample`` on ``tracker/tip``), for ``onwing characterise``.
+        as_built: the arm as built (``hw_sim.as_built``), simulated with the physics the
+            controller's model leaves out (``hw_sim.arm_physics``); None: the robot file's
+            perfect arm, simulated with the controller's own models.
         env: a ``hw_sim.environment.SimEnvironment`` (cameras, material removal) or None.
         publish: ``publish(kind, payload)`` with kind ``telemetry`` or ``truth``.
     """
@@ -84,8 +88,9 @@ class PackSim:
         tracker: bool = False,
         env: Any = None,
         publish: Callable[[str, bytes], None] | None = None,
+        as_built: AsBuilt | None = None,
     ) -> None:
-        from hw_sim.shape import ShapeModel  # the one place the arm models enter
+        from hw_sim.shape import ShapeModel, TrueShapeModel  # the one place the arm models enter
 
         if not 0.0 <= feed0_mm <= arm.total_length_mm:
             raise ValueError(f"initial feed {feed0_mm} mm outside 0..{arm.total_length_mm:g} mm")
@@ -105,9 +110,14 @@ class PackSim:
         self.env = env
         self.env_lock = threading.Lock()  # held while the blades change (cutting) or are rendered
         self.publish = publish or (lambda kind, payload: None)
-        self.model = ShapeModel(arm, self.payload_g)
+        self.as_built = as_built
+        self.model: ShapeModel | TrueShapeModel = (
+            ShapeModel(arm, self.payload_g) if as_built is None else TrueShapeModel(arm, as_built, self.payload_g)
+        )
         # the arm starts at rest at its feed: coiled behind the exit, straight out of it
         self.motors = Motors(arm, feed0_mm, self.model.rest_spools(feed0_mm))
+        if as_built is not None:
+            self.motors.backlash_mm = float(as_built.drum_backlash_rad * as_built.coil_radius_mm)
         self.spindle = Spindle(arm)
         self.t_ns = 0
         self.state = "hold"

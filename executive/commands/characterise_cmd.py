@@ -24,6 +24,8 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from executive.embedded import DEFAULT_AS_BUILT, as_built_spec
+
 __all__ = ["add_arguments", "main"]
 
 TESTS = ("payload", "navigation", "pose")
@@ -40,6 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--path", action="append", default=[], metavar="FILE", help="navigation path file(s) (default: the Trent path)")
     parser.add_argument("--repetitions", type=int, default=30, help="approaches per pose for ISO 9283 (default 30)")
     parser.add_argument("--clock", default="lockstep", help="embedded simulator clock (default lockstep)")
+    parser.add_argument(
+        "--as-built",
+        default=DEFAULT_AS_BUILT,
+        metavar="SEED|FILE|nominal|physics",
+        help=f"the embedded simulator's arm as built (default {DEFAULT_AS_BUILT}: a typical as-built arm; docs/as-built.md)",
+    )
     parser.add_argument("--pack-timeout", type=float, default=20.0, help="seconds to wait for the pack to appear")
     parser.add_argument("--tracker-timeout", type=float, default=2.0, help="seconds without a tracker sample before the test stops")
 
@@ -82,6 +90,11 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps, in order
         return 2
     if args.repetitions < 2:
         _err("--repetitions must be at least 2 (repeatability needs two approaches)")
+        return 2
+    try:
+        args.as_built = as_built_spec(args.as_built)
+    except ValueError as exc:
+        _err(str(exc))
         return 2
     robot_file = Path(args.robot) if args.robot else DEFAULT_ROBOT
     limits_file = Path(args.limits) if args.limits else Path(str(resources.files("missions") / "limits" / "characterisation.yaml"))
@@ -137,7 +150,13 @@ def _gather(
     tracker: C.Tracker | None = None
     try:
         if args.connect is None:
-            emb = EmbeddedPack(robot_file, args.robot_id, clock=args.clock, log_path=out / "pack.log", extra_args=["--tracker"])
+            emb = EmbeddedPack(
+                robot_file,
+                args.robot_id,
+                clock=args.clock,
+                log_path=out / "pack.log",
+                extra_args=["--tracker", "--as-built", args.as_built],
+            )
             try:
                 endpoint = emb.start()
             except LinkError as exc:

@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from executive.embedded import die_with_parent, free_port, stop_process
+from executive.embedded import DEFAULT_AS_BUILT, as_built_spec, die_with_parent, free_port, stop_process
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,6 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", default=None, metavar="ENDPOINT", help="embedded router endpoint (default tcp/127.0.0.1:<free port>)")
     parser.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
     parser.add_argument("--fault-injection", action="store_true", help="start the embedded pack with fault injection (tests)")
+    parser.add_argument(
+        "--as-built",
+        default=DEFAULT_AS_BUILT,
+        metavar="SEED|FILE|nominal|physics",
+        help=f"the embedded simulator's arm as built (default {DEFAULT_AS_BUILT}: a typical as-built arm; docs/as-built.md)",
+    )
     parser.add_argument("--pack-timeout", type=float, default=60.0, help="seconds to wait for the pack to come up")
     parser.add_argument("--max-ticks", type=int, default=None, help=argparse.SUPPRESS)
 
@@ -95,6 +101,7 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a run, i
 
     try:
         parse_clock_mode(args.clock)
+        args.as_built = as_built_spec(args.as_built)
     except ValueError as exc:
         _say(f"onwing run: {exc}")
         return 2
@@ -178,6 +185,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
             cmd += ["--world", str(mission.world_file)]
         if args.fault_injection:
             cmd.append("--fault-injection")
+        cmd += ["--as-built", args.as_built]
         logf = pack_log.open("wb")
         stack.push("pack log", logf.close)
         env = dict(os.environ)
