@@ -1,7 +1,7 @@
 """The executive's link to one actuation pack: the one object that owns the Zenoh session.
 
-:class:`PackLink` (implements :class:`skills.pack.link.PackLinkLike`, plus ``advance`` for the
-lockstep clock) opens a client session to explicit endpoints (multicast scouting off, see
+:class:`PackLink` (implements :class:`skills.pack.link.PipelinedLinkLike`: the skills'
+:class:`~skills.pack.link.PackLinkLike` plus what the tick loop needs) opens a client session to explicit endpoints (multicast scouting off, see
 :mod:`skills.pack.netconfig`), and:
 
 - sends commands as queries (JSON, :mod:`skills.pack.protocol`) with a timeout, and refuses to
@@ -37,7 +37,7 @@ import zenoh
 
 from skills.pack import netconfig
 from skills.pack import protocol as P
-from skills.pack.link import LinkError, SetpointRefused
+from skills.pack.link import CommandHook, LinkError, SetpointRefused
 
 __all__ = ["PackLink", "TelemetryHealth", "open_session", "LinkError", "SetpointRefused", "PACK_LOST"]
 
@@ -143,7 +143,7 @@ class PackLink:
         self._closed = False
         #: called as on_command(name, fields, ack or None, error) after every command except
         #: successful advance/heartbeat/state (the executive journals them)
-        self.on_command: Any = None
+        self.on_command: CommandHook | None = None
         #: wall time (monotonic) of the last command that failed at the link level
         self.last_failure_wall = -1e9
         #: lockstep: hold each setpoint until the tick's advance carries it (see the module docstring)

@@ -2,18 +2,21 @@
 
 :class:`Executive` owns one run. Every loop iteration it
 
-1. applies queued operator commands (pause, resume, step, abort, nudge: from
-   :mod:`executive.remote`, Ctrl-C or a test), one at a time and only here, so the tree is
-   never touched from two threads;
+1. applies the operator commands waiting in its :class:`~executive.operator_queue.OperatorQueue`
+   (pause, resume, step, abort, nudge: from :mod:`executive.remote`, Ctrl-C or a test), one
+   at a time and only here, so the tree is never touched from two threads;
 2. asks the safety layer (:mod:`executive.safety`) whether to stop: pack gone, pack fault,
    e-stop, tension over limit, telemetry stale. If so the tree is halted, the spindle
    switched off, the arm held and the run ends with that reason (paused or not);
 3. unless paused, ticks the tree once, then records what changed (node transitions,
-   blackboard entries, telemetry) in the journal and the recorder;
+   blackboard entries from its :class:`~executive.blackboard_diff.BlackboardDiff`, the newest
+   telemetry frame) in the journal and the recorder;
 4. waits for the next tick: in lockstep it advances the pack by one tick period
    (``link.advance``); otherwise it sleeps until the next deadline of the wall schedule.
 
-In lockstep with a :class:`~executive.packlink.PackLink` the tick costs one round trip: the
+In lockstep with a :class:`~executive.packlink.PackLink` (a
+:class:`~skills.pack.link.PipelinedLinkLike`; any other link is advanced with its plain
+``advance`` after the tick is recorded) the tick costs one round trip: the
 link holds the skill's setpoint and sends it, with a heartbeat, on the tick's ``advance``; the
 advance goes out as soon as the tree has ticked (the telemetry and truth the tick is recorded
 with are taken first), so the pack steps its physics while the executive journals and records
@@ -31,72 +34,50 @@ the arm. Long work never blocks a tick: skills submit it to the worker pool they
 
 from __future__ import annotations
 
-import queue
-import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import py_trees
 from py_trees.common import Status
 
-try:  # the formatter np.array2string uses for floats (an internal: summarise falls back without it)
-    from numpy._core.arrayprint import FloatingFormat as _FloatingFormat  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - another numpy layout
-    _FloatingFormat = None  # type: ignore[assignment,misc]
-
 from executive import tree as T
+from executive.blackboard_diff import BLACKBOARD_JOURNAL_TICKS, BlackboardDiff, summarise
 from executive.clock import MissionClock
 from executive.journal import Journal
+from executive.operator_queue import MAX_NUDGE_RAD, OperatorQueue, OperatorRequest, nudge_problem
 from executive.safety import SafetyMonitor
 from executive.schema import EXEC_PROVIDED_KEYS, NUDGE_KEY
 from skills.behaviours.base import Skill
 from skills.pack import protocol as P
 from skills.pack.heap import HeapTrimmer
-from skills.pack.link import LinkError, SetpointRefused
+from skills.pack.link import LinkError, PipelinedLinkLike, SetpointRefused, TickLinkLike
 
-__all__ = ["Executive", "RunResult", "RunEvents", "summarise", "EXIT_CODES", "MAX_NUDGE_RAD"]
+if TYPE_CHECKING:
+    from executive.recording import Recorder
+    from skills.models.arm import Arm
+    from skills.world.model import World
+
+__all__ = [
+    "Executive",
+    "RunResult",
+    "RunEvents",
+    "summarise",
+    "EXIT_CODES",
+    "MAX_NUDGE_RAD",
+    "BLACKBOARD_JOURNAL_TICKS",
+]
 
 #: outcome -> exit code of ``onwing run``
 EXIT_CODES = {"succeeded": 0, "failed": 1, "aborted": 1, "halted": 1}
 
-#: blackboard changes are journaled at every tree transition and otherwise every this many ticks
-BLACKBOARD_JOURNAL_TICKS = 25
-
 #: how long a link-level command failure waits for the safety layer to name the cause, s (wall)
 SETTLE_S = 0.1
-
-#: largest single nudge, rad (about 20 deg): bigger steps are refused
-MAX_NUDGE_RAD = 0.35
-
-
-def _head_text(head: np.ndarray) -> str:
-    """``np.array2string(head, precision=3, separator=",")`` for up to 6 values, faster for finite floats."""
-    if _FloatingFormat is not None and head.dtype.kind == "f" and head.size > 0 and bool(np.all(np.isfinite(head))):
-        try:
-            fmt = _FloatingFormat(head, 3, "maxprec", False, "-", legacy=sys.maxsize)
-            text = "[" + ",".join(fmt(x) for x in head) + "]"
-            if len(text) <= 70:  # no line wrapping to mimic
-                return text
-        except Exception:  # noqa: BLE001 - numpy's internals moved: the public function below
-            pass
-    return np.array2string(head, precision=3, separator=",")
-
-
-def summarise(value: Any, n: int = 100) -> str:
-    """A short, readable rendering of a blackboard value."""
-    if isinstance(value, np.ndarray):
-        s = f"array{value.shape} " + _head_text(value.ravel()[:6])
-    elif isinstance(value, float):
-        s = f"{value:.6g}"
-    else:
-        s = repr(value)
-    return s if len(s) <= n else s[: n - 3] + "..."
 
 
 @dataclass
@@ -119,7 +100,9 @@ class RunResult:
 class RunEvents:
     """The event sink given to skills: forwards to the journal and (if any) the recorder."""
 
-    def __init__(self, journal: Journal, recorder: Any = None, on_error: Callable[[str, Exception], None] | None = None) -> None:
+    def __init__(
+        self, journal: Journal, recorder: Recorder | None = None, on_error: Callable[[str, Exception], None] | None = None
+    ) -> None:
         self.journal = journal
         self.recorder = recorder
         self._on_error = on_error
@@ -156,23 +139,18 @@ class RunEvents:
         self._rec("scalar", name, value)
 
 
-@dataclass
-class _Request:
-    cmd: str
-    yaw_rad: float = 0.0
-    pitch_rad: float = 0.0
-    operator: str = ""
-    done: threading.Event = field(default_factory=threading.Event)
-    ok: bool = False
-    error: str = ""
-
-
 class Executive:
     """One mission run: tree, clock, link, safety, journal, recorder.
 
+    It keeps the tick loop and composes the pieces around it: the operator commands wait in an
+    :class:`~executive.operator_queue.OperatorQueue` (``operators``), the blackboard's text and changes come
+    from a :class:`~executive.blackboard_diff.BlackboardDiff`.
+
     Args:
         root: the built tree (see :func:`executive.tree.build_tree`).
-        link: the pack link (:class:`executive.packlink.PackLink` or a fake with the same methods).
+        link: the pack link. A :class:`~skills.pack.link.PipelinedLinkLike` link (the
+            executive's :class:`~executive.packlink.PackLink`) carries the tick's setpoint on the
+            lockstep advance, and its commands are journaled.
         clock: the mission clock.
         mission_name: for status and the journal.
         robot_id: for status.
@@ -188,17 +166,17 @@ class Executive:
     def __init__(
         self,
         root: py_trees.behaviour.Behaviour,
-        link: Any,
+        link: TickLinkLike,
         clock: MissionClock,
         *,
         mission_name: str = "mission",
         robot_id: str = "r1",
         safety: SafetyMonitor | None = None,
         journal: Journal | None = None,
-        recorder: Any = None,
-        arm: Any = None,
-        world: Any = None,
-        blackboard: dict[str, Any] | None = None,
+        recorder: Recorder | None = None,
+        arm: Arm | None = None,
+        world: World | None = None,
+        blackboard: Mapping[str, Any] | None = None,
         workers: int = 2,
         heartbeat_s: float | None = 0.1,
     ) -> None:
@@ -220,41 +198,40 @@ class Executive:
         self.reason = ""
         self.tick_count = 0
         self.result: RunResult | None = None
-        self._requests: queue.Queue[_Request] = queue.Queue()
-        self._interrupts = 0
+        self.operators = OperatorQueue()
+        self.bb_diff = BlackboardDiff(BLACKBOARD_JOURNAL_TICKS, not_results=EXEC_PROVIDED_KEYS)
         self._paused_nodes: list[Skill] = []
         self._prev_status: dict[str, str] = {}
-        self._prev_bb: dict[str, str] = {}
-        self._pending_bb: dict[str, str] = {}
         self._snap_tick = -1  # the tick the cached snapshot below belongs to
         self._snap: tuple[dict[str, str], list[str], dict[str, str]] = ({}, [], {})  # nodes, active path, blackboard
-        self._summaries: dict[str, tuple[Any, ...]] = {}  # blackboard arrays already summarised: dtype, bytes, text, shape
-        self._status_lock = threading.Lock()
-        self._status: P.ExecStatus = self._make_status()
+        self._last_tel: P.Telemetry | None = None  # the newest frame recorded (a new one is recorded once)
         self.listeners: list[Callable[[P.ExecStatus], None]] = []
         self._nudge_seq = 0
         self.metrics: dict[str, float] = {}  # latest metrics of the running skills (drift_mm, insertion_mm...)
         self.failures: list[tuple[str, str]] = []  # (node path, reason) of every skill failure, in order
-        self._advance_sent = False
+        # the tick's advance, when it went out before the tick was recorded: the link to collect it from
+        self._inflight: PipelinedLinkLike | None = None
         self._advance_error: LinkError | None = None
         self._deferred_status: P.ExecStatus | None = None
-        if clock.lockstep and hasattr(link, "batch_setpoints") and hasattr(link, "advance_begin"):
-            link.batch_setpoints = True  # one round trip per tick (see the module docstring)
+        self._pipe: PipelinedLinkLike | None = link if isinstance(link, PipelinedLinkLike) else None
+        if self._pipe is not None:
+            self._pipe.on_command = self._journal_command
+            if clock.lockstep:
+                self._pipe.batch_setpoints = True  # one round trip per tick (see the module docstring)
         self._bb = py_trees.blackboard.Client(name="executive")
-        initial = {**EXEC_PROVIDED_KEYS, **(blackboard or {})}
-        for k, v in initial.items():
+        for k, v in {**EXEC_PROVIDED_KEYS, **(blackboard or {})}.items():
             self._bb.register_key(key=k, access=py_trees.common.Access.WRITE)
             self._bb.set(k, v, overwrite=True)
-        self._initial_bb = self._blackboard()
-        if hasattr(link, "on_command"):
-            link.on_command = self._journal_command
+        self.bb_diff.mark_initial()
+        self._status_lock = threading.Lock()
+        self._status: P.ExecStatus = self._make_status()
 
-    def _journal_command(self, name: str, fields: dict[str, Any], ack: P.Ack | None, error: str) -> None:
-        fields = {k: [round(x, 5) for x in v] if isinstance(v, list) else v for k, v in fields.items()}  # 10 nm: below any encoder
+    def _journal_command(self, name: str, fields: Mapping[str, object], ack: P.Ack | None, error: str) -> None:
+        out = {k: [round(x, 5) for x in v] if isinstance(v, list) else v for k, v in fields.items()}  # 10 nm: below any encoder
         if ack is not None:
-            self.journal.write("cmd", command=name, **fields, ok=ack.ok, ack_state=ack.state, ack_time_s=ack.sim_time_s, error=ack.error)
+            self.journal.write("cmd", command=name, **out, ok=ack.ok, ack_state=ack.state, ack_time_s=ack.sim_time_s, error=ack.error)
         else:
-            self.journal.write("cmd", command=name, **fields, ok=False, error=error)
+            self.journal.write("cmd", command=name, **out, ok=False, error=error)
 
     # ------------------------------------------------------------------ recorder guard
     def _recorder_error(self, method: str, exc: Exception) -> None:
@@ -299,22 +276,15 @@ class Executive:
         Returns:
             (accepted, error): error says why a command was refused.
         """
-        if cmd not in ("pause", "resume", "step", "abort", "nudge"):
-            return False, f"unknown command {cmd!r}: use one of pause, resume, step, abort, nudge"
-        req = _Request(cmd, yaw_rad, pitch_rad, operator)
-        self._requests.put(req)
-        if not req.done.wait(wait_s):
-            return False, f"{cmd}: the executive did not handle the command within {wait_s:g} s"
-        return req.ok, req.error
+        return self.operators.request(cmd, yaw_rad=yaw_rad, pitch_rad=pitch_rad, operator=operator, wait_s=wait_s)
 
-    def post(self, cmd: str, operator: str = "") -> None:
-        """Queue a command without waiting (safe from a signal handler)."""
-        self._requests.put(_Request(cmd, operator=operator))
+    def post(self, cmd: str, operator: str = "", *, yaw_rad: float = 0.0, pitch_rad: float = 0.0) -> OperatorRequest:
+        """Queue a command without waiting (safe from a signal handler); the verdict lands in the returned request."""
+        return self.operators.post(cmd, yaw_rad=yaw_rad, pitch_rad=pitch_rad, operator=operator)
 
     def interrupt(self) -> None:
         """Ctrl-C: the first pauses, a second aborts (safe from a signal handler)."""
-        self._interrupts += 1
-        self.post("pause" if self._interrupts == 1 else "abort", operator="Ctrl-C")
+        self.operators.interrupt()
 
     def status(self) -> P.ExecStatus:
         """The latest status snapshot (any thread)."""
@@ -326,9 +296,13 @@ class Executive:
         """True once the run has ended."""
         return self.result is not None
 
-    def _apply(self, req: _Request) -> None:
+    def _finished_now(self) -> bool:
+        return self.result is not None
+
+    def _apply(self, req: OperatorRequest) -> tuple[bool, str]:
+        """Do one operator command (the loop's thread only); (accepted, why not)."""
         ok, err = True, ""
-        who = req.operator or "operator"
+        who = req.who
         if self.finished:
             ok, err = False, f"the mission has already ended ({self.state})"
         elif req.cmd == "pause":
@@ -336,7 +310,7 @@ class Executive:
                 self._pause(who)
         elif req.cmd == "resume":
             if self.state == "paused":
-                self._interrupts = 0
+                self.operators.clear_interrupts()
                 self._resume(who)
             else:
                 ok, err = False, f"not paused (state {self.state}): nothing to resume"
@@ -350,13 +324,14 @@ class Executive:
             self._finish("aborted", f"aborted by {who}")
         elif req.cmd == "nudge":
             ok, err = self._nudge(req.yaw_rad, req.pitch_rad, who)
-        req.ok, req.error = ok, err
+        else:
+            ok, err = False, f"unknown command {req.cmd!r}"
         if req.cmd != "abort" and ok:
             self.journal.write("operator", command=req.cmd, operator=who)
         elif not ok:
             self.journal.write("operator_refused", command=req.cmd, operator=who, error=err)
-        req.done.set()
         self._publish(force=True)
+        return ok, err
 
     def _running_skills(self) -> list[Skill]:
         return [b for b in self.root.iterate() if isinstance(b, Skill) and b.status == Status.RUNNING]
@@ -398,25 +373,18 @@ class Executive:
 
     def _hook(self, s: Skill, name: str) -> None:
         try:
-            getattr(s, name)()
+            if name == "on_pause":
+                s.on_pause()
+            else:
+                s.on_resume()
         except Exception as exc:  # noqa: BLE001 - a skill's hook must not crash the run
             self.journal.write("error", text=f"{s.name}.{name} raised {type(exc).__name__}: {exc}", traceback=traceback.format_exc())
 
     def _nudge(self, yaw: float, pitch: float, who: str) -> tuple[bool, str]:
-        if not (np.isfinite(yaw) and np.isfinite(pitch)):
-            return False, "nudge angles must be finite"
-        if abs(yaw) > MAX_NUDGE_RAD or abs(pitch) > MAX_NUDGE_RAD:
-            return (
-                False,
-                f"nudge of ({np.degrees(yaw):.1f}, {np.degrees(pitch):.1f}) deg exceeds {np.degrees(MAX_NUDGE_RAD):.0f} deg per axis",
-            )
-        if yaw == 0.0 and pitch == 0.0:
-            return False, "nudge needs a non-zero --yaw-deg or --pitch-deg"
-        consumers = [
-            b
-            for b in self.root.iterate()
-            if isinstance(b, Skill) and b.status == Status.RUNNING and NUDGE_KEY in getattr(type(b).spec, "reads", ())
-        ]
+        why = nudge_problem(yaw, pitch)
+        if why:
+            return False, why
+        consumers = [b for b in self._running_skills() if NUDGE_KEY in type(b).spec.reads]
         if not consumers:
             return False, "no endoscope-mode skill is running: nudge only steers the tip in endoscope mode"
         cur = self._bb.get(NUDGE_KEY)
@@ -460,12 +428,7 @@ class Executive:
 
     def iterate(self) -> None:
         """One loop iteration: commands, safety, tick (unless paused), pacing."""
-        while not self.finished:
-            try:
-                req = self._requests.get_nowait()
-            except queue.Empty:
-                break
-            self._apply(req)
+        self.operators.drain(self._apply, self._finished_now)
         if self.finished:
             return
         if self._check_safety():
@@ -500,7 +463,7 @@ class Executive:
         if self.safety is None:
             return False
         why = self._safety_reason()
-        if not why and settle and time.monotonic() - getattr(self.link, "last_failure_wall", -1e9) < 1.0:
+        if not why and settle and self._pipe is not None and time.monotonic() - self._pipe.last_failure_wall < 1.0:
             end = time.monotonic() + SETTLE_S
             while not why and time.monotonic() < end:
                 time.sleep(0.005)
@@ -520,13 +483,13 @@ class Executive:
     def _advance(self) -> None:
         if not self.clock.lockstep:
             return
-        sent, self._advance_sent = self._advance_sent, False
+        inflight, self._inflight = self._inflight, None
         err, self._advance_error = self._advance_error, None
         try:
             if err is not None:
                 raise err
-            if sent:
-                self.link.advance_end()
+            if inflight is not None:
+                inflight.advance_end()
             else:
                 self.link.advance(self.clock.tick_period_s)
             self.clock.advanced(self.clock.tick_period_s)  # used only by a clock without a pack time source
@@ -541,14 +504,25 @@ class Executive:
             if st is not None and not self.finished:
                 self._publish(status=st)
 
-    def _begin_advance(self) -> tuple[Any, Any]:
+    def _take_telemetry(self) -> P.Telemetry | None:
+        """The newest telemetry frame if it is not the one the last tick recorded, else None."""
+        tel = self.link.latest()
+        if tel is self._last_tel:
+            return None
+        self._last_tel = tel
+        return tel
+
+    def _take_truth(self) -> P.Truth | None:
+        """The simulator's newest truth frame, when there is a recorder to give it to."""
+        return self.link.take_new_truth() if self.recorder is not None else None
+
+    def _begin_advance(self, pipe: PipelinedLinkLike) -> tuple[P.Telemetry | None, P.Truth | None]:
         """Lockstep pipelining: take the telemetry and truth this tick is recorded with, then send
         the advance (the pack steps while the tick is recorded). Returns (telemetry, truth)."""
-        tel = self.link.take_new_telemetry() if hasattr(self.link, "take_new_telemetry") else None
-        truth = self.link.take_new_truth() if hasattr(self.link, "take_new_truth") else None
+        tel, truth = self._take_telemetry(), self._take_truth()
         try:
-            self.link.advance_begin(self.clock.tick_period_s)
-            self._advance_sent = True
+            pipe.advance_begin(self.clock.tick_period_s)
+            self._inflight = pipe
         except LinkError as exc:
             self._advance_error = exc
         return tel, truth
@@ -564,17 +538,17 @@ class Executive:
             self.journal.write("error", text="exception in the tree", traceback=traceback.format_exc())
             self._finish("halted", f"internal error while ticking: {type(exc).__name__}: {exc}")
             return
-        refusal = getattr(self.link, "setpoint_refusal", None)
-        if refusal and self.root.status != Status.FAILURE:
+        pipe = self._pipe
+        if pipe is not None and pipe.setpoint_refusal and self.root.status != Status.FAILURE:
             # the refusal of the last tick's setpoint: no skill called setpoint again to take it
-            self.link.setpoint_refusal = None
+            refusal, pipe.setpoint_refusal = pipe.setpoint_refusal, None
             self._record()
             self._finish("halted", f"{refusal} (the skill that sent it did not send another)")
             return
-        snap: tuple[Any, Any] | None = None
-        if self.clock.lockstep and self.root.status == Status.RUNNING and getattr(self.link, "batch_setpoints", False):
-            snap = self._begin_advance()
-        self._record(snap)
+        taken: tuple[P.Telemetry | None, P.Truth | None] | None = None
+        if pipe is not None and self.clock.lockstep and self.root.status == Status.RUNNING and pipe.batch_setpoints:
+            taken = self._begin_advance(pipe)
+        self._record(taken)
         if self.root.status == Status.SUCCESS:
             self._finish("succeeded", "")
         elif self.root.status == Status.FAILURE:
@@ -585,45 +559,25 @@ class Executive:
                 first = self.failures[0]
                 reason += f" (first failure: {first[0].rsplit('/', 1)[-1]}: {first[1]})"
             self._finish("failed", reason)
-        elif self._advance_sent:
+        elif self._inflight is not None:
             # the tick is done once its setpoint's record (written when the advance's reply comes)
             # is in the journal: its status goes out then (a status never runs ahead of the journal)
             self._deferred_status = self._make_status(fresh=False)
         else:
             self._publish()
 
-    def _record(self, snap: tuple[Any, Any] | None = None) -> None:
-        """Journal and record the tick; ``snap``: (telemetry, truth) taken already (else taken here)."""
+    def _record(self, taken: tuple[P.Telemetry | None, P.Truth | None] | None = None) -> None:
+        """Journal and record the tick; ``taken``: (telemetry, truth) taken already (else taken here)."""
         nodes = T.statuses(self.root)
-        changes = {p: s for p, s in nodes.items() if self._prev_status.get(p, "INVALID") != s}
-        if changes:
-            self.journal.write("tree", changes=changes)
-            paths = None
-            for p, st in changes.items():
-                if st == "FAILURE":
-                    paths = paths or T.node_paths(self.root)
-                    b = paths.get(p)
-                    why = (getattr(b, "failure_reason", "") or getattr(b, "feedback_message", "")) if b is not None else ""
-                    if why and isinstance(b, Skill):
-                        self.failures.append((p, why))
-                        self.journal.write("failure", node=p, reason=why)
-        self._prev_status = nodes
-        bb = self._blackboard()
-        bb_changes = {k: v for k, v in bb.items() if self._prev_bb.get(k) != v}
-        self._pending_bb.update(bb_changes)
-        if self._pending_bb and (changes or self.tick_count % BLACKBOARD_JOURNAL_TICKS == 0):
-            # journal entries that change every tick (q_cmd...) at most every few ticks, and at every transition
-            self.journal.write("blackboard", changes=self._pending_bb)
-            self._pending_bb = {}
-        self._prev_bb = bb
+        transition = self._journal_transitions(nodes)
+        bb, bb_changes = self.bb_diff.changes()
+        due = self.bb_diff.journal_due(self.tick_count, transition)
+        if due is not None:
+            self.journal.write("blackboard", changes=due)
         active = T.active_path(self.root)
         self._snap_tick, self._snap = self.tick_count, (nodes, active, bb)
         self._rec("log_tree", nodes, active, bb_changes)
-        if snap is not None:
-            tel, truth = snap
-        else:
-            tel = self.link.take_new_telemetry() if hasattr(self.link, "take_new_telemetry") else None
-            truth = self.link.take_new_truth() if hasattr(self.link, "take_new_truth") else None
+        tel, truth = taken if taken is not None else (self._take_telemetry(), self._take_truth())
         if tel is not None:
             self._rec("log_telemetry", tel)
             if self.tick_count % 10 == 1:
@@ -636,6 +590,33 @@ class Executive:
                     max_tension_n=max(tel.tension_n) if tel.tension_n else 0.0,
                     faults=tel.faults,
                 )
+        self._record_metrics(tel)
+        if truth is not None:
+            self._rec("log_truth", truth)
+        self.journal.flush()
+
+    def _journal_transitions(self, nodes: dict[str, str]) -> bool:
+        """Journal the nodes whose status changed this tick (and the skills that failed); True if any did."""
+        prev = self._prev_status
+        changes = {p: s for p, s in nodes.items() if prev.get(p, "INVALID") != s}
+        self._prev_status = nodes
+        if not changes:
+            return False
+        self.journal.write("tree", changes=changes)
+        paths = None
+        for p, st in changes.items():
+            if st == "FAILURE":
+                paths = paths or T.node_paths(self.root)
+                b = paths.get(p)
+                if isinstance(b, Skill):
+                    why = b.failure_reason or b.feedback_message
+                    if why:
+                        self.failures.append((p, why))
+                        self.journal.write("failure", node=p, reason=why)
+        return True
+
+    def _record_metrics(self, tel: P.Telemetry | None) -> None:
+        """The running skills' metrics (``last_metrics``) and the measured insertion, to the recorder."""
         metrics: dict[str, float] = {}
         for b in self.root.iterate():
             lm = getattr(b, "last_metrics", None) if b.status == Status.RUNNING else None
@@ -646,28 +627,6 @@ class Executive:
         if metrics:
             self.metrics = metrics
             self._rec("log_metrics", **metrics)
-        if truth is not None:
-            self._rec("log_truth", truth)
-        self.journal.flush()
-
-    def _blackboard(self) -> dict[str, str]:
-        out = {}
-        cache = self._summaries
-        for k, v in py_trees.blackboard.Blackboard.storage.items():
-            key = k.lstrip("/")
-            if isinstance(v, np.ndarray) and not v.dtype.hasobject:
-                # an array's summary (its shape and first 6 values) costs ~50 us: redo it only when those change
-                raw = v.ravel()[:6].tobytes()
-                hit = cache.get(key)
-                if hit is not None and hit[0] == v.dtype.num and hit[1] == raw and len(hit) == 4 and hit[3] == v.shape:
-                    out[key] = hit[2]
-                    continue
-                text = summarise(v)
-                cache[key] = (v.dtype.num, raw, text, v.shape)  # type: ignore[assignment]
-                out[key] = text
-            else:
-                out[key] = summarise(v)
-        return out
 
     def _safe_hold(self) -> None:
         try:
@@ -676,21 +635,26 @@ class Executive:
         except LinkError as exc:
             self.journal.write("warning", text=f"hold failed: {exc}")
 
+    def _halt_tree(self) -> None:
+        """Halt every running node (one by one if a terminate hook raises)."""
+        if self.root.status != Status.RUNNING:
+            return
+        try:
+            self.root.stop(Status.INVALID)
+        except Exception:  # noqa: BLE001 - a terminate hook failed: halt the rest one by one
+            self.journal.write("error", text="halting the tree raised", traceback=traceback.format_exc())
+            for b in list(self.root.iterate()):
+                if b.status == Status.RUNNING:
+                    try:
+                        b.stop(Status.INVALID)
+                    except Exception:  # noqa: BLE001
+                        self.journal.write("error", text=f"halting {b.name} raised", traceback=traceback.format_exc())
+                        b.status = Status.INVALID
+
     def _finish(self, outcome: str, reason: str) -> None:
         if self.finished:
             return
-        if self.root.status == Status.RUNNING:
-            try:
-                self.root.stop(Status.INVALID)
-            except Exception:  # noqa: BLE001 - a terminate hook failed: halt the rest one by one
-                self.journal.write("error", text="halting the tree raised", traceback=traceback.format_exc())
-                for b in list(self.root.iterate()):
-                    if b.status == Status.RUNNING:
-                        try:
-                            b.stop(Status.INVALID)
-                        except Exception:  # noqa: BLE001
-                            self.journal.write("error", text=f"halting {b.name} raised", traceback=traceback.format_exc())
-                            b.status = Status.INVALID
+        self._halt_tree()
         tree_text = T.render(self.root)
         try:
             if self.link.alive():
@@ -700,13 +664,12 @@ class Executive:
         self._safe_hold()
         self.state = outcome
         self.reason = reason
-        bb = self._blackboard()
-        results = {k: v for k, v in bb.items() if k not in EXEC_PROVIDED_KEYS and self._initial_bb.get(k) != v}
+        results = self.bb_diff.results()
         self.result = RunResult(outcome, reason, self.tick_count, self.clock.now(), results, tree_text)
         self.events.event("info" if outcome == "succeeded" else "error", f"mission {outcome}" + (f": {reason}" if reason else ""))
-        if self._pending_bb:
-            self.journal.write("blackboard", changes=self._pending_bb)
-            self._pending_bb = {}
+        pending = self.bb_diff.take_pending()
+        if pending:
+            self.journal.write("blackboard", changes=pending)
         self.journal.write("outcome", outcome=outcome, reason=reason, results=results)
         self.journal.flush()
         self._publish(force=True)
@@ -714,12 +677,12 @@ class Executive:
 
     # ------------------------------------------------------------------ status
     def _make_status(self, fresh: bool = True) -> P.ExecStatus:
-        if not fresh and getattr(self, "_snap_tick", -1) == self.tick_count and self.tick_count and not self.finished:
+        if not fresh and self._snap_tick == self.tick_count and self.tick_count and not self.finished:
             nodes, active, bb = self._snap  # what this tick recorded: the same, computed once
         else:
             nodes = T.statuses(self.root)
             active = T.active_path(self.root) if self.tick_count else []
-            bb = self._blackboard() if hasattr(self, "_prev_bb") else {}
+            bb = self.bb_diff.snapshot()
         return P.ExecStatus(
             schema=P.SCHEMA,
             robot_id=self.robot_id,

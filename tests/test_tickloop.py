@@ -143,11 +143,9 @@ def test_nudge_goes_to_the_blackboard_for_the_endoscope_skill(tmp_path: Path) ->
     ex.iterate()
     req_ok = []
     for yaw, pitch in ((0.05, -0.02), (1.0, 0.0)):
-        from executive.runner import _Request
-
-        r = _Request("nudge", yaw, pitch)
-        ex._requests.put(r)
+        r = ex.post("nudge", yaw_rad=yaw, pitch_rad=pitch)
         ex.iterate()
+        assert r.done.is_set()
         req_ok.append((r.ok, r.error))
     assert req_ok[0] == (True, "")
     assert not req_ok[1][0] and "exceeds" in req_ok[1][1]
@@ -374,17 +372,17 @@ def test_lockstep_refused_setpoint_on_the_advance_reaches_the_skill(real_pack: i
         link.close()
 
 
-def test_blackboard_array_summaries_match_numpys_text() -> None:
-    import numpy as np
-
-    from executive.runner import summarise
-
-    rng = np.random.default_rng(7)
-    for _ in range(2000):
-        k = int(rng.integers(1, 30))
-        a = rng.normal(size=k) * 10.0 ** int(rng.integers(-6, 9))
-        a[rng.random(k) < 0.3] = 0.0
-        ref = f"array{a.shape} " + np.array2string(a.ravel()[:6], precision=3, separator=",")
-        assert summarise(a) == (ref if len(ref) <= 100 else ref[:97] + "...")
-    assert summarise(np.array([np.nan, 1.0])) == "array(2,) [nan, 1.]"
-    assert summarise(np.arange(3)) == "array(3,) [0,1,2]"
+def test_each_telemetry_frame_is_recorded_once(tmp_path: Path) -> None:
+    m = load_mission(write_mission(tmp_path, "sequence: {children: [{t_forever: {}}]}"), load_models=False)
+    link = FakeLink()
+    rec = _Recorder()
+    ex = Executive(T.build_tree(m.root), link, MissionClock("lockstep", 50, source=link.pack_time_s), recorder=rec)
+    assert ex.setup()
+    for _ in range(5):
+        ex.iterate()
+    assert rec.calls.count("log_telemetry") == 5, "a new frame every tick (the fake publishes one per advance)"
+    link.freeze = True  # the pack stops publishing: the same frame stays the newest
+    for _ in range(5):
+        ex.iterate()
+    assert rec.calls.count("log_telemetry") == 6, "the last frame published (by the 5th advance) once, then nothing"
+    assert not hasattr(link, "batch_setpoints"), "a link that cannot carry setpoints on the advance is not told to"

@@ -4,18 +4,35 @@ Skills receive these objects through py_trees' ``setup(**kwargs)`` (keys ``link`
 ``events``, ``arm``, ``world``, ``executor``) and never import the executive or the
 simulator. These Protocols say what the objects provide; the executive's ``PackLink``,
 ``MissionClock`` and recorder implement them, and tests may pass fakes.
+
+The executive's tick loop needs more of a link than a skill does: :class:`TickLinkLike` (the
+lockstep ``advance``, the watchdog's heartbeat, the simulator's truth frames) of every link, and
+:class:`PipelinedLinkLike` of a link that can carry the tick's setpoint on its ``advance`` and
+send the advance before collecting the reply (the executive's ``PackLink``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from skills.pack.protocol import Ack, CameraFrame, Telemetry
+from skills.pack.protocol import Ack, CameraFrame, Telemetry, Truth
 
-__all__ = ["PackLinkLike", "ClockLike", "EventSinkLike", "LinkError", "SetpointRefused"]
+__all__ = [
+    "PackLinkLike",
+    "TickLinkLike",
+    "PipelinedLinkLike",
+    "CommandHook",
+    "ClockLike",
+    "EventSinkLike",
+    "LinkError",
+    "SetpointRefused",
+]
+
+#: called after a command: (command name, its fields, the pack's Ack or None, the link-level error or "")
+CommandHook = Callable[[str, Mapping[str, object], Ack | None, str], None]
 
 
 class LinkError(RuntimeError):
@@ -60,6 +77,61 @@ class PackLinkLike(Protocol):
 
     def capture(self, camera: str, timeout_s: float = 5.0) -> CameraFrame:
         """Capture one image from ``camera`` (blocking: call it off the tick)."""
+        ...
+
+
+@runtime_checkable
+class TickLinkLike(PackLinkLike, Protocol):
+    """What the executive's tick loop needs of any link, besides what the skills use."""
+
+    def advance(self, dt_s: float) -> Ack | None:
+        """Lockstep: advance the pack's time by ``dt_s`` and return when it has (never called otherwise).
+
+        Raises:
+            SetpointRefused: the setpoint the advance carried was refused (nothing happened).
+            LinkError: the pack could not be reached or refused.
+        """
+        ...
+
+    def maybe_heartbeat(self, period_s: float = 0.1) -> Ack | None:
+        """Feed the pack's watchdog if ``period_s`` has passed since the last command that did."""
+        ...
+
+    def take_new_truth(self) -> Truth | None:
+        """The simulator's newest truth frame if one came since the last call (a real pack sends none)."""
+        ...
+
+
+@runtime_checkable
+class PipelinedLinkLike(TickLinkLike, Protocol):
+    """A link that carries the tick's setpoint on the lockstep ``advance`` (one round trip per
+    tick) and can send the advance before collecting its reply, so the pack steps while the
+    executive records the tick (``docs/protocol.md`` §3); it reports every command it sends."""
+
+    #: hold each setpoint for the next advance (the executive turns it on in lockstep)
+    batch_setpoints: bool
+    #: the refusal of a setpoint an advance carried, until the next ``setpoint`` call raises it
+    setpoint_refusal: str | None
+    #: wall time (``time.monotonic``) of the last command that failed at the link level
+    last_failure_wall: float
+    #: called after every command but successful clock plumbing (the executive journals them)
+    on_command: CommandHook | None
+
+    def advance_begin(self, dt_s: float) -> None:
+        """Send the ``advance`` (with the held setpoint and a heartbeat) without waiting.
+
+        Raises:
+            LinkError: it could not be sent.
+        """
+        ...
+
+    def advance_end(self) -> Ack:
+        """Wait for the reply of the advance :meth:`advance_begin` sent.
+
+        Raises:
+            SetpointRefused: the setpoint it carried was refused (nothing happened).
+            LinkError: none in flight, pack lost, no reply in time, refused.
+        """
         ...
 
 
