@@ -7,7 +7,9 @@ of the run that went deeper and came back is skipped, and spool-only motion at o
 as machining, is undone in reverse). The path the tip took in is rebuilt from the same
 setpoints (inverse cable map and forward kinematics, :mod:`skills.models.cables`,
 :mod:`skills.models.kinematics`); during the retraction the measured shape's drift from that path is
-bounded exactly as tip-following bounds it on the way in (:func:`skills.solvers.tip_follower.drift_mm`).
+bounded exactly as tip-following bounds it on the way in (:func:`skills.solvers.tip_follower.drift_mm`):
+:class:`DriftGuard` is that bound, the guard ``onwing recover`` gives the ``replay_setpoints``
+skill (:mod:`skills.behaviours.replay_setpoints`) that sends the retract order.
 
 Pure functions (no I/O, no Zenoh) but :func:`load_journal`, which reads the file.
 """
@@ -17,11 +19,15 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from skills.models.insertion import ShapeEstimate, SpoolShapeEstimator
+from skills.pack.protocol import Telemetry
+
+if TYPE_CHECKING:
+    from skills.models.arm import Arm
 
 __all__ = [
     "JournalError",
@@ -33,6 +39,7 @@ __all__ = [
     "exposed_body_mm",
     "tip_path_mm",
     "drift_from_path_mm",
+    "DriftGuard",
     "describe_record",
     "compact_records",
 ]
@@ -188,7 +195,7 @@ def exposed_body_mm(estimate: ShapeEstimate) -> np.ndarray:
     return out if len(out) >= 2 else estimate.backbone_mm[-2:]
 
 
-def tip_path_mm(arm: Any, setpoints: list[Setpoint], step_mm: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def tip_path_mm(arm: Arm, setpoints: list[Setpoint], step_mm: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """(feeds (M,), tip points (M, 3)) of the way in, from the setpoints in the order sent, one point per ``step_mm`` of feed."""
     feeds: list[float] = []
     pts: list[np.ndarray] = []
@@ -212,6 +219,44 @@ def drift_from_path_mm(path_feeds: np.ndarray, path_pts: np.ndarray, backbone_mm
     if len(sel) == 0:
         return 0.0
     return float(drift_mm(np.vstack([np.zeros((1, 3)), sel]), backbone_mm)[0])
+
+
+class DriftGuard:
+    """The measured body's drift from the way-in path, held within ``limit_mm`` (a
+    :class:`skills.behaviours.replay_setpoints.ReplayGuard`: ``onwing recover``'s guard).
+
+    Args:
+        arm: the robot.
+        setpoints: the run's accepted setpoints in the order sent (the way in).
+        limit_mm: the largest drift allowed, mm.
+    """
+
+    metric = "drift_mm"
+
+    def __init__(self, arm: Arm, setpoints: list[Setpoint], limit_mm: float) -> None:
+        self.limit_mm = float(limit_mm)
+        self.path_feeds_mm, self.path_tip_mm = tip_path_mm(arm, setpoints)
+        self._estimator = SpoolShapeEstimator(arm)
+        #: the largest drift checked so far, mm (-inf before the first check)
+        self.max_mm = -np.inf
+
+    def estimate(self, telemetry: Telemetry) -> ShapeEstimate:
+        """The arm's shape from the measured spools and feed."""
+        return self._estimator.estimate(np.asarray(telemetry.spool_pos_mm, dtype=float), telemetry.drum_feed_mm)
+
+    def check(self, telemetry: Telemetry) -> tuple[float, str]:
+        """(drift of the measured body from the way-in path, mm; the reason to stop when over the limit, or "")."""
+        d = drift_from_path_mm(self.path_feeds_mm, self.path_tip_mm, exposed_body_mm(self.estimate(telemetry)), telemetry.drum_feed_mm)
+        self.max_mm = max(self.max_mm, d)
+        if d > self.limit_mm:
+            return (
+                d,
+                f"the body drifted {d:.1f} mm from the way-in path at feed {telemetry.drum_feed_mm:.1f} mm (limit {self.limit_mm:g} mm)",
+            )
+        return d, ""
+
+    def __repr__(self) -> str:
+        return f"DriftGuard(limit {self.limit_mm:g} mm, way in {len(self.path_feeds_mm)} points)"
 
 
 def describe_record(r: dict[str, Any]) -> str:

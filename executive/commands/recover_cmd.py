@@ -6,26 +6,39 @@ ended, the pack's state and faults, the measured insertion, the estimated shape,
 last steps, the plan), and, when the operator confirms (``--yes`` for scripts), sends the
 recorded setpoints back in reverse order at the tick rate they were sent at, from the one at
 the measured feed down to the first (see :func:`executive.recovery.retract_order`): the arm
-leaves the engine along the path it came in by. The safety layer checks every step and the
-measured body's drift from the way-in path is held within the same bound as tip-following's
-(``--drift-limit-mm``, default the tip_follow default, 10 mm); at the end, or on any stop or
-Ctrl-C, the arm holds. Exit 0 retracted; 1 refused, stopped or no pack; 2 bad arguments or a
-missing, unreadable or foreign journal.
+leaves the engine along the path it came in by. The retraction is a run like any other: a
+one-skill tree (``replay_setpoints``, :mod:`skills.behaviours.replay_setpoints`, fed the
+retract order) ticked by the executive (:class:`executive.runner.Executive`) under the same
+safety layer, with its journal (in memory); the measured body's drift from the way-in path is
+the skill's guard (:class:`executive.recovery.DriftGuard`), held within the same bound as
+tip-following's (``--drift-limit-mm``, default the tip_follow default, 10 mm). At the end, or
+on any stop or Ctrl-C, the arm holds. Exit 0 retracted; 1 refused, stopped or no pack; 2 bad
+arguments or a missing, unreadable or foreign journal; 130 interrupted.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
+import signal
 import sys
-import time
+import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from executive.packlink import PackLink
+    from executive.recovery import DriftGuard, JournalPlan, Setpoint
+    from executive.runner import Executive, RunResult
+    from skills.models.arm import Arm
+    from skills.models.insertion import ShapeEstimate
+    from skills.pack.protocol import Telemetry
 
 #: the drift bound when neither the option nor the mission names one (tip_follow's default), mm
 DEFAULT_DRIFT_LIMIT_MM = 10.0
 #: measured shape checked against the way-in path every this many steps
 DRIFT_CHECK_EVERY = 5
+#: the pack's watchdog is fed at least this often, s
+HEARTBEAT_S = 0.1
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,7 +76,7 @@ def start_index(setpoints: list[tuple[list[float], float]], feed_mm: float) -> i
     return best
 
 
-def _arm(info: dict[str, Any]) -> Any:
+def _arm(info: dict[str, Any]) -> Arm:
     from skills.models.arm import Arm
 
     if info.get("file"):
@@ -78,16 +91,10 @@ def _arm(info: dict[str, Any]) -> Any:
     return Arm.default()
 
 
-def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recovery, in order
+def main(args: argparse.Namespace) -> int:
     """Attach, show, confirm, retract."""
-    import numpy as np
-
     from executive import recovery as R
-    from executive.clock import MissionClock, parse_clock_mode
     from executive.packlink import PackLink
-    from executive.safety import SafetyLimits, SafetyMonitor
-    from skills.models.insertion import SpoolShapeEstimator
-    from skills.pack import netconfig
     from skills.pack.link import LinkError
 
     try:
@@ -96,6 +103,46 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
         _say(f"onwing recover: {exc}")
         return 2
     plan = R.plan_from_records(records, torn)
+    checked = _check_arguments(args, plan)
+    if isinstance(checked, int):
+        return checked
+    connect, robot_id, clock_mode, drift_limit = checked
+    try:
+        link = PackLink(connect, robot_id, zenoh_config_file=args.zenoh_config)
+    except (LinkError, ValueError) as exc:
+        _say(f"onwing recover: cannot connect to {connect}: {exc}")
+        return 1
+    try:
+        tel = _attach(link, robot_id, connect, args.timeout)
+        if tel is None:
+            return 1
+        arm = _arm(plan.info)
+        order = R.retract_order(plan.setpoints, tel.drum_feed_mm)
+        guard = R.DriftGuard(arm, plan.setpoints, drift_limit)
+        drift0, _why = guard.check(tel)
+        _show(args.journal, plan, robot_id, connect, tel, guard.estimate(tel), drift0, order, drift_limit)
+        if tel.state in ("fault", "estop"):
+            _say("onwing recover: the pack is latched in " + tel.state + ": clear the cause and reset it first; the arm holds")
+            return 1
+        if drift0 > drift_limit:
+            _say(
+                f"onwing recover: the body is {drift0:.1f} mm off the way-in path (limit {drift_limit:g} mm): retract by hand; the arm holds"
+            )
+            return 1
+        if not _confirmed(args.yes, link):
+            return 1
+        return _retract(link, arm, order, guard, clock_mode, plan.info, robot_id)
+    finally:
+        link.close()
+
+
+def _check_arguments(args: argparse.Namespace, plan: JournalPlan) -> tuple[str, str, str, float] | int:
+    """(endpoint, robot id, clock mode, drift limit mm) from the options and the journal, or the exit code of a refusal."""
+    import numpy as np
+
+    from executive.clock import parse_clock_mode
+    from skills.pack import netconfig
+
     info = plan.info
     connect = args.connect or info.get("connect")
     robot_id = args.robot_id or info.get("robot_id") or "r1"
@@ -116,153 +163,133 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a recove
     if not plan.setpoints:
         _say(f"onwing recover: {args.journal} holds no accepted setpoint: nothing to retract along")
         return 1
-    drift_limit = args.drift_limit_mm or DEFAULT_DRIFT_LIMIT_MM
+    return connect, robot_id, clock_mode, args.drift_limit_mm or DEFAULT_DRIFT_LIMIT_MM
+
+
+def _attach(link: PackLink, robot_id: str, connect: str, timeout_s: float) -> Telemetry | None:
+    """The pack's telemetry once it answers (None, said why, when it does not)."""
+    from skills.pack.link import LinkError
+
+    if not link.wait_alive(timeout_s):
+        _say(f"onwing recover: no pack {robot_id!r} answers at {connect} within {timeout_s:g} s")
+        return None
     try:
-        link = PackLink(connect, robot_id, zenoh_config_file=args.zenoh_config)
-    except (LinkError, ValueError) as exc:
-        _say(f"onwing recover: cannot connect to {connect}: {exc}")
+        tel = link.state().telemetry
+    except LinkError as exc:
+        _say(f"onwing recover: the pack does not answer: {exc}")
+        return None
+    if tel is None:
+        _say("onwing recover: the pack sent no telemetry")
+    return tel
+
+
+def _show(
+    journal: Path,
+    plan: JournalPlan,
+    robot_id: str,
+    connect: str,
+    tel: Telemetry,
+    est: ShapeEstimate,
+    drift0: float,
+    order: list[Setpoint],
+    drift_limit: float,
+) -> None:
+    """The situation screen: the run, the pack, the arm and its shape, the journal's last steps, the plan."""
+    import numpy as np
+
+    from executive import recovery as R
+
+    info = plan.info
+    bends = np.degrees(np.hypot(est.q[:, 0], est.q[:, 1]))
+    print(
+        f"run      {info.get('mission', '?')} ({journal.name}): outcome {info.get('outcome') or 'none (the executive crashed)'}"
+        + (f": {info['reason']}" if info.get("reason") else "")
+    )
+    if info.get("active"):
+        print(f"active   {info['active']} (running at the last tree transition journaled)")
+    print(f"pack     {robot_id} at {connect}: state {tel.state}" + (f", faults: {'; '.join(tel.faults)}" if tel.faults else ", no faults"))
+    print(f"arm      insertion {tel.drum_feed_mm:.1f} mm measured (last commanded {plan.setpoints[-1].feed_mm:.1f} mm)")
+    print(
+        f"shape    tip at ({est.backbone_mm[-1][0]:.1f}, {est.backbone_mm[-1][1]:.1f}, {est.backbone_mm[-1][2]:.1f}) mm; largest section bend {bends.max():.1f} deg "
+        f"(section {int(bends.argmax()) + 1}); drift from the way-in path {drift0:.2f} mm"
+    )
+    print(
+        f"journal  {plan.n_records} records"
+        + (f" ({plan.torn_lines} unreadable line(s) skipped)" if plan.torn_lines else "")
+        + "; last steps:"
+    )
+    for r in plan.last_records:
+        print("  " + R.describe_record(r))
+    print(
+        f"plan     retract along {len(order)} recorded setpoints from feed {order[0].feed_mm:.1f} mm to {order[-1].feed_mm:.1f} mm "
+        f"at {info['tick_hz']:g} Hz; drift limit {drift_limit:g} mm"
+    )
+
+
+def _confirmed(yes: bool, link: PackLink) -> bool:
+    """``--yes``, or the operator's "yes" on the terminal; otherwise said why (the arm holds)."""
+    if yes:
+        return True
+    if not sys.stdin.isatty():
+        _say("onwing recover: confirm with --yes (no terminal to ask on); the arm holds")
+        return False
+    ans = input("retract now? (yes/no) ").strip().lower()
+    if ans not in ("y", "yes"):
+        _say("onwing recover: not confirmed; the arm holds")
+        link.hold()
+        return False
+    return True
+
+
+def _retract(
+    link: PackLink, arm: Arm, order: list[Setpoint], guard: DriftGuard, clock_mode: str, info: dict[str, Any], robot_id: str
+) -> int:
+    """Run the retract order through the executive (the replay skill, the safety layer); the exit code."""
+    from executive.clock import MissionClock
+    from executive.runner import Executive
+    from executive.safety import SafetyLimits, SafetyMonitor
+    from skills.behaviours.replay_setpoints import GUARD_KEY, SETPOINTS_KEY, RecordedSetpoints, ReplaySetpoints
+
+    clock = MissionClock(clock_mode, info["tick_hz"], source=link.pack_time_s)
+    safety = SafetyMonitor(SafetyLimits(tension_limit_n=arm.cable.tension_limit_n), lockstep=clock.lockstep, factor=clock.factor or 1.0)
+    skill = ReplaySetpoints("retract_along_journal", guard_key=GUARD_KEY, guard_every=DRIFT_CHECK_EVERY)
+    ex = Executive(
+        skill,
+        link,
+        clock,
+        mission_name=f"recover {info.get('mission') or ''}".rstrip(),
+        robot_id=robot_id,
+        safety=safety,
+        arm=arm,
+        blackboard={SETPOINTS_KEY: RecordedSetpoints((sp.spools_mm, sp.feed_mm) for sp in order), GUARD_KEY: guard},
+        heartbeat_s=HEARTBEAT_S,
+    )
+    result = _run_abortable(ex)
+    for rec in ex.journal.records:
+        if rec["kind"] == "warning" and str(rec.get("text", "")).startswith("hold failed"):
+            _say(f"onwing recover: {rec['text']}")
+    if result.outcome == "aborted":
+        _say("onwing recover: interrupted; the arm holds")
+        return 130
+    if result.outcome != "succeeded":
+        why = skill.failure_reason if result.outcome == "failed" and skill.failure_reason else result.reason
+        _say(f"onwing recover: stopped: {why}; the arm holds")
         return 1
+    t = link.latest()
+    print(
+        f"done     feed {t.drum_feed_mm:.1f} mm; largest drift from the way-in path {guard.max_mm:.2f} mm; the arm holds"
+        if t is not None
+        else "done     the arm holds"
+    )
+    return 0
+
+
+def _run_abortable(ex: Executive) -> RunResult:
+    """``ex.run()`` with Ctrl-C aborting the run (the executive halts the skill and holds the arm)."""
+    if threading.current_thread() is not threading.main_thread():
+        return ex.run()  # signal handlers belong to the main thread: the caller's own handling applies
+    old = signal.signal(signal.SIGINT, lambda *_: ex.post("abort", operator="Ctrl-C"))
     try:
-        if not link.wait_alive(args.timeout):
-            _say(f"onwing recover: no pack {robot_id!r} answers at {connect} within {args.timeout:g} s")
-            return 1
-        try:
-            tel = link.state().telemetry
-        except LinkError as exc:
-            _say(f"onwing recover: the pack does not answer: {exc}")
-            return 1
-        if tel is None:
-            _say("onwing recover: the pack sent no telemetry")
-            return 1
-        arm = _arm(info)
-        order = R.retract_order(plan.setpoints, tel.drum_feed_mm)
-        path_feeds, path_pts = R.tip_path_mm(arm, plan.setpoints)
-        estimator = SpoolShapeEstimator(arm)
-        est = estimator.estimate(np.asarray(tel.spool_pos_mm, dtype=float), tel.drum_feed_mm)
-        drift0 = R.drift_from_path_mm(path_feeds, path_pts, R.exposed_body_mm(est), tel.drum_feed_mm)
-        bends = np.degrees(np.hypot(est.q[:, 0], est.q[:, 1]))
-        print(
-            f"run      {info.get('mission', '?')} ({args.journal.name}): outcome {info.get('outcome') or 'none (the executive crashed)'}"
-            + (f": {info['reason']}" if info.get("reason") else "")
-        )
-        if info.get("active"):
-            print(f"active   {info['active']} (running at the last tree transition journaled)")
-        print(
-            f"pack     {robot_id} at {connect}: state {tel.state}" + (f", faults: {'; '.join(tel.faults)}" if tel.faults else ", no faults")
-        )
-        print(f"arm      insertion {tel.drum_feed_mm:.1f} mm measured (last commanded {plan.setpoints[-1].feed_mm:.1f} mm)")
-        print(
-            f"shape    tip at ({est.backbone_mm[-1][0]:.1f}, {est.backbone_mm[-1][1]:.1f}, {est.backbone_mm[-1][2]:.1f}) mm; largest section bend {bends.max():.1f} deg "
-            f"(section {int(bends.argmax()) + 1}); drift from the way-in path {drift0:.2f} mm"
-        )
-        print(
-            f"journal  {plan.n_records} records"
-            + (f" ({plan.torn_lines} unreadable line(s) skipped)" if plan.torn_lines else "")
-            + "; last steps:"
-        )
-        for r in plan.last_records:
-            print("  " + R.describe_record(r))
-        print(
-            f"plan     retract along {len(order)} recorded setpoints from feed {order[0].feed_mm:.1f} mm to {order[-1].feed_mm:.1f} mm "
-            f"at {info['tick_hz']:g} Hz; drift limit {drift_limit:g} mm"
-        )
-        if tel.state in ("fault", "estop"):
-            _say("onwing recover: the pack is latched in " + tel.state + ": clear the cause and reset it first; the arm holds")
-            return 1
-        if drift0 > drift_limit:
-            _say(
-                f"onwing recover: the body is {drift0:.1f} mm off the way-in path (limit {drift_limit:g} mm): retract by hand; the arm holds"
-            )
-            return 1
-        if not args.yes:
-            if not sys.stdin.isatty():
-                _say("onwing recover: confirm with --yes (no terminal to ask on); the arm holds")
-                return 1
-            ans = input("retract now? (yes/no) ").strip().lower()
-            if ans not in ("y", "yes"):
-                _say("onwing recover: not confirmed; the arm holds")
-                link.hold()
-                return 1
-        clock = MissionClock(clock_mode, info["tick_hz"], source=link.pack_time_s)
-        safety = SafetyMonitor(SafetyLimits(tension_limit_n=arm.cable.tension_limit_n), lockstep=clock.lockstep, factor=clock.factor or 1.0)
-        max_drift = drift0
-
-        def check_drift() -> str:
-            nonlocal max_drift
-            t = link.latest()
-            if t is None:
-                return ""
-            body = R.exposed_body_mm(estimator.estimate(np.asarray(t.spool_pos_mm, dtype=float), t.drum_feed_mm))
-            d = R.drift_from_path_mm(path_feeds, path_pts, body, t.drum_feed_mm)
-            max_drift = max(max_drift, d)
-            return (
-                f"the body drifted {d:.1f} mm from the way-in path at feed {t.drum_feed_mm:.1f} mm (limit {drift_limit:g} mm)"
-                if d > drift_limit
-                else ""
-            )
-
-        def beat() -> None:
-            # a late reply only warns: a pack that stopped answering is caught by the safety check
-            with contextlib.suppress(LinkError):
-                link.maybe_heartbeat(0.1)
-
-        def stop(why: str) -> int:
-            _say(f"onwing recover: stopped: {why}; the arm holds")
-            if link.alive():
-                try:
-                    link.hold()
-                except LinkError as exc:
-                    _say(f"onwing recover: hold failed: {exc}")
-            return 1
-
-        try:
-            for i, sp in enumerate(order):
-                why = safety.check(link) or (check_drift() if i % DRIFT_CHECK_EVERY == 0 else "")
-                if why:
-                    return stop(why)
-                link.setpoint(sp.spools_mm, sp.feed_mm)
-                beat()
-                if clock.lockstep:
-                    link.advance(clock.tick_period_s)
-                else:
-                    clock.wait_next_tick()
-            target = order[-1].feed_mm
-            deadline = time.monotonic() + 120.0
-            while time.monotonic() < deadline:
-                t = link.latest()
-                if (
-                    t is not None
-                    and abs(t.drum_feed_mm - target) < 0.5
-                    and max(abs(a - b) for a, b in zip(t.spool_pos_mm, order[-1].spools_mm)) < 0.5
-                ):
-                    break
-                why = safety.check(link) or check_drift()
-                if why:
-                    return stop(why)
-                beat()
-                if clock.lockstep:
-                    link.advance(clock.tick_period_s)
-                else:
-                    time.sleep(clock.tick_period_s)
-            else:
-                return stop(f"the arm did not reach feed {target:.1f} mm within 120 s")
-            why = check_drift()
-            if why:
-                return stop(why)
-            link.hold()
-        except KeyboardInterrupt:
-            if link.alive():
-                link.hold()
-            _say("onwing recover: interrupted; the arm holds")
-            return 130
-        except LinkError as exc:
-            return stop(str(exc))
-        t = link.latest()
-        print(
-            f"done     feed {t.drum_feed_mm:.1f} mm; largest drift from the way-in path {max_drift:.2f} mm; the arm holds"
-            if t is not None
-            else "done     the arm holds"
-        )
-        return 0
+        return ex.run()
     finally:
-        link.close()
+        signal.signal(signal.SIGINT, old)

@@ -16,6 +16,7 @@ SKILL_MODULES = (
     "skills.behaviours.blend",
     "skills.behaviours.verify_blend",
     "skills.behaviours.retract",
+    "skills.behaviours.replay_setpoints",
     "skills.behaviours.hold",
     "skills.behaviours.wait",
     "skills.behaviours.spindle",
