@@ -15,7 +15,7 @@ from executive.journal import Journal, read_journal
 from executive.mission import load_mission
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
-from skills.pack.link import LinkError
+from skills.pack.link import LinkError, PipelinedLinkLike
 from tests.test_mission_fixtures import FakeLink, TForever, TMove, test_registry, write_mission  # noqa: F401
 
 pytestmark = pytest.mark.usefixtures("test_registry")
@@ -356,7 +356,7 @@ def test_lockstep_refused_setpoint_on_the_advance_reaches_the_skill(real_pack: i
     sender = _Sender("sender", bad_at=3, resend=resend)
     ex, journal, link = _real_run(real_pack, sender)
     try:
-        assert link.batch_setpoints, "lockstep with a PackLink: setpoints ride on the advance"
+        assert isinstance(link, PipelinedLinkLike) and link.batch_setpoints, "lockstep with a PackLink: setpoints ride on the advance"
         r = ex.run(max_ticks=100)
         if resend:
             assert r.outcome == "failed", r

@@ -56,7 +56,7 @@ class ReplayGuard(Protocol):
         ...
 
 
-def _setpoints(value: Any, key: str) -> tuple[list[tuple[list[float], float]], str]:
+def _setpoints(value: object, key: str) -> tuple[list[tuple[list[float], float]], str]:
     """The setpoints in a blackboard value, checked: (setpoints, "") or ([], what is wrong)."""
     if not isinstance(value, Sequence) or isinstance(value, str) or not value:
         return [], f"no setpoints to replay in {key!r} (give a list of (spools_mm, drum_feed_mm) pairs)"
