@@ -1,8 +1,8 @@
 """The executive's link to one actuation pack: the one object that owns the Zenoh session.
 
 :class:`PackLink` (implements :class:`skills.pack.link.PipelinedLinkLike`: the skills'
-:class:`~skills.pack.link.PackLinkLike` plus what the tick loop needs) opens a client session to explicit endpoints (multicast scouting off, see
-:mod:`skills.pack.netconfig`), and:
+:class:`~skills.pack.link.PackLinkLike` plus what the tick loop needs) opens a client session
+to explicit endpoints (multicast scouting off, see :mod:`skills.pack.netconfig`), and:
 
 - sends commands as queries (JSON, :mod:`skills.pack.protocol`) with a timeout, and refuses to
   send when the pack's liveliness token (``onwing/@v1/<id>/alive/pack``) is absent: a
