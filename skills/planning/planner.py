@@ -1,27 +1,34 @@
 """The path planner: world + arm + target -> a centreline the arm can follow, and a report.
 
-Pipeline (each step's reason is kept for the report when it fails):
+Pipeline (one function per stage; each step's reason is kept for the report when it fails):
 
-1. **Goals.** The target becomes candidate final poses (:func:`goal_candidates`): the nominal
-   view first, then tilted ones. A pose is kept when the end-effector, the tip and a straight
-   approach behind it are clear by the tip's radius plus the margin. None kept: the target is
-   inside material, behind the annulus wall, or has no room for the tip.
-2. **Reach.** The straight line from the exit bounds the path's length from below; a target
-   farther than the arm is long is unreachable.
-3. **Search** (:mod:`skills.planning.search`, OMPL) for a polyline from a straight lead-out
-   along +x to any approach start, every point clear by the radius of the part of the arm
-   that will pass there plus the margin (and a small allowance for smoothing). If none is
-   found, the search is repeated for the thin tip alone to tell "no gap wide enough for the
-   body" from "no way in at all".
-4. **Rounding** (:mod:`skills.planning.fillet`): corners become arcs the passing sections can
-   hold; a corner that cannot be rounded within its legs is a bend too tight for that section.
-   A rounded corner that cuts too close to a surface is tightened and checked again.
-5. **Smoothing** (:mod:`skills.planning.smooth`, CasADi/IPOPT): the curvature is made to vary
-   gently where the long base sections pass, staying inside the room the path has.
-6. **Checks**: the path's curvature against each passing section's limit, the whole tapered
-   body's clearance at every step of an ideal follow-the-leader insertion, and (if asked)
-   tip-following with :class:`skills.solvers.tip_follower.TipFollower`: drift and the clearance
-   of the arm's actual body at every step.
+1. **Goals** (:func:`_goals_from_target`). The target becomes candidate final poses
+   (:func:`goal_candidates`): the nominal view first, then tilted ones. A pose is kept when
+   the end-effector, the tip and a straight approach behind it are clear by the tip's radius
+   plus the margin. None kept: the target is inside material, behind the annulus wall, or has
+   no room for the tip. For ``for=blend`` the goals are stand-offs from which the bent tip
+   stage reaches the whole blend (:mod:`skills.planning.reach`). Each is a :class:`Goal`.
+2. **Reach** (:func:`_goals_within_reach`). The straight line from the exit bounds the path's
+   length from below; a target farther than the arm is long is unreachable.
+3. **Search** (:func:`_search_way_in`, :mod:`skills.planning.search`, OMPL) for a polyline
+   from a straight lead-out along +x to any approach start, every point clear by the radius
+   of the part of the arm that will pass there plus the margin (and a small allowance for
+   smoothing). If none is found, the search is repeated for the thin tip alone to tell "no
+   gap wide enough for the body" from "no way in at all" (:func:`_diagnose_no_path`).
+4. **Rounding and smoothing** (:func:`_round_and_check`): corners become arcs the passing
+   sections can hold (:mod:`skills.planning.fillet`); a corner that cannot be rounded within
+   its legs is a bend too tight for that section, and a rounded corner that cuts too close
+   to a surface is tightened and checked again. Then the curvature is made to vary gently
+   where the long base sections pass (:mod:`skills.planning.smooth`, CasADi/IPOPT), staying
+   inside the room the path has, and checked against each passing section's limit. A blend's
+   tool arc is appended and its reach checked (:func:`_end_with_tool_arc`).
+5. **Body clearance** (:func:`_check_insertion`): the whole tapered body's clearance at every
+   step of an ideal follow-the-leader insertion; the report (:func:`_plan_report`).
+6. **Tip-following** (if asked, :func:`_tip_follow_check`) with
+   :class:`skills.solvers.tip_follower.TipFollower`: drift and the clearance of the arm's
+   actual body at every step. A path refused there is replanned with a fresh search
+   (:func:`_replan_after_tip_following`); :func:`_search_and_check` runs stages 3-6 until a
+   path passes or the attempts or the time budget run out.
 
 Pure: no I/O. :func:`path_file_text` renders the result as a ``points_mm`` path file.
 """
@@ -32,20 +39,26 @@ import bisect
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from skills.models.arm import Arm
 from skills.planning.curves import arc_lengths, curvature, resample
 from skills.planning.field import LipschitzCache, WorldDistance
-from skills.planning.fillet import fillet_path
+from skills.planning.fillet import Corner, fillet_path
 from skills.planning.profile import ArmProfile
-from skills.planning.search import SearchProblem, search
+from skills.planning.reach import BlendEnvelope, ReachResult, blend_envelope, blend_reach
+from skills.planning.search import SearchProblem, SearchResult, search
 from skills.planning.targets import BladeTarget, GoalCandidate, Target, _perp_basis, goal_candidates
+from skills.world.model import World
 
-__all__ = ["PlanOptions", "PlanReport", "PlanResult", "plan_path", "path_file_text", "insertion_clearance", "FAILURES"]
+if TYPE_CHECKING:
+    from skills.solvers.tip_follower import FollowStep
+
+__all__ = ["Goal", "PlanOptions", "PlanReport", "PlanResult", "plan_path", "path_file_text", "insertion_clearance", "FAILURES"]
 
 #: failure kinds in :attr:`PlanReport.failure`
 FAILURES = (
@@ -233,7 +246,7 @@ class PlanResult:
     clearance_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
     rejected_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     rejected_goals: list[tuple[GoalCandidate, str]] = field(default_factory=list)
-    follow_steps: list[Any] | None = None
+    follow_steps: list[FollowStep] | None = None
     _follow_cpu_s: float = field(default=0.0, repr=False)
 
 
@@ -287,44 +300,139 @@ def insertion_clearance(
     return best
 
 
-def _classify_goal(dist: WorldDistance, cand: GoalCandidate, arm: Arm, opt: PlanOptions) -> tuple[bool, str, str, np.ndarray, np.ndarray]:
-    """Is the final pose feasible? Returns (ok, failure kind, reason, tip, approach start).
+@dataclass(frozen=True, eq=False)
+class Goal:
+    """One pose the search may aim for, and what the path does after it.
 
-    The approach is the longest of ``approach_mm``, half and a quarter of it that is clear.
+    Attributes:
+        aim: the pose whose approach the search aims for: the final pose, or for a blend the
+            pose at the start of the arc that bends the tip stage.
+        tip_mm: the tip disk at ``aim``, base frame.
+        approach_start_mm: where the straight approach to ``tip_mm`` starts (the search's goal).
+        tool_arc_mm: (K, 3) the arc the path ends with after ``tip_mm`` (a blend's bent tip
+            stage, ending at the final tip disk), or None.
+        final: the pose the arm ends in (``aim`` itself without a tool arc).
     """
-    ee = arm.end_effector.length_mm
-    tip = cand.tcp_mm - ee * cand.heading
-    need = float(arm.section_outer_radii_mm[-1]) + opt.margin_mm
-    d_tcp, name_tcp = dist.nearest(cand.tcp_mm[None])
-    if d_tcp[0] < 0:
-        pre = tip - opt.approach_mm * cand.heading
-        if name_tcp[0].startswith("annulus"):
-            return (
-                False,
-                "target_outside_gas_path",
-                f"the target is behind the annulus wall ({name_tcp[0]}, {-d_tcp[0]:.1f} mm beyond it)",
-                tip,
-                pre,
-            )
-        return False, "target_inside_material", f"the target is inside {name_tcp[0]} ({-d_tcp[0]:.1f} mm deep)", tip, pre
-    why = ""
-    for app in (opt.approach_mm, 0.5 * opt.approach_mm, 0.25 * opt.approach_mm):
-        pre = tip - app * cand.heading
-        pts = np.vstack([_segment(pre, tip), _segment(tip, cand.tcp_mm)])
-        d, names = dist.nearest(pts)
-        j = int(np.argmin(d))
-        if d[j] >= need:
-            return True, "", f"{d[j] - need:.6f}", tip, pre
-        if not why:
-            why = f"no room for the tip at the target: {names[j]} is {max(d[j], 0.0):.1f} mm from the tip's centreline, which needs {need:.1f} mm"
-    return False, "target_blocked", why, tip, pre
+
+    aim: GoalCandidate
+    tip_mm: np.ndarray
+    approach_start_mm: np.ndarray
+    tool_arc_mm: np.ndarray | None
+    final: GoalCandidate
+
+    @property
+    def tool_arc_length_mm(self) -> float:
+        """Length of the tool arc (0 without one)."""
+        return 0.0 if self.tool_arc_mm is None else float(arc_lengths(self.tool_arc_mm)[-1])
+
+    @property
+    def after_approach_start_mm(self) -> float:
+        """Path length from the approach start to the path's end: the approach and the tool arc."""
+        return float(np.linalg.norm(self.tip_mm - self.approach_start_mm)) + self.tool_arc_length_mm
+
+    @property
+    def straight_reach_mm(self) -> float:
+        """The shortest conceivable path: straight from the exit to the approach start, then on."""
+        a, t = self.approach_start_mm, self.tip_mm
+        return float(np.linalg.norm(a) + np.linalg.norm(t - a)) + self.tool_arc_length_mm
+
+
+@dataclass(frozen=True, eq=False)
+class _PoseCheck:
+    """Whether a final pose leaves room for the tip (:func:`_check_final_pose`).
+
+    Attributes:
+        ok: the end-effector, the tip and an approach behind it are clear.
+        failure, reason: why not (a kind of :data:`FAILURES`, a sentence), "" when ok.
+        tip_mm, approach_start_mm: the tip disk and the start of the approach, base frame.
+        room_mm: room beyond the tip's radius and the margin along the approach (when ok).
+    """
+
+    ok: bool
+    failure: str
+    reason: str
+    tip_mm: np.ndarray
+    approach_start_mm: np.ndarray
+    room_mm: float = 0.0
+
+
+@dataclass(frozen=True)
+class _Refusal:
+    """Why a stage refused a path: a kind of :data:`FAILURES` (or "search": nothing found) and a sentence."""
+
+    failure: str
+    reason: str
+
+
+@dataclass(frozen=True, eq=False)
+class _Path:
+    """A rounded, smoothed centreline that passed the curvature and clearance checks.
+
+    Attributes:
+        points_mm: (N, 3) from the exit to the tip disk, base frame.
+        clearance_mm: (N,) clearance beyond the passing radius and the margin at each point.
+        corners: rounded corners.
+        curvature_ratio: largest curvature over the passing section's limit.
+    """
+
+    points_mm: np.ndarray
+    clearance_mm: np.ndarray
+    corners: int
+    curvature_ratio: float
+
+
+@dataclass
+class _Run:
+    """What the stages of one planning run share."""
+
+    world: World
+    arm: Arm
+    target: Target
+    opt: PlanOptions
+    dist: WorldDistance
+    profile: ArmProfile
+    t0: float
+    rejected_goals: list[tuple[GoalCandidate, str]] = field(default_factory=list)
+    envelope: BlendEnvelope | None = None  # for a ``for=blend`` target: the blend the stand-off must reach
+
+    def refused(
+        self, failure: str, reason: str, *, with_rejected_goals: bool = False, goals_tried: int = 0, goals_rejected: int = 0
+    ) -> PlanResult:
+        """A result without a path, timed from the start of the run."""
+        report = PlanReport(
+            False,
+            failure,
+            reason,
+            self.target.describe(),
+            goals_tried=goals_tried,
+            goals_rejected=goals_rejected,
+            plan_s=time.perf_counter() - self.t0,
+        )
+        return PlanResult(report, rejected_goals=self.rejected_goals if with_rejected_goals else [])
+
+
+@dataclass
+class _Attempts:
+    """The state of the search-and-check loop over its attempts."""
+
+    states: int = 0  # validity checks of every search
+    rejected_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    boost_mm: float = 0.0  # more room asked after the body came too close
+    follow_s: float = 0.0  # wall time tip-following, over every attempt
+    follow_cpu_s: float = 0.0
+    longest_attempt_cpu_s: float = 0.0  # search, rounding, smoothing, checks
+    search_failures: int = 0
+    last_problem: SearchProblem | None = None
+    last_fail: _Refusal = _Refusal("no_gap", "")
+    refused: int = 0  # paths refused under tip-following, each followed by a fresh search
+    least_drift: PlanResult | None = None  # the refused path with the least drift, if the attempts run out
 
 
 # ----------------------------------------------------------------------------- the planner
 
 
 def plan_path(
-    world: Any, arm: Arm, target: Target, options: PlanOptions | None = None, distance: WorldDistance | None = None
+    world: World, arm: Arm, target: Target, options: PlanOptions | None = None, distance: WorldDistance | None = None
 ) -> PlanResult:
     """Plan a path from the guide exit to ``target`` through ``world``.
 
@@ -348,105 +456,244 @@ def plan_path(
     return res
 
 
-def _plan(world: Any, arm: Arm, target: Target, options: PlanOptions | None, distance: WorldDistance | None) -> PlanResult:
-    """:func:`plan_path`'s work."""
+def _plan(world: World, arm: Arm, target: Target, options: PlanOptions | None, distance: WorldDistance | None) -> PlanResult:
+    """:func:`plan_path`'s stages: goals from the target, reach, then search and check until a path passes."""
     opt = options or PlanOptions()
     t0 = time.perf_counter()
-    dist = distance or WorldDistance(world, arm)
-    profile = ArmProfile(arm, opt.bend_use)
-    L = arm.total_length_mm
-    desc = target.describe()
+    run = _Run(world, arm, target, opt, distance or WorldDistance(world, arm), ArmProfile(arm, opt.bend_use), t0)
+    goals = _goals_from_target(run)
+    if isinstance(goals, PlanResult):
+        return goals
+    goals = _goals_within_reach(run, goals)
+    if isinstance(goals, PlanResult):
+        return goals
+    return _search_and_check(run, goals)
 
-    # 1. goals
-    cands = goal_candidates(world, target)
-    kept: list[tuple[GoalCandidate, np.ndarray, np.ndarray]] = []
-    rejected_goals: list[tuple[GoalCandidate, str]] = []
-    first_fail: tuple[str, str] | None = None
+
+# ----------------------------------------------------------------------------- 1. goals
+
+
+def _check_final_pose(dist: WorldDistance, cand: GoalCandidate, arm: Arm, opt: PlanOptions) -> _PoseCheck:
+    """Is the final pose feasible: the TCP outside material, the end-effector, the tip and an
+    approach behind it clear by the tip's radius plus the margin?
+
+    The approach is the longest of ``approach_mm``, half and a quarter of it that is clear.
+    """
+    ee = arm.end_effector.length_mm
+    tip = cand.tcp_mm - ee * cand.heading
+    need = float(arm.section_outer_radii_mm[-1]) + opt.margin_mm
+    d_tcp, name_tcp = dist.nearest(cand.tcp_mm[None])
+    if d_tcp[0] < 0:
+        pre = tip - opt.approach_mm * cand.heading
+        if name_tcp[0].startswith("annulus"):
+            why = f"the target is behind the annulus wall ({name_tcp[0]}, {-d_tcp[0]:.1f} mm beyond it)"
+            return _PoseCheck(False, "target_outside_gas_path", why, tip, pre)
+        return _PoseCheck(False, "target_inside_material", f"the target is inside {name_tcp[0]} ({-d_tcp[0]:.1f} mm deep)", tip, pre)
+    why = ""
+    for app in (opt.approach_mm, 0.5 * opt.approach_mm, 0.25 * opt.approach_mm):
+        pre = tip - app * cand.heading
+        pts = np.vstack([_segment(pre, tip), _segment(tip, cand.tcp_mm)])
+        d, names = dist.nearest(pts)
+        j = int(np.argmin(d))
+        if d[j] >= need:
+            return _PoseCheck(True, "", "", tip, pre, room_mm=float(d[j] - need))
+        if not why:
+            why = f"no room for the tip at the target: {names[j]} is {max(d[j], 0.0):.1f} mm from the tip's centreline, which needs {need:.1f} mm"
+    return _PoseCheck(False, "target_blocked", why, tip, pre)
+
+
+def _feasible_final_poses(run: _Run) -> list[Goal] | PlanResult:
+    """The target's candidate final poses (:func:`goal_candidates`) that leave the tip room.
+
+    Poses with room to spare for tip-following's small deviations come first, then small
+    tilts. None kept: refused (the target is inside material, behind the annulus wall, or has
+    no room for the tip).
+    """
+    opt, L = run.opt, run.arm.total_length_mm
+    cands = goal_candidates(run.world, run.target)
+    kept: list[Goal] = []
     rooms: list[float] = []
+    first_fail: _Refusal | None = None
     n_good = 0  # kept poses with room to spare and within the arm's reach
     for c in cands:
         if n_good >= opt.max_goals:
             break  # poses come by increasing tilt: the rest would sort after these
-        ok, kind, why, tip, pre = _classify_goal(dist, c, arm, opt)
-        if ok:
-            kept.append((c, tip, pre))
-            rooms.append(float(why))
-            if rooms[-1] >= 1.0 and np.linalg.norm(pre) + np.linalg.norm(tip - pre) <= L:
-                n_good += 1
-        else:
-            rejected_goals.append((c, why))
+        chk = _check_final_pose(run.dist, c, run.arm, opt)
+        if not chk.ok:
+            run.rejected_goals.append((c, chk.reason))
             if first_fail is None:
-                first_fail = (kind, why)
+                first_fail = _Refusal(chk.failure, chk.reason)
+            continue
+        tip, pre = chk.tip_mm, chk.approach_start_mm
+        kept.append(Goal(c, tip, pre, None, c))
+        rooms.append(chk.room_mm)
+        if chk.room_mm >= 1.0 and np.linalg.norm(pre) + np.linalg.norm(tip - pre) <= L:
+            n_good += 1
     if not kept:
-        kind, why = first_fail or ("target_blocked", "no feasible final pose")
-        if kind == "target_blocked" and len(cands) > 1:
+        fail = first_fail or _Refusal("target_blocked", "no feasible final pose")
+        why = fail.reason
+        if fail.failure == "target_blocked" and len(cands) > 1:
             why += f" (tried {len(cands)} view directions within the cone)"
-        return PlanResult(
-            PlanReport(False, kind, why, desc, goals_rejected=len(rejected_goals), plan_s=time.perf_counter() - t0),
-            rejected_goals=rejected_goals,
-        )
+        return run.refused(fail.failure, why, with_rejected_goals=True, goals_rejected=len(run.rejected_goals))
+    order = sorted(range(len(kept)), key=lambda i: (rooms[i] < 1.0, kept[i].aim.tilt_deg))
+    return [kept[i] for i in order]
 
-    # prefer poses with room to spare for tip-following's small deviations, then small tilts
-    order = sorted(range(len(kept)), key=lambda i: (rooms[i] < 1.0, kept[i][0].tilt_deg))
-    kept = [kept[i] for i in order]
-    # each goal: (pose the search aims for, its tip, its approach start, the arc appended after
-    # it (None: none), the final pose)
-    goals: list[tuple[GoalCandidate, np.ndarray, np.ndarray, np.ndarray | None, GoalCandidate]] = [(c, t, p, None, c) for c, t, p in kept]
-    envelope = None
-    if isinstance(target, BladeTarget) and target.purpose == "blend":
-        # 1b. machining: end with an arc that bends the tip stage, at a stand-off from which
-        # the tip stage reaches the whole blend (skills.planning.reach); best reach margin first
-        envelope = _blend_envelope(world, arm, target)
-        goals, why = _machining_goals(dist, arm, opt, kept, envelope, rejected_goals)
-        if not goals:
-            return PlanResult(
-                PlanReport(False, "machining_reach", why, desc, goals_tried=len(kept), plan_s=time.perf_counter() - t0),
-                rejected_goals=rejected_goals,
-            )
 
-    # 2. reach: the straight line from the exit is the shortest conceivable path
-    def tail_len(t: np.ndarray | None) -> float:
-        return 0.0 if t is None else float(arc_lengths(t)[-1])
+def _goals_from_target(run: _Run) -> list[Goal] | PlanResult:
+    """Stage 1: the goals the search aims for: the feasible final poses, or for a ``for=blend``
+    target the stand-offs from which the bent tip stage reaches the whole blend
+    (:mod:`skills.planning.reach`), best reach margin first."""
+    kept = _feasible_final_poses(run)
+    target = run.target
+    if isinstance(kept, PlanResult) or not (isinstance(target, BladeTarget) and target.purpose == "blend"):
+        return kept
+    run.envelope = _blend_envelope(run.world, run.arm, target)
+    goals, why = _machining_goals(run.dist, run.arm, run.opt, kept, run.envelope, run.rejected_goals)
+    if not goals:
+        return run.refused("machining_reach", why, with_rejected_goals=True, goals_tried=len(kept))
+    return goals
 
-    reach = [float(np.linalg.norm(g[2]) + np.linalg.norm(g[1] - g[2])) + tail_len(g[3]) for g in goals]
+
+def _blend_envelope(world: World, arm: Arm, target: BladeTarget) -> BlendEnvelope:
+    """The blend the stand-off must allow for: the operator's size, else the world's defect with a margin."""
+    defects = world.defects_on(target.blade)
+    span = target.span_position if target.span_position is not None else float(defects[0].span_position)
+    T = np.asarray(world.edge_frame(target.blade, float(span), base=True), dtype=float)
+    depth, length = 1.0, 3.0
+    if defects:  # a little deeper and longer than expected: the measured one may differ
+        depth, length = float(defects[0].depth_mm) + 0.2, float(defects[0].width_mm) + 0.5
+    depth = target.blend_depth_mm or depth
+    length = target.blend_length_mm or length
+    return blend_envelope(T, depth, length, cutter_diameter_mm=float(arm.end_effector.cutter_diameter_mm))
+
+
+def _machining_goals(
+    dist: WorldDistance,
+    arm: Arm,
+    opt: PlanOptions,
+    kept: list[Goal],
+    envelope: BlendEnvelope,
+    rejected: list[tuple[GoalCandidate, str]],
+) -> tuple[list[Goal], str]:
+    """Stand-offs from which the tip stage reaches the whole blend, best reach margin first.
+
+    For each feasible view (in the planner's order) and each of 8 bending planes, the path is
+    to end with an arc of ``tool_bend_deg`` over ``tool_arc_mm`` into the stand-off, so the tip
+    stage is bent there; the search then aims for the arc's start. A stand-off is kept when
+    the arc and the end-effector are clear by the tip's radius plus the margin and the tip
+    stage, lying on an ideal path that ends so, tracks the blend's cutter path within the
+    blend's tolerance (:func:`skills.planning.reach.blend_reach`). Of those, the ones whose arc
+    starts heading the way the path comes in (from the guide exit) come first (10 deg bins),
+    then the best reach margin.
+
+    Returns:
+        (goals, reason when there are none).
+    """
+    ee = arm.end_effector.length_mm
+    need = float(arm.section_outer_radii_mm[-1]) + opt.margin_mm
+    theta = math.radians(opt.tool_bend_deg)
+    R = opt.tool_arc_mm / theta
+    phi = np.linspace(theta, 0.0, max(3, int(math.ceil(opt.tool_arc_mm / 2.0)) + 1))
+    scored: list[tuple[tuple[int, float], Goal]] = []
+    checks = 0
+    best_fail = (math.inf, "no stand-off leaves room for the bent tip stage the blend needs")
+    for g in kept:
+        c, tip = g.aim, g.tip_mm
+        h = c.heading
+        a, b = _perp_basis(h)
+        for j in range(8):
+            if checks >= opt.machining_checks or len(scored) >= opt.machining_goals:
+                break
+            az = 2 * math.pi * j / 8
+            nv = math.cos(az) * a + math.sin(az) * b
+            arc = tip - R * np.sin(phi)[:, None] * h + R * (1 - np.cos(phi))[:, None] * nv
+            h0 = math.cos(theta) * h - math.sin(theta) * nv
+            d, names = dist.nearest(np.vstack([arc, _segment(tip, c.tcp_mm)]))
+            virt = GoalCandidate(arc[0] + ee * h0, h0, c.tilt_deg)
+            if d.min() < need:
+                rejected.append((c, f"no room for the bent tip stage: {names[int(np.argmin(d))]}"))
+                continue
+            chk = _check_final_pose(dist, virt, arm, opt)
+            if not chk.ok:
+                rejected.append((c, "no room for the approach to the bent tip stage"))
+                continue
+            ideal = np.vstack([_segment(arc[0] - 200.0 * h0, arc[0], 2.0)[:-1], arc])
+            checks += 1
+            rr = blend_reach(arm, ideal, h, envelope, step_mm=0.1)  # a screen: the final path is checked at the blend's spacing
+            if not rr.ok:
+                rejected.append((c, rr.reason))
+                if rr.max_error_mm < best_fail[0]:
+                    best_fail = (rr.max_error_mm, rr.reason)
+                continue
+            # the way in arrives roughly from the guide exit: an arc whose start heads along it
+            # leaves the search's last corner small and behind the tip stage (a corner right
+            # behind the arc bends the tip stage into an S, whose tip-followed heading strays)
+            come = chk.approach_start_mm - np.array([opt.lead_out_mm, 0.0, 0.0])
+            turn = math.degrees(math.acos(max(-1.0, min(1.0, float(come @ h0) / max(float(np.linalg.norm(come)), 1e-9)))))
+            scored.append(((round(turn / 10.0), -rr.min_sigma_mm_rad), Goal(virt, chk.tip_mm, chk.approach_start_mm, arc, c)))
+    scored.sort(key=lambda t: t[0])
+    return [g for _s, g in scored], best_fail[1]
+
+
+# ----------------------------------------------------------------------------- 2. reach
+
+
+def _goals_within_reach(run: _Run, goals: list[Goal]) -> list[Goal] | PlanResult:
+    """Stage 2: the goals the arm is long enough for (at most ``max_goals``): the straight line
+    from the exit is the shortest conceivable path; none: the target is unreachable."""
+    L = run.arm.total_length_mm
+    reach = [g.straight_reach_mm for g in goals]
     if min(reach) > L:
         why = f"the target is out of reach: the tip would need at least {min(reach):.0f} mm of arm (straight line from the exit), the arm is {L:.0f} mm"
-        return PlanResult(PlanReport(False, "target_unreachable", why, desc, goals_tried=len(goals), plan_s=time.perf_counter() - t0))
-    goals = [g for g, r in zip(goals, reach, strict=True) if r <= L][: opt.max_goals]
-    kept = [(g[0], g[1], g[2]) for g in goals]
+        return run.refused("target_unreachable", why, goals_tried=len(goals))
+    return [g for g, r in zip(goals, reach, strict=True) if r <= L][: run.opt.max_goals]
 
-    r_tip = float(arm.section_outer_radii_mm[-1])
-    cache = LipschitzCache(dist.distance, cell_mm=3.0)
-    pres = np.array([pre for _c, _t, pre in kept])
-    apps = np.array([float(np.linalg.norm(g[1] - g[2])) + tail_len(g[3]) for g in goals])
-    goal_list = [(tuple(float(v) for v in g), float(a)) for g, a in zip(pres, apps, strict=True)]
-    allp = np.vstack([np.zeros((1, 3)), pres])
-    low = allp.min(axis=0) - 200.0
-    high = allp.max(axis=0) + 200.0
-    low[0] = max(low[0], -20.0)
 
-    starts = [float(v) for v in arm.section_starts_mm]
-    radii = [float(v) for v in arm.section_outer_radii_mm]
-    n_sec = len(starts)
-    goal_pts = [(g[0], g[1], g[2]) for g, _a in goal_list]
-    goal_app = [a for _g, a in goal_list]
-    clear = cache.clear
-    dist3 = math.dist
-    bis = bisect.bisect_right
-    tip_zone = (
-        L - float(arm.section_starts_mm[-3]) + 2.0 * arm.end_effector.length_mm
-    )  # path arc from the goal the tip stage covers, and a bit
-    reach_len = 1.0 * L  # longest way in worth searching (from the exit, through a point, to a goal)
+# ----------------------------------------------------------------------------- 3. search
 
-    def make_valid(extra: float, thin: bool) -> Any:
-        if thin:
-            need_thin = r_tip + opt.margin_mm
 
-            def valid_thin(x: float, y: float, z: float) -> bool:
-                return clear(x, y, z, need_thin)
+Validity = Callable[[float, float, float], bool]
 
-            return valid_thin
-        add = opt.margin_mm + extra
+
+class _SearchSpace:
+    """The search's goals, bounds and validity tests (one centreline point at a time: the
+    search's inner loop, in plain floats)."""
+
+    def __init__(self, run: _Run, goals: list[Goal]) -> None:
+        arm, opt = run.arm, run.opt
+        self.margin_mm = opt.margin_mm
+        self.goals = goals
+        self.approach_starts_mm = np.array([g.approach_start_mm for g in goals])
+        allp = np.vstack([np.zeros((1, 3)), self.approach_starts_mm])
+        self.low_mm = allp.min(axis=0) - 200.0
+        self.high_mm = allp.max(axis=0) + 200.0
+        self.low_mm[0] = max(self.low_mm[0], -20.0)
+        self._clear = LipschitzCache(run.dist.distance, cell_mm=3.0).clear
+        self._r_tip = float(arm.section_outer_radii_mm[-1])
+        self._L = arm.total_length_mm
+        self._starts = [float(v) for v in arm.section_starts_mm]
+        self._radii = [float(v) for v in arm.section_outer_radii_mm]
+        self._goal_pts = [(float(p[0]), float(p[1]), float(p[2])) for p in self.approach_starts_mm]
+        self._goal_app = [g.after_approach_start_mm for g in goals]
+        # path arc from the goal the tip stage covers, and a bit
+        self._tip_zone = self._L - float(arm.section_starts_mm[-3]) + 2.0 * arm.end_effector.length_mm
+        self._reach_len = 1.0 * self._L  # longest way in worth searching (from the exit, through a point, to a goal)
+
+    def valid_for_tip(self) -> Validity:
+        """Clear for the thin tip alone (tells "no gap for the body" from "no way in")."""
+        clear, need_thin = self._clear, self._r_tip + self.margin_mm
+
+        def valid_thin(x: float, y: float, z: float) -> bool:
+            return clear(x, y, z, need_thin)
+
+        return valid_thin
+
+    def valid_for_body(self, extra_mm: float) -> Validity:
+        """Clear by the radius of the part of the arm that will pass the point, the margin and ``extra_mm``."""
+        clear, dist3, bis = self._clear, math.dist, bisect.bisect_right
+        goal_pts, goal_app, starts, radii = self._goal_pts, self._goal_app, self._starts, self._radii
+        n_sec, L, tip_zone, reach_len = len(starts), self._L, self._tip_zone, self._reach_len
+        add = self.margin_mm + extra_mm
 
         def valid(x: float, y: float, z: float) -> bool:
             p = (x, y, z)
@@ -465,243 +712,35 @@ def _plan(world: Any, arm: Arm, target: Target, options: PlanOptions | None, dis
 
         return valid
 
-    last_fail: tuple[str, str] = ("no_gap", "")
-    states = 0
-    rejected_pts = np.zeros((0, 3))
-    schedule = [opt.search_extra_mm] * opt.attempts + [opt.search_extra_mm + 2.0]
-    boost = 0.0  # more room asked after the actual body came too close under tip-following
-    follow_time = 0.0
-    # the budget counts the planning thread's CPU time: on a shared machine wall time mostly
-    # measures the others (and in a mission the executive's threads share the process)
-    c0 = time.thread_time()
-    search_failures = 0
-    last_prob: SearchProblem | None = None
-    t_attempt = 0.0  # longest attempt so far (search, rounding, smoothing, checks), CPU s
-    follow_cpu = 0.0
-    refused = 0  # paths refused under tip-following, each followed by a fresh search
-    best_drift: PlanResult | None = None  # the refused path with the least drift, if the attempts run out
-    for attempt, extra0 in enumerate(schedule):
-        extra = extra0 + boost
-        spent = time.thread_time() - c0 - follow_cpu
-        if attempt > 0 and spent + t_attempt > opt.time_budget_s:
-            break
-        t_a0 = time.thread_time()
-        valid = make_valid(extra, thin=False)
-        lead = next((lo for lo in (opt.lead_out_mm, 30.0, 10.0) if all(valid(x, 0.0, 0.0) for x in np.arange(0.0, lo + 1e-9, 1.0))), None)
-        if lead is None:
-            d0, n0 = dist.nearest(np.array([[0.0, 0.0, 0.0]]))
-            why = f"no gap wide enough at the guide exit: {n0[0]} is {d0[0]:.1f} mm from it"
-            return PlanResult(PlanReport(False, "no_gap", why, desc, plan_s=time.perf_counter() - t0))
-        prob = SearchProblem(np.array([lead, 0.0, 0.0]), pres, valid, low, high, planner=opt.planner, time_s=opt.search_time_s)
-        last_prob = prob
-        sr = search(prob)
-        states += sr.states_checked
-        rejected_pts = np.vstack([rejected_pts, sr.rejected_mm])
-        if not sr.found:
-            search_failures += 1
-            last_fail = ("search", "")
-            if search_failures >= 2:
-                break
-            continue
-        cand, tip, pre, tail, final = goals[sr.goal_index]
-        V = np.vstack([np.zeros((1, 3)), sr.points_mm, tip[None]])
-        prof = profile if tail is None else dataclasses.replace(profile, tail_mm=tail_len(tail))
-        res = _round_and_check(dist, prof, opt, V, cand.heading, valid)
-        t_attempt = max(t_attempt, time.thread_time() - t_a0)
-        if res[0] is None:
-            last_fail = res[1]
-            continue
-        pts, clear_pts, n_corners, kratio = res[0]
-        reach_res = None
-        if tail is not None:
-            pts = resample(np.vstack([pts, tail[1:]]), opt.step_mm)
-            u = arc_lengths(pts)
-            clear_pts = dist.distance(pts) - profile.required_distance(u, float(u[-1]), opt.margin_mm)
-            k = curvature(pts)
-            kratio = max(kratio, float(np.max(k[1:-1] / profile.curvature_limit_on_path(u, float(u[-1]))[1:-1])))
-            if u[-1] > L:
-                last_fail = ("target_unreachable", f"the way found is {u[-1]:.0f} mm long, longer than the {L:.0f} mm arm")
-                continue
-            if kratio > 1.03:
-                last_fail = (
-                    "bend_too_tight",
-                    f"the bend into the blend's stand-off asks {100 * kratio / 1.0:.0f} % of the passing section's planned limit",
-                )
-                continue
-            assert envelope is not None
-            from skills.planning.reach import blend_reach
 
-            reach_res = blend_reach(arm, pts, final.heading, envelope)
-            if not reach_res.ok:
-                last_fail = ("machining_reach", reach_res.reason)
-                continue
-        cand = final
-        length = float(arc_lengths(pts)[-1])
-        feeds = np.append(np.arange(0.0, length, 10.0), length)
-        cmin, cwhere, _cf = insertion_clearance(dist, profile, pts, cand.heading, feeds)
-        report = PlanReport(
-            True,
-            "",
-            "",
-            desc,
-            length_mm=length,
-            min_clearance_mm=cmin,
-            min_clearance_at=cwhere,
-            max_curvature_ratio=kratio,
-            view_tilt_deg=cand.tilt_deg,
-            goals_tried=len(kept),
-            goals_rejected=len(rejected_goals),
-            corners=n_corners,
-            planner=opt.planner,
-            states_checked=states,
-        )
-        if reach_res is not None:
-            report.blend_error_mm = reach_res.max_error_mm
-            report.blend_margin_mm_rad = reach_res.min_sigma_mm_rad
-            report.tool_bend_deg = reach_res.tool_bend_deg
-        if cmin < opt.margin_mm - 1e-6:
-            last_fail = ("body_clearance", f"the body comes within {cmin:.2f} mm of a surface during insertion ({cwhere})")
-            boost += 1.0  # the next search keeps farther from surfaces (the end-effector sticks out ahead of the tip at bends)
-            continue
-        report.plan_s = time.perf_counter() - t0 - follow_time
-        result = PlanResult(report, pts, cand.tcp_mm, cand.heading, clear_pts, rejected_pts, rejected_goals)
-        if opt.follow:
-            f_c0 = time.thread_time()
-            _follow(result, dist, arm, opt)
-            follow_cpu += time.thread_time() - f_c0
-            result._follow_cpu_s = follow_cpu
-            follow_time += result.report.follow_s
-            result.report.follow_s = follow_time
-            result.report.plans_refused = refused
-            failure = result.report.failure
-            if not result.report.ok and failure == "drift":
-                # the drift comes from where the path's bends meet the long base sections: a
-                # fresh random tree gives other bends (on stage 2, about one path in four drifts
-                # 5-6 mm, the rest 3.0-3.2 mm)
-                last_fail = (failure, result.report.reason)
-                refused += 1
-                if best_drift is None or _drift_of(result) < _drift_of(best_drift):
-                    best_drift = result
-                continue
-            if not result.report.ok and failure == "body_clearance" and attempt < len(schedule) - 1:
-                last_fail = (failure, result.report.reason)
-                refused += 1
-                boost += 1.5
-                continue
-        return result
-    if best_drift is not None:  # the attempts or the budget ran out: the least-drifting refused path, with its figures
-        best_drift.report.plans_refused = refused - 1
-        best_drift.report.follow_s = follow_time
-        return best_drift
-    kind, why = last_fail
-    if kind == "search" and last_prob is not None:
-        kind, why = _diagnose_no_path(dist, profile, opt, last_prob, make_valid(0.0, thin=True), pres, L)
-    return PlanResult(
-        PlanReport(
-            False,
-            kind,
-            why,
-            desc,
-            goals_tried=len(kept),
-            goals_rejected=len(rejected_goals),
-            planner=opt.planner,
-            states_checked=states,
-            plan_s=time.perf_counter() - t0 - follow_time,
-            follow_s=follow_time,
-        ),
-        rejected_mm=rejected_pts,
-        rejected_goals=rejected_goals,
-        _follow_cpu_s=follow_cpu,
+def _lead_out_mm(opt: PlanOptions, valid: Validity) -> float | None:
+    """The longest of ``lead_out_mm``, 30 and 10 mm that is clear straight out of the exit (None: none)."""
+    for lo in (opt.lead_out_mm, 30.0, 10.0):
+        if all(valid(x, 0.0, 0.0) for x in np.arange(0.0, lo + 1e-9, 1.0)):
+            return lo
+    return None
+
+
+def _search_way_in(run: _Run, space: _SearchSpace, att: _Attempts, valid: Validity, lead_mm: float) -> SearchResult:
+    """Stage 3: one search (a fresh random tree) from the lead-out to any goal's approach start."""
+    opt = run.opt
+    prob = SearchProblem(
+        np.array([lead_mm, 0.0, 0.0]),
+        space.approach_starts_mm,
+        valid,
+        space.low_mm,
+        space.high_mm,
+        planner=opt.planner,
+        time_s=opt.search_time_s,
     )
+    att.last_problem = prob
+    sr = search(prob)
+    att.states += sr.states_checked
+    att.rejected_mm = np.vstack([att.rejected_mm, sr.rejected_mm])
+    return sr
 
 
-def _blend_envelope(world: Any, arm: Arm, target: BladeTarget) -> Any:
-    """The blend the stand-off must allow for: the operator's size, else the world's defect with a margin."""
-    from skills.planning.reach import blend_envelope
-
-    defects = world.defects_on(target.blade)
-    span = target.span_position if target.span_position is not None else float(defects[0].span_position)
-    T = np.asarray(world.edge_frame(target.blade, float(span), base=True), dtype=float)
-    depth, length = 1.0, 3.0
-    if defects:  # a little deeper and longer than expected: the measured one may differ
-        depth, length = float(defects[0].depth_mm) + 0.2, float(defects[0].width_mm) + 0.5
-    depth = target.blend_depth_mm or depth
-    length = target.blend_length_mm or length
-    return blend_envelope(T, depth, length, cutter_diameter_mm=float(arm.end_effector.cutter_diameter_mm))
-
-
-def _machining_goals(
-    dist: WorldDistance,
-    arm: Arm,
-    opt: PlanOptions,
-    kept: list[tuple[GoalCandidate, np.ndarray, np.ndarray]],
-    envelope: Any,
-    rejected: list[tuple[GoalCandidate, str]],
-) -> tuple[list[tuple[GoalCandidate, np.ndarray, np.ndarray, np.ndarray | None, GoalCandidate]], str]:
-    """Stand-offs from which the tip stage reaches the whole blend, best reach margin first.
-
-    For each feasible view (in the planner's order) and each of 8 bending planes, the path is
-    to end with an arc of ``tool_bend_deg`` over ``tool_arc_mm`` into the stand-off, so the tip
-    stage is bent there; the search then aims for the arc's start. A stand-off is kept when
-    the arc and the end-effector are clear by the tip's radius plus the margin and the tip
-    stage, lying on an ideal path that ends so, tracks the blend's cutter path within the
-    blend's tolerance (:func:`skills.planning.reach.blend_reach`). Of those, the ones whose arc
-    starts heading the way the path comes in (from the guide exit) come first (10 deg bins),
-    then the best reach margin.
-
-    Returns:
-        (goals, reason when there are none).
-    """
-    from skills.planning.reach import blend_reach
-
-    ee = arm.end_effector.length_mm
-    need = float(arm.section_outer_radii_mm[-1]) + opt.margin_mm
-    theta = math.radians(opt.tool_bend_deg)
-    R = opt.tool_arc_mm / theta
-    phi = np.linspace(theta, 0.0, max(3, int(math.ceil(opt.tool_arc_mm / 2.0)) + 1))
-    scored: list[tuple[tuple[int, float], tuple[GoalCandidate, np.ndarray, np.ndarray, np.ndarray | None, GoalCandidate]]] = []
-    checks = 0
-    best_fail = (math.inf, "no stand-off leaves room for the bent tip stage the blend needs")
-    for c, tip, _pre in kept:
-        h = c.heading
-        a, b = _perp_basis(h)
-        for j in range(8):
-            if checks >= opt.machining_checks or len(scored) >= opt.machining_goals:
-                break
-            az = 2 * math.pi * j / 8
-            nv = math.cos(az) * a + math.sin(az) * b
-            arc = tip - R * np.sin(phi)[:, None] * h + R * (1 - np.cos(phi))[:, None] * nv
-            h0 = math.cos(theta) * h - math.sin(theta) * nv
-            d, names = dist.nearest(np.vstack([arc, _segment(tip, c.tcp_mm)]))
-            virt = GoalCandidate(arc[0] + ee * h0, h0, c.tilt_deg)
-            if d.min() < need:
-                rejected.append((c, f"no room for the bent tip stage: {names[int(np.argmin(d))]}"))
-                continue
-            ok, _kind, _why, vtip, vpre = _classify_goal(dist, virt, arm, opt)
-            if not ok:
-                rejected.append((c, "no room for the approach to the bent tip stage"))
-                continue
-            ideal = np.vstack([_segment(arc[0] - 200.0 * h0, arc[0], 2.0)[:-1], arc])
-            checks += 1
-            rr = blend_reach(arm, ideal, h, envelope, step_mm=0.1)  # a screen: the final path is checked at the blend's spacing
-            if not rr.ok:
-                rejected.append((c, rr.reason))
-                if rr.max_error_mm < best_fail[0]:
-                    best_fail = (rr.max_error_mm, rr.reason)
-                continue
-            # the way in arrives roughly from the guide exit: an arc whose start heads along it
-            # leaves the search's last corner small and behind the tip stage (a corner right
-            # behind the arc bends the tip stage into an S, whose tip-followed heading strays)
-            come = vpre - np.array([opt.lead_out_mm, 0.0, 0.0])
-            turn = math.degrees(math.acos(max(-1.0, min(1.0, float(come @ h0) / max(float(np.linalg.norm(come)), 1e-9)))))
-            scored.append(((round(turn / 10.0), -rr.min_sigma_mm_rad), (virt, vtip, vpre, arc, c)))
-    scored.sort(key=lambda t: t[0])
-    return [g for _s, g in scored], best_fail[1]
-
-
-def _diagnose_no_path(
-    dist: WorldDistance, profile: ArmProfile, opt: PlanOptions, prob: SearchProblem, thin_valid: Any, pres: np.ndarray, L: float
-) -> tuple[str, str]:
+def _diagnose_no_path(dist: WorldDistance, profile: ArmProfile, opt: PlanOptions, prob: SearchProblem, thin_valid: Validity) -> _Refusal:
     """Why the search failed: no gap for the body (a way exists for the tip alone) or none at all."""
     thin = SearchProblem(
         prob.start_mm, prob.goals_mm, thin_valid, prob.low_mm, prob.high_mm, planner="rrtconnect", time_s=min(2.0, opt.search_time_s)
@@ -709,7 +748,7 @@ def _diagnose_no_path(
     sr = search(thin)
     arm = profile.arm
     if not sr.found:
-        return (
+        return _Refusal(
             "no_gap",
             f"no way in: no gap wide enough even for the {2 * arm.section_outer_radii_mm[-1]:.0f} mm tip with a {opt.margin_mm:g} mm margin",
         )
@@ -721,16 +760,54 @@ def _diagnose_no_path(
     d, names = dist.nearest(pts)
     j = int(np.argmin(d - need))
     sec = int(profile.section_on_path(u[j : j + 1], P)[0])
-    return (
+    return _Refusal(
         "no_gap",
         f"no gap wide enough for the body: section {sec + 1} ({2 * arm.section_outer_radii_mm[sec]:.0f} mm) would pass "
         f"{names[j]} with {d[j]:.1f} mm from its centreline where it needs {need[j]:.1f} mm (a way exists only for the tip)",
     )
 
 
+# ----------------------------------------------------------------------------- 4. rounding and smoothing
+
+
+def _rounded_path(run: _Run, goal: Goal, sr: SearchResult, valid: Validity) -> _Path | _Refusal:
+    """Stage 4: the search's polyline to ``goal``'s tip, rounded, smoothed and checked."""
+    V = np.vstack([np.zeros((1, 3)), sr.points_mm, goal.tip_mm[None]])
+    prof = run.profile if goal.tool_arc_mm is None else dataclasses.replace(run.profile, tail_mm=goal.tool_arc_length_mm)
+    return _round_and_check(run.dist, prof, run.opt, V, goal.aim.heading, valid)
+
+
+def _drop_tight_corner(V: np.ndarray, scale: np.ndarray, bad: list[Corner], valid: Validity) -> tuple[np.ndarray, np.ndarray] | None:
+    """A corner too tight between short legs: drop an inner vertex where the straight line
+    between its neighbours is clear (a local shortcut the search did not take); None: none can be."""
+    for c in bad:
+        for i in (c.index, c.index - 1, c.index + 1):
+            if 1 < i < len(V) - 2 and all(valid(*p) for p in _segment(V[i - 1], V[i + 1], 1.5)):
+                return np.delete(V, i, axis=0), np.delete(scale, i)
+    return None
+
+
+def _smoothed(
+    dist: WorldDistance, profile: ArmProfile, opt: PlanOptions, pts: np.ndarray, slack: np.ndarray, heading: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The CasADi smoothing of a clear centreline: (points, arc lengths, slack), or None when
+    it fails or leaves the room the path has."""
+    from skills.planning.smooth import smooth_centreline
+
+    sm = smooth_centreline(pts, slack, profile, heading)
+    if sm is None:
+        return None
+    u2 = arc_lengths(sm)
+    need2 = profile.required_distance(u2, float(u2[-1]), opt.margin_mm)
+    slack2 = dist.distance(sm) - need2
+    if slack2.min() >= 0.0 and u2[-1] + profile.tail_mm <= profile.length_mm:
+        return sm, u2, slack2
+    return None
+
+
 def _round_and_check(
-    dist: WorldDistance, profile: ArmProfile, opt: PlanOptions, V: np.ndarray, heading: np.ndarray, valid: Any = None
-) -> tuple[tuple[np.ndarray, np.ndarray, int, float] | None, tuple[str, str]]:
+    dist: WorldDistance, profile: ArmProfile, opt: PlanOptions, V: np.ndarray, heading: np.ndarray, valid: Validity | None = None
+) -> _Path | _Refusal:
     """Round the corners, smooth, and check clearance and curvature; tighten corners that cut too close."""
     scale = np.ones(len(V))
     arm = profile.arm
@@ -738,23 +815,13 @@ def _round_and_check(
         fr = fillet_path(V, profile, preferred_radius_mm=opt.preferred_radius_mm, radius_scale=scale, step_mm=1.0)
         bad = [c for c in fr.corners if not c.ok]
         if bad and valid is not None:
-            # a corner too tight between short legs: drop an inner vertex where the straight
-            # line between its neighbours is clear (a local shortcut the search did not take)
-            dropped = False
-            for c in bad:
-                for i in (c.index, c.index - 1, c.index + 1):
-                    if 1 < i < len(V) - 2 and all(valid(*p) for p in _segment(V[i - 1], V[i + 1], 1.5)):
-                        V = np.delete(V, i, axis=0)
-                        scale = np.delete(scale, i)
-                        dropped = True
-                        break
-                if dropped:
-                    break
-            if dropped:
+            shortcut = _drop_tight_corner(V, scale, bad, valid)
+            if shortcut is not None:
+                V, scale = shortcut
                 continue
         if bad:
             c = bad[0]
-            return None, (
+            return _Refusal(
                 "bend_too_tight",
                 f"bend too tight for section {c.section + 1}: a {math.degrees(c.angle_rad):.0f} deg turn at {c.path_arc_mm:.0f} mm along the path "
                 f"needs a radius of at most {c.radius_mm:.0f} mm there, and a {arm.section_lengths_mm[c.section]:.0f} mm section bending at most "
@@ -764,33 +831,27 @@ def _round_and_check(
         u = arc_lengths(pts)
         plen = float(u[-1])
         if plen + profile.tail_mm > profile.length_mm:
-            return None, ("target_unreachable", f"the way found is {plen:.0f} mm long, longer than the {profile.length_mm:.0f} mm arm")
+            return _Refusal("target_unreachable", f"the way found is {plen:.0f} mm long, longer than the {profile.length_mm:.0f} mm arm")
         need = profile.required_distance(u, plen, opt.margin_mm)
         d = dist.distance(pts)
         slack = d - need
         if slack.min() >= 0.0:
             if opt.smooth:
-                from skills.planning.smooth import smooth_centreline
-
-                sm = smooth_centreline(pts, slack, profile, heading)
+                sm = _smoothed(dist, profile, opt, pts, slack, heading)
                 if sm is not None:
-                    u2 = arc_lengths(sm)
-                    need2 = profile.required_distance(u2, float(u2[-1]), opt.margin_mm)
-                    slack2 = dist.distance(sm) - need2
-                    if slack2.min() >= 0.0 and u2[-1] + profile.tail_mm <= profile.length_mm:
-                        pts, u, plen, need, slack = sm, u2, float(u2[-1]), need2, slack2
+                    pts, u, slack = sm
+                    plen = float(u[-1])
             k = curvature(pts)
             lim = profile.curvature_limit_on_path(u, plen)
             kratio = float(np.max(k[1:-1] / lim[1:-1])) if len(pts) > 2 else 0.0
             if kratio > 1.03:
                 j = int(np.argmax(k[1:-1] / lim[1:-1])) + 1
                 sec = int(profile.section_on_path(u[j : j + 1], plen)[0])
-                return None, (
-                    "bend_too_tight",
-                    f"bend too tight for section {sec + 1} at {u[j]:.0f} mm along the path ({1 / k[j]:.0f} mm radius)",
+                return _Refusal(
+                    "bend_too_tight", f"bend too tight for section {sec + 1} at {u[j]:.0f} mm along the path ({1 / k[j]:.0f} mm radius)"
                 )
             n_corners = sum(1 for c in fr.corners if c.radius_mm > 0)
-            return (pts, slack, n_corners, kratio), ("", "")
+            return _Path(pts, slack, n_corners, kratio)
         # which corners cut too close: tighten them
         bad_u = u[slack < 0.0]
         hit = False
@@ -800,20 +861,109 @@ def _round_and_check(
                 scale[c.index] *= 0.5
                 hit = True
         if not hit:
-            j = int(np.argmin(slack))
-            names = dist.nearest(pts[j : j + 1])[1]
-            sec = int(profile.section_on_path(u[j : j + 1], plen)[0])
-            return None, (
-                "no_gap",
-                f"no gap wide enough for section {sec + 1}: {names[0]} at {d[j]:.1f} mm where it needs {need[j]:.1f} mm",
-            )
+            return _no_gap_at(dist, profile, pts, u, plen, d, need, slack, "")
+    return _no_gap_at(dist, profile, pts, u, plen, d, need, slack, " to turn")
+
+
+def _no_gap_at(
+    dist: WorldDistance,
+    profile: ArmProfile,
+    pts: np.ndarray,
+    u: np.ndarray,
+    plen: float,
+    d: np.ndarray,
+    need: np.ndarray,
+    slack: np.ndarray,
+    doing: str,
+) -> _Refusal:
+    """The refusal of a rounded path that cuts too close where no corner can be tightened."""
     j = int(np.argmin(slack))
     names = dist.nearest(pts[j : j + 1])[1]
     sec = int(profile.section_on_path(u[j : j + 1], plen)[0])
-    return None, (
-        "no_gap",
-        f"no gap wide enough for section {sec + 1} to turn: {names[0]} at {d[j]:.1f} mm where it needs {need[j]:.1f} mm",
+    return _Refusal(
+        "no_gap", f"no gap wide enough for section {sec + 1}{doing}: {names[0]} at {d[j]:.1f} mm where it needs {need[j]:.1f} mm"
     )
+
+
+def _end_with_tool_arc(run: _Run, goal: Goal, path: _Path) -> tuple[_Path, ReachResult | None] | _Refusal:
+    """For a blend's goal, the rounded path with the tool arc appended, checked for length,
+    curvature and the tip stage's reach of the whole blend (:func:`blend_reach`); the path
+    itself otherwise."""
+    if goal.tool_arc_mm is None:
+        return path, None
+    opt, profile, L = run.opt, run.profile, run.arm.total_length_mm
+    pts = resample(np.vstack([path.points_mm, goal.tool_arc_mm[1:]]), opt.step_mm)
+    u = arc_lengths(pts)
+    clear_pts = run.dist.distance(pts) - profile.required_distance(u, float(u[-1]), opt.margin_mm)
+    k = curvature(pts)
+    kratio = max(path.curvature_ratio, float(np.max(k[1:-1] / profile.curvature_limit_on_path(u, float(u[-1]))[1:-1])))
+    if u[-1] > L:
+        return _Refusal("target_unreachable", f"the way found is {u[-1]:.0f} mm long, longer than the {L:.0f} mm arm")
+    if kratio > 1.03:
+        return _Refusal(
+            "bend_too_tight", f"the bend into the blend's stand-off asks {100 * kratio / 1.0:.0f} % of the passing section's planned limit"
+        )
+    assert run.envelope is not None  # set with the blend's goals
+    reach_res = blend_reach(run.arm, pts, goal.final.heading, run.envelope)
+    if not reach_res.ok:
+        return _Refusal("machining_reach", reach_res.reason)
+    return _Path(pts, clear_pts, path.corners, kratio), reach_res
+
+
+# ----------------------------------------------------------------------------- 5. the body's clearance, the report
+
+
+def _check_insertion(
+    run: _Run, goal: Goal, path: _Path, reach_res: ReachResult | None, att: _Attempts, n_goals: int
+) -> PlanResult | _Refusal:
+    """Stage 5: the whole tapered body's clearance over an ideal follow-the-leader insertion
+    (every 10 mm of feed); the result with its report when it keeps the margin."""
+    opt, final = run.opt, goal.final
+    length = float(arc_lengths(path.points_mm)[-1])
+    feeds = np.append(np.arange(0.0, length, 10.0), length)
+    cmin, cwhere, _cf = insertion_clearance(run.dist, run.profile, path.points_mm, final.heading, feeds)
+    if cmin < opt.margin_mm - 1e-6:
+        return _Refusal("body_clearance", f"the body comes within {cmin:.2f} mm of a surface during insertion ({cwhere})")
+    report = _plan_report(run, goal, path, reach_res, att, n_goals, length, (cmin, cwhere))
+    return PlanResult(report, path.points_mm, final.tcp_mm, final.heading, path.clearance_mm, att.rejected_mm, run.rejected_goals)
+
+
+def _plan_report(
+    run: _Run,
+    goal: Goal,
+    path: _Path,
+    reach_res: ReachResult | None,
+    att: _Attempts,
+    n_goals: int,
+    length_mm: float,
+    clearance: tuple[float, str],
+) -> PlanReport:
+    """The report of a path that passed the checks so far (tip-following adds its figures)."""
+    report = PlanReport(
+        True,
+        "",
+        "",
+        run.target.describe(),
+        length_mm=length_mm,
+        min_clearance_mm=clearance[0],
+        min_clearance_at=clearance[1],
+        max_curvature_ratio=path.curvature_ratio,
+        view_tilt_deg=goal.final.tilt_deg,
+        goals_tried=n_goals,
+        goals_rejected=len(run.rejected_goals),
+        corners=path.corners,
+        planner=run.opt.planner,
+        states_checked=att.states,
+        plan_s=time.perf_counter() - run.t0 - att.follow_s,
+    )
+    if reach_res is not None:
+        report.blend_error_mm = reach_res.max_error_mm
+        report.blend_margin_mm_rad = reach_res.min_sigma_mm_rad
+        report.tool_bend_deg = reach_res.tool_bend_deg
+    return report
+
+
+# ----------------------------------------------------------------------------- 6. tip-following, replanning
 
 
 def _drift_of(result: PlanResult) -> float:
@@ -857,6 +1007,120 @@ def _follow(result: PlanResult, dist: WorldDistance, arm: Arm, opt: PlanOptions)
     elif worst[0] < opt.margin_mm - 1e-6:
         rep.ok, rep.failure = False, "body_clearance"
         rep.reason = f"under tip-following the body comes within {worst[0]:.2f} mm of a surface ({worst[1]}) at insertion {worst[2]:.0f} mm"
+
+
+def _tip_follow_check(run: _Run, result: PlanResult, att: _Attempts) -> None:
+    """Stage 6: tip-following on the result (:func:`_follow`), its time counted over every attempt."""
+    f_c0 = time.thread_time()
+    _follow(result, run.dist, run.arm, run.opt)
+    att.follow_cpu_s += time.thread_time() - f_c0
+    result._follow_cpu_s = att.follow_cpu_s
+    att.follow_s += result.report.follow_s
+    result.report.follow_s = att.follow_s
+    result.report.plans_refused = att.refused
+
+
+def _replan_after_tip_following(result: PlanResult, att: _Attempts, last_attempt: bool) -> bool:
+    """Whether a path tip-following refused is to be replanned (a fresh search): on drift
+    (keeping the least-drifting one in case the attempts run out), or when the actual body
+    came within the margin (asking more room of the next search), unless this was the last
+    attempt."""
+    rep = result.report
+    if rep.ok:
+        return False
+    if rep.failure == "drift":
+        # the drift comes from where the path's bends meet the long base sections: a fresh
+        # random tree gives other bends (on stage 2, about one path in four drifts 5-6 mm,
+        # the rest 3.0-3.2 mm)
+        att.last_fail = _Refusal(rep.failure, rep.reason)
+        att.refused += 1
+        if att.least_drift is None or _drift_of(result) < _drift_of(att.least_drift):
+            att.least_drift = result
+        return True
+    if rep.failure == "body_clearance" and not last_attempt:
+        att.last_fail = _Refusal(rep.failure, rep.reason)
+        att.refused += 1
+        att.boost_mm += 1.5
+        return True
+    return False
+
+
+def _search_and_check(run: _Run, goals: list[Goal]) -> PlanResult:
+    """Stages 3-6 over fresh searches until a path passes, or the attempts or the time budget
+    run out: search, round and smooth, end with the tool arc, check the body's clearance,
+    tip-follow; a refusal at any stage is followed by a fresh search."""
+    opt = run.opt
+    space = _SearchSpace(run, goals)
+    att = _Attempts()
+    schedule = [opt.search_extra_mm] * opt.attempts + [opt.search_extra_mm + 2.0]
+    # the budget counts the planning thread's CPU time: on a shared machine wall time mostly
+    # measures the others (and in a mission the executive's threads share the process)
+    c0 = time.thread_time()
+    for attempt, extra0 in enumerate(schedule):
+        extra = extra0 + att.boost_mm
+        spent = time.thread_time() - c0 - att.follow_cpu_s
+        if attempt > 0 and spent + att.longest_attempt_cpu_s > opt.time_budget_s:
+            break
+        t_a0 = time.thread_time()
+        valid = space.valid_for_body(extra)
+        lead = _lead_out_mm(opt, valid)
+        if lead is None:
+            d0, n0 = run.dist.nearest(np.array([[0.0, 0.0, 0.0]]))
+            return run.refused("no_gap", f"no gap wide enough at the guide exit: {n0[0]} is {d0[0]:.1f} mm from it")
+        sr = _search_way_in(run, space, att, valid, lead)
+        if not sr.found:
+            att.search_failures += 1
+            att.last_fail = _Refusal("search", "")
+            if att.search_failures >= 2:
+                break
+            continue
+        goal = goals[sr.goal_index]
+        rounded = _rounded_path(run, goal, sr, valid)
+        att.longest_attempt_cpu_s = max(att.longest_attempt_cpu_s, time.thread_time() - t_a0)
+        ended = rounded if isinstance(rounded, _Refusal) else _end_with_tool_arc(run, goal, rounded)
+        if isinstance(ended, _Refusal):
+            att.last_fail = ended
+            continue
+        checked = _check_insertion(run, goal, ended[0], ended[1], att, len(goals))
+        if isinstance(checked, _Refusal):
+            att.last_fail = checked
+            att.boost_mm += 1.0  # the next search keeps farther from surfaces (the end-effector sticks out ahead of the tip at bends)
+            continue
+        if opt.follow:
+            _tip_follow_check(run, checked, att)
+            if _replan_after_tip_following(checked, att, last_attempt=attempt == len(schedule) - 1):
+                continue
+        return checked
+    return _no_accepted_path(run, space, att, len(goals))
+
+
+def _no_accepted_path(run: _Run, space: _SearchSpace, att: _Attempts, n_goals: int) -> PlanResult:
+    """When the attempts or the budget ran out: the least-drifting refused path with its
+    figures, else the last refusal (a failed search diagnosed: no gap for the body, or none)."""
+    if att.least_drift is not None:
+        att.least_drift.report.plans_refused = att.refused - 1
+        att.least_drift.report.follow_s = att.follow_s
+        return att.least_drift
+    fail = att.last_fail
+    if fail.failure == "search" and att.last_problem is not None:
+        fail = _diagnose_no_path(run.dist, run.profile, run.opt, att.last_problem, space.valid_for_tip())
+    return PlanResult(
+        PlanReport(
+            False,
+            fail.failure,
+            fail.reason,
+            run.target.describe(),
+            goals_tried=n_goals,
+            goals_rejected=len(run.rejected_goals),
+            planner=run.opt.planner,
+            states_checked=att.states,
+            plan_s=time.perf_counter() - run.t0 - att.follow_s,
+            follow_s=att.follow_s,
+        ),
+        rejected_mm=att.rejected_mm,
+        rejected_goals=run.rejected_goals,
+        _follow_cpu_s=att.follow_cpu_s,
+    )
 
 
 def path_file_text(result: PlanResult, *, name: str = "planned", step_mm: float = 5.0) -> str:
