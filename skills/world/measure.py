@@ -23,13 +23,15 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
-from typing import Any
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 
-from skills.world.cameras import Intrinsics
+from skills.models.arm import Cameras
+from skills.pack.protocol import CameraFrame
+from skills.world.cameras import Intrinsics, Renderer
+from skills.world.material import BladeMaterial
 from skills.world.meshes import section_rings_un
 from skills.world.model import World
 
@@ -336,30 +338,22 @@ def _edge_bias_u(
     return float((e1 + s1 * d1)[0])
 
 
-_REFERENCE: dict[tuple[int, Any], tuple[World, Any, Any, Any]] = {}
+_REFERENCE: dict[tuple[int, tuple[Cameras, str, float]], tuple[World, Renderer, BladeMaterial, BladeMaterial]] = {}
 _REFERENCE_LOCK = threading.RLock()
 
 
-def _reference_renderer(world: World, blade: str, K: Intrinsics, baseline_mm: float, gamma: float) -> tuple[Any, Any, Any] | None:
+def _reference_renderer(
+    world: World, blade: str, K: Intrinsics, baseline_mm: float, gamma: float
+) -> tuple[Renderer, BladeMaterial, BladeMaterial] | None:
     """A noise-free renderer of the world for the camera model of these intrinsics, with two
     materials of ``blade``: the undamaged nominal edge and one for an expected profile; None
-    without Embree or for intrinsics that are not the robot file's pinhole model."""
-    from skills.models.arm import Cameras
-
-    try:
-        from skills.world.cameras import Renderer
-        from skills.world.material import BladeMaterial
-    except ImportError:  # pragma: no cover - depends on the install
-        return None
+    for intrinsics that are not the robot file's pinhole model."""
     cams = Cameras(float(baseline_mm), 2.0 * math.atan(0.5 * K.width / K.fx), int(K.width), int(K.height))
     key = (id(world), (cams, blade, round(gamma, 6)))
     hit = _REFERENCE.get(key)
     if hit is not None and hit[0] is world:
         return hit[1], hit[2], hit[3]
-    try:
-        r = Renderer(world, cams, noise_dn=0.0, gamma=gamma)
-    except ImportError:  # pragma: no cover - depends on the install
-        return None
+    r = Renderer(world, cams, noise_dn=0.0, gamma=gamma)
     if abs(r.K.fx - K.fx) > 1e-6 * K.fx or abs(r.K.cx - K.cx) > 1e-6 or abs(r.K.cy - K.cy) > 1e-6:
         return None
     nominal = BladeMaterial(world, blade, as_built=False)
@@ -380,7 +374,7 @@ def render_reference_pair(
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """The pair the cameras would see from these poses (camera model: pinhole, the tip's light,
     the renderer's shading, no noise) if ``blade``'s leading edge were undamaged, or cut to
-    ``profile`` (span stations mm from the hub, depth mm); None without a renderer.
+    ``profile`` (span stations mm from the hub, depth mm); None for intrinsics that are not the robot file's camera model.
 
     The right camera is where its frame says (``cam_right_engine``: the two images of a pair
     are captured one after the other, and an arm still settling has moved a little between
@@ -429,7 +423,7 @@ def reference_edge_u(
     lie on the nose, not at u = 0 (the silhouette of a round edge is not its apex, each camera
     sees a different tangent point, and a fraction of a pixel of difference between the two is
     hundredths of a mm of depth). Only nominal geometry and the images' own poses are used,
-    nothing of the defect. None when no renderer is available (embreex missing).
+    nothing of the defect. None for intrinsics that are not the robot file's camera model, or too few edge rows.
     """
     pair = render_reference_pair(world, blade, cam_left_engine, K, baseline_mm, gamma, cam_right_engine=cam_right_engine)
     if pair is None:
@@ -463,7 +457,7 @@ def expected_measurement(
     cut back less than the depth of its silhouette's tangent point reads as undamaged) and the
     measurement's own small biases. ``notch_threshold_mm`` and ``clean_margin_mm`` go to
     :func:`measure_defect` (pass the real measurement's threshold, so that both class the rows
-    alike). None without a renderer or when the synthetic pair shows no measurable edge."""
+    alike). None for intrinsics that are not the robot file's camera model, or when the synthetic pair shows no measurable edge."""
     cam_e = world.engine_from_base @ np.asarray(left_pose_base, dtype=float)
     cam_r = None if right_pose_base is None else world.engine_from_base @ np.asarray(right_pose_base, dtype=float)
     pair = render_reference_pair(
@@ -490,8 +484,8 @@ def expected_measurement(
 
 
 def measure_defect(
-    left: object,
-    right: object,
+    left: CameraFrame | np.ndarray,
+    right: CameraFrame | np.ndarray,
     *,
     world: World,
     blade: str,
@@ -505,6 +499,13 @@ def measure_defect(
     clean_margin_mm: float = 0.0,
 ) -> Defect:
     """Find and measure the notch on a blade's leading edge from a stereo pair.
+
+    Stages: the pair's images and poses (:func:`_stereo_input`), where the nominal edge lies
+    in the image (:func:`_predicted_edge`), the edge's points in the blade's section
+    coordinates (:func:`_edge_in_section`), the undamaged edge's line and the notch threshold
+    (:func:`_edge_profile`), the notch's extent (:func:`_longest_notch_run`), where the pair
+    places the undamaged edge's silhouette (:func:`_silhouette_u`), the notch model's fit
+    (:func:`_fit_notch`) and its uncertainty (:func:`_fit_uncertainty_mm`).
 
     Args:
         left, right: ``skills.pack.protocol.CameraFrame`` (pose and intrinsics come with them) or
@@ -531,26 +532,131 @@ def measure_defect(
     Raises:
         MeasurementError: the edge is not in view or too few rows could be triangulated.
     """
-    from skills.pack.protocol import CameraFrame
+    pair = _stereo_input(left, right, left_pose, intrinsics, baseline_mm, right_pose)
+    row, _k = world.blade(blade)
+    cam_e = world.engine_from_base @ pair.left_pose  # left camera in the engine frame
+    pred = _predicted_edge(world, blade, cam_e, pair.K)
+    edge = _edge_in_section(world, blade, pair, cam_e, pred, gamma)
+    prof = _edge_profile(edge, notch_threshold_mm, clean_margin_mm)
+    px_mm = pred.z_mid_mm / pair.K.fx
+    if prof.in_notch.sum() < 3:
+        return Defect(
+            0.0,
+            0.0,
+            0.0,
+            4.0 * prof.sigma_mm + px_mm,
+            found=False,
+            rows=len(edge.u_mm),
+            profile_w_mm=prof.w_mm,
+            profile_depth_mm=prof.setback_mm,
+            profile_clean=prof.clean,
+            notch_threshold_mm=prof.threshold_mm,
+            edge_noise_mm=prof.sigma_mm,
+            blade=blade,
+            span_length_mm=row.span_mm,
+        )
+    wc0, L0, D0 = _longest_notch_run(prof, px_mm)
+    u_sil = _silhouette_u(world, blade, pair, cam_e, pred, gamma, wc0, float(np.median(edge.points[prof.on_line, 4])), reference)
+    fit = _fit_notch(prof, wc0, L0, D0, u_sil)
+    unc = _fit_uncertainty_mm(fit, px_mm, u_sil)
+    D, wc, L = (float(v) for v in fit.result.x)
+    eye = cam_e[:3, 3]
+    centre_e = world.blade_local_to_engine(blade, np.array([[prof.line[0] + prof.line[1] * wc, 0.0, wc]]))[0]
+    centre_b = world.to_base(centre_e.reshape(1, 3))[0]
+    Efr = world.edge_frame(blade, wc / row.span_mm, base=True)
+    prof_raw = np.where(prof.setback_mm > prof.threshold_mm, prof.setback_mm + u_sil, prof.setback_mm)
+    return Defect(
+        depth_mm=D,
+        length_mm=abs(L),
+        span_position=wc / row.span_mm,
+        uncertainty_mm=unc,
+        found=True,
+        shape=fit.shape,
+        centre_base_mm=(float(centre_b[0]), float(centre_b[1]), float(centre_b[2])),
+        standoff_mm=float(np.linalg.norm(centre_e - eye)),
+        rows=int(len(edge.u_mm)),
+        profile_w_mm=prof.w_mm,
+        profile_depth_mm=_smooth_profile(prof_raw),
+        profile_depth_raw_mm=prof_raw,
+        profile_clean=prof.clean,
+        notch_threshold_mm=prof.threshold_mm,
+        edge_noise_mm=prof.sigma_mm,
+        edge_offset_mm=u_sil,
+        blade=blade,
+        span_length_mm=row.span_mm,
+        edge_point_mm=(float(centre_b[0]), float(centre_b[1]), float(centre_b[2])),
+        span_dir=(float(Efr[0, 0]), float(Efr[1, 0]), float(Efr[2, 0])),
+        chord_dir=(float(Efr[0, 1]), float(Efr[1, 1]), float(Efr[2, 1])),
+    )
 
-    Rp: np.ndarray | None
+
+@dataclass(frozen=True, eq=False)
+class _StereoInput:
+    """The pair's images (H, W), the left camera's pose (base frame), the right's (None: the
+    baseline along the left's x), the intrinsics and the baseline in mm."""
+
+    left: np.ndarray
+    right: np.ndarray
+    left_pose: np.ndarray
+    right_pose: np.ndarray | None
+    K: Intrinsics
+    baseline_mm: float
+
+    @property
+    def right_in_left(self) -> np.ndarray | None:
+        """The right camera's pose in the left's frame (None: rectified along the left's x)."""
+        return None if self.right_pose is None else np.linalg.inv(self.left_pose) @ self.right_pose
+
+
+def _stereo_input(
+    left: CameraFrame | np.ndarray,
+    right: CameraFrame | np.ndarray,
+    left_pose: np.ndarray | None,
+    intrinsics: Intrinsics | None,
+    baseline_mm: float | None,
+    right_pose: np.ndarray | None,
+) -> _StereoInput:
+    """The images, poses and intrinsics of two camera frames, or of plain images with their geometry."""
     if isinstance(left, CameraFrame) and isinstance(right, CameraFrame):
-        imgL = np.frombuffer(left.pixels, dtype=np.uint8).reshape(left.height, left.width)
-        imgR = np.frombuffer(right.pixels, dtype=np.uint8).reshape(right.height, right.width)
         Lp = np.array(left.pose, dtype=float).reshape(4, 4)
         Rp = np.array(right.pose, dtype=float).reshape(4, 4)
-        K = Intrinsics(left.width, left.height, left.fx, left.fy, left.cx, left.cy)
-        B = float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3]))
-    else:
-        if left_pose is None or intrinsics is None or baseline_mm is None:
-            raise ValueError("plain images need left_pose, intrinsics and baseline_mm")
-        imgL, imgR = np.asarray(left), np.asarray(right)
-        Lp, K, B = np.asarray(left_pose, dtype=float), intrinsics, float(baseline_mm)
-        Rp = None if right_pose is None else np.asarray(right_pose, dtype=float)
+        return _StereoInput(
+            np.frombuffer(left.pixels, dtype=np.uint8).reshape(left.height, left.width),
+            np.frombuffer(right.pixels, dtype=np.uint8).reshape(right.height, right.width),
+            Lp,
+            Rp,
+            Intrinsics(left.width, left.height, left.fx, left.fy, left.cx, left.cy),
+            float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3])),
+        )
+    if isinstance(left, CameraFrame) or isinstance(right, CameraFrame):
+        raise ValueError("give two camera frames or two images, not one of each")
+    if left_pose is None or intrinsics is None or baseline_mm is None:
+        raise ValueError("plain images need left_pose, intrinsics and baseline_mm")
+    right_in_base = None if right_pose is None else np.asarray(right_pose, dtype=float)
+    return _StereoInput(
+        np.asarray(left), np.asarray(right), np.asarray(left_pose, dtype=float), right_in_base, intrinsics, float(baseline_mm)
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class _EdgePrediction:
+    """Where the nominal leading edge lies in the left image.
+
+    Attributes:
+        x_px: (H,) predicted edge column per image row (-1e6 where the edge is not in the image).
+        z_mid_mm: the edge's typical depth in front of the camera.
+        side: +1 when the blade lies toward +x of the edge in the image, else -1.
+    """
+
+    x_px: np.ndarray
+    z_mid_mm: float
+    side: int
+
+
+def _predicted_edge(world: World, blade: str, cam_e: np.ndarray, K: Intrinsics) -> _EdgePrediction:
+    """The nominal blade's leading edge projected into the left image (``cam_e``: the left camera in the engine frame)."""
     row, _k = world.blade(blade)
-    cam_e = world.engine_from_base @ Lp  # left camera in the engine frame
     eye = cam_e[:3, 3]
-    # predicted edge in the image (nominal blade)
     w_s = np.linspace(0.0, row.span_mm, 400)
     le = world.blade_local_to_engine(blade, np.column_stack([np.zeros_like(w_s), np.zeros_like(w_s), w_s]))
     le_c = (le - eye) @ cam_e[:3, :3]
@@ -565,23 +671,71 @@ def measure_defect(
     if not np.isfinite(x_pred).any():
         raise MeasurementError(f"the leading edge of {blade} is not in the image")
     x_pred = np.where(np.isfinite(x_pred), x_pred, -1e6)
-    z_mid = (
-        float(np.median(le_c[front, 2][(v_img >= 0) & (v_img < K.height)]))
-        if ((v_img >= 0) & (v_img < K.height)).any()
-        else float(le_c[front, 2].mean())
-    )
+    in_image = (v_img >= 0) & (v_img < K.height)
+    z_mid = float(np.median(le_c[front, 2][in_image])) if in_image.any() else float(le_c[front, 2].mean())
     # which side of the edge the blade lies on, in the image
     le_mid = world.blade_local_to_engine(blade, np.array([[0.0, 0.0, 0.5 * row.span_mm], [2.0, 0.0, 0.5 * row.span_mm]]))
     c2 = (le_mid - eye) @ cam_e[:3, :3]
     side = 1 if (c2[1, 0] / c2[1, 2] - c2[0, 0] / c2[0, 2]) > 0 else -1
-    rel = None if Rp is None else np.linalg.inv(Lp) @ Rp  # the right camera in the left's frame
-    pts = edge_points(imgL, imgR, K, B, x_pred, side, K.fx * B / max(z_mid, 1.0), gamma, right_in_left=rel)
+    return _EdgePrediction(x_pred, z_mid, side)
+
+
+@dataclass(frozen=True, eq=False)
+class _SectionEdge:
+    """The triangulated edge: :func:`edge_points`' rows (N, 5) and each point's chordwise
+    ``u_mm`` and spanwise ``w_mm`` in the blade's section coordinates."""
+
+    points: np.ndarray
+    u_mm: np.ndarray
+    w_mm: np.ndarray
+
+
+def _edge_in_section(world: World, blade: str, pair: _StereoInput, cam_e: np.ndarray, pred: _EdgePrediction, gamma: float) -> _SectionEdge:
+    """Edge extraction: the edge located and triangulated row by row, in section coordinates
+    (the camera pose gives the orientation, the images the position)."""
+    K, B = pair.K, pair.baseline_mm
+    disparity = K.fx * B / max(pred.z_mid_mm, 1.0)
+    pts = edge_points(pair.left, pair.right, K, B, pred.x_px, pred.side, disparity, gamma, right_in_left=pair.right_in_left)
     if len(pts) < 20:
         raise MeasurementError(f"only {len(pts)} image rows show the leading edge in both cameras (need 20)")
-    P_e = pts[:, 1:4] @ cam_e[:3, :3].T + eye
+    P_e = pts[:, 1:4] @ cam_e[:3, :3].T + cam_e[:3, 3]
     unw = world.point_to_blade_local(blade, P_e)
-    u, w = unw[:, 0], unw[:, 2]
-    # undamaged edge: robust line u = a + b w
+    return _SectionEdge(pts, unw[:, 0], unw[:, 2])
+
+
+@dataclass(frozen=True, eq=False)
+class _EdgeProfile:
+    """The edge's set-back from the undamaged edge's line, along the span.
+
+    Attributes:
+        line: (a, b) of the undamaged edge's line u = a + b w.
+        on_line: per edge point, whether the robust fit kept it (the undamaged rows).
+        sigma_mm: the undamaged rows' scatter about the line (1 sigma).
+        threshold_mm: the set-back beyond which a row is in the notch.
+        in_notch: per edge point, set back past the threshold.
+        w_mm, setback_mm: the rows sorted along the span, and their set-back.
+        clean: per sorted row, its whole averaging window set back past the threshold and the margin.
+    """
+
+    line: tuple[float, float]
+    on_line: np.ndarray
+    sigma_mm: float
+    threshold_mm: float
+    in_notch: np.ndarray
+    w_mm: np.ndarray
+    setback_mm: np.ndarray
+    clean: np.ndarray
+
+    @property
+    def in_notch_sorted(self) -> np.ndarray:
+        """:attr:`in_notch` in the order of :attr:`w_mm`."""
+        return self.setback_mm > self.threshold_mm
+
+
+def _edge_profile(edge: _SectionEdge, notch_threshold_mm: float | None, clean_margin_mm: float) -> _EdgeProfile:
+    """The undamaged edge: a line u = a + b w fitted robustly (the set-back rows dropped); the
+    threshold (five times its scatter, at least 0.03 mm, unless given) and the profile."""
+    u, w = edge.u_mm, edge.w_mm
     keep = np.ones(len(u), dtype=bool)
     for _ in range(6):
         A = np.column_stack([np.ones(keep.sum()), w[keep]])
@@ -593,34 +747,27 @@ def measure_defect(
             break
         keep = new_keep
     res = u - (coef[0] + coef[1] * w)
-    sig = float(np.std(res[keep])) + 1e-4
-    dark_ratio = float(np.median(pts[keep, 4]))
-    px_mm = z_mid / K.fx
-    thr = max(5.0 * sig, 0.03) if notch_threshold_mm is None else float(notch_threshold_mm)
-    notch = res > thr
+    sigma = float(np.std(res[keep])) + 1e-4
+    thr = max(5.0 * sigma, 0.03) if notch_threshold_mm is None else float(notch_threshold_mm)
     w_sorted = np.argsort(w)
-    prof_w, prof_d = w[w_sorted], res[w_sorted]
-    clean = _clean_rows(prof_d > thr + clean_margin_mm)
-    if notch.sum() < 3:
-        return Defect(
-            0.0,
-            0.0,
-            0.0,
-            4.0 * sig + px_mm,
-            found=False,
-            rows=len(u),
-            profile_w_mm=prof_w,
-            profile_depth_mm=prof_d,
-            profile_clean=clean,
-            notch_threshold_mm=thr,
-            edge_noise_mm=sig,
-            blade=blade,
-            span_length_mm=row.span_mm,
-        )
-    # the notch: the longest run of set-back rows along the span
-    nz = notch[w_sorted]
+    prof_d = res[w_sorted]
+    return _EdgeProfile(
+        line=(float(coef[0]), float(coef[1])),
+        on_line=keep,
+        sigma_mm=sigma,
+        threshold_mm=thr,
+        in_notch=res > thr,
+        w_mm=w[w_sorted],
+        setback_mm=prof_d,
+        clean=_clean_rows(prof_d > thr + clean_margin_mm),
+    )
+
+
+def _longest_notch_run(prof: _EdgeProfile, px_mm: float) -> tuple[float, float, float]:
+    """The notch: the longest run of set-back rows along the span; (centre w mm, length mm (at
+    least 4 pixels), deepest set-back mm), the fit's starting point."""
     best_run, cur, start, best = 0, 0, 0, (0, 0)
-    for i, f in enumerate(nz):
+    for i, f in enumerate(prof.in_notch_sorted):
         if f:
             if cur == 0:
                 start = i
@@ -630,33 +777,63 @@ def measure_defect(
         else:
             cur = 0
     i0, i1 = best
-    wc0 = 0.5 * (prof_w[i0] + prof_w[i1])
-    L0 = max(prof_w[i1] - prof_w[i0], 4 * px_mm)
-    D0 = float(prof_d[i0 : i1 + 1].max())
-    cam_r_e = None if Rp is None else world.engine_from_base @ Rp
-    ref = (
-        reference_edge_u(world, blade, cam_e, K, B, x_pred, side, K.fx * B / max(z_mid, 1.0), gamma, cam_right_engine=cam_r_e)
-        if reference
-        else None
-    )
+    w = prof.w_mm
+    return 0.5 * (w[i0] + w[i1]), max(w[i1] - w[i0], 4 * px_mm), float(prof.setback_mm[i0 : i1 + 1].max())
+
+
+def _silhouette_u(
+    world: World,
+    blade: str,
+    pair: _StereoInput,
+    cam_e: np.ndarray,
+    pred: _EdgePrediction,
+    gamma: float,
+    wc_mm: float,
+    dark_ratio: float,
+    reference: bool,
+) -> float:
+    """Where the pair places the undamaged edge's silhouette (u_sil, mm chordwise) at span
+    ``wc_mm``: from the nominal blade imaged the same way (:func:`reference_edge_u`), else
+    (``reference`` False, or no reference for these intrinsics) the section-plane replay."""
+    K, B = pair.K, pair.baseline_mm
+    eye = cam_e[:3, 3]
+    ref = None
+    if reference:
+        cam_r_e = None if pair.right_pose is None else world.engine_from_base @ pair.right_pose
+        disparity = K.fx * B / max(pred.z_mid_mm, 1.0)
+        ref = reference_edge_u(world, blade, cam_e, K, B, pred.x_px, pred.side, disparity, gamma, cam_right_engine=cam_r_e)
     if ref is not None:
-        # the undamaged edge as the pair sees it, from the nominal blade imaged the same way
         w_r, u_r = ref
         A_r = np.column_stack([np.ones(len(w_r)), w_r])
         c_r, *_ = np.linalg.lstsq(A_r, u_r, rcond=None)
-        u_sil = float(c_r[0] + c_r[1] * wc0)
-    else:
-        u_sil = _edge_bias_u(
-            world,
-            blade,
-            (eye, eye + B * cam_e[:3, 0]),
-            eye + 0.5 * B * cam_e[:3, 0],
-            world.blade_local_to_engine(blade, np.array([[0.0, 0.0, wc0]]))[0],
-            K.fx,
-            dark_ratio,
-        )
-    sel = (prof_w > wc0 - 1.5 * L0) & (prof_w < wc0 + 1.5 * L0)
-    ws, ds = prof_w[sel], prof_d[sel]
+        return float(c_r[0] + c_r[1] * wc_mm)
+    return _edge_bias_u(
+        world,
+        blade,
+        (eye, eye + B * cam_e[:3, 0]),
+        eye + 0.5 * B * cam_e[:3, 0],
+        world.blade_local_to_engine(blade, np.array([[0.0, 0.0, wc_mm]]))[0],
+        K.fx,
+        dark_ratio,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class _NotchFit:
+    """The notch model that fitted best: its shape, the least-squares result (depth, centre w,
+    length) and its cost over the ``n_rows`` fitted."""
+
+    shape: str
+    result: OptimizeResult
+    cost: float
+    n_rows: int
+
+
+def _fit_notch(prof: _EdgeProfile, wc0: float, L0: float, D0: float, u_sil: float) -> _NotchFit:
+    """Fit each notch model (``u``, ``v``, ``arc``) to the set-back within 1.5 lengths of the
+    run's centre; the better of ``u`` and ``v``, or ``arc`` where it fits clearly better."""
+    sel = (prof.w_mm > wc0 - 1.5 * L0) & (prof.w_mm < wc0 + 1.5 * L0)
+    ws, ds = prof.w_mm[sel], prof.setback_mm[sel]
     fits = []
     for shape in ("u", "v", "arc"):
 
@@ -669,46 +846,24 @@ def measure_defect(
             x_scale=[0.1, 0.1, 0.1],
             method="trf",
             loss="soft_l1",
-            f_scale=max(3.0 * sig, 0.01),
+            f_scale=max(3.0 * prof.sigma_mm, 0.01),
         )
-        fits.append((float(np.sum(r.fun**2)), shape, r))
-    cost, shape, r = min(fits[:2], key=lambda f: f[0])
-    if fits[2][0] < 0.5 * cost:  # a blend's arc only when it is clearly the better fit
-        cost, shape, r = fits[2]
-    D, wc, L = (float(v) for v in r.x)
-    dof = max(1, len(ds) - 3)
-    s2 = cost / dof
+        fits.append(_NotchFit(shape, r, float(np.sum(r.fun**2)), len(ds)))
+    best = min(fits[:2], key=lambda f: f.cost)
+    if fits[2].cost < 0.5 * best.cost:  # a blend's arc only when it is clearly the better fit
+        best = fits[2]
+    return best
+
+
+def _fit_uncertainty_mm(fit: _NotchFit, px_mm: float, u_sil: float) -> float:
+    """About 2 sigma for depth and length: twice the larger standard error of the fit's
+    covariance, with a share of the silhouette correction and of the pixel footprint."""
+    dof = max(1, fit.n_rows - 3)
+    s2 = fit.cost / dof
+    jac = fit.result.jac
     try:
-        cov = np.linalg.inv(r.jac.T @ r.jac) * s2
+        cov = np.linalg.inv(jac.T @ jac) * s2
         se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
         se = np.full(3, px_mm)
-    unc = math.hypot(2.0 * float(max(se[0], se[2])), 0.25 * u_sil) + 0.1 * px_mm
-    centre_e = world.blade_local_to_engine(blade, np.array([[coef[0] + coef[1] * wc, 0.0, wc]]))[0]
-    centre_b = world.to_base(centre_e.reshape(1, 3))[0]
-    Efr = world.edge_frame(blade, wc / row.span_mm, base=True)
-    prof_raw = np.where(prof_d > thr, prof_d + u_sil, prof_d)
-    prof_d = _smooth_profile(prof_raw)
-    return Defect(
-        depth_mm=D,
-        length_mm=abs(L),
-        span_position=wc / row.span_mm,
-        uncertainty_mm=unc,
-        found=True,
-        shape=shape,
-        centre_base_mm=(float(centre_b[0]), float(centre_b[1]), float(centre_b[2])),
-        standoff_mm=float(np.linalg.norm(centre_e - eye)),
-        rows=int(len(u)),
-        profile_w_mm=prof_w,
-        profile_depth_mm=prof_d,
-        profile_depth_raw_mm=prof_raw,
-        profile_clean=clean,
-        notch_threshold_mm=thr,
-        edge_noise_mm=sig,
-        edge_offset_mm=u_sil,
-        blade=blade,
-        span_length_mm=row.span_mm,
-        edge_point_mm=(float(centre_b[0]), float(centre_b[1]), float(centre_b[2])),
-        span_dir=tuple(float(v) for v in Efr[:3, 0]),  # type: ignore[arg-type]
-        chord_dir=tuple(float(v) for v in Efr[:3, 1]),  # type: ignore[arg-type]
-    )
+    return math.hypot(2.0 * float(max(se[0], se[2])), 0.25 * u_sil) + 0.1 * px_mm
