@@ -414,7 +414,11 @@ def _str(doc: Doc, path: tuple) -> str:
 
 
 def world_from_doc(doc: Doc) -> World:
-    """Build a :class:`World` from a parsed world document (see :func:`load_world`)."""
+    """Build a :class:`World` from a parsed world document (see :func:`load_world`).
+
+    Each part is read and checked in the file's order: the annulus, the rows, the defects,
+    the access port and the guide exit.
+    """
     if not isinstance(doc.data, dict):
         raise doc.error((), "a world file must be a mapping", "see missions/worlds/trent_ipc_mockup.yaml")
     known = {"name", "description", "annulus", "rows", "defects", "access_port", "guide_exit", "estimates"}
@@ -423,12 +427,20 @@ def world_from_doc(doc: Doc) -> World:
             raise doc.error((k,), f"unknown field {k!r}", f"use one of {sorted(known)}")
     name = _str(doc, ("name",))
     description = doc.get(("description",), "") or ""
-    num = doc.number
+    annulus = _annulus_from_doc(doc)
+    rows = _rows_from_doc(doc, annulus)
+    defects = _defects_from_doc(doc, name, annulus, rows)
+    port = _access_port_from_doc(doc)
+    exit_T = _guide_exit_from_doc(doc, port, annulus)
+    return World(name, str(description), annulus, rows, defects, port, _ro(exit_T), source=doc.file)
 
-    # annulus
+
+def _annulus_from_doc(doc: Doc) -> Annulus:
+    """The gas path's walls from ``annulus.stations`` (at least two, increasing along the axis)."""
     st = doc.get(("annulus", "stations"))
     if not isinstance(st, list) or len(st) < 2:
         raise doc.error(("annulus", "stations"), "need at least two stations", "list {x_mm, inner_radius_mm, outer_radius_mm}")
+    num = doc.number
     xs: list[float] = []
     ri: list[float] = []
     ro: list[float] = []
@@ -444,116 +456,137 @@ def world_from_doc(doc: Doc) -> World:
         xs.append(x)
         ri.append(a)
         ro.append(b)
-    annulus = Annulus(_ro(np.array(xs)), _ro(np.array(ri)), _ro(np.array(ro)))
+    return Annulus(_ro(np.array(xs)), _ro(np.array(ri)), _ro(np.array(ro)))
 
-    # rows
+
+def _rows_from_doc(doc: Doc, annulus: Annulus) -> tuple[Row, ...]:
+    """The vane and blade rows, upstream first, each inside the annulus and clear of the others."""
     rows_raw = doc.get(("rows",))
     if not isinstance(rows_raw, list) or not rows_raw:
         raise doc.error(("rows",), "missing or empty", "list the vane and blade rows, upstream first")
     rows: list[Row] = []
-    for i, _r in enumerate(rows_raw):
-        rp = ("rows", i)
-        rname = _str(doc, (*rp, "name"))
-        if "/" in rname or any(r.name == rname for r in rows):
-            raise doc.error((*rp, "name"), f"row name {rname!r} is repeated or contains '/'", "give each row its own name")
-        kind = doc.get((*rp, "kind"))
-        if kind not in ("vane", "blade"):
-            raise doc.error((*rp, "kind"), f"kind must be 'vane' or 'blade', got {kind!r}")
-        cnt = num((*rp, "count"), minimum=2, maximum=400)
-        if cnt != int(cnt):
-            raise doc.error((*rp, "count"), "must be a whole number")
-        xa = num((*rp, "axial_position_mm"), unit="mm")
-        phase = math.radians(num((*rp, "phase_deg"), required=False, default=0.0, minimum=-360, maximum=360, unit="deg"))
-        chord = num((*rp, "chord_mm"), minimum=0, exclusive_min=True, maximum=500, unit="mm")
-        stagger = math.radians(num((*rp, "stagger_deg"), minimum=-75, maximum=75, unit="deg"))
-        camber = num((*rp, "camber"), minimum=-0.2, maximum=0.2)
-        thick = num((*rp, "thickness"), minimum=0.005, maximum=0.3)
-        gap = num((*rp, "tip_gap_mm"), required=False, default=0.0, minimum=0, unit="mm") if kind == "blade" else 0.0
-        foil = Aerofoil(chord, stagger, camber, thick)
-        a0, a1 = foil.axial_extent_mm
-        hub = float(annulus.inner_at(xa + 0.5 * (a0 + a1)))
-        tip = float(annulus.outer_at(xa + 0.5 * (a0 + a1))) - gap
-        if xa + a0 < annulus.x_mm[0] or xa + a1 > annulus.x_mm[-1]:
+    for i in range(len(rows_raw)):
+        rows.append(_row_from_doc(doc, ("rows", i), annulus, rows))
+    return tuple(rows)
+
+
+def _row_from_doc(doc: Doc, rp: tuple[str, int], annulus: Annulus, before: list[Row]) -> Row:
+    """One row at ``rp``: its aerofoil fits its pitch, its span the annulus, and it overlaps none of the rows ``before`` it."""
+    num = doc.number
+    rname = _str(doc, (*rp, "name"))
+    if "/" in rname or any(r.name == rname for r in before):
+        raise doc.error((*rp, "name"), f"row name {rname!r} is repeated or contains '/'", "give each row its own name")
+    kind = doc.get((*rp, "kind"))
+    if kind not in ("vane", "blade"):
+        raise doc.error((*rp, "kind"), f"kind must be 'vane' or 'blade', got {kind!r}")
+    cnt = num((*rp, "count"), minimum=2, maximum=400)
+    if cnt != int(cnt):
+        raise doc.error((*rp, "count"), "must be a whole number")
+    xa = num((*rp, "axial_position_mm"), unit="mm")
+    phase = math.radians(num((*rp, "phase_deg"), required=False, default=0.0, minimum=-360, maximum=360, unit="deg"))
+    chord = num((*rp, "chord_mm"), minimum=0, exclusive_min=True, maximum=500, unit="mm")
+    stagger = math.radians(num((*rp, "stagger_deg"), minimum=-75, maximum=75, unit="deg"))
+    camber = num((*rp, "camber"), minimum=-0.2, maximum=0.2)
+    thick = num((*rp, "thickness"), minimum=0.005, maximum=0.3)
+    gap = num((*rp, "tip_gap_mm"), required=False, default=0.0, minimum=0, unit="mm") if kind == "blade" else 0.0
+    foil = Aerofoil(chord, stagger, camber, thick)
+    a0, a1 = foil.axial_extent_mm
+    hub = float(annulus.inner_at(xa + 0.5 * (a0 + a1)))
+    tip = float(annulus.outer_at(xa + 0.5 * (a0 + a1))) - gap
+    if xa + a0 < annulus.x_mm[0] or xa + a1 > annulus.x_mm[-1]:
+        raise doc.error(
+            (*rp, "axial_position_mm"),
+            f"the row spans x = {xa + a0:.1f}..{xa + a1:.1f} mm, outside the annulus ({annulus.x_mm[0]:g}..{annulus.x_mm[-1]:g} mm)",
+            "move the row or extend the annulus stations",
+        )
+    if tip - hub < 5.0:
+        raise doc.error((*rp, "tip_gap_mm"), f"leaves a span of {tip - hub:.1f} mm", "reduce the tip gap")
+    row = Row(rname, str(kind), int(cnt), xa, phase, foil, gap, hub, tip)
+    pitch_hub = hub * row.pitch_rad
+    if foil.tangential_extent_mm >= pitch_hub or row.throat_mm(hub) <= 0.5:
+        what = "vane" if kind == "vane" else "blade"
+        raise doc.error(
+            (*rp, "chord_mm"),
+            f"a {what} {foil.tangential_extent_mm:.1f} mm wide (chord {chord:g} mm at {math.degrees(stagger):g} deg stagger) "
+            f"does not fit its {pitch_hub:.1f} mm pitch at the hub (throat {row.throat_mm(hub):.1f} mm)",
+            "reduce chord_mm, stagger_deg or thickness, or the count",
+        )
+    for prev in before:
+        p0, p1 = prev.axial_position_mm + prev.aerofoil.axial_extent_mm[0], prev.axial_position_mm + prev.aerofoil.axial_extent_mm[1]
+        if xa + a0 < p1 and p0 < xa + a1:
             raise doc.error(
                 (*rp, "axial_position_mm"),
-                f"the row spans x = {xa + a0:.1f}..{xa + a1:.1f} mm, outside the annulus ({annulus.x_mm[0]:g}..{annulus.x_mm[-1]:g} mm)",
-                "move the row or extend the annulus stations",
+                f"row {rname!r} (x = {xa + a0:.1f}..{xa + a1:.1f} mm) overlaps row {prev.name!r} ({p0:.1f}..{p1:.1f} mm)",
+                "leave an axial gap between rows",
             )
-        if tip - hub < 5.0:
-            raise doc.error((*rp, "tip_gap_mm"), f"leaves a span of {tip - hub:.1f} mm", "reduce the tip gap")
-        row = Row(rname, str(kind), int(cnt), xa, phase, foil, gap, hub, tip)
-        pitch_hub = hub * row.pitch_rad
-        if foil.tangential_extent_mm >= pitch_hub or row.throat_mm(hub) <= 0.5:
-            what = "vane" if kind == "vane" else "blade"
-            raise doc.error(
-                (*rp, "chord_mm"),
-                f"a {what} {foil.tangential_extent_mm:.1f} mm wide (chord {chord:g} mm at {math.degrees(stagger):g} deg stagger) "
-                f"does not fit its {pitch_hub:.1f} mm pitch at the hub (throat {row.throat_mm(hub):.1f} mm)",
-                "reduce chord_mm, stagger_deg or thickness, or the count",
-            )
-        for prev in rows:
-            p0, p1 = prev.axial_position_mm + prev.aerofoil.axial_extent_mm[0], prev.axial_position_mm + prev.aerofoil.axial_extent_mm[1]
-            if xa + a0 < p1 and p0 < xa + a1:
-                raise doc.error(
-                    (*rp, "axial_position_mm"),
-                    f"row {rname!r} (x = {xa + a0:.1f}..{xa + a1:.1f} mm) overlaps row {prev.name!r} ({p0:.1f}..{p1:.1f} mm)",
-                    "leave an axial gap between rows",
-                )
-        rows.append(row)
+    return row
 
-    world_rows = tuple(rows)
 
-    # defects
-    defects: list[NotchSpec] = []
+def _defects_from_doc(doc: Doc, name: str, annulus: Annulus, rows: tuple[Row, ...]) -> tuple[NotchSpec, ...]:
+    """The leading-edge notches (``defects``, may be absent), each on a blade of ``rows``."""
     draw = doc.get(("defects",), [])
     if draw is None:
         draw = []
     if not isinstance(draw, list):
         raise doc.error(("defects",), "must be a list")
+    # the rows alone, to look the blades up
+    blades = World(name, "", annulus, rows, (), AccessPort("", np.zeros(3), np.array([1.0, 0, 0]), 1.0), np.eye(4))
+    defects: list[NotchSpec] = []
     for i in range(len(draw)):
-        dp = ("defects", i)
-        bname = _str(doc, (*dp, "blade"))
-        kind = doc.get((*dp, "kind"), "notch")
-        if kind != "notch":
-            raise doc.error((*dp, "kind"), f"unknown defect kind {kind!r}", "only 'notch' (a leading-edge notch) is modelled")
-        tmp = World(name, "", annulus, world_rows, (), AccessPort("", np.zeros(3), np.array([1.0, 0, 0]), 1.0), np.eye(4))
-        try:
-            row, _k = tmp.blade(bname)
-        except KeyError as exc:
-            raise doc.error((*dp, "blade"), str(exc.args[0]), "name a blade as <row>/<index>") from None
-        span_pos = num((*dp, "span_position"), minimum=0, maximum=1)
-        width = num((*dp, "width_mm"), minimum=0, exclusive_min=True, unit="mm")
-        depth = num((*dp, "depth_mm"), minimum=0, exclusive_min=True, unit="mm")
-        shape = doc.get((*dp, "shape"), "u")
-        if shape not in SHAPES:
-            raise doc.error((*dp, "shape"), f"unknown notch shape {shape!r}", f"use one of {list(SHAPES)}")
-        max_depth = 0.5 * row.aerofoil.chord_mm
-        if depth >= max_depth:
-            raise doc.error(
-                (*dp, "depth_mm"),
-                f"a notch {depth:g} mm deep is deeper than the blade allows (chord {row.aerofoil.chord_mm:g} mm; at most half of it)",
-                "reduce depth_mm",
-            )
-        w_c = span_pos * row.span_mm
-        if w_c - 0.5 * width < 0.0 or w_c + 0.5 * width > row.span_mm:
-            raise doc.error(
-                (*dp, "width_mm"),
-                f"a notch {width:g} mm wide at span position {span_pos:g} runs off the {row.span_mm:.1f} mm span",
-                "move it inward or make it narrower",
-            )
-        for other in defects:
-            if other.blade == bname and abs(other.span_position * row.span_mm - w_c) < 0.5 * (other.width_mm + width):
-                raise doc.error((*dp, "span_position"), "overlaps another notch on the same blade", "merge them or move one")
-        defects.append(NotchSpec(bname, span_pos, width, depth, str(shape)))
+        defects.append(_defect_from_doc(doc, ("defects", i), blades, defects))
+    return tuple(defects)
 
-    # access port and guide exit
+
+def _defect_from_doc(doc: Doc, dp: tuple[str, int], blades: World, before: list[NotchSpec]) -> NotchSpec:
+    """One notch at ``dp``: on a blade of ``blades``, within its chord and span, clear of the notches ``before`` it."""
+    num = doc.number
+    bname = _str(doc, (*dp, "blade"))
+    kind = doc.get((*dp, "kind"), "notch")
+    if kind != "notch":
+        raise doc.error((*dp, "kind"), f"unknown defect kind {kind!r}", "only 'notch' (a leading-edge notch) is modelled")
+    try:
+        row, _k = blades.blade(bname)
+    except KeyError as exc:
+        raise doc.error((*dp, "blade"), str(exc.args[0]), "name a blade as <row>/<index>") from None
+    span_pos = num((*dp, "span_position"), minimum=0, maximum=1)
+    width = num((*dp, "width_mm"), minimum=0, exclusive_min=True, unit="mm")
+    depth = num((*dp, "depth_mm"), minimum=0, exclusive_min=True, unit="mm")
+    shape = doc.get((*dp, "shape"), "u")
+    if shape not in SHAPES:
+        raise doc.error((*dp, "shape"), f"unknown notch shape {shape!r}", f"use one of {list(SHAPES)}")
+    max_depth = 0.5 * row.aerofoil.chord_mm
+    if depth >= max_depth:
+        raise doc.error(
+            (*dp, "depth_mm"),
+            f"a notch {depth:g} mm deep is deeper than the blade allows (chord {row.aerofoil.chord_mm:g} mm; at most half of it)",
+            "reduce depth_mm",
+        )
+    w_c = span_pos * row.span_mm
+    if w_c - 0.5 * width < 0.0 or w_c + 0.5 * width > row.span_mm:
+        raise doc.error(
+            (*dp, "width_mm"),
+            f"a notch {width:g} mm wide at span position {span_pos:g} runs off the {row.span_mm:.1f} mm span",
+            "move it inward or make it narrower",
+        )
+    for other in before:
+        if other.blade == bname and abs(other.span_position * row.span_mm - w_c) < 0.5 * (other.width_mm + width):
+            raise doc.error((*dp, "span_position"), "overlaps another notch on the same blade", "merge them or move one")
+    return NotchSpec(bname, span_pos, width, depth, str(shape))
+
+
+def _access_port_from_doc(doc: Doc) -> AccessPort:
+    """The borescope port the guide tube enters by."""
     pp = ("access_port",)
-    port = AccessPort(
+    return AccessPort(
         name=_str(doc, (*pp, "name")),
         centre_mm=_ro(_vec(doc, (*pp, "centre_mm"))),
         axis=_ro(_vec(doc, (*pp, "axis"), unit=True)),
-        diameter_mm=num((*pp, "diameter_mm"), minimum=0, exclusive_min=True, unit="mm"),
+        diameter_mm=doc.number((*pp, "diameter_mm"), minimum=0, exclusive_min=True, unit="mm"),
     )
+
+
+def _guide_exit_from_doc(doc: Doc, port: AccessPort, annulus: Annulus) -> np.ndarray:
+    """The guide exit's frame (4x4, engine frame): at the port's opening, in the gas path, with perpendicular axes."""
     gp = ("guide_exit",)
     pos = _vec(doc, (*gp, "position_mm"))
     xa_ = _vec(doc, (*gp, "x_axis"), unit=True)
@@ -575,4 +608,4 @@ def world_from_doc(doc: Doc) -> World:
     r_exit = math.hypot(pos[1], pos[2])
     if annulus.x_mm[0] <= pos[0] <= annulus.x_mm[-1] and not (annulus.inner_at(pos[0]) < r_exit < annulus.outer_at(pos[0])):
         raise doc.error((*gp, "position_mm"), f"the guide exit (radius {r_exit:.1f} mm) is inside a wall", "place it in the gas path")
-    return World(name, str(description), annulus, world_rows, tuple(defects), port, _ro(T), source=doc.file)
+    return T
