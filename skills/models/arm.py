@@ -262,26 +262,61 @@ _STAGES = ("base", "middle", "tip")
 
 
 def _parse(doc: Doc) -> Arm:
+    """The :class:`Arm` of a parsed robot file, each part read and checked in the file's order."""
     if not isinstance(doc.data, dict):
         raise doc.error((), "a robot file must be a mapping", "see missions/robots/slender_25dof.yaml")
     num = doc.number
     n_seg = num(("segments_per_section",), minimum=1)
     if n_seg != int(n_seg):
         raise doc.error(("segments_per_section",), "must be a whole number")
-    n = int(n_seg)
     limit_deg = num(("joint_limit_deg",), minimum=0, exclusive_min=True, maximum=180, unit="deg")
+    joints = _stage_joints(doc)
+    sections = _sections(doc, joints, int(n_seg), math.radians(limit_deg))
+    spool = _spool(doc)
+    drum = _drum(doc, sections[0])
+    cable = _cable(doc)
+    ee = _end_effector(doc)
+    name = doc.get(("name",))
+    if not isinstance(name, str) or not name:
+        raise doc.error(("name",), "missing", "give the robot a name")
+    return Arm(
+        name=name,
+        sections=sections,
+        spool=spool,
+        drum=drum,
+        cable=cable,
+        end_effector=ee,
+        payload_max_g=num(("payload", "max_g"), minimum=0, unit="g"),
+        compliance_scale=num(("payload", "compliance_scale"), minimum=0, exclusive_min=True),
+        source=doc.file,
+    )
 
+
+@dataclass(frozen=True)
+class _Joint:
+    """A stage's compliant joint as the robot file gives it (a rod's diameter is its thickness and width)."""
+
+    type: str  # rod | lamella
+    length_mm: float
+    youngs_modulus_mpa: float
+    bending_modulus_mpa: float
+    thickness_mm: float
+    width_mm: float
+
+
+def _stage_joints(doc: Doc) -> dict[str, _Joint]:
+    """The joint of each stage (``stages.<stage>.joint``)."""
     stages = doc.get(("stages",))
     if not isinstance(stages, dict):
         raise doc.error(("stages",), "missing or not a mapping", "give a joint for each of base, middle, tip")
-    joints: dict[str, dict[str, float | str]] = {}
-    for st, _spec in stages.items():
+    num = doc.number
+    joints: dict[str, _Joint] = {}
+    for st in stages:
         jp = ("stages", st, "joint")
         jtype = doc.get((*jp, "type"))
         if jtype not in ("rod", "lamella"):
             raise doc.error((*jp, "type"), f"joint type must be 'rod' or 'lamella', got {jtype!r}")
-        j: dict[str, float | str] = {"type": jtype}
-        j["length_mm"] = num((*jp, "length_mm"), minimum=0, exclusive_min=True, unit="mm")
+        length = num((*jp, "length_mm"), minimum=0, exclusive_min=True, unit="mm")
         e_mpa = num((*jp, "youngs_modulus_mpa"), minimum=0, exclusive_min=True, unit="MPa")
         eb_mpa = num((*jp, "bending_modulus_mpa"), minimum=0, exclusive_min=True, required=False, default=e_mpa, unit="MPa")
         if eb_mpa > e_mpa:
@@ -290,71 +325,23 @@ def _parse(doc: Doc) -> Arm:
                 f"the effective bending modulus {eb_mpa:g} MPa exceeds the Young's modulus {e_mpa:g} MPa",
                 "give a secant modulus at most the elastic one",
             )
-        j["youngs_modulus_mpa"] = e_mpa
-        j["bending_modulus_mpa"] = eb_mpa
         if jtype == "rod":
             d = num((*jp, "diameter_mm"), minimum=0, exclusive_min=True, unit="mm")
-            j["thickness_mm"] = d
-            j["width_mm"] = d
+            thickness, width = d, d
         else:
-            j["thickness_mm"] = num((*jp, "thickness_mm"), minimum=0, exclusive_min=True, unit="mm")
-            j["width_mm"] = num((*jp, "width_mm"), minimum=0, exclusive_min=True, unit="mm")
-        joints[str(st)] = j
+            thickness = num((*jp, "thickness_mm"), minimum=0, exclusive_min=True, unit="mm")
+            width = num((*jp, "width_mm"), minimum=0, exclusive_min=True, unit="mm")
+        joints[str(st)] = _Joint(str(jtype), length, e_mpa, eb_mpa, thickness, width)
+    return joints
 
+
+def _sections(doc: Doc, joints: dict[str, _Joint], n: int, joint_limit_rad: float) -> tuple[Section, ...]:
+    """The sections, base first: each holds its ``n`` segments and its cables, the arm does not
+    widen toward the tip, and no two sections' cables share holes."""
     secs_raw = doc.get(("sections",))
     if not isinstance(secs_raw, list) or not secs_raw:
         raise doc.error(("sections",), "missing or empty", "list the sections, base first")
-    sections: list[Section] = []
-    for i, _s in enumerate(secs_raw):
-        sp = ("sections", i)
-        if not isinstance(_s, dict):
-            raise doc.error(sp, "a section must be a mapping")
-        stage = _s.get("stage")
-        if stage not in joints:
-            raise doc.error((*sp, "stage"), f"unknown stage {stage!r}", f"use one of {sorted(joints)}")
-        j = joints[str(stage)]
-        length = num((*sp, "length_mm"), minimum=0, exclusive_min=True, unit="mm")
-        dia = num((*sp, "outer_diameter_mm"), minimum=0, exclusive_min=True, unit="mm")
-        r = num((*sp, "cable_radius_mm"), minimum=0, exclusive_min=True, unit="mm")
-        dr = num((*sp, "cable_radius_step_mm"), minimum=0, unit="mm")
-        mass = num((*sp, "mass_g"), minimum=0, unit="g")
-        ang = num((*sp, "cable_angle_deg"), minimum=-180, maximum=180, unit="deg")
-        lj = float(j["length_mm"])
-        disk = (length / n - 2.0 * lj) / 2.0
-        if disk <= 0:
-            raise doc.error(
-                (*sp, "length_mm"),
-                f"section of {length:g} mm cannot hold {n} segments of two {lj:g} mm joints",
-                "lengthen the section or shorten the stage's joint",
-            )
-        r_base = r + dr * (2 * n - 1)
-        if r_base >= 0.5 * dia:
-            raise doc.error(
-                (*sp, "cable_radius_mm"),
-                f"cable pitch radius reaches {r_base:g} mm at the section's base disk, outside the {0.5 * dia:g} mm disk",
-                "reduce cable_radius_mm or cable_radius_step_mm",
-            )
-        sections.append(
-            Section(
-                index=i,
-                stage=str(stage),
-                length_mm=length,
-                outer_diameter_mm=dia,
-                n_segments=n,
-                joint_type=str(j["type"]),
-                joint_length_mm=lj,
-                joint_thickness_mm=float(j["thickness_mm"]),
-                joint_width_mm=float(j["width_mm"]),
-                youngs_modulus_mpa=float(j["youngs_modulus_mpa"]),
-                disk_thickness_mm=disk,
-                cable_radius_mm=r,
-                cable_radius_step_mm=dr,
-                cable_angle_rad=math.radians(ang),
-                joint_limit_rad=math.radians(limit_deg),
-                mass_g=mass,
-                bending_modulus_mpa=float(j["bending_modulus_mpa"]),
-            )
-        )
+    sections = [_section(doc, i, joints, n, joint_limit_rad) for i in range(len(secs_raw))]
     for i in range(1, len(sections)):
         if sections[i].outer_diameter_mm > sections[i - 1].outer_diameter_mm:
             raise doc.error(
@@ -370,9 +357,66 @@ def _parse(doc: Doc) -> Arm:
             "two sections' cables would share holes (cable angles equal modulo 90 deg)",
             "give each section its own cable_angle_deg",
         )
+    return tuple(sections)
 
-    spp: tuple[str, ...] = ("spool",)
-    spool = Spool(
+
+def _section(doc: Doc, i: int, joints: dict[str, _Joint], n: int, joint_limit_rad: float) -> Section:
+    """Section ``i`` (``sections[i]``): its disks have room between the joints, its cables inside its disks."""
+    sp = ("sections", i)
+    spec = doc.get(sp)
+    if not isinstance(spec, dict):
+        raise doc.error(sp, "a section must be a mapping")
+    stage = spec.get("stage")
+    if stage not in joints:
+        raise doc.error((*sp, "stage"), f"unknown stage {stage!r}", f"use one of {sorted(joints)}")
+    j = joints[str(stage)]
+    num = doc.number
+    length = num((*sp, "length_mm"), minimum=0, exclusive_min=True, unit="mm")
+    dia = num((*sp, "outer_diameter_mm"), minimum=0, exclusive_min=True, unit="mm")
+    r = num((*sp, "cable_radius_mm"), minimum=0, exclusive_min=True, unit="mm")
+    dr = num((*sp, "cable_radius_step_mm"), minimum=0, unit="mm")
+    mass = num((*sp, "mass_g"), minimum=0, unit="g")
+    ang = num((*sp, "cable_angle_deg"), minimum=-180, maximum=180, unit="deg")
+    lj = j.length_mm
+    disk = (length / n - 2.0 * lj) / 2.0
+    if disk <= 0:
+        raise doc.error(
+            (*sp, "length_mm"),
+            f"section of {length:g} mm cannot hold {n} segments of two {lj:g} mm joints",
+            "lengthen the section or shorten the stage's joint",
+        )
+    r_base = r + dr * (2 * n - 1)
+    if r_base >= 0.5 * dia:
+        raise doc.error(
+            (*sp, "cable_radius_mm"),
+            f"cable pitch radius reaches {r_base:g} mm at the section's base disk, outside the {0.5 * dia:g} mm disk",
+            "reduce cable_radius_mm or cable_radius_step_mm",
+        )
+    return Section(
+        index=i,
+        stage=str(stage),
+        length_mm=length,
+        outer_diameter_mm=dia,
+        n_segments=n,
+        joint_type=j.type,
+        joint_length_mm=lj,
+        joint_thickness_mm=j.thickness_mm,
+        joint_width_mm=j.width_mm,
+        youngs_modulus_mpa=j.youngs_modulus_mpa,
+        disk_thickness_mm=disk,
+        cable_radius_mm=r,
+        cable_radius_step_mm=dr,
+        cable_angle_rad=math.radians(ang),
+        joint_limit_rad=joint_limit_rad,
+        mass_g=mass,
+        bending_modulus_mpa=j.bending_modulus_mpa,
+    )
+
+
+def _spool(doc: Doc) -> Spool:
+    """The cable spools' drive (``spool``)."""
+    num, spp = doc.number, ("spool",)
+    return Spool(
         radius_mm=num((*spp, "radius_mm"), minimum=0, exclusive_min=True, unit="mm"),
         stroke_mm=num((*spp, "stroke_mm"), minimum=0, exclusive_min=True, unit="mm"),
         max_speed_mm_s=num((*spp, "max_speed_mm_s"), minimum=0, exclusive_min=True, unit="mm/s"),
@@ -380,7 +424,11 @@ def _parse(doc: Doc) -> Arm:
         encoder_resolution_mm=num((*spp, "encoder_resolution_mm"), minimum=0, exclusive_min=True, unit="mm"),
         following_error_limit_mm=num((*spp, "following_error_limit_mm"), minimum=0, exclusive_min=True, unit="mm"),
     )
-    dp = ("drum",)
+
+
+def _drum(doc: Doc, base: Section) -> Drum:
+    """The drum the arm is coiled on (``drum``): its helix pitch leaves room for the ``base`` section's turns."""
+    num, dp = doc.number, ("drum",)
     drum = Drum(
         coil_radius_mm=num((*dp, "coil_radius_mm"), minimum=0, exclusive_min=True, unit="mm"),
         helix_pitch_mm=num((*dp, "helix_pitch_mm"), minimum=0, unit="mm"),
@@ -390,13 +438,18 @@ def _parse(doc: Doc) -> Arm:
         feed_speed_mm_s=num((*dp, "feed_speed_mm_s"), minimum=0, exclusive_min=True, unit="mm/s"),
         max_accel_mm_s2=num((*dp, "max_accel_mm_s2"), minimum=0, exclusive_min=True, unit="mm/s^2"),
     )
-    if drum.helix_pitch_mm < sections[0].outer_diameter_mm:
+    if drum.helix_pitch_mm < base.outer_diameter_mm:
         raise doc.error(
             ("drum", "helix_pitch_mm"),
-            f"a helix pitch of {drum.helix_pitch_mm:g} mm would overlap the {sections[0].outer_diameter_mm:g} mm base turns",
+            f"a helix pitch of {drum.helix_pitch_mm:g} mm would overlap the {base.outer_diameter_mm:g} mm base turns",
             "make the pitch at least the base diameter",
         )
-    cp = ("cable",)
+    return drum
+
+
+def _cable(doc: Doc) -> Cable:
+    """The cables (``cable``): the pretension below the tension limit."""
+    num, cp = doc.number, ("cable",)
     cable = Cable(
         pretension_n=num((*cp, "pretension_n"), minimum=0, unit="N"),
         tension_limit_n=num((*cp, "tension_limit_n"), minimum=0, exclusive_min=True, unit="N"),
@@ -404,7 +457,12 @@ def _parse(doc: Doc) -> Arm:
     )
     if cable.pretension_n >= cable.tension_limit_n:
         raise doc.error(("cable", "pretension_n"), "pretension is at or above the tension limit", "lower it")
-    ep = ("end_effector",)
+    return cable
+
+
+def _end_effector(doc: Doc) -> EndEffector:
+    """The end-effector (``end_effector``): cutter, spindle and the stereo cameras."""
+    num, ep = doc.number, ("end_effector",)
     cam = (*ep, "cameras")
     cams = Cameras(
         baseline_mm=num((*cam, "baseline_mm"), minimum=0, exclusive_min=True, unit="mm"),
@@ -412,25 +470,11 @@ def _parse(doc: Doc) -> Arm:
         width_px=int(num((*cam, "width_px"), minimum=16, maximum=8192)),
         height_px=int(num((*cam, "height_px"), minimum=16, maximum=8192)),
     )
-    ee = EndEffector(
+    return EndEffector(
         mass_g=num((*ep, "mass_g"), minimum=0, unit="g"),
         length_mm=num((*ep, "length_mm"), minimum=0, unit="mm"),
         cutter_diameter_mm=num((*ep, "cutter_diameter_mm"), minimum=0, exclusive_min=True, unit="mm"),
         spindle_max_rpm=num((*ep, "spindle_max_rpm"), minimum=0, exclusive_min=True, unit="rpm"),
         spindle_spinup_s=num((*ep, "spindle_spinup_s"), minimum=0, unit="s"),
         cameras=cams,
-    )
-    name = doc.get(("name",))
-    if not isinstance(name, str) or not name:
-        raise doc.error(("name",), "missing", "give the robot a name")
-    return Arm(
-        name=name,
-        sections=tuple(sections),
-        spool=spool,
-        drum=drum,
-        cable=cable,
-        end_effector=ee,
-        payload_max_g=num(("payload", "max_g"), minimum=0, unit="g"),
-        compliance_scale=num(("payload", "compliance_scale"), minimum=0, exclusive_min=True),
-        source=doc.file,
     )
