@@ -1,20 +1,9 @@
 """Give the C heap's free memory back to the system now and then, in long-running processes.
 
-glibc's malloc keeps memory that Python, numpy and the Zenoh bindings have freed inside its
-heaps for reuse; a live block above a free region keeps the region mapped, and with many
-threads allocating (Zenoh's, the camera worker, the tick loop) the resident size of a process
-that serves mission after mission carries freed memory along. Measured on the simulated pack
-in a soak of demos: one ``malloc_trim(0)`` took it from 348 to 299 MB.
-
-The trim is not what made the pack's memory grow in that soak: that was cyclic garbage. The
-tip cameras re-meshed a cut blade as a ``trimesh.Trimesh``, a nest of reference cycles freed only
-by Python's full collection, which came every few demos (a sawtooth of 285-332 MB over 17
-demos). They now re-mesh to plain arrays (``skills.world.meshes.aerofoil_triangles``), and a
-replay of a demo's commands into a pack process stays within 280-286 MB (``docs/safety.md``).
-
-:class:`HeapTrimmer` calls ``malloc_trim(0)`` at most once per period of wall time; a call
-takes well under a millisecond. Where the C library has no ``malloc_trim`` (not glibc) it does
-nothing.
+:class:`HeapTrimmer` calls glibc's ``malloc_trim(0)`` at most once per period of wall time,
+from a loop that runs for the process's life (the pack's, the executive's); where the C
+library has no ``malloc_trim`` (not glibc) it does nothing. Why, and what a trim gives back
+in a soak of demos: ``docs/safety.md``, "Load and soak".
 """
 
 from __future__ import annotations

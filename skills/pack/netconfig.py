@@ -9,13 +9,8 @@ session from a config built here, so that all of them agree on the few settings 
 - gossip scouting off (a router does not tell its clients about each other, so nobody can
   bypass the router's access control by connecting to a peer directly);
 - Zenoh's shared-memory transport off (``transport/shared_memory/enabled``): messages go over
-  the link as bytes. With it on (zenoh's default) each sender maps a 16 MB pool, the router
-  maps its clients' pools (and kept a dead executive's segment mapped), and the first routed
-  put over 3 kB starts the router's shared-memory watchdog thread, +9 MB of private memory
-  for the rest of its life: the one step in the router's memory in each demo soak, at a
-  random demo (docs/safety.md). Nothing onwing sends needs it: the largest messages are
-  the tip cameras' frames (~0.7 MB, four a demo), and a real pack sits at the end of a cable
-  where shared memory does not reach;
+  the link as bytes (with it on, the router's memory stepped once in every demo soak, and a
+  real pack at the end of a cable cannot use it: ``docs/safety.md``, "Load and soak");
 - optional user name and password (``transport/auth/usrpwd``), and optional extra settings
   merged in (TLS, access control: the security work in ``deploy/``).
 

@@ -12,16 +12,14 @@ except in the far field (4x cells beyond ``detail_mm`` on one surface, without a
 whose samples in between are interpolated); where the half-resolution samples disagree (a
 change of surface or a depth step) within ``detail_mm``, at every pixel, elsewhere the shading
 is interpolated; then 16 more rays (n-rooks pattern) in each pixel that straddles an edge, so
-silhouettes are anti-aliased to 1/16 pixel (8 rays left a stereo depth error of ~0.015 mm at
-15 mm). Shading is Lambertian under a point light at the TCP with inverse-square fall-off
-(near surfaces bright, the far engine dim), encoded with gamma 2.2, plus sensor noise of about
-1 grey level (one of a fixed bank of noise frames, chosen per frame).
+silhouettes are anti-aliased to 1/16 pixel. Shading is Lambertian under a point light at the
+TCP with inverse-square fall-off (near surfaces bright, the far engine dim), encoded with
+gamma 2.2, plus sensor noise of about 1 grey level (one of a fixed bank of noise frames,
+chosen per frame).
 
-Cost (``bench/bench_world.py``): the ray casting is most of a frame; ray directions are
-rotated without BLAS (a BLAS product of this size runs two threads whose workers then spin,
-which had doubled a frame's CPU time), shading works on the casts' own arrays without
-gathers, and the far field and the edges beyond ``detail_mm`` (the dim vanes behind the
-blade, not measured) take fewer rays.
+Ray directions are rotated without BLAS, shading works on the casts' own arrays, and the far
+field and the edges beyond ``detail_mm`` (the dim vanes behind the blade, not measured) take
+fewer rays: what a frame costs and why, ``docs/world.md`` (``bench/bench_world.py``).
 Blades whose leading edge has been cut are meshed from their
 :class:`~skills.world.material.BladeMaterial`, so the cameras see notches and blends.
 """
