@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
+
+from skills.models.arm import Arm
+from skills.world.clearance import Clearance
+from skills.world.model import World
 
 __all__ = ["WorldDistance", "LipschitzCache"]
 
@@ -33,9 +36,7 @@ class WorldDistance:
         arm: the robot (the clearance model needs its layout).
     """
 
-    def __init__(self, world: Any, arm: Any) -> None:
-        from skills.world.clearance import Clearance
-
+    def __init__(self, world: World, arm: Arm) -> None:
         self.world = world
         self.clearance = Clearance(world, arm)
 

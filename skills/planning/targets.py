@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skills.world.model import World
+
 __all__ = ["BladeTarget", "PoseTarget", "Target", "TargetError", "parse_target", "goal_candidates", "GoalCandidate"]
 
 
@@ -215,7 +217,7 @@ def _perp_basis(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return a, np.cross(v, a)
 
 
-def goal_candidates(world: object, target: Target, tilt_step_deg: float = 7.5, azimuths: int = 8) -> list[GoalCandidate]:
+def goal_candidates(world: World, target: Target, tilt_step_deg: float = 7.5, azimuths: int = 8) -> list[GoalCandidate]:
     """The final TCP poses that satisfy ``target``, nominal first, then by increasing tilt.
 
     Raises:
@@ -226,25 +228,25 @@ def goal_candidates(world: object, target: Target, tilt_step_deg: float = 7.5, a
         p = np.asarray(target.tcp_mm, dtype=float)
         h = np.asarray(target.heading, dtype=float)
         if target.frame == "engine":
-            p = world.to_base(p[None])[0]  # type: ignore[attr-defined]
-            h = world.base_from_engine[:3, :3] @ h  # type: ignore[attr-defined]
+            p = world.to_base(p[None])[0]
+            h = world.base_from_engine[:3, :3] @ h
         return [GoalCandidate(p, h / np.linalg.norm(h), 0.0)]
     try:
-        world.blade(target.blade)  # type: ignore[attr-defined]
+        world.blade(target.blade)
     except KeyError as exc:
         raise TargetError(str(exc.args[0])) from None
     span = target.span_position
     if target.look == "notch":
-        defects = world.defects_on(target.blade)  # type: ignore[attr-defined]
+        defects = world.defects_on(target.blade)
         if not defects:
             raise TargetError(f"blade {target.blade} has no defect to look at; give span=... instead of look=notch")
         if span is None:
             span = defects[0].span_position
     if span is None:
         raise TargetError("give span=<0..1 or %> (the position along the leading edge) or look=notch")
-    edge = world.edge_frame(target.blade, float(span), base=True)  # type: ignore[attr-defined]
+    edge = world.edge_frame(target.blade, float(span), base=True)
     point = edge[:3, 3]
-    nominal = world.base_from_engine[:3, :3] @ np.array([1.0, 0.0, 0.0])  # type: ignore[attr-defined]
+    nominal = world.base_from_engine[:3, :3] @ np.array([1.0, 0.0, 0.0])
     a, b = _perp_basis(nominal)
     out = [GoalCandidate(point - target.standoff_mm * nominal, nominal, 0.0)]
     n_rings = int(target.cone_deg // tilt_step_deg)

@@ -10,21 +10,14 @@ behind the tip.
 from __future__ import annotations
 
 import math
-from typing import Any
+from importlib import resources
 
 import numpy as np
 
+from skills.models.paths import load_path
 from skills.world.model import World
 
-__all__ = ["paper_path_points", "path_frames", "place_exit", "follow_the_leader_body", "load_paper_path"]
-
-PAPER_SEGMENTS: tuple[tuple[Any, ...], ...] = (  # Axinte et al., Sec. VI.B (Trent XWB, to IPC stage 1)
-    ("arc", 132.0, 19.0, (0.0, -1.0, 0.0)),  # 19 deg toward +z
-    ("line", 280.0),
-    ("arc", 349.0, 25.0, (0.0, 0.0, -1.0)),  # 25 deg toward -y (about base z: the 19 deg tilt is kept)
-    ("line", 300.0),
-    ("arc", 100.0, 25.0, (0.0, 0.0, 1.0)),  # 25 deg toward +y
-)
+__all__ = ["path_frames", "place_exit", "follow_the_leader_body", "load_paper_path"]
 
 
 def _rot(axis: np.ndarray, ang: float) -> np.ndarray:
@@ -34,45 +27,11 @@ def _rot(axis: np.ndarray, ang: float) -> np.ndarray:
     return np.eye(3) + math.sin(ang) * K + (1.0 - math.cos(ang)) * K @ K
 
 
-def paper_path_points(step_mm: float = 1.0) -> np.ndarray:
-    """The paper's navigation path, (N, 3) mm in the base frame from the exit (heading +x).
-
-    Bends are rotations about fixed base axes. Prefer ``skills.models.paths.load_path`` on
-    ``missions/paths/trent_xwb_ipc_stage1.yaml`` (:func:`load_paper_path` does that first);
-    this is the same description for when that module is absent.
-    """
-    p = np.zeros(3)
-    h = np.array([1.0, 0.0, 0.0])
-    pts = [p.copy()]
-    for seg in PAPER_SEGMENTS:
-        L = float(seg[1])
-        n = max(1, int(round(L / step_mm)))
-        ds = L / n
-        for _ in range(n):
-            if seg[0] == "arc":
-                ang = math.radians(float(seg[2])) * ds / L
-                R = _rot(np.array(seg[3]), ang)
-                Rh = _rot(np.array(seg[3]), 0.5 * ang)
-                p = p + ds * np.sinc(0.5 * ang / math.pi) * (Rh @ h)
-                h = R @ h
-            else:
-                p = p + ds * h
-            pts.append(p.copy())
-    return np.array(pts)
-
-
 def load_paper_path(step_mm: float = 1.0) -> np.ndarray:
-    """The paper's path from the solvers' path file if ``skills.models.paths`` exists, else
-    :func:`paper_path_points`."""
-    try:
-        from importlib import resources
-
-        from skills.models.paths import load_path  # type: ignore[import-not-found]
-
-        f = resources.files("missions") / "paths" / "trent_xwb_ipc_stage1.yaml"
-        return np.asarray(load_path(str(f)).points_mm(step_mm), dtype=float)
-    except (ImportError, FileNotFoundError, OSError):
-        return paper_path_points(step_mm)
+    """The paper's navigation path (Axinte et al., Sec. VI.B: Trent XWB, to IPC stage 1), (N, 3)
+    mm in the base frame from the exit, from ``missions/paths/trent_xwb_ipc_stage1.yaml``."""
+    f = resources.files("missions") / "paths" / "trent_xwb_ipc_stage1.yaml"
+    return np.asarray(load_path(str(f)).points_mm(step_mm), dtype=float)
 
 
 def path_frames(points_mm: np.ndarray) -> np.ndarray:
