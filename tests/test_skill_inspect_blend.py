@@ -4,20 +4,20 @@ The world's measurement and the solvers' machining IK have their own tests; here
 replaced by small fakes so that these tests check what the skills do: off-tick capture and
 measurement, the defect record, refusing a blend outside the limits before anything moves,
 spindle up / passes / spindle down, the result written, the spindle stopped on a halt, and
-the verification against the plan.
+the verification against the plan. The fake measurement returns real
+:class:`~skills.world.measure.Defect` records, as ``measure_defect`` would.
 """
 
 from __future__ import annotations
 
 import sys
 import types
-from dataclasses import dataclass, field
 
 import numpy as np
 import py_trees
 import pytest
 
-import skills.world
+import skills.behaviours.inspect
 from skills.behaviours.blend import Blend
 from skills.behaviours.inspect import Inspect
 from skills.behaviours.motion import FEED_KEY, Q_KEY
@@ -27,6 +27,8 @@ from skills.models.arm import Arm
 from skills.models.insertion import fk_to_base
 from skills.models.kinematics import forward_kinematics, tip_jacobian
 from skills.pack.protocol import SCHEMA, CameraFrame
+from skills.world import World, load_world
+from skills.world.measure import Defect
 from tests.fakes import FakeClock, FakeEvents, FakeLink, tick_tree
 
 S = py_trees.common.Status
@@ -37,15 +39,11 @@ def arm() -> Arm:
     return Arm.default()
 
 
-@dataclass
-class FakeDefect:
-    depth_mm: float
-    length_mm: float
-    span_position: float
-    uncertainty_mm: float
-    profile_u_mm: np.ndarray | None = None
-    profile_depth_mm: np.ndarray | None = None
-    extra: dict = field(default_factory=dict)
+def _defect(
+    depth_mm: float, length_mm: float, span_position: float, uncertainty_mm: float, *, found: bool = True, **fields: object
+) -> Defect:
+    """A measurement of the blade in view, as measure_defect reports it."""
+    return Defect(depth_mm, length_mm, span_position, uncertainty_mm, found=found, blade="ipc_r1/00", span_length_mm=130.0, **fields)  # type: ignore[arg-type]
 
 
 def _frame(camera: str, link: FakeLink) -> CameraFrame:
@@ -64,10 +62,12 @@ def _frame(camera: str, link: FakeLink) -> CameraFrame:
     )
 
 
-WORLD = object()  # the fake measurements below do not look at the world
+@pytest.fixture(scope="module")
+def world() -> World:
+    return load_world()
 
 
-def _env(arm: Arm, capture: bool = True, world: object = None) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
+def _env(arm: Arm, capture: bool = True, world: World | None = None) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
     link, clock, events = FakeLink(capture_fn=_frame if capture else None), FakeClock(0.02), FakeEvents()
     return link, clock, events, {"link": link, "clock": clock, "events": events, "arm": arm, "world": world, "executor": None}
 
@@ -83,23 +83,23 @@ def _bb(*keys: str) -> py_trees.blackboard.Client:
 @pytest.mark.parametrize(
     ("measured", "ok", "why"),
     [
-        (FakeDefect(0.8, 3.0, 0.6, 0.02), True, ""),
-        (FakeDefect(0.8, 3.0, 0.6, 0.2), False, "too uncertain: +-0.200 mm > 0.05 mm"),
-        (None, False, "no defect found"),
-        (FakeDefect(0.01, 0.5, 0.6, 0.01), False, "no defect found on the leading edge in view (deepest 0.010 mm"),
+        (_defect(0.8, 3.0, 0.6, 0.02), True, ""),
+        (_defect(0.8, 3.0, 0.6, 0.2), False, "too uncertain: +-0.200 mm > 0.05 mm"),
+        (_defect(0.0, 0.0, 0.0, 0.05, found=False), False, "no defect found"),
+        (_defect(0.01, 0.5, 0.6, 0.01), False, "no defect found on the leading edge in view (deepest 0.010 mm"),
     ],
 )
 def test_inspect_measures_or_fails_clearly(
-    arm: Arm, monkeypatch: pytest.MonkeyPatch, measured: FakeDefect | None, ok: bool, why: str
+    arm: Arm, world: World, monkeypatch: pytest.MonkeyPatch, measured: Defect, ok: bool, why: str
 ) -> None:
     seen: list[tuple[str, str]] = []
 
-    def measure_defect(left: CameraFrame, right: CameraFrame, **_kw: object) -> FakeDefect | None:
+    def measure_defect(left: CameraFrame, right: CameraFrame, **_kw: object) -> Defect:
         seen.append((left.camera, right.camera))
         return measured
 
-    monkeypatch.setattr(skills.world, "measure_defect", measure_defect, raising=False)
-    link, clock, ev, kw = _env(arm, world=WORLD)
+    monkeypatch.setattr(skills.behaviours.inspect, "measure_defect", measure_defect)
+    link, clock, ev, kw = _env(arm, world=world)
     sk = Inspect("inspect", blade="ipc_r1/00")
     sk.setup(**kw)
     status = tick_tree(sk, link, clock)
@@ -117,9 +117,9 @@ def test_inspect_measures_or_fails_clearly(
         assert b.get("defect_found") is False
 
 
-def test_inspect_fails_when_a_camera_fails(arm: Arm, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(skills.world, "measure_defect", lambda *a, **k: FakeDefect(0.8, 3, 0.6, 0.01), raising=False)
-    link, clock, _ev, kw = _env(arm, capture=False, world=WORLD)
+def test_inspect_fails_when_a_camera_fails(arm: Arm, world: World, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(skills.behaviours.inspect, "measure_defect", lambda *a, **k: _defect(0.8, 3, 0.6, 0.01))
+    link, clock, _ev, kw = _env(arm, capture=False, world=world)
     sk = Inspect("inspect", blade="ipc_r1/00")
     sk.setup(**kw)
     assert tick_tree(sk, link, clock) == S.FAILURE
@@ -246,24 +246,25 @@ def test_blend_halted_stops_the_spindle(arm: Arm, machining: None) -> None:
 
 
 # --------------------------------------------------------------------- verify_blend
-def test_inspect_needs_a_world_and_a_blade(arm: Arm) -> None:
+def test_inspect_needs_a_world_and_a_blade(arm: Arm, world: World) -> None:
     link, clock, _ev, kw = _env(arm)
     sk = Inspect("inspect", blade="ipc_r1/00")
     sk.setup(**kw)
     assert tick_tree(sk, link, clock) == S.FAILURE and "no world model" in sk.failure_reason
-    link, clock, _ev, kw = _env(arm, world=WORLD)
+    link, clock, _ev, kw = _env(arm, world=world)
     sk = Inspect("inspect2")
     sk.setup(**kw)
     assert tick_tree(sk, link, clock) == S.FAILURE and "name the blade" in sk.failure_reason
 
 
 @pytest.mark.parametrize(("offset", "ok"), [(0.01, True), (0.05, False)])
-def test_verify_blend_against_the_plan(arm: Arm, monkeypatch: pytest.MonkeyPatch, offset: float, ok: bool) -> None:
+def test_verify_blend_against_the_plan(arm: Arm, world: World, monkeypatch: pytest.MonkeyPatch, offset: float, ok: bool) -> None:
     plan = bp.plan_blend(0.8, 3.0, 0.6, ratio=4.0, cleanup_margin_mm=0.1)
-    u = np.linspace(-3.0, 3.0, 61)
-    measured = FakeDefect(plan.depth_mm + offset, plan.length_mm, 0.6, 0.01, u, bp.arc_depth_mm(plan, u) + offset * (np.abs(u) < 1.0))
-    monkeypatch.setattr(skills.world, "measure_defect", lambda *a, **k: measured, raising=False)
-    link, clock, _ev, kw = _env(arm, world=WORLD)
+    u = np.linspace(-3.0, 3.0, 61)  # mm from the blend's centre, at 0.6 of the 130 mm span
+    depth = bp.arc_depth_mm(plan, u) + offset * (np.abs(u) < 1.0)
+    measured = _defect(plan.depth_mm + offset, plan.length_mm, 0.6, 0.01, profile_w_mm=u + 0.6 * 130.0, profile_depth_mm=depth)
+    monkeypatch.setattr(skills.behaviours.inspect, "measure_defect", lambda *a, **k: measured)
+    link, clock, _ev, kw = _env(arm, world=world)
     b = _bb("blend_result", "defect", "blend_verified", "blend_error_mm")
     b.set("blend_result", plan.as_dict())
     b.set("defect", {"span_length_mm": 130.0, "blade": "ipc_r1/00"})

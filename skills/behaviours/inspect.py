@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
+from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
@@ -12,49 +12,53 @@ import py_trees
 from skills.behaviours.base import Skill
 from skills.behaviours.motion import FEED_KEY, Q_KEY, Report
 from skills.behaviours.registry import Param, register
-from skills.pack.link import LinkError
+from skills.models.arm import Arm
+from skills.models.insertion import tcp_pose_base
+from skills.pack.link import LinkError, PackLinkLike
+from skills.pack.protocol import CameraFrame
+from skills.world.cameras import camera_poses
+from skills.world.measure import Defect, measure_defect
+from skills.world.model import World
 
 __all__ = ["Inspect", "capture_pair", "defect_record", "measure"]
 
 
-def capture_pair(link: Any, left: str, right: str, timeout_s: float) -> tuple[Any, Any]:
+def capture_pair(link: PackLinkLike, left: str, right: str, timeout_s: float) -> tuple[CameraFrame, CameraFrame]:
     """Capture both cameras (blocking: run it off the tick)."""
     return link.capture(left, timeout_s), link.capture(right, timeout_s)
 
 
-def measure(left: Any, right: Any, world: Any, blade: str) -> Any:
+def measure(left: CameraFrame, right: CameraFrame, world: World | None, blade: str) -> Defect | None:
     """The world's stereo measurement of the blade's leading edge (``skills.world.measure_defect``).
 
     Returns the measured defect, or None when the edge shows none.
     """
-    try:
-        from skills.world import measure_defect
-    except ImportError:
-        from skills.world.measure import measure_defect
     if world is None:
         raise ValueError("no world model: the measurement needs the blade's nominal geometry (give the mission a world)")
     if not blade:
         raise ValueError("name the blade in view (blade: <row>/<index>)")
     d = measure_defect(left, right, world=world, blade=blade)
-    if d is not None and not getattr(d, "found", True):
-        return None
-    return d
+    return d if d.found else None
 
 
-def defect_record(d: Any, *, standoff_mm: float | None = None) -> dict[str, Any]:
+def defect_record(d: Defect) -> dict[str, Any]:
     """A measured defect as plain numbers for the blackboard (``defect`` entry)."""
     out: dict[str, Any] = {
         "depth_mm": float(d.depth_mm),
         "length_mm": float(d.length_mm),
         "span_position": float(d.span_position),
         "uncertainty_mm": float(d.uncertainty_mm),
+        "blade": d.blade,
+        "centre_base_mm": [float(v) for v in d.centre_base_mm],
+        "edge_point_mm": [float(v) for v in d.edge_point_mm],
+        "span_dir": [float(v) for v in d.span_dir],
+        "chord_dir": [float(v) for v in d.chord_dir],
+        "span_length_mm": float(d.span_length_mm),
+        "shape": d.shape,
+        "edge_offset_mm": float(d.edge_offset_mm),
     }
-    for extra in ("blade", "centre_base_mm", "edge_point_mm", "span_dir", "chord_dir", "span_length_mm", "shape", "edge_offset_mm"):
-        v = getattr(d, extra, None)
-        if v is not None:
-            out[extra] = np.asarray(v, dtype=float).tolist() if isinstance(v, np.ndarray | list | tuple) else v
-    if standoff_mm is not None:
-        out["standoff_mm"] = float(standoff_mm)
+    if d.standoff_mm > 0.0:
+        out["standoff_mm"] = float(d.standoff_mm)
     return out
 
 
@@ -110,7 +114,7 @@ class Inspect(Skill):
 
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
-        self._future: Any = None
+        self._future: Future[tuple[CameraFrame, CameraFrame, Defect | None]] | None = None
         for k in (FEED_KEY, Q_KEY):
             self.bb.register_key(key=k, access=py_trees.common.Access.READ)
 
@@ -118,8 +122,10 @@ class Inspect(Skill):
         self.failure_reason = ""
         self._future = self.submit(self._work)
 
-    def _work(self) -> tuple[Any, Any, Any]:
+    def _work(self) -> tuple[CameraFrame, CameraFrame, Defect | None]:
         p = self.params
+        if self.link is None:
+            raise LinkError("no pack link: the executive passes it to skills in setup()")
         left, right = capture_pair(self.link, str(p["left_camera"]), str(p["right_camera"]), float(p["capture_timeout_s"]))
         return left, right, measure(left, right, self.world, str(p["blade"]))
 
@@ -153,17 +159,11 @@ class Inspect(Skill):
             return self.fail(
                 f"measurement too uncertain: +-{unc:.3f} mm > {p['max_uncertainty_mm']:g} mm (move closer or improve lighting, then inspect again)"
             )
-        standoff = _standoff_mm(left, d)
-        rec = defect_record(d, standoff_mm=standoff)
+        rec = defect_record(d)
         if self.bb.exists(FEED_KEY) and self.bb.get(FEED_KEY) is not None:
             rec["feed_mm"] = float(self.bb.get(FEED_KEY))  # where the cameras were: verify_blend comes back here
             if self.bb.exists(Q_KEY) and self.bb.get(Q_KEY) is not None and self.arm is not None:
                 _to_model_frame(rec, self.arm, np.asarray(self.bb.get(Q_KEY), dtype=float), rec["feed_mm"], left)
-        if p["blade"]:
-            rec["blade"] = str(p["blade"])
-            if self.world is not None and "span_length_mm" not in rec:
-                with contextlib.suppress(KeyError, AttributeError):
-                    rec["span_length_mm"] = float(self.world.blade(str(p["blade"]))[0].span_mm)
         self.bb.set(str(p["defect_key"]), Report(rec))
         self.bb.set("defect_found", True)
         msg = f"defect: depth {rec['depth_mm']:.3f} mm, length {rec['length_mm']:.3f} mm at span {rec['span_position']:.3f}, +-{unc:.3f} mm"
@@ -177,41 +177,25 @@ class Inspect(Skill):
             self._future = None
 
 
-def _standoff_mm(frame: Any, d: Any) -> float | None:
-    """Distance from the left camera to the measured edge point, when the measurement gives one."""
-    if getattr(d, "standoff_mm", None):
-        return float(d.standoff_mm)
-    p = getattr(d, "edge_point_mm", None)
-    if p is None or frame is None:
-        return None
-    pose = np.asarray(frame.pose, dtype=float).reshape(4, 4)
-    return float(np.linalg.norm(np.asarray(p, dtype=float) - pose[:3, 3]))
-
-
-def _to_model_frame(rec: dict[str, Any], arm: Any, q: np.ndarray, feed_mm: float, left: Any) -> None:
+def _to_model_frame(rec: dict[str, Any], arm: Arm, q: np.ndarray, feed_mm: float, left: CameraFrame) -> None:
     """Re-express the measured edge relative to where the arm's model puts the camera.
 
     The measurement is made in the camera's frame and reported in the base frame through the
     pose the pack gives with the image; the blend is machined through the arm's model. Moving
     the edge by (model camera pose) x (reported camera pose)^-1 makes the cut relative to the
-    camera, as visual servoing does, so an error of the model's absolute pose cancels.
+    camera, as visual servoing does, so an error of the model's absolute pose cancels. A
+    camera the robot file does not place (neither ``left`` nor ``right``) keeps the pack's pose.
     """
-    from skills.models.insertion import tcp_pose_base
-    from skills.world.cameras import camera_poses
-
-    try:
-        C_rep = np.asarray(left.pose, dtype=float).reshape(4, 4)
-        C_mod = camera_poses(tcp_pose_base(arm, q, feed_mm), arm.end_effector.cameras)[str(getattr(left, "camera", "left"))]
-    except (AttributeError, KeyError, ValueError):
+    model_poses = camera_poses(tcp_pose_base(arm, q, feed_mm), arm.end_effector.cameras)
+    if left.camera not in model_poses:
         return
-    M = C_mod @ np.linalg.inv(C_rep)
+    C_rep = np.asarray(left.pose, dtype=float).reshape(4, 4)
+    M = model_poses[left.camera] @ np.linalg.inv(C_rep)
     for k in ("edge_point_mm", "centre_base_mm"):
-        if rec.get(k) is not None:
-            p = np.asarray(rec[k], dtype=float)
-            moved = M[:3, :3] @ p + M[:3, 3]
-            if k == "edge_point_mm":
-                rec["camera_model_offset_mm"] = float(np.linalg.norm(moved - p))
-            rec[k] = moved.tolist()
+        p = np.asarray(rec[k], dtype=float)
+        moved = M[:3, :3] @ p + M[:3, 3]
+        if k == "edge_point_mm":
+            rec["camera_model_offset_mm"] = float(np.linalg.norm(moved - p))
+        rec[k] = moved.tolist()
     for k in ("span_dir", "chord_dir"):
-        if rec.get(k) is not None:
-            rec[k] = (M[:3, :3] @ np.asarray(rec[k], dtype=float)).tolist()
+        rec[k] = (M[:3, :3] @ np.asarray(rec[k], dtype=float)).tolist()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
@@ -14,6 +14,15 @@ from skills.behaviours.registry import Param, register
 from skills.behaviours.retract import reverse_record
 from skills.models import blendplan as bp
 from skills.pack.link import LinkError
+from skills.pack.protocol import CameraFrame
+from skills.world.cameras import Intrinsics
+from skills.world.measure import Defect, expected_measurement
+from skills.world.model import World
+
+#: a stereo pair's geometry: left camera pose, right camera pose (base frame, 4x4), intrinsics
+PairGeometry = tuple[np.ndarray, np.ndarray, Intrinsics]
+#: what the re-measurement gives the tick: the pair, the measurement, the comparison with the plan
+Remeasured = tuple[CameraFrame, CameraFrame, Defect | None, tuple[dict[str, float], str] | None]
 
 __all__ = ["VerifyBlend", "plan_from_record", "measured_profile", "expected_of_plan", "compare_profiles", "compare_with_plan"]
 
@@ -35,55 +44,39 @@ def plan_from_record(rec: dict[str, Any]) -> bp.BlendPlan:
     )
 
 
-def measured_profile(m: Any, plan: bp.BlendPlan, span_length_mm: float | None) -> tuple[np.ndarray, np.ndarray] | None:
-    """(u mm from the blend's centre, depth mm) of a measurement that carries an edge profile.
-
-    Accepts ``profile_u_mm``/``profile_depth_mm`` (edge frame of the blend), or
-    ``profile_w_mm``/``profile_depth_mm`` (mm from the hub, as ``skills.world.measure_defect``
-    gives it, converted with the span's length); None if the measurement gives no profile.
-    """
-    depth = getattr(m, "profile_depth_mm", None)
-    if depth is None:
+def measured_profile(m: Defect, plan: bp.BlendPlan, span_length_mm: float | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(u mm from the blend's centre, depth mm) of a measurement's edge profile (``profile_w_mm``,
+    mm from the hub, converted with the span's length); None if the measurement has no profile
+    or the span's length is not known."""
+    if len(m.profile_depth_mm) == 0 or not span_length_mm:
         return None
-    u = getattr(m, "profile_u_mm", None)
-    if u is None:
-        w = getattr(m, "profile_w_mm", getattr(m, "profile_span_mm", None))
-        if w is None or not span_length_mm:
-            return None
-        u = np.asarray(w, dtype=float) - plan.span_position * float(span_length_mm)
-    return np.asarray(u, dtype=float), np.asarray(depth, dtype=float)
+    u = np.asarray(m.profile_w_mm, dtype=float) - plan.span_position * float(span_length_mm)
+    return u, np.asarray(m.profile_depth_mm, dtype=float)
 
 
 def expected_of_plan(
-    world: Any,
+    world: World,
     blade: str,
     left_pose: np.ndarray,
     right_pose: np.ndarray,
-    K: Any,
+    K: Intrinsics,
     plan: bp.BlendPlan,
     span_length_mm: float,
     deeper_mm: float = 0.0,
-    like: Any = None,
-) -> Any:
+    like: Defect | None = None,
+) -> Defect | None:
     """What the measurement would report of a cut exactly to ``plan`` (``deeper_mm`` deeper)
     from this pair's poses (base frame, 4x4) and intrinsics ``K``
-    (``skills.world.measure.expected_measurement``), or None (no renderer). ``like``: the real
-    measurement, whose notch threshold the image of the plan then uses (so both class each row
-    alike), with its rows marked clean past that threshold by ``CLEAN_SIGMAS`` of the real
-    edge's scatter."""
-    try:
-        from skills.world.measure import expected_measurement
-        from skills.world.model import World
-    except ImportError:  # pragma: no cover - depends on the install
-        return None
-    if not isinstance(world, World):
-        return None
+    (``skills.world.measure.expected_measurement``), or None (intrinsics not the robot file's
+    camera model, or no measurable edge). ``like``: the real measurement, whose notch threshold
+    the image of the plan then uses (so both class each row alike), with its rows marked clean
+    past that threshold by ``CLEAN_SIGMAS`` of the real edge's scatter."""
     Lp, Rp = np.asarray(left_pose, dtype=float), np.asarray(right_pose, dtype=float)
     w_c = plan.span_position * float(span_length_mm)
     u = np.linspace(-0.5 * plan.length_mm - 0.2, 0.5 * plan.length_mm + 0.2, 2001)
     B = float(np.linalg.norm(Rp[:3, 3] - Lp[:3, 3]))
-    thr = getattr(like, "notch_threshold_mm", None) or None
-    margin = CLEAN_SIGMAS * float(getattr(like, "edge_noise_mm", 0.0) or 0.0)
+    thr = (like.notch_threshold_mm or None) if like is not None else None
+    margin = CLEAN_SIGMAS * like.edge_noise_mm if like is not None else 0.0
     return expected_measurement(
         world,
         blade,
@@ -99,10 +92,10 @@ def expected_of_plan(
 
 
 def compare_with_plan(
-    world: Any,
+    world: World,
     blade: str,
-    m: Any,
-    pair: tuple[np.ndarray, np.ndarray, Any] | None,
+    m: Defect,
+    pair: PairGeometry | None,
     plan: bp.BlendPlan,
     span_length_mm: float | None,
 ) -> tuple[dict[str, float], str] | None:
@@ -121,24 +114,16 @@ def compare_with_plan(
             exp = measured_profile(m_exp, plan, span_length_mm)
             m_pr = expected_of_plan(world, blade, left_pose, right_pose, K, plan, float(span_length_mm), PROBE_MM, like=m)
             probe = measured_profile(m_pr, plan, span_length_mm) if m_pr is not None else None
-            clean = getattr(m_exp, "profile_clean", None)
+            clean = m_exp.profile_clean
     got = compare_profiles(plan, prof, exp, probe, expected_clean=clean)
     return got, ("profile against the image of the plan" if exp is not None else "profile")
 
 
-def _pair_geometry(left: Any, right: Any) -> tuple[np.ndarray, np.ndarray, Any] | None:
-    """(left pose, right pose, intrinsics) of two camera frames, or None if they lack them."""
-    try:
-        from skills.world.cameras import Intrinsics
-    except ImportError:  # pragma: no cover - depends on the install
-        return None
-    try:
-        Lp = np.array(left.pose, dtype=float).reshape(4, 4)
-        Rp = np.array(right.pose, dtype=float).reshape(4, 4)
-        K = Intrinsics(int(left.width), int(left.height), float(left.fx), float(left.fy), float(left.cx), float(left.cy))
-    except (AttributeError, TypeError, ValueError):
-        return None
-    return Lp, Rp, K
+def _pair_geometry(left: CameraFrame, right: CameraFrame) -> PairGeometry:
+    """(left pose, right pose, intrinsics) of two camera frames."""
+    Lp = np.array(left.pose, dtype=float).reshape(4, 4)
+    Rp = np.array(right.pose, dtype=float).reshape(4, 4)
+    return Lp, Rp, Intrinsics(int(left.width), int(left.height), float(left.fx), float(left.fy), float(left.cx), float(left.cy))
 
 
 def compare_profiles(
@@ -259,11 +244,11 @@ class VerifyBlend(ReplaySkill):
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
         self.bb.register_key(key=RECORD_KEY, access=py_trees.common.Access.WRITE)
-        self._mfuture: Any = None
+        self._mfuture: Future[Remeasured] | None = None
         self._measuring = False
-        self._plan_for_work: tuple[bp.BlendPlan | None, Any] = (None, None)
+        self._plan_for_work: tuple[bp.BlendPlan | None, float | None] = (None, None)
 
-    def start_motion(self, q0: Any, feed0_mm: float) -> str:
+    def start_motion(self, q0: np.ndarray, feed0_mm: float) -> str:
         key = str(self.params["defect_key"])
         self._defect = self.bb.get(key) if self.bb.exists(key) else None
         self._measuring = False
@@ -293,26 +278,27 @@ class VerifyBlend(ReplaySkill):
             res = self.bb.get("blend_result") if self.bb.exists("blend_result") else None
             d = self._defect if isinstance(self._defect, dict) else {}
             try:
-                self._plan_for_work = (plan_from_record(res) if res else None, d.get("span_length_mm"))
+                span = d.get("span_length_mm")
+                self._plan_for_work = (plan_from_record(res) if res else None, float(span) if span else None)
             except (KeyError, TypeError, ValueError):
                 self._plan_for_work = (None, None)
             self._mfuture = self.submit(self._work)
         return self.measure_update()
 
-    def _work(self) -> tuple[Any, Any, Any, tuple[dict[str, float], str] | None]:
+    def _work(self) -> Remeasured:
         p = self.params
+        if self.link is None:
+            raise LinkError("no pack link: the executive passes it to skills in setup()")
         key = str(p["defect_key"])
         d = self._defect
         blade = str(d.get("blade", "")) if isinstance(d, dict) else ""
         left, right = capture_pair(self.link, str(p["left_camera"]), str(p["right_camera"]), float(p["capture_timeout_s"]))
         if not blade:
             raise ValueError(f"{key!r} names no blade to re-measure")
-        m = measure(left, right, self.world, blade)
-        if m is not None and getattr(m, "profile_depth_mm", None) is not None and len(m.profile_depth_mm) == 0:
-            m = type("M", (), {"depth_mm": m.depth_mm, "length_mm": m.length_mm, "uncertainty_mm": m.uncertainty_mm})()
+        m = measure(left, right, self.world, blade)  # raises without a world
         cmp = None
         plan, span_len = self._plan_for_work
-        if m is not None and plan is not None:
+        if m is not None and plan is not None and self.world is not None:
             cmp = compare_with_plan(self.world, blade, m, _pair_geometry(left, right), plan, span_len)
         return left, right, m, cmp
 
@@ -354,7 +340,7 @@ class VerifyBlend(ReplaySkill):
             "measured_length_mm": float(m.length_mm),
             "planned_depth_mm": plan.depth_mm,
             "planned_length_mm": plan.length_mm,
-            "uncertainty_mm": float(getattr(m, "uncertainty_mm", math.nan)),
+            "uncertainty_mm": float(m.uncertainty_mm),
             "compared": how,
         }
         self.bb.set("blend_check", Report(check))
