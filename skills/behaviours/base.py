@@ -27,6 +27,9 @@ from typing import Any, ClassVar
 import py_trees
 
 from skills.behaviours.registry import SkillSpec, resolve_keys
+from skills.models.arm import Arm
+from skills.pack.link import ClockLike, EventSinkLike, PackLinkLike
+from skills.world.model import World
 
 __all__ = ["Skill"]
 
@@ -42,11 +45,11 @@ class Skill(py_trees.behaviour.Behaviour):
         self.params: dict[str, Any] = {p.name: p.default for p in spec.params if not p.required}
         self.params.update(params)
         self.failure_reason = ""
-        self.link: Any = None
-        self.clock: Any = None
-        self.events: Any = None
-        self.arm: Any = None
-        self.world: Any = None
+        self.link: PackLinkLike | None = None
+        self.clock: ClockLike | None = None
+        self.events: EventSinkLike | None = None
+        self.arm: Arm | None = None
+        self.world: World | None = None  # None: no engine model (nothing to hit, nothing to measure)
         self.executor: Executor | None = None
         self.bb = self.attach_blackboard_client(name=f"{name}")
         for key in resolve_keys(spec.reads, self.params, spec):

@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import py_trees
 
 from skills.behaviours.motion import Report, SteppedMotionSkill, StepResult
 from skills.behaviours.registry import Param, register
+from skills.behaviours.tip_follow import make_follower
 from skills.models import blendplan as bp
+from skills.models.arm import Arm
 from skills.models.insertion import base_to_fk, tcp_pose_base
 from skills.pack.link import LinkError
+from skills.world.model import World
+
+if TYPE_CHECKING:
+    from skills.solvers.machining_ik import MachiningIK
+    from skills.solvers.tip_follower import TipFollower
 
 __all__ = ["Blend", "EdgeFrame", "edge_frame", "envelope_depth_mm"]
 
@@ -40,7 +48,7 @@ class EdgeFrame:
         return np.column_stack([d @ self.u, d @ self.v, d @ self.n])
 
 
-def edge_frame(defect: dict[str, Any], world: Any = None, arm: Any = None) -> EdgeFrame:
+def edge_frame(defect: Mapping[str, Any], world: World | None = None, arm: Arm | None = None) -> EdgeFrame:
     """The edge frame at the measured defect.
 
     Uses the measurement's own edge point and directions (``edge_point_mm``, ``span_dir``,
@@ -230,7 +238,7 @@ class Blend(SteppedMotionSkill):
         self._queue: list[tuple[np.ndarray, float, np.ndarray]] = []
         self._centres_done: list[np.ndarray] = []
         self._max_ik_err = 0.0
-        self._ik: Any = None
+        self._ik: MachiningIK | None = None
         # approach: feed straight along the tool's heading until the cutter's first targets
         # are level with the TCP (the last sections then reach them by bending)
         T = tcp_pose_base(self.arm, q0, feed0_mm)
@@ -243,11 +251,9 @@ class Blend(SteppedMotionSkill):
         v_now = float((T[:3, 3] - self.frame.origin) @ self.frame.v)
         # (a tool that does not look into the chord comes level with the cutter's nearest target)
         ahead = (clear_v - v_now) / hv if hv > 0.2 else float(np.min((targets - T[:3, 3]) @ heading))
-        self._follower: Any = None
+        self._follower: TipFollower | None = None
         if ahead > float(self.params["approach_min_mm"]):
-            from skills.behaviours.tip_follow import make_follower
-
-            self._follower = make_follower(self)
+            self._follower = make_follower(self.arm, self.params)
             self._follower.start(None, q0, feed0_mm)
             self._follower.extend_straight(heading, ahead)
             self.phase = "approach"
@@ -270,7 +276,7 @@ class Blend(SteppedMotionSkill):
             ack = self.link.spindle(True, float(self.params["rpm"]))
         except LinkError as exc:
             return f"pack link: could not start the spindle: {exc}"
-        if ack is not None and not ack.ok:
+        if not ack.ok:
             return f"the pack refused to start the spindle: {ack.error}"
         self.bb.set("spindle_rpm", float(self.params["rpm"]))
         self._t_spin = self.now()
@@ -290,6 +296,7 @@ class Blend(SteppedMotionSkill):
     def produce(self) -> StepResult | None:
         assert self.plan is not None
         if self.phase == "approach":
+            assert self._follower is not None  # started with the approach
             fs = self._follower.next()
             if fs is None:
                 return None

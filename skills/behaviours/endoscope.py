@@ -104,7 +104,7 @@ class Endoscope(TipFollow):
         self.bb.set(HEADING_KEY, self.heading.copy())
         self._advanced = 0.0
         self._target = float(self.params["length_mm"])
-        self._follower = make_follower(self)
+        self._follower = make_follower(self.arm, self.params)
         self._follower.start(None, q0, feed0_mm)
         return ""
 
@@ -115,9 +115,10 @@ class Endoscope(TipFollow):
         n = self.bb.get(NUDGE_KEY)
         if n is None:
             return ""
-        get = n.get if isinstance(n, dict) else (lambda k, d=None: getattr(n, k, d))
         try:
-            yaw, pitch = float(get("yaw_rad", 0.0)), float(get("pitch_rad", 0.0))
+            if not isinstance(n, dict):
+                raise TypeError(type(n).__name__)
+            yaw, pitch = float(n.get("yaw_rad", 0.0)), float(n.get("pitch_rad", 0.0))
         except (TypeError, ValueError):
             return f"a nudge must carry yaw_rad and pitch_rad numbers, got {n!r}"
         self.bb.set(NUDGE_KEY, None)

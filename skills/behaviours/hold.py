@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
-
+import numpy as np
 import py_trees
 
 from skills.behaviours.motion import MotionSkill
@@ -28,7 +27,7 @@ class Hold(MotionSkill):
     Fails: the pack refuses the setpoint, reports a fault or e-stop, or a cable is over tension.
     """
 
-    def start_motion(self, q0: Any, feed0_mm: float) -> str:
+    def start_motion(self, q0: np.ndarray, feed0_mm: float) -> str:
         self._until = self.now() + float(self.params["duration_s"])
         return ""
 

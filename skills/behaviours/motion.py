@@ -17,11 +17,11 @@ raises out of ``update``.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from collections import deque
 from collections.abc import Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,9 +29,13 @@ import numpy as np
 import py_trees
 
 from skills.behaviours.base import Skill
+from skills.models.arm import Arm
+from skills.models.cables import spool_positions
 from skills.models.insertion import exposed_backbone
-from skills.pack.link import LinkError
-from skills.world.clearance import Clearance
+from skills.pack.link import LinkError, PackLinkLike
+from skills.pack.protocol import Telemetry
+from skills.world.clearance import Clearance, ClearanceResult
+from skills.world.model import World
 
 __all__ = [
     "Waypoint",
@@ -58,10 +62,8 @@ RECORD_KEY = "insertion_record"
 SPOOL_SPEED_FRACTION = 0.5
 
 
-def spools_for(arm: Any, q: np.ndarray) -> np.ndarray:
+def spools_for(arm: Arm, q: np.ndarray) -> np.ndarray:
     """Spool setpoints (24,) mm for configuration ``q`` (skills.models.cables.spool_positions)."""
-    from skills.models.cables import spool_positions
-
     return np.asarray(spool_positions(arm, np.asarray(q, dtype=float).reshape(arm.n_sections, 2)), dtype=float)
 
 
@@ -118,8 +120,8 @@ class MotionStreamer:
 
     def __init__(
         self,
-        arm: Any,
-        link: Any,
+        arm: Arm,
+        link: PackLinkLike,
         start: Waypoint,
         *,
         feed_speed_mm_s: float | None = None,
@@ -187,7 +189,7 @@ class MotionStreamer:
                     break
         spools, feed = self.current()
         ack = self.link.setpoint(spools.tolist(), float(feed))
-        if ack is not None and not getattr(ack, "ok", True):
+        if not ack.ok:
             raise LinkError(f"the pack refused the setpoint: {ack.error}")
         self.last_sent = (spools, feed)
         self.n_sent += 1
@@ -224,7 +226,7 @@ class MotionStreamer:
         self.leg_t = self.leg_T = 0.0
 
 
-def telemetry_problem(arm: Any, tel: Any, *, tension_fraction: float = 0.9, check_following: bool = True) -> str:
+def telemetry_problem(arm: Arm, tel: Telemetry | None, *, tension_fraction: float = 0.9, check_following: bool = True) -> str:
     """The reason the pack's telemetry says motion must stop, or "" when it is fine."""
     if tel is None:
         return ""
@@ -267,14 +269,13 @@ class MotionSkill(Skill):
         self._t_last = 0.0
         self._start_error = ""
         self._settle_since: float | None = None
-        self._q_written: Any = None
+        self._q_written: Waypoint | None = None
 
     def setup(self, **kwargs: Any) -> None:
         """Take the links (see :class:`Skill`) and warm the models (compiled once, not on a tick)."""
         super().setup(**kwargs)
         if self.arm is not None:
-            with contextlib.suppress(ImportError):
-                spools_for(self.arm, self.arm.zero_q())
+            spools_for(self.arm, self.arm.zero_q())
 
     # ----------------------------------------------------------------- state
     def commanded_state(self) -> tuple[np.ndarray, float]:
@@ -365,7 +366,7 @@ class MotionSkill(Skill):
             t = self.now()
             dt = t - self._t_last
             self._t_last = t
-            period = float(getattr(self.clock, "tick_period_s", 0.02) or 0.02)
+            period = float(self.clock.tick_period_s) if self.clock is not None else 0.02
             self.streamer.step(min(max(dt, 0.0), 2.0 * period))
             self._write_state()
             return self.motion_update()
@@ -451,7 +452,7 @@ class SteppedMotionSkill(MotionSkill):
         super().__init__(name, **params)
         if self.records:
             self.bb.register_key(key=RECORD_KEY, access=py_trees.common.Access.WRITE)
-        self._future: Any = None
+        self._future: Future[StepResult | None] | None = None
         self._submitted_wall = 0.0
         self._producing = False
         self.n_steps = 0
@@ -580,13 +581,11 @@ class ClearanceGuard:
         arm: the robot.
     """
 
-    def __init__(self, world: Any, arm: Any) -> None:
+    def __init__(self, world: World | None, arm: Arm) -> None:
         self.world = world
         self.arm = arm
-        self._checker: Any = None
-        self.last_result: Any = None
-        if world is not None:
-            self._checker = Clearance(world, arm)
+        self._checker = Clearance(world, arm) if world is not None else None
+        self.last_result: ClearanceResult | None = None
 
     def check(self, q: np.ndarray, feed_mm: float) -> tuple[float, str]:
         """(smallest clearance mm over the exposed sections, "section N to SURFACE" of the closest)."""
@@ -603,7 +602,7 @@ class ClearanceGuard:
 _GUARDS: dict[tuple[int, int], ClearanceGuard] = {}
 
 
-def clearance_guard(world: Any, arm: Any) -> ClearanceGuard:
+def clearance_guard(world: World | None, arm: Arm) -> ClearanceGuard:
     """A :class:`ClearanceGuard` shared per (world, arm), built and warmed once (about 1 s)."""
     key = (id(world), id(arm))
     g = _GUARDS.get(key)
@@ -615,21 +614,17 @@ def clearance_guard(world: Any, arm: Any) -> ClearanceGuard:
     return g
 
 
-def _min_clearance(res: Any) -> tuple[float, str]:
-    """Read a clearance result (per-section minimum distances + contacts) into (min mm, where)."""
-    per = getattr(res, "min_distance_mm", None)
-    if per is None and isinstance(res, tuple):
-        per = res[0]
-    per_a = np.asarray(per, dtype=float).reshape(-1)
-    finite_sel = np.isfinite(per_a)
+def _min_clearance(res: ClearanceResult) -> tuple[float, str]:
+    """The smallest per-section distance of a clearance result and where it is: (mm, "section N to SURFACE")."""
+    per = np.asarray(res.min_distance_mm, dtype=float).reshape(-1)
+    finite_sel = np.isfinite(per)
     if not finite_sel.any():
         return math.inf, ""
-    k = int(np.nanargmin(np.where(finite_sel, per_a, np.inf)))
-    nearest = getattr(res, "nearest_surface", None)
+    k = int(np.argmin(np.where(finite_sel, per, np.inf)))
     where = f"section {k + 1}"
-    if nearest is not None and len(nearest) > k and nearest[k]:
-        where += f" to {nearest[k]}"
-    return float(per_a[k]), where
+    if res.nearest_surface[k]:
+        where += f" to {res.nearest_surface[k]}"
+    return float(per[k]), where
 
 
 class ReplaySkill(SteppedMotionSkill):

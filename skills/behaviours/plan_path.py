@@ -11,6 +11,7 @@ import py_trees
 from skills.behaviours.base import Skill
 from skills.behaviours.motion import Report
 from skills.behaviours.registry import Param, register
+from skills.planning import PlanOptions, PlanResult, parse_target, plan_path
 
 __all__ = ["PlanPath", "PLANNED_PATH_KEY"]
 
@@ -71,8 +72,8 @@ class PlanPath(Skill):
 
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
-        self._future: Future[Any] | None = None
-        self.result: Any = None
+        self._future: Future[PlanResult] | None = None
+        self.result: PlanResult | None = None
 
     def initialise(self) -> None:
         """Start the planning off the tick."""
@@ -80,8 +81,6 @@ class PlanPath(Skill):
         self.result = None
         if self.world is None or self.arm is None:
             return
-        from skills.planning import PlanOptions, parse_target, plan_path
-
         p = self.params
         try:
             target = parse_target(str(p["target"]))
@@ -142,7 +141,7 @@ class PlanPath(Skill):
         self.feedback_message = f"planned {rep.length_mm:.0f} mm"
         return py_trees.common.Status.SUCCESS
 
-    def _show(self, result: Any) -> None:
+    def _show(self, result: PlanResult) -> None:
         """The plan, where it is tight, and what was rejected, to the event sink (Rerun)."""
         ev = self.events
         if ev is None:

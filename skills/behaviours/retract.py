@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import py_trees
 
-from skills.behaviours.motion import RECORD_KEY, ReplaySkill
+from skills.behaviours.motion import RECORD_KEY, ReplaySkill, Waypoint
 from skills.behaviours.registry import Param, register
 from skills.pack.link import LinkError
 
@@ -59,7 +59,7 @@ class Retract(ReplaySkill):
         super().__init__(name, **params)
         self.bb.register_key(key=RECORD_KEY, access=py_trees.common.Access.WRITE)
         self.bb.register_key(key="spindle_rpm", access=py_trees.common.Access.WRITE)
-        self._trimmed_at: Any = None
+        self._trimmed_at: Waypoint | None = None
 
     def streamer_options(self) -> dict[str, Any]:
         v = float(self.params["feed_speed_mm_s"])
@@ -68,7 +68,7 @@ class Retract(ReplaySkill):
     def start_motion(self, q0: np.ndarray, feed0_mm: float) -> str:
         try:
             ack = self.link.spindle(False, 0.0)
-            if ack is not None and not ack.ok:
+            if not ack.ok:
                 return f"the pack refused to stop the spindle: {ack.error}"
         except LinkError as exc:
             return f"pack link: could not stop the spindle: {exc}"

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import py_trees
 
 from skills.behaviours.motion import Report, SteppedMotionSkill, StepResult, as_q, clearance_guard
 from skills.behaviours.registry import Param, register
+from skills.models.arm import Arm
+from skills.models.drum import exit_transform
+
+if TYPE_CHECKING:
+    from skills.solvers.tip_follower import FollowStep, TipFollower
 
 __all__ = ["TipFollow", "HEADING_KEY", "make_follower"]
 
@@ -100,8 +106,6 @@ class TipFollow(SteppedMotionSkill):
 
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
-        import py_trees
-
         self.bb.register_key(key="navigation", access=py_trees.common.Access.WRITE)
         self.bb.register_key(key=HEADING_KEY, access=py_trees.common.Access.READ)
         self.tension_fraction = float(self.params["tension_fraction"])
@@ -110,8 +114,7 @@ class TipFollow(SteppedMotionSkill):
         """Take the links and build the solver once (its compiled problem is cached), off the ticks."""
         super().setup(**kwargs)
         if self.arm is not None:
-            with contextlib.suppress(ImportError):
-                make_follower(self)
+            make_follower(self.arm, self.params)
             clearance_guard(self.world, self.arm)
 
     def streamer_options(self) -> dict[str, Any]:
@@ -170,7 +173,7 @@ class TipFollow(SteppedMotionSkill):
         pts, why = self._path_points(q0, feed0_mm)
         if why:
             return why
-        self._follower = make_follower(self)
+        self._follower = make_follower(self.arm, self.params)
         length = float(self.params["length_mm"])
         if pts is not None:
             if len(pts) < 2 or float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) <= feed0_mm + 1e-6:
@@ -192,7 +195,7 @@ class TipFollow(SteppedMotionSkill):
             return None
         return self.check_follow_step(fs)
 
-    def check_follow_step(self, fs: Any) -> StepResult:
+    def check_follow_step(self, fs: FollowStep) -> StepResult:
         """The guards on one FollowStep (drift, tip error, clearance) -> a StepResult."""
         p = self.params
         feed = float(fs.insertion_mm)
@@ -225,30 +228,25 @@ class TipFollow(SteppedMotionSkill):
             )
         return self.step_result(feed, q, **metrics)
 
-    def motion_update(self) -> Any:
+    def motion_update(self) -> py_trees.common.Status:
         self.bb.set("navigation", Report(self._stats))
         status = super().motion_update()
         self.feedback_message = f"insertion {self._stats['feed_mm']:.1f} mm, drift {self.last_metrics.get('drift_mm', 0.0):.2f} mm"
         return status
 
 
-def make_follower(skill: Any) -> Any:
-    """The tip-follower for a skill's parameters, with the coil's exit error model."""
-    from skills.solvers.tip_follower import TipFollower
+def make_follower(arm: Arm, params: Mapping[str, Any]) -> TipFollower:
+    """The tip-follower for a navigating skill's parameters (``step_mm``, ``tip_error_limit_mm``,
+    ``drift_limit_mm``: :data:`NAVIGATION_GUARDS`), with the coil's exit error model."""
+    from skills.solvers.tip_follower import TipFollower  # CasADi: imported when a skill first navigates
 
-    p = skill.params
-    arm = skill.arm
-    kw: dict[str, Any] = {"tip_tolerance_mm": float(p["tip_error_limit_mm"]), "drift_limit_mm": float(p["drift_limit_mm"])}
-    try:
-        from skills.models.drum import exit_transform
-
-        kw["exit_transform"] = lambda f: exit_transform(arm, f)
-    except ImportError:
-        pass
-    try:
-        return TipFollower(arm, step_mm=float(p["step_mm"]), **kw)
-    except TypeError:  # a follower without these options (tests' fakes)
-        return TipFollower(arm, step_mm=float(p["step_mm"]))
+    return TipFollower(
+        arm,
+        step_mm=float(params["step_mm"]),
+        tip_tolerance_mm=float(params["tip_error_limit_mm"]),
+        drift_limit_mm=float(params["drift_limit_mm"]),
+        exit_transform=lambda f: exit_transform(arm, f),
+    )
 
 
 def _truncate(points: np.ndarray, length_mm: float) -> np.ndarray:
