@@ -31,7 +31,7 @@ import numpy as np
 from skills.models.arm import Arm
 from skills.models.kinematics import backbone_layout
 from skills.world.geom2d import signed_distance_polygon
-from skills.world.model import World
+from skills.world.model import Aerofoil, World
 
 __all__ = ["Clearance", "ClearanceResult", "Contact", "body_radii", "SectionField"]
 
@@ -154,14 +154,14 @@ class ClearanceResult:
         return bool(self.contacts)
 
 
-_FIELDS: dict[object, SectionField] = {}
+_FIELDS: dict[Aerofoil, SectionField] = {}
 
 
-def _field_for(aerofoil: object) -> SectionField:
+def _field_for(aerofoil: Aerofoil) -> SectionField:
     """The section field of an aerofoil, built once per process (aerofoils are immutable)."""
     f = _FIELDS.get(aerofoil)
     if f is None:
-        f = SectionField(aerofoil.outline_at)  # type: ignore[attr-defined]
+        f = SectionField(aerofoil.outline_at)
         _FIELDS[aerofoil] = f
     return f
 
