@@ -227,7 +227,8 @@ class VerifyBlend(ReplaySkill):
     undamaged edge, are not counted as errors, nor are the measurement's own small biases, nor
     rows whose averaging window reaches a row at the notch threshold (the image of the plan is
     measured with the real measurement's threshold; :func:`compare_profiles`,
-    ``resolved_fraction`` says how much of the blend was compared). Without a renderer, the largest
+    ``resolved_fraction`` says how much of the blend was compared). When the pair cannot be
+    rendered (intrinsics that are not the robot file's camera model), the largest
     |measured - planned| over the length (``skills.models.blendplan.profile_error_mm``); without a
     measured profile, the larger of the depth and length differences.
 
