@@ -66,7 +66,7 @@ def test_joint_stiffness_units() -> None:
         ("segments_per_section: 10\n", "", "segments_per_section", None),
         # negative
         (SEC1, SEC1.replace("length_mm: 149.333333", "length_mm: -149.3"), "sections[0].length_mm", SEC1),
-        ("  pretension_n: 10.0 ", "  pretension_n: -1.0 ", "cable.pretension_n", "  pretension_n:"),
+        ("  pretension_n: 20.0 ", "  pretension_n: -1.0 ", "cable.pretension_n", "  pretension_n:"),
         # inconsistent
         (SEC1, SEC1.replace("length_mm: 149.333333", "length_mm: 20.0"), "sections[0].length_mm", SEC1),
         (SEC1, SEC1.replace("cable_radius_mm: 17.5", "cable_radius_mm: 21.0"), "sections[0].cable_radius_mm", SEC1),
@@ -77,7 +77,7 @@ def test_joint_stiffness_units() -> None:
             "outer_diameter_mm: 45.0",
         ),
         (SEC1, SEC1.replace("cable_angle_deg: -41.25", "cable_angle_deg: 41.25"), "sections[1].cable_angle_deg", None),
-        ("  pretension_n: 10.0 ", "  pretension_n: 130.0 ", "cable.pretension_n", "  pretension_n:"),
+        ("  pretension_n: 20.0 ", "  pretension_n: 130.0 ", "cable.pretension_n", "  pretension_n:"),
         ("bending_modulus_mpa: 8000", "bending_modulus_mpa: 80000", "stages.tip.joint.bending_modulus_mpa", "bending_modulus_mpa: 80000"),
         ("stage: base,   length_mm: 149.333333", "stage: bass,   length_mm: 149.333333", "sections[0].stage", "stage: bass"),
         ("  length_mm: 20.0 ", "  length_mm: twenty ", "end_effector.length_mm", "length_mm: twenty"),

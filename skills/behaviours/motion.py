@@ -29,7 +29,7 @@ import numpy as np
 import py_trees
 
 from skills.behaviours.base import Skill
-from skills.models import insertion
+from skills.models import insertion, statics
 from skills.models.arm import Arm
 from skills.models.insertion import exposed_backbone
 from skills.pack.link import LinkError, PackLinkLike
@@ -107,6 +107,64 @@ class Waypoint:
     min_duration_s: float = 0.0
 
 
+class TensionBalance:
+    """Keeps the cable pairs of the sections behind the exit balanced on their measured tensions.
+
+    Behind the exit the drum and the guide hold a section's shape, and its spools only stretch its
+    cables: the insertion model's coil compensation (``skills.models.insertion``) is the robot
+    file's drum, and the drum as built differs by a fraction of a millimetre, which the short,
+    stiff cables of the base sections turn into tens of newtons. Each tick the pairs of every
+    section wholly behind the exit are moved toward equal tensions (a pair's spool moves its two
+    cables oppositely: its imbalance ``T_first - T_second`` falls by ``2 k s`` for a move ``s``),
+    at a fraction ``GAIN`` of the way, within +-``MAX_MM``. A section out of the guide needs its
+    pairs' imbalance to hold its weight; its offset fades out as it leaves the guide. One balance
+    per pack link (:func:`tension_balance`), so it carries over from one skill to the next.
+    """
+
+    GAIN = 0.3
+    MAX_MM = 1.0
+
+    def __init__(self, arm: Arm) -> None:
+        self.arm = arm
+        k = statics.cable_stiffness_n_per_mm(arm)
+        self.k_pair = 0.5 * (k[0::2] + k[1::2])  # (2n,) the stiffness of each pair's cables, N/mm
+        self.offset_mm = np.zeros(2 * arm.n_sections)
+        self._starts = np.asarray(arm.section_starts_mm)
+        self._lengths = np.asarray(arm.section_lengths_mm)
+
+    def behind_fraction(self, feed_mm: float) -> np.ndarray:
+        """(n,) the fraction of each section behind the exit at this feed."""
+        return np.clip((insertion.behind_mm(self.arm, feed_mm) - self._starts) / self._lengths, 0.0, 1.0)
+
+    def update(self, tension_n: Sequence[float] | None, feed_mm: float) -> None:
+        """Move the held sections' pairs toward balance from the measured tensions (48,) N."""
+        if not tension_n:
+            return
+        held = np.repeat(insertion.held_sections(self.arm, feed_mm), 2)
+        if not held.any():
+            return
+        t = np.asarray(tension_n, dtype=float)
+        imbalance = t[0::2] - t[1::2]
+        step = -self.GAIN * imbalance / (2.0 * self.k_pair)
+        self.offset_mm = np.clip(np.where(held, self.offset_mm + step, self.offset_mm), -self.MAX_MM, self.MAX_MM)
+
+    def applied_mm(self, feed_mm: float) -> np.ndarray:
+        """The offsets (24,) mm to add to the spools at this feed (faded out as a section leaves the guide)."""
+        return self.offset_mm * np.repeat(self.behind_fraction(feed_mm), 2)
+
+
+_BALANCES: dict[int, tuple[Any, TensionBalance]] = {}
+
+
+def tension_balance(link: PackLinkLike, arm: Arm) -> TensionBalance:
+    """The :class:`TensionBalance` of this link's pack (one per link, kept while the link lives)."""
+    hit = _BALANCES.get(id(link))
+    if hit is None or hit[0] is not link or hit[1].arm is not arm:
+        hit = (link, TensionBalance(arm))
+        _BALANCES[id(link)] = hit
+    return hit[1]
+
+
 class MotionStreamer:
     """Interpolates a FIFO of waypoints into one setpoint per tick (see the module docstring).
 
@@ -116,6 +174,8 @@ class MotionStreamer:
         start: where the arm is commanded now.
         feed_speed_mm_s: drum speed for legs that feed (default: the drum's feed speed).
         spool_speed_mm_s: spool speed for legs that bend (default: half the spool limit).
+        balance: keep the pairs of the sections behind the exit balanced on their tensions
+            (:class:`TensionBalance`, shared by every streamer of this link).
     """
 
     def __init__(
@@ -126,6 +186,7 @@ class MotionStreamer:
         *,
         feed_speed_mm_s: float | None = None,
         spool_speed_mm_s: float | None = None,
+        balance: bool = True,
     ) -> None:
         self.arm = arm
         self.link = link
@@ -139,6 +200,7 @@ class MotionStreamer:
         self.last_sent: tuple[np.ndarray, float] = (start.spools_mm.copy(), start.feed_mm)
         self.reached: Waypoint = start
         self.n_sent = 0
+        self.balance: TensionBalance | None = tension_balance(link, arm) if balance else None
 
     # ----------------------------------------------------------------- queue
     def push(self, wp: Waypoint) -> None:
@@ -188,6 +250,10 @@ class MotionStreamer:
                     self.leg_t += remaining
                     break
         spools, feed = self.current()
+        if self.balance is not None:
+            tel = self.link.latest()
+            self.balance.update(tel.tension_n if tel is not None else None, float(feed))
+            spools = spools + self.balance.applied_mm(float(feed))
         ack = self.link.setpoint(spools.tolist(), float(feed))
         if not ack.ok:
             raise LinkError(f"the pack refused the setpoint: {ack.error}")
