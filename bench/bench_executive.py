@@ -56,7 +56,7 @@ def _tree_yaml(n: int) -> str:
 
 
 def bench_loop(tmp: Path) -> None:
-    from tests.test_mission_fixtures import FakeLink, write_mission
+    from tests.support.missions import FakeLink, write_mission
 
     registry.all_skills = lambda: dict(sorted(registry._REGISTRY.items()))  # type: ignore[assignment]
     m = load_mission(write_mission(tmp, _tree_yaml(20)), load_models=False)
@@ -82,9 +82,9 @@ def bench_loop(tmp: Path) -> None:
 
 def bench_pack(tmp: Path) -> None:
     from executive.packlink import PackLink
-    from tests.conftest import free_port
-    from tests.packproc import start_pack, start_router
-    from tests.test_mission_fixtures import write_mission
+    from tests.support.missions import write_mission
+    from tests.support.packproc import start_pack, start_router
+    from tests.support.ports import free_port
 
     m = load_mission(write_mission(tmp, "sequence: {children: [{t_move: {duration_s: 100000}}]}"), load_models=False)
     port = free_port()
@@ -124,7 +124,7 @@ def bench_pack(tmp: Path) -> None:
 def main() -> None:
     import tempfile
 
-    from tests.test_mission_fixtures import register_test_skills
+    from tests.support.missions import register_test_skills
 
     register_test_skills()
 

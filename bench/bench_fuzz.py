@@ -33,9 +33,9 @@ sys.path.insert(0, str(REPO))
 from executive.mission import check_mission  # noqa: E402
 from skills.pack import netconfig as nc  # noqa: E402
 from skills.pack import protocol as P  # noqa: E402
-from tests.conftest import free_port  # noqa: E402
-from tests.packproc import PackClient, start_pack, start_router, stop_process, wait_port  # noqa: E402
-from tests.test_fuzz_missions import BASE, ROBOT  # noqa: E402
+from tests.support.fuzz import BASE, ROBOT  # noqa: E402
+from tests.support.packproc import PackClient, start_pack, start_router, stop_process, wait_port  # noqa: E402
+from tests.support.ports import free_port  # noqa: E402
 
 
 def median_ms(fn: Callable[[], object], n: int) -> float:

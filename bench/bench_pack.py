@@ -34,8 +34,8 @@ sys.path.insert(0, str(REPO))
 
 from skills.pack import netconfig as nc  # noqa: E402
 from skills.pack import protocol as P  # noqa: E402
-from tests.conftest import free_port  # noqa: E402
-from tests.packproc import PackClient, start_pack, start_router, stop_process, wait_alive  # noqa: E402
+from tests.support.packproc import PackClient, start_pack, start_router, stop_process, wait_alive  # noqa: E402
+from tests.support.ports import free_port  # noqa: E402
 
 ECHO = textwrap.dedent(
     """

@@ -23,8 +23,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from tests.conftest import free_port  # noqa: E402
-from tests.packproc import open_client_session, status_mb, stop_process, wait_port  # noqa: E402
+from tests.support.packproc import open_client_session, status_mb, stop_process, wait_port  # noqa: E402
+from tests.support.ports import free_port  # noqa: E402
 
 FRAME = bytes(640 * 480)  # one camera frame's pixels
 TELEMETRY = bytes(600)

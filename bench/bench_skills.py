@@ -22,7 +22,7 @@ sys.path.insert(0, str(REPO))
 from skills.behaviours.tip_follow import TipFollow  # noqa: E402
 from skills.models.arm import Arm  # noqa: E402
 from skills.world import load_world  # noqa: E402
-from tests.fakes import FakeClock, FakeEvents, FakeLink  # noqa: E402
+from tests.support.fakes import FakeClock, FakeEvents, FakeLink  # noqa: E402
 
 
 def bare_link(n: int) -> list[float]:

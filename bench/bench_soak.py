@@ -54,8 +54,8 @@ import psutil
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from tests.conftest import free_port  # noqa: E402
-from tests.packproc import PackClient, start_pack, start_router, status_mb  # noqa: E402
+from tests.support.packproc import PackClient, start_pack, start_router, status_mb  # noqa: E402
+from tests.support.ports import free_port  # noqa: E402
 
 DEMO = REPO / "missions" / "ipc_stage1_inspect_and_blend.yaml"
 ROBOT = REPO / "missions" / "robots" / "slender_25dof.yaml"

@@ -30,19 +30,13 @@ from skills.behaviours.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecor
 from skills.behaviours.verify_blend import compare_with_plan, plan_from_record
 from skills.models import blendplan as bp
 from skills.models.insertion import tcp_pose_base
-from skills.world import load_world
 from skills.world.cameras import Renderer
 from skills.world.material import BladeMaterial
 from skills.world.measure import measure_defect
-from tests.fakes import SimFakeLink, lockstep_executor
+from tests.support.fakes import SimFakeLink, lockstep_executor
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 GOAL_MM = 0.02
-
-
-@pytest.fixture(scope="module")
-def world() -> Any:
-    return load_world()
 
 
 def _link(st: dict[str, Any], world: Any) -> tuple[SimFakeLink, dict[str, Any]]:

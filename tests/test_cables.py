@@ -13,11 +13,6 @@ from skills.models import kinematics as K
 from skills.models.arm import DEFAULT_ROBOT, Arm
 
 
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
 def _variant(tmp_path: Path, name: str, **repl: str) -> Arm:
     text = DEFAULT_ROBOT.read_text()
     for old, new in repl.items():

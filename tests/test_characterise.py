@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import free_port
-from tests.packproc import REPO, start_pack, start_router, warm_models
+from tests.support.packproc import REPO, start_pack, start_router, warm_models
+from tests.support.ports import free_port
 
 SHORT_PATH = """\
 segments:

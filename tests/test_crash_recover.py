@@ -24,9 +24,9 @@ import pytest
 from executive.recording import read_recording
 from executive.remote import send_command
 from skills.pack.protocol import Telemetry
-from tests.conftest import free_port
-from tests.packproc import REPO, PackClient, decode_msgpack, start_pack, start_router
-from tests.test_faults_support import mission_file, start_run, wait_until
+from tests.support.faults import mission_file, start_run, wait_until
+from tests.support.packproc import REPO, PackClient, decode_msgpack, start_pack, start_router
+from tests.support.ports import free_port
 
 pytestmark = pytest.mark.timeout(1200)
 

@@ -11,11 +11,6 @@ from skills.models import drum
 from skills.models.arm import Arm
 
 
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
 def _errors(arm: Arm, feeds: np.ndarray) -> np.ndarray:
     return np.array([drum.exit_error(arm, float(f)) for f in feeds])
 

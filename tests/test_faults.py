@@ -20,8 +20,7 @@ from typing import Any
 import pytest
 
 from skills.pack.protocol import Telemetry
-from tests.packproc import decode_msgpack
-from tests.test_faults_support import (
+from tests.support.faults import (
     PackEnv,
     holds,
     mission_file,
@@ -33,6 +32,7 @@ from tests.test_faults_support import (
     start_run,
     wait_until,
 )
+from tests.support.packproc import decode_msgpack
 
 pytestmark = pytest.mark.timeout(240)
 

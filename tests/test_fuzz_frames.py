@@ -41,8 +41,8 @@ from executive.remote import RemoteServer
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
 from skills.pack import protocol as P
-from tests.conftest import free_port
-from tests.packproc import REPO, PackClient, PackProcess, ProcessError, start_pack, start_router
+from tests.support.packproc import REPO, PackClient, PackProcess, ProcessError, start_pack, start_router
+from tests.support.ports import free_port
 
 RID = "fz"
 ROBOT = REPO / "missions" / "robots" / "slender_25dof.yaml"

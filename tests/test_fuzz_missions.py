@@ -40,48 +40,10 @@ from executive import cli
 from executive.mission import _skills, check_mission
 from executive.schema import NODES
 from skills.yamlio import FileError
-from tests.conftest import free_port
-from tests.packproc import REPO, PackClient, start_pack, start_router
+from tests.support.fuzz import BASE, ROBOT
+from tests.support.packproc import REPO, PackClient, start_pack, start_router
+from tests.support.ports import free_port
 
-MISSIONS = REPO / "missions"
-ROBOT = str(MISSIONS / "robots" / "slender_25dof.yaml")
-WORLD = str(MISSIONS / "worlds" / "trent_ipc_mockup.yaml")
-PATH = str(MISSIONS / "paths" / "trent_xwb_ipc_stage1.yaml")
-
-BASE: dict[str, Any] = {
-    "mission": "fuzz_base",
-    "description": "uncoil, navigate, inspect, retract",
-    "robot": ROBOT,
-    "world": WORLD,
-    "pack": "embedded",
-    "tick_hz": 50,
-    "blackboard": {"defect_found": False},
-    "tree": {
-        "selector": {
-            "name": "mission",
-            "children": [
-                {
-                    "sequence": {
-                        "name": "inspect_blade",
-                        "children": [
-                            {"uncoil": {"feed_mm": 20.0}},
-                            {"tip_follow": {"path_file": PATH, "drift_limit_mm": 10.0, "clearance_mm": 0.5}},
-                            {"hold": {"duration_s": 1.0}},
-                            {"inspect": {"blade": "ipc_r1/00", "max_uncertainty_mm": 0.05}},
-                            {"retract": {}},
-                        ],
-                    }
-                },
-                {
-                    "sequence": {
-                        "name": "fallback",
-                        "children": [{"retract": {}}, {"check": {"name": "inspected", "expression": "defect_found == True"}}],
-                    }
-                },
-            ],
-        }
-    },
-}
 # where the skill leaves are: BASE["tree"]["selector"]["children"][i]["sequence"]["children"][j]
 LEAVES = [(0, j) for j in range(5)] + [(1, 0)]
 SETTINGS = settings(

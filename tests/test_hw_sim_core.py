@@ -14,11 +14,6 @@ from skills.models.arm import Arm
 from skills.pack import protocol as P
 
 
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
 def _run(m: Motors, seconds: float, dt: float = 0.002) -> dict[str, float]:
     vmax = amax = 0.0
     v_prev = m.ref_vel.copy()

@@ -23,8 +23,8 @@ from hw_sim.sim import PackSim
 from skills.models.arm import Arm
 from skills.pack import netconfig as nc
 from skills.pack import protocol as P
-from tests.conftest import free_port
-from tests.packproc import wait_alive
+from tests.support.packproc import wait_alive
+from tests.support.ports import free_port
 
 
 class FakeEnv:

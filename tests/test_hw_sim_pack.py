@@ -16,8 +16,8 @@ import zenoh
 
 from skills.models.arm import Arm
 from skills.pack import protocol as P
-from tests.conftest import free_port
-from tests.packproc import PackClient, ProcessError, start_pack, start_router
+from tests.support.packproc import PackClient, ProcessError, start_pack, start_router
+from tests.support.ports import free_port
 
 L = Arm.default().total_length_mm
 FULL = ["--feed-mm", f"{L}"]  # the whole arm out of the guide: every section free to bend

@@ -14,11 +14,6 @@ from skills.pack.protocol import SCHEMA, Telemetry
 from skills.solvers.tip_follower import body_world
 
 
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
 def _bent_out_of_the_guide(arm: Arm, feed_mm: float) -> np.ndarray:
     q = np.zeros((arm.n_sections, 2))
     out = ~insertion.unfed_sections(arm, feed_mm)

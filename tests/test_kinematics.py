@@ -12,11 +12,6 @@ from skills.models import kinematics as K
 from skills.models.arm import Arm
 
 
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
 def _rx(d: float) -> np.ndarray:
     c, s = math.cos(d), math.sin(d)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])

@@ -1,6 +1,6 @@
 """The shipped missions, and injected faults, through the executive's tick loop.
 
-The missions run in-process on :class:`tests.fakes.SimFakeLink` (the model's own shape with
+The missions run in-process on :class:`tests.support.fakes.SimFakeLink` (the model's own shape with
 the world's cameras and material removal; the executive's ``Executive`` loop, lockstep
 mission clock, real skills, solvers and world). The fault tests start at the stand-off in
 front of the notched blade (the insertion record of a tip-following plan of the shipped path,
@@ -11,60 +11,30 @@ reason in the result. When a tree test fails it prints the tree with statuses.
 Every shipped mission also runs whole, from the guide exit and back (the ``test_mission_*``
 tests): each asserts its outcome and its key results (drift within the mission's bound, the
 notch found and measured near its true 0.8 mm, the blend made and verified, the arm back at
-feed 0 with the spindle off). The link is given a :class:`tests.fakes.LockstepExecutor`: the
+feed 0 with the spindle off). The link is given a :class:`tests.support.fakes.LockstepExecutor`: the
 skills' solver work runs on the executive's worker threads and the fake pack lets it finish
 before each step, as the real lockstep pack's round trip does (without that the in-process
 tick loop starves the solver thread of the GIL and mission time runs away: see
-``tests/fakes.py``).
+``tests/support/fakes.py``).
 """
 
 from __future__ import annotations
 
-import os
-import textwrap
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from executive.clock import MissionClock
 from executive.mission import load_mission
-from executive.runner import Executive, RunResult
-from executive.tree import build_tree, render
-from skills.behaviours.motion import FEED_KEY, Q_KEY, RECORD_KEY, InsertionRecord
-from tests.fakes import FakeLink, SimFakeLink, lockstep_executor
+from executive.runner import RunResult
+from skills.behaviours.motion import FEED_KEY, Q_KEY
+from tests.support.fakes import FakeLink, SimFakeLink
+from tests.support.sim_missions import MISSIONS, REPAIR_TREE, explain, repair_mission, run_mission, standoff_link
 
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 SHIPPED = ("ipc_stage1_inspect.yaml", "ipc_stage1_inspect_and_blend.yaml", "endoscope_survey.yaml", "ipc_stage1_inspect_planned.yaml")
 #: the notch of blade ipc_r1/00 in worlds/trent_ipc_mockup.yaml, mm
 NOTCH_DEPTH_MM = 0.8
-
-
-def _run(
-    path: Path, link: Any = None, blackboard: dict[str, Any] | None = None, max_ticks: int = 200_000, on_start: Any = None
-) -> tuple[RunResult, Any, Any]:
-    m = load_mission(path)
-    root = build_tree(m.root)
-    if link is None:
-        link = SimFakeLink(m.arm, m.world) if m.world is not None else FakeLink()
-    clock = MissionClock("lockstep", m.tick_hz, source=lambda: link.t)
-    ex = Executive(root, link, clock, arm=m.arm, world=m.world, blackboard={**m.blackboard, **(blackboard or {})}, heartbeat_s=None)
-    lockstep_executor(ex, link)
-    if on_start is not None:
-        on_start(ex)
-    wall0, cpu0 = time.monotonic(), time.process_time()
-    res = ex.run(max_ticks=max_ticks)
-    print(
-        f"{path.name}: {res.outcome}, {res.ticks} ticks, {res.sim_time_s:.0f} s mission time, "
-        f"{time.monotonic() - wall0:.1f} s wall, {time.process_time() - cpu0:.1f} s CPU"
-    )
-    return res, root, link
-
-
-def _explain(res: RunResult, root: Any) -> str:
-    return f"{res.outcome}: {res.reason}\n{render(root)}"
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -74,82 +44,34 @@ def test_shipped_missions_validate(name: str) -> None:
 
 
 # --------------------------------------------------------------------- at the stand-off
-def _standoff_link(st: dict[str, Any], world_file: Path, **kw: Any) -> tuple[SimFakeLink, dict[str, Any]]:
-    from skills.models.cables import spool_positions
-    from skills.world import load_world
-
-    arm = st["arm"]
-    feed, q = st["record"][-1]
-    link = SimFakeLink(arm, load_world(world_file), **kw)
-    link.spools = link.spool_target = spool_positions(arm, q)
-    link.feed = link.feed_target = feed
-    # the record's last 40 mm: retract backs out that far (to_feed_mm in the test missions)
-    rec = InsertionRecord((f, q) for f, q in st["record"] if f >= feed - 40.0)
-    return link, {Q_KEY: q.copy(), FEED_KEY: feed, RECORD_KEY: rec}
-
-
-def _mission(tmp_path: Path, body: str, world: str = "worlds/trent_ipc_mockup.yaml") -> Path:
-    text = textwrap.dedent(
-        f"""\
-        mission: test
-        robot: {MISSIONS / "robots/slender_25dof.yaml"}
-        world: {MISSIONS / world if not os.path.isabs(world) else world}
-        blackboard: {{blend_verified: false}}
-        tree:
-        """
-    ) + textwrap.indent(textwrap.dedent(body), "  ")
-    p = tmp_path / "m.yaml"
-    p.write_text(text)
-    return p
-
-
-REPAIR_TREE = """\
-selector:
-  name: mission
-  children:
-    - sequence:
-        name: repair
-        children:
-          - inspect: {blade: ipc_r1/00}
-          - blend: {limit_depth_mm: 1.5, limit_length_mm: 10.0, depth_per_pass_mm: 0.3, cut_speed_mm_s: 1.0}
-          - verify_blend: {max_error_mm: 0.1}
-          - retract: {to_feed_mm: %(to)s}
-    - sequence:
-        name: fallback
-        children:
-          - retract: {to_feed_mm: %(to)s}
-          - check: {name: repaired, expression: "blend_verified == True"}
-"""
-
-
 def test_fault_notch_too_deep_refuses_and_retracts(at_standoff: dict[str, Any], tmp_path: Path) -> None:
     src = (MISSIONS / "worlds/trent_ipc_mockup.yaml").read_text()
     deep = src.replace("depth_mm: 0.8             # into the chord", "depth_mm: 1.6             # into the chord")
     assert deep != src
     wf = tmp_path / "deep_world.yaml"
     wf.write_text(deep)
-    link, bb = _standoff_link(at_standoff, wf)
+    link, bb = standoff_link(at_standoff, wf)
     to = bb[FEED_KEY] - 30.0
-    res, root, link = _run(_mission(tmp_path, REPAIR_TREE % {"to": to}, world=str(wf)), link, bb)
-    assert res.outcome == "failed", _explain(res, root)
-    assert "blend refused, outside the limits: blend depth" in res.reason, _explain(res, root)
+    res, root, link = run_mission(repair_mission(tmp_path, REPAIR_TREE % {"to": to}, world=str(wf)), link, bb)
+    assert res.outcome == "failed", explain(res, root)
+    assert "blend refused, outside the limits: blend depth" in res.reason, explain(res, root)
     assert "exceeds the limit of 1.500 mm" in res.reason
     assert not any(c.startswith("spindle True") for c in link.commands)  # nothing was cut
     assert link.feed == pytest.approx(to, abs=0.1)  # the fallback retracted
 
 
 def test_fault_camera_failing_falls_back(at_standoff: dict[str, Any], tmp_path: Path) -> None:
-    link, bb = _standoff_link(at_standoff, MISSIONS / "worlds/trent_ipc_mockup.yaml", fail_camera="right")
+    link, bb = standoff_link(at_standoff, MISSIONS / "worlds/trent_ipc_mockup.yaml", fail_camera="right")
     to = bb[FEED_KEY] - 30.0
-    res, root, link = _run(_mission(tmp_path, REPAIR_TREE % {"to": to}), link, bb)
-    assert res.outcome == "failed", _explain(res, root)
-    assert "camera" in res.reason and "right" in res.reason, _explain(res, root)
+    res, root, link = run_mission(repair_mission(tmp_path, REPAIR_TREE % {"to": to}), link, bb)
+    assert res.outcome == "failed", explain(res, root)
+    assert "camera" in res.reason and "right" in res.reason, explain(res, root)
     assert link.feed == pytest.approx(to, abs=0.1)
 
 
 def test_fault_path_into_a_vane_stops_before_contact(at_standoff: dict[str, Any], tmp_path: Path) -> None:
     # from the stand-off, a straight path sideways into the blade row's vanes
-    link, bb = _standoff_link(at_standoff, MISSIONS / "worlds/trent_ipc_mockup.yaml")
+    link, bb = standoff_link(at_standoff, MISSIONS / "worlds/trent_ipc_mockup.yaml")
     arm = at_standoff["arm"]
     from skills.models.insertion import tcp_pose_base
 
@@ -176,9 +98,9 @@ selector:
           - retract: {{to_feed_mm: {to}}}
           - check: {{name: arrived, expression: "False"}}
 """
-    res, root, link = _run(_mission(tmp_path, tree), link, bb)
-    assert res.outcome == "failed", _explain(res, root)
-    assert "stopped before contact" in res.reason, _explain(res, root)
+    res, root, link = run_mission(repair_mission(tmp_path, tree), link, bb)
+    assert res.outcome == "failed", explain(res, root)
+    assert "stopped before contact" in res.reason, explain(res, root)
     assert link.feed == pytest.approx(to, abs=0.1)
 
 
@@ -229,7 +151,7 @@ def _tip_follows(mission: Path) -> list[dict[str, Any]]:
 
 def _check_back_out(res: RunResult, root: Any, link: SimFakeLink | FakeLink) -> None:
     """The arm is back at the guide exit, straight, the spindle off."""
-    assert link.feed == pytest.approx(0.0, abs=0.1), _explain(res, root)
+    assert link.feed == pytest.approx(0.0, abs=0.1), explain(res, root)
     assert float(_bb(FEED_KEY)) == pytest.approx(0.0, abs=1e-6)
     assert np.max(np.abs(np.asarray(_bb(Q_KEY)))) < 1e-6, "the arm is not straight at the end"
     assert not link.spindle_on and link.spindle_target_rpm == 0.0
@@ -256,7 +178,7 @@ def _check_inspection(res: RunResult, root: Any, link: SimFakeLink, mission: Pat
     """The whole path followed inside the drift bound, the notch found and measured near its true depth."""
     nav = _bb("navigation")
     limits = [float(p.get("drift_limit_mm", 10.0)) for p in _tip_follows(mission)]
-    assert nav is not None and limits, _explain(res, root)
+    assert nav is not None and limits, explain(res, root)
     print(f"navigation: {nav!r}; defect: {_bb('defect')!r}")
     path_mm = _followed_path_mm(root)
     assert nav["feed_mm"] == pytest.approx(path_mm, abs=0.5)  # the whole path was followed
@@ -273,8 +195,8 @@ def _check_inspection(res: RunResult, root: Any, link: SimFakeLink, mission: Pat
 @MISSION_TIMEOUT
 def test_mission_ipc_stage1_inspect() -> None:
     path = MISSIONS / "ipc_stage1_inspect.yaml"
-    res, root, link = _run(path)
-    assert res.outcome == "succeeded", _explain(res, root)
+    res, root, link = run_mission(path)
+    assert res.outcome == "succeeded", explain(res, root)
     _check_inspection(res, root, link, path)
     _check_back_out(res, root, link)
 
@@ -282,8 +204,8 @@ def test_mission_ipc_stage1_inspect() -> None:
 @MISSION_TIMEOUT
 def test_mission_ipc_stage1_inspect_and_blend() -> None:
     path = MISSIONS / "ipc_stage1_inspect_and_blend.yaml"
-    res, root, link = _run(path)
-    assert res.outcome == "succeeded", _explain(res, root)
+    res, root, link = run_mission(path)
+    assert res.outcome == "succeeded", explain(res, root)
     _check_inspection(res, root, link, path)
     blend, check = _bb("blend_result"), _bb("blend_check")
     print(f"blend: {blend!r}; check: {check!r}")
@@ -300,8 +222,8 @@ def test_mission_ipc_stage1_inspect_and_blend() -> None:
 @pytest.mark.timeout(900)
 def test_mission_ipc_stage1_inspect_planned() -> None:
     path = MISSIONS / "ipc_stage1_inspect_planned.yaml"
-    res, root, link = _run(path)
-    assert res.outcome == "succeeded", _explain(res, root)
+    res, root, link = run_mission(path)
+    assert res.outcome == "succeeded", explain(res, root)
     print(f"use_planned: {_bb('use_planned')!r}")
     if _bb("use_planned"):
         planned = _bb("planned_path")
@@ -336,8 +258,8 @@ def test_mission_endoscope_survey_with_scripted_nudges() -> None:
 
         threading.Thread(target=nudge_when_surveying, daemon=True).start()
 
-    res, root, link = _run(MISSIONS / "endoscope_survey.yaml", on_start=script)
-    assert res.outcome == "succeeded", _explain(res, root)
+    res, root, link = run_mission(MISSIONS / "endoscope_survey.yaml", on_start=script)
+    assert res.outcome == "succeeded", explain(res, root)
     assert answers == [(True, "")] * len(nudges), answers
     heading = np.asarray(_bb(HEADING_KEY))
     assert np.degrees(np.arccos(np.clip(heading[0], -1.0, 1.0))) > 2.0  # the nudges turned it away from +x

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import free_port
-from tests.packproc import stop_process
+from tests.support.packproc import stop_process
+from tests.support.ports import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 

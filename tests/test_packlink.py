@@ -12,8 +12,8 @@ import pytest
 from executive.packlink import LinkError, PackLink
 from executive.safety import SafetyLimits, SafetyMonitor
 from skills.pack.link import SetpointRefused
-from tests.conftest import free_port
-from tests.packproc import start_pack, start_router
+from tests.support.packproc import start_pack, start_router
+from tests.support.ports import free_port
 
 
 @pytest.fixture(scope="module")

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from tests.packproc import REPO, stop_process
+from tests.support.packproc import REPO, stop_process
 
 INNER = textwrap.dedent(
     """
     import os, time
     from pathlib import Path
-    from tests.conftest import free_port
-    from tests.packproc import start_router
+    from tests.support.ports import free_port
+    from tests.support.packproc import start_router
 
     def test_holds_a_router():
         with start_router(free_port()) as proc:

@@ -26,16 +26,6 @@ FAST = PlanOptions(follow=False, time_budget_s=60.0)  # all attempts even on a l
 
 
 @pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
-@pytest.fixture(scope="module")
-def world():  # noqa: ANN201
-    return load_world()
-
-
-@pytest.fixture(scope="module")
 def dist(world, arm: Arm) -> WorldDistance:  # noqa: ANN001
     return WorldDistance(world, arm)
 

@@ -21,21 +21,10 @@ from skills.models.arm import Arm
 from skills.planning import BladeTarget, PlanOptions, TargetError, parse_target, plan_path
 from skills.planning.field import WorldDistance
 from skills.planning.reach import blend_envelope, blend_reach, tool_stage_q
-from skills.world import load_world
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 FAST = PlanOptions(follow=False, time_budget_s=60.0)  # all attempts even on a loaded machine (speed is for bench/)
 NOTCH = "blade=ipc_r1/00 look=notch"
-
-
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
-@pytest.fixture(scope="module")
-def world():  # noqa: ANN201
-    return load_world()
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +132,11 @@ def test_blend_at_the_planned_standoff_on_the_simulator(arm: Arm, blend_plan: An
     """Follow the planned path (tip-following), then inspect, blend, verify and retract in the tick loop."""
     from skills.models.drum import exit_transform
     from skills.solvers.tip_follower import TipFollower
-    from tests.test_missions import REPAIR_TREE, _explain, _mission, _run, _standoff_link
+    from tests.support.sim_missions import REPAIR_TREE
+    from tests.support.sim_missions import explain as _explain
+    from tests.support.sim_missions import repair_mission as _mission
+    from tests.support.sim_missions import run_mission as _run
+    from tests.support.sim_missions import standoff_link as _standoff_link
 
     tf = TipFollower(arm, 4.0, exit_transform=lambda f: exit_transform(arm, f))
     steps = tf.plan(blend_plan.points_mm, arm.zero_q(), 0.0)
@@ -166,7 +159,7 @@ def test_skill_and_cli_take_a_blend_target(world, arm: Arm, tmp_path: Path, caps
 
     from executive.cli import main as cli_main
     from skills.world import DEFAULT_WORLD
-    from tests.fakes import FakeEvents, InlineExecutor
+    from tests.support.fakes import FakeEvents, InlineExecutor
     from tests.test_planning_cli import _skill
 
     sk = _skill(target=NOTCH + " for=blend", check_follow=False)

@@ -13,7 +13,7 @@ import pytest
 from executive.cli import main as cli_main
 from skills.models.arm import Arm
 from skills.world import DEFAULT_WORLD, load_world
-from tests.fakes import FakeEvents, InlineExecutor
+from tests.support.fakes import FakeEvents, InlineExecutor
 
 WORLD = str(DEFAULT_WORLD)
 

@@ -24,11 +24,6 @@ from skills.pack.protocol import SCHEMA, CameraFrame, Telemetry, Truth
 from skills.world import load_world
 
 
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
 def telemetry(
     i: int, state: str = "ok", faults: list[str] | None = None, feed_mm: float | None = None, spools: list[float] | None = None
 ) -> Telemetry:
@@ -284,7 +279,7 @@ def test_errors_say_what_to_do(tmp_path) -> None:
     assert normalise_viewer_url("rerun+http://localhost:9877/proxy") == "rerun+http://localhost:9877/proxy"
     with pytest.raises(RecordingError, match="not valid"):
         normalise_viewer_url("http://127.0.0.1:9876")
-    from tests.conftest import free_port
+    from tests.support.ports import free_port
 
     with pytest.raises(RecordingError, match="no Rerun viewer at"):
         Recorder(tmp_path / "c.rrd", recording_name="c", connect_url=f"127.0.0.1:{free_port()}")
@@ -407,7 +402,7 @@ def test_streams_to_a_running_viewer_and_still_writes_the_file(arm: Arm, tmp_pat
     import subprocess
     import time
 
-    from tests.conftest import free_port
+    from tests.support.ports import free_port
 
     exe = shutil.which("rerun")
     if exe is None:

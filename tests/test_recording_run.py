@@ -12,7 +12,7 @@ from executive.mission import load_mission
 from executive.recording import Recorder, read_recording
 from executive.runner import Executive
 from skills.models.arm import Arm
-from tests.test_mission_fixtures import FakeLink, test_registry, write_mission  # noqa: F401
+from tests.support.missions import FakeLink, write_mission
 
 pytestmark = pytest.mark.usefixtures("test_registry")
 

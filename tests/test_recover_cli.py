@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from executive.recovery import JournalError, Setpoint, compact_records, load_journal, plan_from_records, retract_order
-from tests.conftest import free_port
+from tests.support.ports import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 

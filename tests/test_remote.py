@@ -3,11 +3,7 @@ running against a simulated pack subprocess; malformed and unknown commands chan
 
 from __future__ import annotations
 
-import contextlib
 import json
-import subprocess
-import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,69 +13,14 @@ import msgspec
 import pytest
 
 from executive import tree as T
-from executive.clock import MissionClock
-from executive.mission import load_mission
-from executive.packlink import PackLink
-from executive.remote import RemoteServer, send_command
-from executive.runner import Executive
-from executive.safety import SafetyLimits, SafetyMonitor
+from executive.remote import send_command
 from skills.pack import protocol as P
-from tests.conftest import free_port
-from tests.packproc import start_pack, start_router
-from tests.test_mission_fixtures import test_registry, write_mission  # noqa: F401
+from tests.support.packproc import start_pack, start_router
+from tests.support.ports import free_port
+from tests.support.remote import remote, running, wait_for
 
 pytestmark = pytest.mark.usefixtures("test_registry")
 REPO = Path(__file__).resolve().parents[1]
-
-
-@contextlib.contextmanager
-def _pack(port: int | None, pack: Any, robot_id: str, clock: str) -> Iterator[tuple[int, Any]]:
-    if port is not None:
-        yield port, pack
-        return
-    port = free_port()
-    with start_router(port), start_pack(port, robot_id, clock=clock) as p:
-        yield port, p
-
-
-@contextlib.contextmanager
-def running(
-    tmp: Path, tree: str, *, clock: str = "lockstep", robot_id: str = "r1", shared: tuple[int, Any] | None = None
-) -> Iterator[dict[str, Any]]:
-    """An in-process executive running ``tree`` in a thread, with remote control, against a pack
-    subprocess: the ``shared`` (port, pack) one, or a new router + pack."""
-    m = load_mission(write_mission(tmp, tree), load_models=False)
-    with _pack(*(shared or (None, None)), robot_id, clock) as (port, pack):
-        link = PackLink(f"tcp/127.0.0.1:{port}", robot_id)
-        server = None
-        thread = None
-        ex = None
-        try:
-            assert link.wait_alive(10.0)
-            link.state()
-            mc = MissionClock(clock, 50, source=link.pack_time_s)
-            ex = Executive(
-                T.build_tree(m.root),
-                link,
-                mc,
-                robot_id=robot_id,
-                mission_name="remote_test",
-                safety=SafetyMonitor(SafetyLimits(tension_limit_n=120.0), lockstep=mc.lockstep, factor=mc.factor or 1.0),
-            )
-            server = RemoteServer(link.session, robot_id, ex)
-            out: dict[str, Any] = {"ex": ex, "link": link, "pack": pack, "port": port}
-            thread = threading.Thread(target=lambda: out.__setitem__("result", ex.run(max_wall_s=60)), daemon=True)
-            thread.start()
-            out["thread"] = thread
-            yield out
-        finally:
-            if ex is not None and not ex.finished:
-                ex.post("abort", operator="test cleanup")
-            if thread is not None:
-                thread.join(15)
-            if server is not None:
-                server.close()
-            link.close()
 
 
 @pytest.fixture(scope="module")
@@ -88,20 +29,6 @@ def shared_pack() -> Iterator[tuple[int, Any]]:
     port = free_port()
     with start_router(port), start_pack(port, "r1") as pack:
         yield port, pack
-
-
-def remote(port: int, *args: str) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "executive.cli", "remote", "--connect", f"tcp/127.0.0.1:{port}", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, cwd=str(REPO), timeout=60)
-
-
-def wait_for(pred: Any, timeout_s: float = 10.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def test_remote_client_in_another_process_pauses_resumes_aborts(tmp_path: Path, shared_pack: tuple[int, Any]) -> None:

@@ -23,10 +23,10 @@ from executive.packlink import LinkError, PackLink
 from executive.remote import RemoteServer
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
-from tests.conftest import free_port
-from tests.packproc import start_router, stop_process
-from tests.test_mission_fixtures import test_registry, write_mission  # noqa: F401
-from tests.test_remote import wait_for
+from tests.support.missions import write_mission
+from tests.support.packproc import start_router, stop_process
+from tests.support.ports import free_port
+from tests.support.remote import wait_for
 
 pytestmark = pytest.mark.usefixtures("test_registry")
 REPO = Path(__file__).resolve().parents[1]

@@ -14,8 +14,8 @@ import pytest
 import zenoh
 
 from skills.pack import netconfig as nc
-from tests.conftest import free_port
-from tests.packproc import REPO, open_client_session, start_router, status_mb, stop_process, wait_port
+from tests.support.packproc import REPO, open_client_session, start_router, status_mb, stop_process, wait_port
+from tests.support.ports import free_port
 
 
 def _get(conf: zenoh.Config, key: str) -> object:

@@ -14,9 +14,9 @@ import psutil
 import pytest
 
 from executive.journal import read_journal
-from tests.conftest import free_port
-from tests.test_mission_fixtures import ROBOT, test_registry  # noqa: F401
-from tests.test_remote import remote, running, wait_for
+from tests.support.missions import ROBOT
+from tests.support.ports import free_port
+from tests.support.remote import remote, running, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -179,7 +179,7 @@ def test_sigkill_of_the_executive_leaves_no_pack_behind(tmp_path: Path) -> None:
 
 @needs_catalogue
 def test_run_against_a_pack_behind_an_existing_router(tmp_path: Path) -> None:
-    from tests.packproc import start_pack, start_router
+    from tests.support.packproc import start_pack, start_router
 
     m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 0.2}}]}", name="ext")
     port = free_port()

@@ -16,9 +16,9 @@ from executive.mission import load_mission
 from executive.packlink import PackLink
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
-from tests.conftest import free_port
-from tests.packproc import start_pack, start_router
-from tests.test_mission_fixtures import test_registry, write_mission  # noqa: F401
+from tests.support.missions import write_mission
+from tests.support.packproc import start_pack, start_router
+from tests.support.ports import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from executive.journal import read_journal
-from tests.test_mission_fixtures import ROBOT
+from tests.support.missions import ROBOT
 from tests.test_run import needs_catalogue
 
 REPO = Path(__file__).resolve().parents[1]

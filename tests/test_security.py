@@ -35,8 +35,8 @@ from executive.remote import RemoteServer, send_command
 from skills.pack import netconfig as nc
 from skills.pack import protocol as P
 from skills.pack.link import LinkError
-from tests.conftest import free_port
-from tests.packproc import REPO, ProcessError, stop_process, wait_port
+from tests.support.packproc import REPO, ProcessError, stop_process, wait_port
+from tests.support.ports import free_port
 
 SECURE = REPO / "deploy" / "secure"
 ROLES = ("executive", "pack", "operator", "viewer", "tracker")

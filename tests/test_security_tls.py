@@ -18,8 +18,8 @@ import pytest
 import zenoh
 
 from skills.pack import netconfig as nc
-from tests.conftest import free_port
-from tests.packproc import REPO, ProcessError, stop_process, wait_port
+from tests.support.packproc import REPO, ProcessError, stop_process, wait_port
+from tests.support.ports import free_port
 
 SECURE = REPO / "deploy" / "secure"
 PASSWORD = "tls-test-pw"

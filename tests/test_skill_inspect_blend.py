@@ -27,14 +27,9 @@ from skills.models.arm import Arm
 from skills.models.insertion import fk_to_base
 from skills.models.kinematics import forward_kinematics, tip_jacobian
 from skills.pack.protocol import SCHEMA, CameraFrame
-from tests.fakes import FakeClock, FakeEvents, FakeLink, tick_tree
+from tests.support.fakes import FakeClock, FakeEvents, FakeLink, tick_tree
 
 S = py_trees.common.Status
-
-
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
 
 
 @dataclass

@@ -28,14 +28,9 @@ from skills.behaviours.uncoil import Uncoil
 from skills.behaviours.wait import Wait
 from skills.models.arm import Arm
 from skills.models.cables import spool_positions
-from tests.fakes import FakeClock, FakeEvents, FakeLink, LockstepExecutor, setup_tree, tick_tree
+from tests.support.fakes import FakeClock, FakeEvents, FakeLink, LockstepExecutor, setup_tree, tick_tree
 
 S = py_trees.common.Status
-
-
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
 
 
 def _env(arm: Arm, **kw: object) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:

@@ -28,8 +28,8 @@ from skills.behaviours.tip_follow import TipFollow
 from skills.behaviours.wait import Wait
 from skills.models.arm import Arm
 from skills.world import load_world
-from tests.conftest import free_port
-from tests.packproc import start_pack, start_router
+from tests.support.packproc import start_pack, start_router
+from tests.support.ports import free_port
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 WORLD = MISSIONS / "worlds" / "trent_ipc_mockup.yaml"

@@ -12,15 +12,10 @@ import pytest
 from skills.behaviours.motion import FEED_KEY
 from skills.behaviours.tip_follow import TipFollow
 from skills.models.arm import Arm
-from tests.fakes import tick_tree
+from tests.support.fakes import tick_tree
 from tests.test_skill_motion import _bb, _env, fake_solvers  # noqa: F401 - the fixture
 
 S = py_trees.common.Status
-
-
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
 
 
 def _put(key: str, value: object) -> None:

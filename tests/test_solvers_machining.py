@@ -11,11 +11,6 @@ from skills.solvers.machining_ik import MachiningIK, arc_path, line_path, spline
 
 
 @pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
-@pytest.fixture(scope="module")
 def q_work(arm: Arm) -> np.ndarray:
     q = arm.zero_q()
     q[1] = [0.3, 0.1]

@@ -16,11 +16,6 @@ TRENT = Path(__file__).resolve().parents[1] / "missions" / "paths" / "trent_xwb_
 
 
 @pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
-@pytest.fixture(scope="module")
 def insertion(arm: Arm) -> list:
     return TipFollower(arm, 2.0).plan(load_path(TRENT).points_mm(2.0)[:251])
 

@@ -10,11 +10,6 @@ from skills.models.arm import Arm
 from skills.solvers.sbend import sbend_sections, solve_sbend
 
 
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
 @pytest.mark.parametrize("feed", [100.0, 300.0, 500.0, 700.0, 900.0])
 def test_sbend_meets_the_goals(arm: Arm, feed: float) -> None:
     q, r = solve_sbend(arm, feed, arm.zero_q())

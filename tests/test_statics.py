@@ -15,11 +15,6 @@ from skills.models.kinematics import forward_kinematics
 G = 9.80665e-3  # N per g
 
 
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
 def test_eq11_single_gap_by_hand() -> None:
     g_l, g_r, k, r, b = 2.0, 0.3, 1500.0, 5.0, 0.15
     hand = ((g_l * math.sin(b) + g_r * math.sin(b / 2)) * r + k * b) / (r * math.cos(b / 2))

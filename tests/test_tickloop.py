@@ -16,7 +16,7 @@ from executive.mission import load_mission
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
 from skills.pack.link import LinkError
-from tests.test_mission_fixtures import FakeLink, TForever, TMove, test_registry, write_mission  # noqa: F401
+from tests.support.missions import FakeLink, TForever, TMove, write_mission
 
 pytestmark = pytest.mark.usefixtures("test_registry")
 
@@ -331,8 +331,8 @@ class _Sender(py_trees.behaviour.Behaviour):
 
 @pytest.fixture(scope="module")
 def real_pack():  # type: ignore[no-untyped-def]
-    from tests.conftest import free_port
-    from tests.packproc import start_pack, start_router
+    from tests.support.packproc import start_pack, start_router
+    from tests.support.ports import free_port
 
     port = free_port()
     with start_router(port), start_pack(port, "r1"):

@@ -18,7 +18,7 @@ from py_trees.common import Status
 from executive import tree as T
 from executive.clock import MissionClock
 from executive.mission import load_mission
-from tests.test_mission_fixtures import TFail, TFlaky, TForever, TOk, test_registry, write_mission  # noqa: F401
+from tests.support.missions import TFail, TFlaky, TForever, TOk, write_mission
 
 pytestmark = pytest.mark.usefixtures("test_registry")
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from executive.mission import check_mission
-from tests.test_mission_fixtures import ROBOT, test_registry  # noqa: F401
+from tests.support.missions import ROBOT
 
 pytestmark = pytest.mark.usefixtures("test_registry")
 

@@ -15,11 +15,6 @@ from skills.world.model import DEFAULT_WORLD
 from skills.yamlio import FileError
 
 
-@pytest.fixture(scope="module")
-def world():
-    return load_world()
-
-
 def _write(tmp_path: Path, mutate) -> Path:
     data = yaml.safe_load(DEFAULT_WORLD.read_text())
     mutate(data)

@@ -9,23 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from skills.models.arm import Arm
 from skills.pack.protocol import CameraFrame
-from skills.world import load_world
 from skills.world.cameras import Renderer, camera_poses, intrinsics
 from skills.world.design import load_paper_path, path_frames
 from skills.world.material import BladeMaterial
 from skills.world.measure import MeasurementError, measure_defect
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return Arm.default()
-
-
-@pytest.fixture(scope="module")
-def world():
-    return load_world()
 
 
 @pytest.fixture(scope="module")

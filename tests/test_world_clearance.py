@@ -8,21 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from skills.models.arm import Arm
 from skills.models.kinematics import forward_kinematics
-from skills.world import load_world
 from skills.world.clearance import Clearance, body_radii
 from skills.world.design import follow_the_leader_body, load_paper_path, path_frames, place_exit
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return Arm.default()
-
-
-@pytest.fixture(scope="module")
-def world():
-    return load_world()
 
 
 @pytest.fixture(scope="module")

@@ -8,19 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from skills.models.arm import Arm
-from skills.world import load_world
 from skills.world.material import BladeMaterial
-
-
-@pytest.fixture(scope="module")
-def world():
-    return load_world()
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return Arm.default()
 
 
 def _edge_to_engine(world, blade, span_position, uv):

@@ -1,19 +1,18 @@
-"""Test helpers for the executive's tests: small test skills and an in-process fake pack link.
+"""Helpers of the executive's tests: small test skills, mission files, an in-process fake pack link.
 
-The skills here (``t_*`` names) are registered only while a test uses the
-:func:`test_registry` fixture, which also makes the validator see the registry without
-importing the real catalogue; other tests never see them.
+The skills here (``t_*`` names) are registered only while a test uses the ``test_registry``
+fixture (``tests/conftest.py``: :func:`register_test_skills` for one test, removed afterwards),
+which also makes the validator see the registry without importing the real catalogue; other
+tests never see them.
 """
 
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import py_trees
-import pytest
 from py_trees.common import Status
 
 from skills.behaviours import registry
@@ -21,14 +20,15 @@ from skills.behaviours.base import Skill
 from skills.behaviours.registry import Param
 from skills.pack import protocol as P
 from skills.pack.link import LinkError
+from tests.support import REPO
 
-ROBOT = Path(__file__).resolve().parents[1] / "missions" / "robots" / "slender_25dof.yaml"
+ROBOT = REPO / "missions" / "robots" / "slender_25dof.yaml"
 
 _TEST_SKILLS: list[tuple[str, dict[str, Any], type]] = []
 
 
 def _test_skill(name: str, **kwargs: Any):  # noqa: ANN202 - a class decorator
-    """Declare a test skill; it is registered only while a test uses :func:`test_registry`."""
+    """Declare a test skill; it is registered only while a test uses the ``test_registry`` fixture."""
 
     def deco(cls: type) -> type:
         _TEST_SKILLS.append((name, kwargs, cls))
@@ -198,19 +198,6 @@ class TEndoscope(Skill):
 
 
 TEST_SKILLS = ("t_ok", "t_fail", "t_flaky", "t_forever", "t_write", "t_read", "t_params", "t_move", "t_endoscope")
-
-
-@pytest.fixture
-def test_registry(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
-    """The test skills registered for one test (removed afterwards, so no other test sees
-    them); the validator sees the registry without importing the real catalogue."""
-    added = register_test_skills()
-    monkeypatch.setattr(registry, "all_skills", lambda: dict(sorted(registry._REGISTRY.items())))
-    try:
-        yield
-    finally:
-        for name in added:
-            registry._REGISTRY.pop(name, None)
 
 
 def write_mission(tmp: Path, tree_yaml: str, *, extra: str = "", name: str = "m.yaml") -> Path:

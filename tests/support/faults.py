@@ -18,8 +18,8 @@ from typing import Any
 
 from executive.journal import read_journal
 from skills.pack import protocol as P
-from tests.conftest import free_port
-from tests.packproc import REPO, PackClient, PackProcess, ProcessError, start_pack, start_router, stop_process
+from tests.support.packproc import REPO, PackClient, PackProcess, ProcessError, start_pack, start_router, stop_process
+from tests.support.ports import free_port
 
 ROBOT = REPO / "missions" / "robots" / "slender_25dof.yaml"
 

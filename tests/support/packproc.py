@@ -6,8 +6,8 @@ killed and reaped whatever happens, and every wait has a timeout.
 
 Example::
 
-    from tests.conftest import free_port
-    from tests.packproc import start_router, start_pack, PackClient
+    from tests.support.ports import free_port
+    from tests.support.packproc import start_router, start_pack, PackClient
 
     port = free_port()
     with start_router(port), start_pack(port, "r1") as pack, PackClient(port, "r1") as c:
@@ -26,7 +26,6 @@ import tempfile
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import msgspec
@@ -35,6 +34,7 @@ import numpy as np
 from executive.embedded import stop_process
 from skills.pack import netconfig
 from skills.pack import protocol as P
+from tests.support import REPO
 
 __all__ = [
     "start_router",
@@ -46,9 +46,8 @@ __all__ = [
     "warm_models",
     "stop_process",
     "ProcessError",
+    "REPO",
 ]
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 class ProcessError(RuntimeError):

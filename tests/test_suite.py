@@ -1,0 +1,78 @@
+"""The test suite's own rules: helpers live in tests/support (never in a test module another one
+imports), and the shared fixtures are defined once (tests/conftest.py)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+from tests.support import REPO
+
+TESTS = REPO / "tests"
+
+#: test modules that still import another test module: both ends are being changed on other
+#: branches right now (issue 18), so the helper moves to tests/support there. Remove a line when
+#: its import is gone; the test below fails on a new one and on a line that no longer applies.
+KNOWN_CROSS_IMPORTS = {
+    ("tests/test_recording_replay.py", "tests.test_recording"),  # run_fake_mission
+    ("tests/test_planning_blend.py", "tests.test_planning_cli"),  # _skill
+    ("tests/test_skill_tip_follow_planned.py", "tests.test_skill_motion"),  # _bb, _env, the fake_solvers fixture
+    ("tests/test_run_tty.py", "tests.test_run"),  # needs_catalogue
+}
+
+
+def _imports(path: Path) -> set[str]:
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            out.add(node.module)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+    return out
+
+
+def _rel(path: Path) -> str:
+    return path.relative_to(REPO).as_posix()
+
+
+def test_no_test_module_imports_another_test_module_or_the_conftest() -> None:
+    found = set()
+    for path in sorted(TESTS.rglob("*.py")):
+        for mod in _imports(path):
+            last = mod.split(".")[-1]
+            if mod.startswith("tests.") and (last.startswith("test_") or last == "conftest"):
+                found.add((_rel(path), mod))
+    new = found - KNOWN_CROSS_IMPORTS
+    assert not new, f"move the helpers these import into tests/support (fixtures into tests/conftest.py): {sorted(new)}"
+    stale = KNOWN_CROSS_IMPORTS - found
+    assert not stale, f"these imports are gone: remove them from KNOWN_CROSS_IMPORTS: {sorted(stale)}"
+
+
+def test_bench_imports_only_tests_support() -> None:
+    bad = sorted(
+        (_rel(p), mod)
+        for p in (REPO / "bench").glob("*.py")
+        for mod in _imports(p)
+        if (mod == "tests" or mod.startswith("tests.")) and not (mod == "tests.support" or mod.startswith("tests.support."))
+    )
+    assert not bad, f"bench/ imports test code outside tests/support: {bad}"
+    assert any(mod.startswith("tests.support") for p in (REPO / "bench").glob("*.py") for mod in _imports(p)), "the check saw no import"
+
+
+def test_helpers_are_not_named_like_tests() -> None:
+    assert (TESTS / "support" / "__init__.py").is_file()
+    named = [_rel(p) for p in (TESTS / "support").rglob("test_*.py")]
+    assert not named, f"a helper named test_* is collected as a test module: {named}"
+    helpers_outside = [
+        _rel(p) for p in TESTS.glob("*.py") if not p.name.startswith("test_") and p.name not in ("__init__.py", "conftest.py")
+    ]
+    assert not helpers_outside, f"helpers belong in tests/support: {helpers_outside}"
+
+
+def test_arm_and_world_fixtures_are_defined_once_in_the_conftest() -> None:
+    where: dict[str, list[str]] = {"arm": [], "world": []}
+    for path in sorted(TESTS.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.FunctionDef) and node.name in where and node.decorator_list:
+                where[node.name].append(_rel(path))
+    assert where == {"arm": ["tests/conftest.py"], "world": ["tests/conftest.py"]}, where
