@@ -21,14 +21,6 @@ from tests.support.remote import remote, running, wait_for
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _catalogue_ok() -> bool:
-    r = subprocess.run([sys.executable, "-c", "import skills.behaviours.catalog"], capture_output=True, cwd=str(REPO), timeout=60)
-    return r.returncode == 0
-
-
-needs_catalogue = pytest.mark.skipif(not _catalogue_ok(), reason="skills/behaviours/catalog.py does not import yet")
-
-
 def _mission(tmp: Path, tree: str, name: str = "m") -> Path:
     p = tmp / f"{name}.yaml"
     p.write_text(
@@ -69,7 +61,6 @@ def _finish(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> tuple[int, 
     return proc.returncode, out, err
 
 
-@needs_catalogue
 def test_run_succeeds_with_recording_journal_and_summary(tmp_path: Path) -> None:
     m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 0.5}}, {set: {values: {defect: none_found}}}]}", name="okrun")
     out = tmp_path / "runs"
@@ -96,7 +87,6 @@ def test_run_succeeds_with_recording_journal_and_summary(tmp_path: Path) -> None
     assert not _procs_with("okrun"), "the pack process was stopped"
 
 
-@needs_catalogue
 def test_run_remote_pause_resume_then_ctrl_c_aborts_and_cleans_up(tmp_path: Path) -> None:
     m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 600}}]}", name="longrun")
     port = free_port()
@@ -159,7 +149,6 @@ def test_killing_the_pack_ends_the_run_cleanly_within_200ms(tmp_path: Path, cloc
         assert wall <= 1.0, f"realtime: ended {wall * 1000:.0f} ms after the kill"
 
 
-@needs_catalogue
 def test_sigkill_of_the_executive_leaves_no_pack_behind(tmp_path: Path) -> None:
     m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 600}}]}", name="killed")
     proc = _start([str(m), "--headless", "--out", str(tmp_path / "runs"), "--clock", "realtime", "--no-record"])
@@ -177,7 +166,6 @@ def test_sigkill_of_the_executive_leaves_no_pack_behind(tmp_path: Path) -> None:
             p.kill()
 
 
-@needs_catalogue
 def test_run_against_a_pack_behind_an_existing_router(tmp_path: Path) -> None:
     from tests.support.packproc import start_pack, start_router
 
@@ -198,7 +186,6 @@ def test_run_against_a_pack_behind_an_existing_router(tmp_path: Path) -> None:
         assert pack.proc.poll() is None, "an external pack is left running"
 
 
-@needs_catalogue
 def test_pack_fault_mid_run_halts_with_the_reason(tmp_path: Path) -> None:
     from executive.packlink import PackLink
 

@@ -14,7 +14,6 @@ import pytest
 
 from executive.journal import read_journal
 from tests.support.missions import ROBOT
-from tests.test_run import needs_catalogue
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -36,7 +35,6 @@ def _read_until(fd: int, buf: bytearray, needle: bytes, timeout_s: float) -> boo
     return needle in buf
 
 
-@needs_catalogue
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="pty")
 def test_ctrl_c_pauses_and_prompts_resume_then_abort(tmp_path: Path) -> None:
     m = tmp_path / "tty.yaml"

@@ -17,7 +17,6 @@ KNOWN_CROSS_IMPORTS = {
     ("tests/test_recording_replay.py", "tests.test_recording"),  # run_fake_mission
     ("tests/test_planning_blend.py", "tests.test_planning_cli"),  # _skill
     ("tests/test_skill_tip_follow_planned.py", "tests.test_skill_motion"),  # _bb, _env, the fake_solvers fixture
-    ("tests/test_run_tty.py", "tests.test_run"),  # needs_catalogue
 }
 
 

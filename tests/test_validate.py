@@ -195,14 +195,16 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "executive.cli", *args], capture_output=True, text=True, cwd=str(cwd), timeout=60)
 
 
-def _real_catalogue_ok() -> bool:
-    r = subprocess.run([sys.executable, "-c", "import skills.behaviours.catalog"], capture_output=True, cwd=str(REPO), timeout=60)
-    return r.returncode == 0
+def test_the_real_catalogue_imports_in_a_fresh_process() -> None:
+    """The CLI tests below and ``onwing run`` need every shipped skill: a catalogue that does not
+    import fails here with its traceback (it is never a reason to skip)."""
+    r = subprocess.run(
+        [sys.executable, "-c", "import skills.behaviours.catalog"], capture_output=True, text=True, cwd=str(REPO), timeout=120
+    )
+    assert r.returncode == 0, f"skills/behaviours/catalog.py does not import:\n{r.stderr[-3000:]}"
 
 
 def test_cli_validate_and_run_exit_2_without_starting_anything(tmp_path: Path) -> None:
-    if not _real_catalogue_ok():
-        pytest.skip("skills/behaviours/catalog.py does not import yet")
     bad = tmp_path / "bad.yaml"
     bad.write_text(f"robot: {ROBOT}\ntree:\n  sequence:\n    children:\n      - no_such_skill: {{}}\n      - sequence: {{children: []}}\n")
     r = _cli("validate", str(bad), cwd=REPO)
