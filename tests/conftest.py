@@ -1,4 +1,4 @@
-"""Shared test fixtures, and SIGTERM unwinding the test run.
+"""Shared test fixtures and the test run's process hygiene.
 
 Fixtures: a clean py_trees blackboard per test, a free loopback ``port``, the shipped ``arm``
 and ``world`` (session scope: both are immutable), ``test_registry`` (the test skills of
@@ -6,30 +6,149 @@ and ``world`` (session scope: both are immutable), ``test_registry`` (the test s
 
 Processes: a SIGTERM to the test run (a CI job's timeout, ``kill``) becomes a KeyboardInterrupt,
 so pytest unwinds and every fixture and ``with start_router(...)`` block stops its subprocesses;
-Python's default would end the run at once and leave the routers and packs running.
+Python's default would end the run at once and leave the routers and packs running. Every
+process the run starts inherits ``ONWING_TEST_SESSION`` (this pytest's pid and start time); when
+the session ends, every process still running that the run started (a descendant of this
+pytest, or a process re-parented to init that carries the marker) is killed and the session
+FAILS with their command lines (counted as "left running" on the closing line). The Rerun
+viewer's binary is put first on PATH (:func:`_viewer_binary_first_on_path`).
 """
 
 from __future__ import annotations
 
+import importlib.util
+import os
 import signal
 import threading
 from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import psutil
 import py_trees
 import pytest
 
 from tests.support.ports import free_port
+
+#: the environment variable every process the test run starts inherits: the tokens (pid-start
+#: time) of the pytest processes it runs under, comma-separated (an inner pytest adds its own)
+SESSION_MARKER = "ONWING_TEST_SESSION"
+
+
+def _session_token() -> str:
+    """This pytest's token: its pid and start time (a reused pid does not match)."""
+    return f"{os.getpid()}-{psutil.Process().create_time():.3f}"
 
 
 def _sigterm_unwinds(signum: int, _frame: object) -> None:
     raise KeyboardInterrupt(f"signal {signum} (SIGTERM): stopping the test run and its subprocesses")
 
 
+def _viewer_binary_first_on_path() -> None:
+    """Put the Rerun viewer's own binary first on PATH for the processes the tests start.
+
+    The ``rerun`` that pip installs is a Python script that runs the binary as its child
+    (``rerun_cli``'s ``subprocess.call``); a SIGTERM to that script ends the script alone and
+    leaves the viewer or server orphaned and listening. With the binary itself first on PATH,
+    the process a test starts as ``rerun`` is the viewer, and stopping it stops the viewer.
+    """
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is None or spec.origin is None:
+        return
+    folder = Path(spec.origin).parent
+    if os.access(folder / "rerun", os.X_OK):
+        os.environ["PATH"] = os.pathsep.join([str(folder), os.environ.get("PATH", "")])
+
+
 def pytest_configure(config: pytest.Config) -> None:
-    """Turn SIGTERM into a KeyboardInterrupt (module docstring) unless someone else handles it."""
+    """Mark the processes this run starts (module docstring); SIGTERM unwinds unless someone else handles it."""
+    os.environ[SESSION_MARKER] = ",".join(filter(None, [os.environ.get(SESSION_MARKER, ""), _session_token()]))
+    _viewer_binary_first_on_path()
     if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
         signal.signal(signal.SIGTERM, _sigterm_unwinds)
+
+
+# ----------------------------------------------------------------------------- stray processes
+def _is_exempt(p: psutil.Process) -> bool:
+    """Processes that end with this pytest by design: Python's multiprocessing resource tracker."""
+    try:
+        return any("multiprocessing.resource_tracker" in a for a in p.cmdline())
+    except (psutil.NoSuchProcess, psutil.AccessDenied):
+        return True
+
+
+def stray_processes() -> list[psutil.Process]:
+    """Processes still running that this test run started: descendants of this process, and
+    processes anywhere whose ``ONWING_TEST_SESSION`` carries this pytest's token, e.g. a
+    grandchild re-parented to init when its parent died."""
+    token = _session_token()
+    me = psutil.Process()
+    found: dict[int, psutil.Process] = {p.pid: p for p in me.children(recursive=True)}
+    for p in psutil.process_iter():
+        if p.pid in found or p.pid == me.pid:
+            continue
+        try:
+            if token in p.environ().get(SESSION_MARKER, "").split(","):
+                found[p.pid] = p
+        except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess, OSError):
+            continue
+    alive = []
+    for p in found.values():
+        try:
+            if p.status() != psutil.STATUS_ZOMBIE and not _is_exempt(p):
+                alive.append(p)
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+    return alive
+
+
+@dataclass
+class _StrayReport:
+    """One process left running, as an entry of the terminal's statistics (the closing line counts them)."""
+
+    process: str
+
+
+def _describe(p: psutil.Process) -> str:
+    try:
+        return f"pid {p.pid} (parent {p.ppid()}): {' '.join(p.cmdline()) or p.name()}"
+    except (psutil.NoSuchProcess, psutil.AccessDenied):
+        return f"pid {p.pid}: (gone)"
+
+
+def _kill_all(procs: list[psutil.Process]) -> None:
+    for p in procs:
+        try:
+            p.terminate()
+        except psutil.NoSuchProcess:
+            continue
+    _gone, alive = psutil.wait_procs(procs, timeout=3.0)
+    for p in alive:
+        try:
+            p.kill()
+        except psutil.NoSuchProcess:
+            continue
+    psutil.wait_procs(alive, timeout=5.0)
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Kill what the run left running and fail the session with their command lines."""
+    strays = stray_processes()
+    if not strays:
+        return
+    lines = [_describe(p) for p in strays]
+    _kill_all(strays)
+    session.exitstatus = pytest.ExitCode.TESTS_FAILED
+    tr = session.config.pluginmanager.get_plugin("terminalreporter")
+    text = "the test run left these processes running (now killed):\n" + "\n".join("  " + ln for ln in lines)
+    if tr is not None:
+        tr.write_line("")
+        tr.write_sep("=", "processes left running", red=True, bold=True)
+        tr.write_line(text)
+        tr.stats.setdefault("left running", []).extend(_StrayReport(ln) for ln in lines)  # counted on the closing line
+    else:
+        print(text)
 
 
 # ----------------------------------------------------------------------------- fixtures
