@@ -12,7 +12,8 @@ numbers, deep nesting, alias bombs, include cycles, missing, binary and empty fi
   a Zenoh session or starts the pack;
 - a sample goes through the real ``onwing validate`` command (exit 2, one summary per file, no
   traceback) and the real ``onwing run --connect`` against a real pack, which receives no
-  command (its ``last_cmd_seq`` stays -1 and nothing ever fed its watchdog).
+  command (its ``last_cmd_seq`` stays -1 and nothing ever fed its watchdog) until the same
+  command runs a good mission.
 
 The number of missions tried is printed at the end (``pytest -s``) for the README.
 """
@@ -449,6 +450,15 @@ def test_onwing_run_on_broken_missions_sends_nothing_to_a_real_pack(work: Path) 
             tel = c.state()
         assert pack.proc.poll() is None
         assert tel.last_cmd_seq == -1 and not tel.watchdog_ok and tel.state == "hold" and tel.sim_time_s == 0.0
+        # the same command on a good mission does reach the pack
+        good = _write(work, "robot: " + ROBOT + "\ntree: {sequence: {children: [{wait: {duration_s: 0.1}}]}}\n", "run_good.yaml")
+        proc = subprocess.run(
+            [sys.executable, "-c", script, f"tcp/127.0.0.1:{port}", str(good)], capture_output=True, text=True, cwd=str(work), timeout=120
+        )
+        assert proc.stdout.splitlines()[-1] == "EXIT 0" and "outcome   SUCCEEDED" in proc.stdout, proc.stdout + proc.stderr
+        with PackClient(port, "fz1") as c:
+            tel = c.state()
+        assert tel.last_cmd_seq > 0 and tel.sim_time_s >= 0.1, tel
 
 
 def test_figures() -> None:

@@ -126,7 +126,9 @@ def test_accelerated_clock_runs_faster_than_the_wall() -> None:
         a1 = _ack(s, k.pack_cmd("state"), P.StateQuery(schema=1, seq=2))
         wall = time.monotonic() - t0
         ratio = (a1.sim_time_s - a0.sim_time_s) / wall
-        assert 5.0 < ratio <= 10.5, ratio
+        assert 5.0 < ratio <= 10.5, (
+            f"x10 ran {ratio:.2f} times the wall: wanted 10 (down to 5 on a loaded machine, up to 10.5 for the clock reads)"
+        )
         assert not _ack(s, k.pack_cmd("advance"), P.Advance(schema=1, seq=3, dt_s=0.02)).ok
 
 

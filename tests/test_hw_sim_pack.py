@@ -1,7 +1,7 @@
 """The pack as a real subprocess, talked to over Zenoh through a router subprocess (all on loopback).
 
 Topology (as in production): ``onwing router`` on a free loopback port; the pack and the
-test are Zenoh clients of it. Every process is stopped by the helpers in ``tests/packproc.py``.
+test are Zenoh clients of it. Every process is stopped by the helpers in ``tests/support/packproc.py``.
 """
 
 from __future__ import annotations
@@ -174,12 +174,18 @@ def test_watchdog_holds_in_realtime_and_sigterm_stops_within_1s(router_port: int
         t0 = time.monotonic()
         pack.proc.send_signal(signal.SIGTERM)
         code = pack.proc.wait(timeout=5)
-        assert time.monotonic() - t0 < 1.0 and code == 0, pack.log()
+        took = time.monotonic() - t0
+        assert code == 0, pack.log()
+        assert took < 1.0, (
+            f"SIGTERM to exit took {took * 1000:.0f} ms: the bound is 1 s (the pack's stop is a few ms; the rest is margin for a loaded machine)"
+        )
 
 
 def test_no_fault_key_without_the_flag_and_liveliness_gone_within_100ms_of_sigkill(router_port: int) -> None:
     with start_pack(router_port, "kill1") as pack, PackClient(router_port, "kill1") as c:
         assert list(c.session.get(c.keys.fault, payload=b"{}", timeout=1.0)) == []
+        with start_pack(router_port, "kill1f", fault_injection=True), PackClient(router_port, "kill1f") as cf:
+            assert cf.send("fault", kind="clear").ok, "with the flag, the same query is served"
         assert c.send("heartbeat").ok
         sub = c.session.liveliness().declare_subscriber(c.keys.alive_pack, zenoh.handlers.FifoChannel(16), history=True)
         try:
@@ -194,7 +200,10 @@ def test_no_fault_key_without_the_flag_and_liveliness_gone_within_100ms_of_sigki
                     gone = time.monotonic() - t0
                     break
                 time.sleep(0.001)
-            assert gone is not None and gone < 0.1, gone
+            assert gone is not None, "the pack's liveliness token was not withdrawn within 3 s of its SIGKILL"
+            assert gone < 0.1, (
+                f"withdrawn {gone * 1000:.0f} ms after the SIGKILL: the bound is 100 ms (the router sees the socket close at once; typically a few ms)"
+            )
         finally:
             sub.undeclare()
 

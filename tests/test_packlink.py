@@ -1,4 +1,4 @@
-"""PackLink against a real router and simulated pack subprocess (tests.packproc)."""
+"""PackLink against a real router and simulated pack subprocess (tests.support.packproc)."""
 
 from __future__ import annotations
 
@@ -22,6 +22,17 @@ def lockstep_pack():  # type: ignore[no-untyped-def]
     port = free_port()
     with start_router(port), start_pack(port, "r1", fault_injection=True):
         yield port
+
+
+def _caught_up(link: PackLink, timeout_s: float = 5.0) -> bool:
+    """Wait until the frames of the last lockstep advance have arrived (they are published just
+    after its reply): the newest frame is within one 2 ms period of the pack's time."""
+    end = time.monotonic() + timeout_s
+    while link.telemetry_lag(lockstep=True) > 2.5e-3:
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.002)
+    return True
 
 
 def test_commands_telemetry_and_lockstep_time(lockstep_pack: int) -> None:
@@ -65,8 +76,11 @@ def test_refuses_to_send_without_a_pack_and_sees_it_die() -> None:
                 t = time.monotonic()
                 while link.alive() and time.monotonic() - t < 2.0:
                     time.sleep(0.002)
+                took = time.monotonic() - t
                 assert not link.alive(), "liveliness lost when the pack dies"
-                assert time.monotonic() - t < 0.5
+                assert took < 0.5, (
+                    f"the link saw the pack die {took * 1000:.0f} ms after its SIGKILL: the bound is 500 ms (typically a few ms)"
+                )
                 with pytest.raises(LinkError, match="no pack is listening"):
                     link.hold()
         finally:
@@ -84,7 +98,7 @@ def test_stale_telemetry_while_link_up_is_detected(lockstep_pack: int, kind: str
         link.heartbeat()
         for _ in range(5):
             link.advance(0.02)
-        time.sleep(0.05)
+        assert _caught_up(link), "the advances' frames arrive"
         assert safety.check(link) is None
         link.inject_fault(kind, duration_s=10.0)
         reason = None
@@ -100,8 +114,8 @@ def test_stale_telemetry_while_link_up_is_detected(lockstep_pack: int, kind: str
         assert link.alive(), "the link itself stayed up"
         link.inject_fault("clear")
         link.advance(0.02)
-        time.sleep(0.05)
-        assert safety.check(link) is None, "fresh frames again once the fault is cleared"
+        assert _caught_up(link), "fresh frames again once the fault is cleared"
+        assert safety.check(link) is None
     finally:
         link.close()
 
@@ -247,7 +261,7 @@ def test_estop_reason_in_telemetry_and_the_safety_reason(lockstep_pack: int) -> 
         assert t is not None and t.state == "estop"
         assert t.estop_reason == "operator: smoke from the nacelle", "one line, as sent"
         link.advance(0.04)
-        time.sleep(0.05)
+        assert _caught_up(link), "the advance's frames arrive"
         assert link.latest().estop_reason == "operator: smoke from the nacelle"
         reason = safety.check(link)
         assert reason is not None and reason.startswith("e-stop: operator: smoke"), reason

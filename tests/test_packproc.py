@@ -1,4 +1,4 @@
-"""tests/packproc.py and tests/conftest.py: helper subprocesses stop whatever ends the test run."""
+"""tests/support/packproc.py and tests/conftest.py: helper subprocesses stop whatever ends the test run."""
 
 from __future__ import annotations
 

@@ -55,7 +55,8 @@ def test_remote_client_in_another_process_pauses_resumes_aborts(tmp_path: Path, 
         ticks += 1
         res_ = remote(port, "resume")
         assert res_.returncode == 0, res_.stderr
-        assert wait_for(lambda: ex.tick_count > ticks + 10)
+        assert wait_for(lambda: ex.tick_count > ticks + 10), "ticking goes on after the resume"
+        assert ex.clock.now() > t_paused + 0.1, "and mission time with it"
         assert mover.hooks == ["pause", "resume", "pause", "resume"], "step resumes and re-pauses the running skill"
         again = remote(port, "resume")
         assert again.returncode == 1 and "not paused" in again.stderr
@@ -121,6 +122,10 @@ def test_status_is_published_and_liveliness_declared(tmp_path: Path, shared_pack
             sub.undeclare()
 
 
-def test_no_executive_answering_is_exit_2(shared_pack: tuple[int, Any]) -> None:
-    r = remote(shared_pack[0], "status", "--id", "nobody")
-    assert r.returncode == 2 and "no executive answered" in r.stderr
+def test_no_executive_answering_is_exit_2(tmp_path: Path, shared_pack: tuple[int, Any]) -> None:
+    with running(tmp_path, "sequence: {children: [{t_forever: {}}]}", shared=shared_pack) as r:
+        assert wait_for(lambda: r["ex"].tick_count > 2)
+        r_ = remote(shared_pack[0], "status", "--id", "nobody")
+        assert r_.returncode == 2 and "no executive answered" in r_.stderr
+        ok = remote(shared_pack[0], "status", "--id", "r1")  # the same query to the running executive's id is answered
+        assert ok.returncode == 0 and "running" in ok.stdout, ok.stdout + ok.stderr

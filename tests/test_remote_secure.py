@@ -50,7 +50,6 @@ def _remote(port: int, role: str, *args: str) -> subprocess.CompletedProcess[str
     return subprocess.run(cmd, capture_output=True, text=True, cwd=str(REPO), timeout=60)
 
 
-@pytest.mark.skipif(not (REPO / "deploy" / "secure" / "router.json5").is_file(), reason="no deploy/secure config")
 def test_operator_commands_work_viewer_commands_do_not(tmp_path: Path) -> None:
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"

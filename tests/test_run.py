@@ -125,8 +125,7 @@ def test_run_remote_pause_resume_then_ctrl_c_aborts_and_cleans_up(tmp_path: Path
     recs = read_journal(next(out.glob("longrun-*.jsonl")))
     cmds = [r["command"] for r in recs if r["kind"] == "operator"]
     assert cmds == ["pause", "resume", "abort"]
-    time.sleep(0.2)
-    assert not _procs_with("longrun"), "the pack process was stopped"
+    assert wait_for(lambda: not _procs_with("longrun"), 10), "the pack process was stopped"
 
 
 @pytest.mark.usefixtures("test_registry")

@@ -10,7 +10,9 @@ session's own traffic skips the router's ACL, so every role gets its own session
 The executive's mission is replaced by a small recorder of the requests that reach it (the
 real :class:`~executive.remote.RemoteServer` decodes and forwards them): a command "has no
 effect" when nothing reaches the executive, the pack's state (its last command sequence
-number, its mode and its simulated time) is unchanged and the sender got no reply.
+number, its mode and its simulated time) is unchanged and the sender got no reply. Every such
+test also sends the same thing from a role that may (or with the right credentials) and sees
+it get through, so an ACL that let nothing through at all could not pass.
 """
 
 from __future__ import annotations
@@ -97,7 +99,7 @@ _SITE_ERROR: list[str] = []
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
-    """The router (ACL on) and the pack, logged in as ``pack`` (one of each for the module)."""
+    """The router (ACL on) and the pack (fault injection on), logged in as ``pack`` (one of each for the module)."""
     if _SITE_ERROR:  # a module fixture that failed is set up again for every test: fail at once instead
         raise ProcessError(_SITE_ERROR[0])
     s = Site(tmp_path_factory.mktemp("secure"))
@@ -113,7 +115,20 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
         text = (SECURE / "clients" / "pack.json5").read_text().replace("CHANGE-ME-pack", s.passwords["pack"])
         pack_cfg.write_text(text)
         pack = s.start(
-            [sys.executable, "-m", "hw_sim", "--id", RID, "--connect", s.endpoint, "--clock", "lockstep", "--zenoh-config", str(pack_cfg)],
+            [
+                sys.executable,
+                "-m",
+                "hw_sim",
+                "--id",
+                RID,
+                "--connect",
+                s.endpoint,
+                "--clock",
+                "lockstep",
+                "--zenoh-config",
+                str(pack_cfg),
+                "--fault-injection",  # the fault key is served: only the executive may reach it
+            ],
             "pack",
         )
         with s.session("executive") as probe:
@@ -225,6 +240,10 @@ def test_wrong_or_missing_credentials_are_refused_at_connection(site: Site, user
     cfg = nc.client_config([site.endpoint], user=user, password=password, connect_timeout_ms=600)
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         zenoh.open(nc.zenoh_config(cfg)).close()
+    # the same config with a user's right password connects
+    good = nc.client_config([site.endpoint], user="operator", password=site.passwords["operator"], connect_timeout_ms=600)
+    with zenoh.open(nc.zenoh_config(good)) as s:
+        assert len(s.info.routers_zid()) == 1
 
 
 def test_every_role_with_its_password_connects(site: Site) -> None:
@@ -258,11 +277,17 @@ def test_operator_commands_work_and_viewer_sees_status_and_liveliness(site: Site
 
 @pytest.mark.parametrize("role", ["viewer", "tracker", "pack"])
 def test_a_non_operator_cannot_command_the_executive(site: Site, role: str) -> None:
-    with executive(site) as (_link, mission, _server), site.session(role) as s:
-        for cmd in ("abort", "pause", "step", "nudge", "status"):
+    cmds = ("pause", "step", "nudge", "status", "abort")
+    with executive(site) as (_link, mission, _server), site.session(role) as s, site.session("operator") as op:
+        for cmd in cmds:
             assert replies(s, KEYS.exec_cmd(cmd), P.encode(P.ExecCommand(schema=P.SCHEMA)), 0.5) == [], cmd
             assert send_command(s, RID, cmd, timeout_s=0.5) is None
         assert mission.requests == [] and mission.state == "running"
+        # the same commands from the operator reach the executive
+        for cmd in cmds:
+            r = send_command(op, RID, cmd, operator="alice", timeout_s=2.0)
+            assert r is not None and r.ok, (cmd, r)
+        assert mission.requests == [(c, "alice") for c in cmds if c != "status"] and mission.state == "aborted"
 
 
 # ----------------------------------------------------------------------------- pack
@@ -289,19 +314,33 @@ def test_only_the_executive_commands_the_pack(site: Site) -> None:
         assert link.health.frames > 0 and link.health.bad_frames == 0, "the executive receives the pack's telemetry"
         with pytest.raises(LinkError, match="no cameras"):  # the capture query reaches the pack (started without a world)
             link.capture("left", timeout_s=2.0)
+        fault = replies(link.session, KEYS.fault, _cmd(P.FaultInject, kind="clear"), 2.0)  # and the fault query
+        assert len(fault) == 1 and fault[0].ok is not None and P.decode_ack(fault[0].ok.payload.to_bytes()).ok
         link.hold()
 
 
 def test_operators_and_viewers_do_not_receive_pack_telemetry(site: Site) -> None:
-    with executive(site) as (link, _m, _s), site.session("operator") as op, site.session("viewer") as vw:
+    with (
+        executive(site) as (link, _m, _s),
+        site.session("operator") as op,
+        site.session("viewer") as vw,
+        site.session("executive") as ex,
+    ):
         got: list[bytes] = []
+        allowed: list[bytes] = []
         subs = [s.declare_subscriber(KEYS.telemetry, lambda smp: got.append(smp.payload.to_bytes())) for s in (op, vw)]
+        subs.append(ex.declare_subscriber(KEYS.telemetry, lambda smp: allowed.append(smp.payload.to_bytes())))
         try:
-            time.sleep(0.2)
+            time.sleep(0.2)  # the subscriptions reach the router
             link.advance(0.1)
-            frames = link.health.frames
-            time.sleep(0.2)
-            assert frames > 0 and got == []
+            # the same subscription from the executive's role receives the advance's frames ...
+            end = time.monotonic() + 5.0
+            while len(allowed) < 50 and time.monotonic() < end:
+                time.sleep(0.02)
+            assert len(allowed) >= 50, f"the executive's second session got {len(allowed)} of the 50 frames of 0.1 s at 500 Hz"
+            time.sleep(0.1)
+            # ... and the operator's and the viewer's none of them
+            assert got == []
         finally:
             for sub in subs:
                 sub.undeclare()
@@ -345,6 +384,27 @@ def test_impostors_cannot_serve_exec_or_pack_queryables(site: Site) -> None:
             assert replies(link.session, "onwing/@v1/r2/pack/cmd/state", _cmd(P.StateQuery), 0.5) == []
             with PackLink(None, "r2", session=link.session) as fake_link:
                 assert not fake_link.wait_alive(0.5), "an impostor's liveliness token must not make a pack appear"
+                # the same queryables and token from the roles that may serve them are reached
+                with site.session("pack") as pk, site.session("executive") as ex2:
+                    real_ack = P.encode(P.Ack(schema=P.SCHEMA, seq=0, ok=True, error="", sim_time_s=1.0, state="ok"))
+                    real_status = msgspec.json.encode(P.ExecStatus(P.SCHEMA, "r2", "real_r2", "running", 0, 0.0, [], {}, {}))
+                    legit = [
+                        pk.declare_queryable("onwing/@v1/r2/pack/cmd/*", lambda q: q.reply(q.key_expr, real_ack), complete=True),
+                        pk.liveliness().declare_token("onwing/@v1/r2/alive/pack"),
+                        ex2.declare_queryable("onwing/@v1/r2/exec/cmd/*", lambda q: q.reply(q.key_expr, real_status), complete=True),
+                    ]
+                    try:
+                        assert fake_link.wait_alive(5.0), "the pack role's liveliness token makes r2's pack appear"
+                        rs = replies(link.session, "onwing/@v1/r2/pack/cmd/state", _cmd(P.StateQuery), 2.0)
+                        assert [P.decode_ack(r.ok.payload.to_bytes()).state for r in rs if r.ok is not None] == ["ok"]
+                        with site.session("operator") as op:
+                            rs = replies(op, "onwing/@v1/r2/exec/cmd/status", b"", 2.0)
+                            assert [msgspec.json.decode(r.ok.payload.to_bytes(), type=P.ExecStatus).mission for r in rs] == ["real_r2"]
+                            alive = {str(r.ok.key_expr) for r in op.liveliness().get("onwing/@v1/r2/alive/*", timeout=1.0) if r.ok}
+                            assert alive == {"onwing/@v1/r2/alive/pack"}, "the impostor's exec token stays hidden"
+                    finally:
+                        for e in legit:
+                            e.undeclare()
             assert calls == []
             assert mission.requests == []
         finally:
@@ -374,20 +434,45 @@ def test_impostors_cannot_publish_status(site: Site, role: str) -> None:
 
 
 def test_impostors_cannot_publish_telemetry_to_the_executive(site: Site) -> None:
-    with executive(site) as (link, _m, _s), site.session("operator") as op, site.session("tracker") as tr:
+    with (
+        executive(site) as (link, _m, _s),
+        site.session("operator") as op,
+        site.session("tracker") as tr,
+        site.session("pack") as pk,
+    ):
         link.state()
+        link.take_new_truth()
         before = (link.health.frames, link.health.bad_frames, link.latest())
         tel = before[2]
         assert tel is not None
         fake = P.encode_msgpack(msgspec.structs.replace(tel, seq=tel.seq + 1000, state="ok", drum_feed_mm=123.0))
+        fake_truth = P.encode_msgpack(P.Truth(P.SCHEMA, 1, tel.sim_time_s, [0.0] * 24, [], [0.0] * 16, 0.0, feed_mm=123.0))
+        garbage = b"\x00garbage"
         for s in (op, tr):
             for _ in range(5):
                 s.put(KEYS.telemetry, fake)
-                s.put(KEYS.truth, b"\x00garbage")
+                s.put(KEYS.telemetry, garbage)
+                s.put(KEYS.truth, fake_truth)
         time.sleep(0.3)
         assert (link.health.frames, link.health.bad_frames) == before[:2]
         latest = link.latest()
         assert latest is not None and latest.drum_feed_mm != 123.0
+        assert link.take_new_truth() is None
+        # the same frames from the pack's role reach the executive (the lockstep pack itself publishes nothing meanwhile)
+        pk.put(KEYS.telemetry, garbage)
+        pk.put(KEYS.telemetry, fake)
+        pk.put(KEYS.truth, fake_truth)
+        end = time.monotonic() + 5.0
+        while ((lt := link.latest()) is None or lt.drum_feed_mm != 123.0) and time.monotonic() < end:
+            time.sleep(0.02)
+        assert link.latest() is not None and link.latest().drum_feed_mm == 123.0, "the pack's own frame did not arrive"
+        assert link.health.bad_frames == before[1] + 1
+        truth = link.take_new_truth()
+        end = time.monotonic() + 2.0
+        while truth is None and time.monotonic() < end:
+            time.sleep(0.02)
+            truth = link.take_new_truth()
+        assert truth is not None and truth.feed_mm == 123.0
 
 
 def test_only_the_tracker_publishes_tip_measurements(site: Site) -> None:

@@ -80,6 +80,12 @@ def tls_site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Pa
             stop_process(proc)
 
 
+def _site_client_connects(ep: str, certs: Path) -> None:
+    """The positive control of every refusal: the site's operator, trusting the site's CA, connects."""
+    with zenoh.open(_client(ep, certs / "ca.pem")) as s:
+        assert len(s.info.routers_zid()) == 1
+
+
 def _client(ep: str, ca: Path | None, *, endpoint_host: str = "localhost", password: str = PASSWORD) -> zenoh.Config:
     ep = ep.replace("127.0.0.1", endpoint_host)
     extra = {"transport": {"link": {"tls": {"root_ca_certificate": str(ca)}}}} if ca is not None else None
@@ -95,25 +101,29 @@ def test_a_client_with_the_site_ca_connects_over_tls(tls_site: tuple[str, Path, 
 
 
 def test_a_client_without_the_ca_is_refused(tls_site: tuple[str, Path, Path]) -> None:
-    ep, _certs, _other = tls_site
+    ep, certs, _other = tls_site
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         zenoh.open(_client(ep, None)).close()
+    _site_client_connects(ep, certs)
 
 
 def test_a_client_trusting_another_ca_is_refused(tls_site: tuple[str, Path, Path]) -> None:
-    ep, _certs, other = tls_site
+    ep, certs, other = tls_site
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         zenoh.open(_client(ep, other / "ca.pem")).close()
+    _site_client_connects(ep, certs)
 
 
 def test_tls_does_not_replace_the_password(tls_site: tuple[str, Path, Path]) -> None:
     ep, certs, _other = tls_site
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         zenoh.open(_client(ep, certs / "ca.pem", password="wrong")).close()
+    _site_client_connects(ep, certs)
 
 
 def test_a_plain_tcp_client_cannot_talk_to_the_tls_endpoint(tls_site: tuple[str, Path, Path]) -> None:
-    ep, _certs, _other = tls_site
+    ep, certs, _other = tls_site
     cfg = nc.client_config([ep.replace("tls/", "tcp/")], user="operator", password=PASSWORD, connect_timeout_ms=800)
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         zenoh.open(nc.zenoh_config(cfg)).close()
+    _site_client_connects(ep, certs)
