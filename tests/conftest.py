@@ -132,8 +132,13 @@ def _kill_all(procs: list[psutil.Process]) -> None:
     psutil.wait_procs(alive, timeout=5.0)
 
 
+@pytest.hookimpl(trylast=True)  # after pytest-xdist has stopped its workers
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
-    """Kill what the run left running and fail the session with their command lines."""
+    """Kill what the run left running and fail the session with their command lines.
+
+    Under pytest-xdist the controller checks (its workers' processes carry its token too)."""
+    if hasattr(session.config, "workerinput"):
+        return
     strays = stray_processes()
     if not strays:
         return
