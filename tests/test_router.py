@@ -62,6 +62,49 @@ def _router_state(pid: int) -> tuple[list[str], list[str], float]:
     return threads, [f for f in fds if f.startswith("/dev/shm/") and f.endswith(".zenoh")], status_mb(pid)["private_mb"]
 
 
+#: a bare zenoh router with zenoh's shared memory on (its default): the positive control below
+_SHM_ROUTER = """
+import json, sys, time, zenoh
+c = zenoh.Config()
+c.insert_json5("mode", '"router"')
+c.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
+c.insert_json5("scouting/multicast/enabled", "false")
+c.insert_json5("scouting/gossip/enabled", "false")
+c.insert_json5("transport/shared_memory/enabled", "true")
+with zenoh.open(c):
+    time.sleep(300)
+"""
+
+
+def _shm_client(port: int) -> zenoh.Session:
+    c = zenoh.Config()
+    c.insert_json5("mode", '"client"')
+    c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("transport/shared_memory/enabled", "true")
+    return zenoh.open(c)
+
+
+def _route_big_samples(a: zenoh.Session, b: zenoh.Session, router_pid: int) -> tuple[list[int], tuple, tuple]:
+    """50 samples of 10 kB from ``a`` to ``b`` through the router; (sizes received, router state before, after)."""
+    got: list[int] = []
+    sub = b.declare_subscriber("onwing/@v1/t/big", lambda sample: got.append(len(sample.payload.to_bytes())))
+    pub = a.declare_publisher("onwing/@v1/t/big", congestion_control=zenoh.CongestionControl.BLOCK)
+    try:
+        time.sleep(0.3)  # the subscription reaches the router
+        before = _router_state(router_pid)
+        for _ in range(50):
+            pub.put(b"x" * 10_000)
+        deadline = time.monotonic() + 5.0
+        while len(got) < 50 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        after = _router_state(router_pid)
+    finally:
+        pub.undeclare()
+        sub.undeclare()
+    return got, before, after
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the router's threads and files in /proc")
 def test_large_samples_routed_between_clients_leave_the_router_as_it_was() -> None:
     """50 samples of 10 kB through the router: no shared memory mapped, no watchdog thread, no memory step.
@@ -69,25 +112,15 @@ def test_large_samples_routed_between_clients_leave_the_router_as_it_was() -> No
     With zenoh's shared-memory transport on (its default) the first routed put over 3 kB
     maps the sender's pool in the router and starts its ``Watchdog Validator`` thread, and
     the router's private memory steps up ~9 MB for good (9.5 -> 18.8 MB when measured): the
-    step every demo soak saw once. onwing's configs turn shared memory off.
+    step every demo soak saw once. onwing's configs turn shared memory off. The same samples
+    through a bare zenoh router and clients with shared memory on show the mapping (the
+    check can see it).
     """
     port = free_port()
     with start_router(port) as proc:
         a, b = open_client_session(port), open_client_session(port)
         try:
-            got: list[int] = []
-            sub = b.declare_subscriber("onwing/@v1/t/big", lambda sample: got.append(len(sample.payload.to_bytes())))
-            pub = a.declare_publisher("onwing/@v1/t/big", congestion_control=zenoh.CongestionControl.BLOCK)
-            time.sleep(0.3)
-            _threads0, shm0, private0 = _router_state(proc.pid)
-            for _ in range(50):
-                pub.put(b"x" * 10_000)
-            deadline = time.monotonic() + 5.0
-            while len(got) < 50 and time.monotonic() < deadline:
-                time.sleep(0.02)
-            threads1, shm1, private1 = _router_state(proc.pid)
-            pub.undeclare()
-            sub.undeclare()
+            got, (_threads0, shm0, private0), (threads1, shm1, private1) = _route_big_samples(a, b, proc.pid)
         finally:
             a.close()
             b.close()
@@ -95,6 +128,20 @@ def test_large_samples_routed_between_clients_leave_the_router_as_it_was() -> No
     assert shm0 == [] and shm1 == [], f"the router maps shared memory: {shm1}"
     assert not any(t.startswith("Watchdog") for t in threads1), f"shared-memory watchdog threads in the router: {threads1}"
     assert private1 - private0 < 3.0, f"router private memory {private0:.1f} -> {private1:.1f} MB"
+    # the positive control: zenoh's default (shared memory on) does map the pool in the router
+    port2 = free_port()
+    shm_router = subprocess.Popen([sys.executable, "-c", _SHM_ROUTER, f"tcp/127.0.0.1:{port2}"], cwd=str(REPO))
+    try:
+        wait_port(port2, 10.0, shm_router)
+        a, b = _shm_client(port2), _shm_client(port2)
+        try:
+            got_on, _before_on, (_threads_on, shm_on, _private_on) = _route_big_samples(a, b, shm_router.pid)
+        finally:
+            a.close()
+            b.close()
+    finally:
+        stop_process(shm_router)
+    assert got_on == [10_000] * 50 and shm_on, f"with shared memory on, the router holds no zenoh pool: {shm_on}"
 
 
 def test_router_and_peer_configs_zenoh_accepts() -> None:
