@@ -90,7 +90,9 @@ def _reaction(case: str, run: Any, t_wall: float, t_sim: float | None) -> None:
     sim_ms = (rec["sim_time_s"] + TICK_S - t_sim) * 1000 if t_sim is not None else None
     wall_ms = (rec["wall_time"] - t_wall) * 1000
     REACTIONS.append((case, sim_ms, wall_ms))
-    assert wall_ms < 5000, f"{case}: the executive took {wall_ms:.0f} ms (wall) to stop"
+    assert wall_ms < 5000, (
+        f"{case}: the executive took {wall_ms:.0f} ms (wall) to stop: the bound is 5 s, a hang guard (reactions are tens to hundreds of ms; the sim-time bounds are per case)"
+    )
 
 
 # ---------------------------------------------------------------------------------------------- injected faults

@@ -321,7 +321,10 @@ def test_deep_nesting_and_alias_bombs_are_refused(work: Path, data: st.DataObjec
         text = f"robot: {ROBOT}\ntree: &t {{sequence: {{children: [*t]}}}}\n"
     t0 = time.monotonic()
     refused(_write(work, text), work)
-    assert time.monotonic() - t0 < 10.0
+    took = time.monotonic() - t0
+    assert took < 10.0, (
+        f"refusing a {kind} took {took:.1f} s: the bound is 10 s (an alias bomb once took 82 s; refusals take well under 1 s)"
+    )
 
 
 # ----------------------------------------------------------------------------- includes and files
