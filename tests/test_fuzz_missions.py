@@ -12,7 +12,8 @@ numbers, deep nesting, alias bombs, include cycles, missing, binary and empty fi
   a Zenoh session or starts the pack;
 - a sample goes through the real ``onwing validate`` command (exit 2, one summary per file, no
   traceback) and the real ``onwing run --connect`` against a real pack, which receives no
-  command (its ``last_cmd_seq`` stays -1 and nothing ever fed its watchdog).
+  command (its ``last_cmd_seq`` stays -1 and nothing ever fed its watchdog) until the same
+  command runs a good mission.
 
 The number of missions tried is printed at the end (``pytest -s``) for the README.
 """
@@ -40,48 +41,10 @@ from executive import cli
 from executive.mission import _skills, check_mission
 from executive.schema import NODES
 from skills.yamlio import FileError
-from tests.conftest import free_port
-from tests.packproc import REPO, PackClient, start_pack, start_router
+from tests.support.fuzz import BASE, ROBOT
+from tests.support.packproc import REPO, PackClient, start_pack, start_router
+from tests.support.ports import free_port
 
-MISSIONS = REPO / "missions"
-ROBOT = str(MISSIONS / "robots" / "slender_25dof.yaml")
-WORLD = str(MISSIONS / "worlds" / "trent_ipc_mockup.yaml")
-PATH = str(MISSIONS / "paths" / "trent_xwb_ipc_stage1.yaml")
-
-BASE: dict[str, Any] = {
-    "mission": "fuzz_base",
-    "description": "uncoil, navigate, inspect, retract",
-    "robot": ROBOT,
-    "world": WORLD,
-    "pack": "embedded",
-    "tick_hz": 50,
-    "blackboard": {"defect_found": False},
-    "tree": {
-        "selector": {
-            "name": "mission",
-            "children": [
-                {
-                    "sequence": {
-                        "name": "inspect_blade",
-                        "children": [
-                            {"uncoil": {"feed_mm": 20.0}},
-                            {"tip_follow": {"path_file": PATH, "drift_limit_mm": 10.0, "clearance_mm": 0.5}},
-                            {"hold": {"duration_s": 1.0}},
-                            {"inspect": {"blade": "ipc_r1/00", "max_uncertainty_mm": 0.05}},
-                            {"retract": {}},
-                        ],
-                    }
-                },
-                {
-                    "sequence": {
-                        "name": "fallback",
-                        "children": [{"retract": {}}, {"check": {"name": "inspected", "expression": "defect_found == True"}}],
-                    }
-                },
-            ],
-        }
-    },
-}
 # where the skill leaves are: BASE["tree"]["selector"]["children"][i]["sequence"]["children"][j]
 LEAVES = [(0, j) for j in range(5)] + [(1, 0)]
 SETTINGS = settings(
@@ -358,7 +321,10 @@ def test_deep_nesting_and_alias_bombs_are_refused(work: Path, data: st.DataObjec
         text = f"robot: {ROBOT}\ntree: &t {{sequence: {{children: [*t]}}}}\n"
     t0 = time.monotonic()
     refused(_write(work, text), work)
-    assert time.monotonic() - t0 < 10.0
+    took = time.monotonic() - t0
+    assert took < 10.0, (
+        f"refusing a {kind} took {took:.1f} s: the bound is 10 s (an alias bomb once took 82 s; refusals take well under 1 s)"
+    )
 
 
 # ----------------------------------------------------------------------------- includes and files
@@ -487,6 +453,15 @@ def test_onwing_run_on_broken_missions_sends_nothing_to_a_real_pack(work: Path) 
             tel = c.state()
         assert pack.proc.poll() is None
         assert tel.last_cmd_seq == -1 and not tel.watchdog_ok and tel.state == "hold" and tel.sim_time_s == 0.0
+        # the same command on a good mission does reach the pack
+        good = _write(work, "robot: " + ROBOT + "\ntree: {sequence: {children: [{wait: {duration_s: 0.1}}]}}\n", "run_good.yaml")
+        proc = subprocess.run(
+            [sys.executable, "-c", script, f"tcp/127.0.0.1:{port}", str(good)], capture_output=True, text=True, cwd=str(work), timeout=120
+        )
+        assert proc.stdout.splitlines()[-1] == "EXIT 0" and "outcome   SUCCEEDED" in proc.stdout, proc.stdout + proc.stderr
+        with PackClient(port, "fz1") as c:
+            tel = c.state()
+        assert tel.last_cmd_seq > 0 and tel.sim_time_s >= 0.1, tel
 
 
 def test_figures() -> None:

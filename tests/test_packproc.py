@@ -1,4 +1,4 @@
-"""tests/packproc.py and tests/conftest.py: helper subprocesses stop whatever ends the test run."""
+"""tests/support/packproc.py and tests/conftest.py: helper subprocesses stop whatever ends the test run."""
 
 from __future__ import annotations
 
@@ -12,14 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from tests.packproc import REPO, stop_process
+from tests.support.packproc import REPO, stop_process
 
 INNER = textwrap.dedent(
     """
     import os, time
     from pathlib import Path
-    from tests.conftest import free_port
-    from tests.packproc import start_router
+    from tests.support.ports import free_port
+    from tests.support.packproc import start_router
 
     def test_holds_a_router():
         with start_router(free_port()) as proc:

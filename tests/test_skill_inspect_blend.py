@@ -27,16 +27,11 @@ from skills.models.arm import Arm
 from skills.models.insertion import fk_to_base
 from skills.models.kinematics import forward_kinematics, tip_jacobian
 from skills.pack.protocol import SCHEMA, CameraFrame
-from skills.world import World, load_world
+from skills.world import World
 from skills.world.measure import Defect
-from tests.fakes import FakeClock, FakeEvents, FakeLink, tick_tree
+from tests.support.fakes import FakeClock, FakeEvents, FakeLink, tick_tree
 
 S = py_trees.common.Status
-
-
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
 
 
 def _defect(
@@ -60,11 +55,6 @@ def _frame(camera: str, link: FakeLink) -> CameraFrame:
         cx=2.0,
         cy=1.0,
     )
-
-
-@pytest.fixture(scope="module")
-def world() -> World:
-    return load_world()
 
 
 def _env(arm: Arm, capture: bool = True, world: World | None = None) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
