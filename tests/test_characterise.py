@@ -43,7 +43,9 @@ def test_short_run_against_the_embedded_simulator(tmp_path: Path) -> None:
     path = tmp_path / "short.yaml"
     path.write_text(SHORT_PATH)
     out = tmp_path / "report"
-    r = _characterise("--tests", "navigation,pose", "--path", str(path), "--repetitions", "2", "--report", str(out))
+    r = _characterise(
+        "--tests", "navigation,pose", "--path", str(path), "--repetitions", "2", "--report", str(out), "--as-built", "nominal"
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     report = (out / "report.md").read_text()
     assert "## Navigation" in report and "## Pose accuracy and repeatability (ISO 9283)" in report

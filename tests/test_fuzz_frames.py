@@ -41,7 +41,7 @@ from executive.remote import RemoteServer
 from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
 from skills.pack import protocol as P
-from tests.support.packproc import REPO, PackClient, PackProcess, ProcessError, start_pack, start_router
+from tests.support.packproc import REPO, PackClient, PackProcess, ProcessError, rest_spools, start_pack, start_router
 from tests.support.ports import free_port
 
 RID = "fz"
@@ -205,7 +205,7 @@ def test_hostile_commands_are_refused_by_the_pack_and_change_nothing(pack: tuple
 
 def test_the_pack_still_obeys_good_commands_after_the_fuzz(pack: tuple[int, PackProcess, PackClient]) -> None:
     _port, proc, client = pack
-    ack = client.setpoint([0.0] * P.N_SPOOLS, 2.0)
+    ack = client.setpoint(rest_spools(2.0), 2.0)
     assert ack.ok
     client.advance(0.05)
     tel = client.state()

@@ -12,7 +12,7 @@ import pytest
 from executive.packlink import LinkError, PackLink
 from executive.safety import SafetyLimits, SafetyMonitor
 from skills.pack.link import SetpointRefused
-from tests.support.packproc import start_pack, start_router
+from tests.support.packproc import rest_spools, start_pack, start_router
 from tests.support.ports import free_port
 
 
@@ -44,7 +44,7 @@ def test_commands_telemetry_and_lockstep_time(lockstep_pack: int) -> None:
         assert ack.ok and ack.telemetry is not None and link.latest() is not None
         t0 = link.pack_time_s()
         assert link.heartbeat().ok
-        assert link.setpoint([0.0] * 24, 1.0).ok
+        assert link.setpoint(rest_spools(1.0), 1.0).ok
         for _ in range(10):
             link.advance(0.02)
         assert link.pack_time_s() == pytest.approx(t0 + 0.2, abs=1e-6)
@@ -67,7 +67,7 @@ def test_refuses_to_send_without_a_pack_and_sees_it_die() -> None:
         try:
             assert not link.alive()
             with pytest.raises(LinkError, match="no pack is listening"):
-                link.setpoint([0.0] * 24, 0.0)
+                link.setpoint(rest_spools(0.0), 0.0)
             assert link.commands_sent == 0, "nothing went out"
             with start_pack(port, "r9") as pack:
                 assert link.wait_alive(5.0)
@@ -155,12 +155,12 @@ def test_batched_setpoint_rides_on_the_advance_one_round_trip_per_tick(lockstep_
         feed0 = link.latest().drum_feed_mm
         link.batch_setpoints = True
         sent0 = link.commands_sent
-        ack = link.setpoint([0.0] * 24, feed0 + 0.5)
+        ack = link.setpoint(rest_spools(feed0 + 0.5), feed0 + 0.5)
         assert ack.ok and link.commands_sent == sent0, "held for the advance: nothing sent yet"
         t0 = link.pack_time_s()
         for _ in range(25):
             link.advance(0.04)
-            link.setpoint([0.0] * 24, feed0 + 0.5)
+            link.setpoint(rest_spools(feed0 + 0.5), feed0 + 0.5)
         link.advance(0.04)
         assert link.commands_sent == sent0 + 26, "one query per tick: setpoint and heartbeat ride on the advance"
         t = link.latest()
@@ -182,14 +182,14 @@ def test_batched_setpoint_refused_refuses_the_advance_and_comes_back_to_the_skil
         link.state()
         link.batch_setpoints = True
         t0 = link.pack_time_s()
-        link.setpoint([250.0] + [0.0] * 23, 1.0)  # beyond the spool stroke
+        link.setpoint([250.0] + rest_spools(1.0)[1:], 1.0)  # beyond the spool stroke
         with pytest.raises(SetpointRefused, match="stroke"):
             link.advance(0.04)
         assert link.pack_time_s() == t0, "a refused setpoint refuses its advance: no time passed"
         with pytest.raises(LinkError, match=r"pack refused setpoint: spools_mm\[0\] = 250"):
-            link.setpoint([0.0] * 24, 1.0)  # the skill hears of the refusal on its next setpoint
+            link.setpoint(rest_spools(1.0), 1.0)  # the skill hears of the refusal on its next setpoint
         assert link.setpoint_refusal is None
-        link.setpoint([0.0] * 24, 1.0)
+        link.setpoint(rest_spools(1.0), 1.0)
         assert link.advance(0.04).ok and link.pack_time_s() == pytest.approx(t0 + 0.04, abs=1e-9)
     finally:
         link.close()
@@ -204,7 +204,7 @@ def test_batched_setpoint_goes_out_before_a_later_command(lockstep_pack: int) ->
         assert link.wait_alive(5.0)
         link.state()
         link.batch_setpoints = True
-        link.setpoint([0.0] * 24, 1.0)
+        link.setpoint(rest_spools(1.0), 1.0)
         link.hold()  # the held setpoint must not land after the hold
         assert seen[-2:] == ["setpoint", "hold"]
         link.advance(0.04)
@@ -226,7 +226,7 @@ def test_a_command_in_flight_ends_at_once_when_the_pack_dies() -> None:
             def send() -> None:
                 t = time.monotonic()
                 try:
-                    link.setpoint([0.0] * 24, 1.0)
+                    link.setpoint(rest_spools(1.0), 1.0)
                     out["error"] = None
                 except LinkError as exc:
                     out["error"] = str(exc)

@@ -37,7 +37,7 @@ from executive.remote import RemoteServer, send_command
 from skills.pack import netconfig as nc
 from skills.pack import protocol as P
 from skills.pack.link import LinkError
-from tests.support.packproc import REPO, ProcessError, stop_process, wait_port
+from tests.support.packproc import REPO, ProcessError, rest_spools, stop_process, wait_port
 from tests.support.ports import free_port
 
 SECURE = REPO / "deploy" / "secure"
@@ -304,7 +304,7 @@ def test_only_the_executive_commands_the_pack(site: Site) -> None:
         assert pack_state(link) == before
         assert before[0] != 10_000 and not before[3]
         # the executive's own commands work
-        ack = link.setpoint([0.0] * P.N_SPOOLS, 5.0)
+        ack = link.setpoint(rest_spools(5.0), 5.0)
         assert ack.ok and pack_state(link)[0] == ack.seq
         link.advance(0.1)
         seq, mode, t, _spindle, _feed = pack_state(link)

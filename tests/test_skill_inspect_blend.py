@@ -24,7 +24,7 @@ from skills.behaviours.motion import FEED_KEY, Q_KEY
 from skills.behaviours.verify_blend import VerifyBlend
 from skills.models import blendplan as bp
 from skills.models.arm import Arm
-from skills.models.insertion import fk_to_base
+from skills.models.insertion import config_from_spools, fk_to_base
 from skills.models.kinematics import forward_kinematics, tip_jacobian
 from skills.pack.protocol import SCHEMA, CameraFrame
 from skills.world import World
@@ -57,8 +57,11 @@ def _frame(camera: str, link: FakeLink) -> CameraFrame:
     )
 
 
-def _env(arm: Arm, capture: bool = True, world: World | None = None) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
-    link, clock, events = FakeLink(capture_fn=_frame if capture else None), FakeClock(0.02), FakeEvents()
+def _env(
+    arm: Arm, capture: bool = True, world: World | None = None, feed0_mm: float = 0.0, q0: np.ndarray | None = None
+) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
+    link = FakeLink(capture_fn=_frame if capture else None, arm=arm, feed0_mm=feed0_mm, q0=q0)
+    clock, events = FakeClock(0.02), FakeEvents()
     return link, clock, events, {"link": link, "clock": clock, "events": events, "arm": arm, "world": world, "executor": None}
 
 
@@ -167,8 +170,8 @@ def _pose_and_defect(arm: Arm, depth: float = 0.4) -> tuple[np.ndarray, float, d
 
 
 def test_blend_refuses_outside_limits_before_moving(arm: Arm, machining: None) -> None:
-    link, clock, _ev, kw = _env(arm)
     q, feed, d = _pose_and_defect(arm, depth=1.8)
+    link, clock, _ev, kw = _env(arm, feed0_mm=feed, q0=q)
     b = _bb("defect", Q_KEY, FEED_KEY)
     b.set("defect", d)
     b.set(Q_KEY, q)
@@ -183,8 +186,8 @@ def test_blend_refuses_outside_limits_before_moving(arm: Arm, machining: None) -
 
 
 def test_blend_machines_the_passes_and_stops_the_spindle(arm: Arm, machining: None) -> None:
-    link, clock, ev, kw = _env(arm)
     q, feed, d = _pose_and_defect(arm)
+    link, clock, ev, kw = _env(arm, feed0_mm=feed, q0=q)
     b = _bb("defect", Q_KEY, FEED_KEY, "blend_result", "blend_plan", "insertion_record")
     b.set("defect", d)
     b.set(Q_KEY, q)
@@ -212,14 +215,15 @@ def test_blend_machines_the_passes_and_stops_the_spindle(arm: Arm, machining: No
     assert cutting
     feeds = {round(f, 9) for _s, f in cutting}
     assert len(feeds) == 1 and next(iter(feeds)) >= feed
-    sp = np.array([s for s, _f in cutting])
-    assert np.ptp(sp[:, :18], axis=0).max() < 1e-9 and np.ptp(sp[:, 18:], axis=0).max() > 0.01
+    # the proximal spools move only to keep compensating the arm's weight: their sections hold their shape
+    qs = np.array([config_from_spools(arm, np.asarray(s), f) for s, f in cutting[:: max(1, len(cutting) // 40)]])
+    assert np.ptp(qs[:, :9], axis=0).max() < 1e-6 and np.ptp(qs[:, 9:], axis=0).max() > 1e-3
     assert rec[-1][0] == pytest.approx(next(iter(feeds)))
 
 
 def test_blend_halted_stops_the_spindle(arm: Arm, machining: None) -> None:
-    link, clock, _ev, kw = _env(arm)
     q, feed, d = _pose_and_defect(arm)
+    link, clock, _ev, kw = _env(arm, feed0_mm=feed, q0=q)
     b = _bb("defect", Q_KEY, FEED_KEY)
     b.set("defect", d)
     b.set(Q_KEY, q)

@@ -22,13 +22,14 @@ from executive.tree import render
 from skills.behaviours.check_clearance import CheckClearance
 from skills.behaviours.hold import Hold
 from skills.behaviours.inspect import Inspect
+from skills.behaviours.motion import tension_balance
 from skills.behaviours.retract import Retract
 from skills.behaviours.spindle import SpindleSkill
 from skills.behaviours.tip_follow import TipFollow
 from skills.behaviours.wait import Wait
 from skills.models.arm import Arm
 from skills.world import load_world
-from tests.support.packproc import start_pack, start_router
+from tests.support.packproc import rest_spools, start_pack, start_router
 from tests.support.ports import free_port
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -70,7 +71,9 @@ def test_tip_follow_hold_clearance_retract_on_the_pack(pack: dict[str, Any]) -> 
     assert feed0 == pytest.approx(0.0, abs=0.05)
     tel = link.latest()
     assert tel.drum_feed_mm == pytest.approx(0.0, abs=0.05)
-    assert max(abs(x) for x in tel.spool_pos_mm) < 0.05
+    # back at rest, coiled: the rest spools, with the held sections' pairs balanced on their tensions
+    balanced = np.asarray(rest_spools(tel.drum_feed_mm)) + tension_balance(link, pack["arm"]).applied_mm(tel.drum_feed_mm)
+    assert np.abs(np.asarray(tel.spool_pos_mm) - balanced).max() < 0.05
     assert "navigation" in res.results and "steps=15" in res.results["navigation"]
     assert float(res.results["clearance_mm"]) > 1.0
 

@@ -17,6 +17,7 @@ from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
 from skills.pack.link import LinkError, PipelinedLinkLike
 from tests.support.missions import FakeLink, TForever, TMove, write_mission
+from tests.support.packproc import rest_spools
 
 pytestmark = pytest.mark.usefixtures("test_registry")
 
@@ -317,7 +318,8 @@ class _Sender(py_trees.behaviour.Behaviour):
         self.times.append(self.clock.now())
         if self.n > self.bad_at and not self.resend:
             return Status.SUCCESS
-        spools = [250.0 if self.n == self.bad_at else 0.0] + [0.0] * 23
+        rest = rest_spools(0.0)
+        spools = [250.0 if self.n == self.bad_at else rest[0]] + rest[1:]
         try:
             self.link.setpoint(spools, 0.0)
         except LinkError as exc:

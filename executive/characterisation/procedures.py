@@ -42,9 +42,9 @@ from executive.characterisation.iso9283 import (
     navigation_stats,
     pose_stats,
 )
-from skills.models import cables
+from skills.models import drum, insertion
 from skills.models.arm import Arm
-from skills.models.kinematics import forward_kinematics, q_from_bend
+from skills.models.kinematics import q_from_bend
 from skills.pack import protocol as P
 from skills.pack.link import LinkError
 
@@ -174,7 +174,7 @@ class Mover:
             CharacterisationError: refused, faulted, or not settled within ``max_move_s``.
             LinkError: the pack does not answer.
         """
-        spools = cables.spool_positions(self.arm, q)
+        spools = insertion.spools_for(self.arm, q, feed_mm)  # the coil's bend behind the exit and the weight compensated
         t0 = None
         deadline_wall = time.monotonic() + max(30.0, 4 * self.max_move_s)
         while True:
@@ -342,7 +342,7 @@ def run_navigation(
     try:
         spec = load_path(path_file)
         pts = spec.points_mm(step_mm)
-        follower = TipFollower(arm, step_mm=step_mm)
+        follower = TipFollower(arm, step_mm=step_mm, exit_transform=lambda f: drum.exit_transform(arm, f))
         steps = follower.plan(pts, arm.zero_q(), 0.0)
         bad = next((s for s in steps if not s.ok), None)
         if bad is not None:
@@ -351,7 +351,6 @@ def run_navigation(
         bodies = []
         ins = []
         next_measure = 0.0
-        L = arm.total_length_mm
         for i, st in enumerate(steps):
             mover.move(st.q, st.insertion_mm)
             if st.insertion_mm + 1e-9 < next_measure and i < len(steps) - 1:
@@ -360,9 +359,8 @@ def run_navigation(
             tip = measure_tip(tracker, mover, samples=1)
             body = truth_body() if truth_body is not None else None
             if body is None:
-                fk = forward_kinematics(arm, st.q)
-                body = fk.backbone_mm - np.array([L - st.insertion_mm, 0.0, 0.0])
-                body = body + (tip - (fk.tcp_pose[:3, 3] - np.array([L - st.insertion_mm, 0, 0])))
+                body = insertion.backbone_base(arm, st.q, st.insertion_mm)
+                body = body + (tip - insertion.tcp_pose_base(arm, st.q, st.insertion_mm)[:3, 3])
                 res.body_source = "model shape at the tracked tip"
             else:
                 res.body_source = "measured body (simulator ground truth)"
@@ -423,7 +421,7 @@ def run_pose(
             res.attained_mm[stage] = []
             movable = range(arm.n_sections - 3, arm.n_sections) if stage == "tip_stage" else range(arm.n_sections)
             for q in iso_poses(arm, stage):
-                c = forward_kinematics(arm, q).tcp_pose[:3, 3]  # the tracker measures the TCP
+                c = insertion.tcp_pose_base(arm, q, feed)[:3, 3]  # the tracker measures the TCP in the base frame
                 attained = []
                 for rep in range(repetitions):
                     # approach from a different direction each time: +-approach on each axis in turn

@@ -167,6 +167,7 @@ class FakeLink:
         arm: the robot; with it the spools start where the arm rests at ``feed0_mm`` (coiled behind
             the exit, straight out of it), else at zero.
         feed0_mm: the drum's feed at the start, mm.
+        q0: the arm's configuration at the start (with ``arm``; default straight).
     """
 
     def __init__(
@@ -181,6 +182,7 @@ class FakeLink:
         spinup_s: float = 0.5,
         arm: Any = None,
         feed0_mm: float = 0.0,
+        q0: Any = None,
     ) -> None:
         self.robot_id = robot_id
         self.tau = tau_s
@@ -194,7 +196,8 @@ class FakeLink:
         self.state = "ok"
         self.faults: list[str] = []
         # the arm starts coiled at feed 0: its spools hold the coil's bend (skills.models.insertion)
-        self.spools = np.zeros(N_SPOOLS) if arm is None else insertion.spools_for(arm, arm.zero_q(), feed0_mm)
+        q_start = None if arm is None else (arm.zero_q() if q0 is None else np.asarray(q0, dtype=float))
+        self.spools = np.zeros(N_SPOOLS) if arm is None else insertion.spools_for(arm, q_start, feed0_mm)
         self.spool_vel = np.zeros(N_SPOOLS)
         self.spool_target = self.spools.copy()
         self.feed = float(feed0_mm)

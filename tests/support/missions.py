@@ -149,9 +149,14 @@ class TParams(Skill):
         return Status.SUCCESS
 
 
+#: how fast t_move feeds: the shipped drum's speed, so the spools (the coil's bend at the feed) and
+#: the drum move together
+FEED_SPEED_MM_S = 2.0
+
+
 @_test_skill("t_move", params=(Param("duration_s", float, "mission time to move", unit="s", minimum=0.0),), writes=("moved_s",))
 class TMove(Skill):
-    """Sends a setpoint each tick for ``duration_s`` of mission time; holds on pause."""
+    """Feeds the arm out straight (a setpoint each tick) for ``duration_s`` of mission time; holds on pause."""
 
     def initialise(self) -> None:
         self.t0 = self.now()
@@ -159,9 +164,9 @@ class TMove(Skill):
         self.setpoints = 0
 
     def update(self) -> Status:
-        feed = 10.0 * (self.now() - self.t0)
+        feed = FEED_SPEED_MM_S * (self.now() - self.t0)
         try:
-            self.link.setpoint([0.0] * 24, feed)
+            self.link.setpoint(rest_spools(self.arm, feed), feed)
         except LinkError as exc:
             return self.fail(str(exc))
         self.setpoints += 1
@@ -310,3 +315,12 @@ class FakeLink:
 
     def names(self) -> list[str]:
         return [c for c, _ in self.commands]
+
+
+def rest_spools(arm: Any, feed_mm: float) -> list[float]:
+    """The spool positions (24,) mm of the arm (the shipped one when a mission loads none) at rest at this feed."""
+    from skills.models.arm import Arm
+    from skills.models.insertion import spools_for
+
+    a = arm if arm is not None else Arm.default()
+    return [float(x) for x in spools_for(a, a.zero_q(), feed_mm)]

@@ -286,6 +286,17 @@ class PackClient:
         return self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(100_000))
 
 
+def rest_spools(feed_mm: float = 0.0) -> list[float]:
+    """The spool positions (24,) mm of the shipped arm at rest at this feed (coiled behind the exit,
+    straight out of it): where a simulated pack started at that feed holds them, and what a test
+    sends to keep the arm still."""
+    from skills.models.arm import Arm
+    from skills.models.insertion import spools_for
+
+    arm = Arm.default()
+    return [float(x) for x in spools_for(arm, arm.zero_q(), feed_mm)]
+
+
 def decode_msgpack(payload: bytes, typ: type) -> Any:
     """Decode a msgpack frame as ``typ`` (Telemetry, Truth, CameraFrame)."""
     return msgspec.msgpack.decode(payload, type=typ)
