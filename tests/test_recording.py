@@ -507,3 +507,73 @@ def test_a_flush_in_the_middle_of_a_tick_does_not_double_the_estimate(arm: Arm, 
     rows = c.rows(section_path(11), "LineStrips3D:strips")
     assert [t for t, _v in rows] == [0, 1, 2, 3]
     assert [round(v[0][-1][2], 3) for _t, v in rows[:3]] == [0.0, 5.0, 10.0]  # the explicit estimates
+
+
+def test_the_column_builders_round_trip_through_a_file(tmp_path) -> None:
+    import uuid
+
+    import rerun as rr
+
+    from executive.recording.columns import TimeIndex, arrows_columns, points_column, scalars_column, send, strips_column
+
+    path = tmp_path / "cols.rrd"
+    stream = rr.RecordingStream("onwing-test", recording_id=uuid.uuid4())
+    stream.set_sinks(rr.FileSink(path))
+    index = TimeIndex([10, 11, 12, 13], [0, 20_000_000, 40_000_000, 60_000_000], [1_700_000_000_000_000_000 + k for k in range(4)])
+    assert len(index) == 4
+    assert index.columns([0, 2]) is index.columns([0, 2])  # entities at the same rows share the time columns
+    a, b = np.arange(9.0).reshape(3, 3), np.arange(12.0).reshape(4, 3) + 100.0
+    # rows of different lengths, and a row with one point: no strip at that tick (an empty batch)
+    send(stream, "strips", index.columns(), strips_column([a, b, a[:1], a + 1.0]))
+    send(stream, "same_length", index.columns([1, 3]), strips_column([a, a + 2.0]))
+    send(stream, "arrows", index.columns([0, 1]), arrows_columns([a[:2], np.zeros((0, 3))], [a[1:], np.zeros((0, 3))]))
+    send(stream, "tips", index.columns([1, 2]), points_column(np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])))
+    send(stream, "one", index.columns([0, 3]), scalars_column(np.array([0.5, 1.5])))
+    send(stream, "many", index.columns([2]), scalars_column(np.arange(5.0).reshape(1, 5)))
+    stream.flush(timeout_sec=5.0)
+    stream.disconnect()
+    c = read_recording(path)
+    strips = c.rows("strips", "LineStrips3D:strips")
+    assert [t for t, _v in strips] == [10, 11, 12, 13]
+    assert [len(v) for _t, v in strips] == [1, 1, 0, 1]
+    np.testing.assert_allclose(strips[1][1][0], b)
+    np.testing.assert_allclose(strips[3][1][0], a + 1.0)
+    same = c.rows("same_length", "LineStrips3D:strips")
+    assert [t for t, _v in same] == [11, 13]
+    np.testing.assert_allclose(same[1][1][0], a + 2.0)
+    sims = [t for t, _v in c.rows("same_length", "LineStrips3D:strips", sort_by="sim_time")]
+    walls = [t for t, _v in c.rows("same_length", "LineStrips3D:strips", sort_by="wall_time")]
+    assert sims == [20_000_000, 60_000_000] and walls == [1_700_000_000_000_000_001, 1_700_000_000_000_000_003]
+    arrows = c.rows("arrows", "Arrows3D:vectors")
+    assert [len(v) for _t, v in arrows] == [2, 0]
+    np.testing.assert_allclose(c.rows("arrows", "Arrows3D:origins")[0][1], a[:2])
+    assert c.rows("tips", "Points3D:positions") == [(11, [[1.0, 2.0, 3.0]]), (12, [[4.0, 5.0, 6.0]])]
+    assert c.rows("one", "Scalars:scalars") == [(10, [0.5]), (13, [1.5])]
+    assert c.rows("many", "Scalars:scalars") == [(12, [0.0, 1.0, 2.0, 3.0, 4.0])]
+
+
+def test_the_tip_trace_keeps_points_apart_and_thins_itself() -> None:
+    from executive.recording.arm_display import TRACE_MAX_POINTS, TRACE_MIN_STEP_MM, TipTrace
+
+    trace = TipTrace()
+    trace.extend(np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [TRACE_MIN_STEP_MM, 0.0, 0.0]]))
+    assert trace.dirty
+    np.testing.assert_allclose(trace.points(), [[0.0, 0.0, 0.0], [TRACE_MIN_STEP_MM, 0.0, 0.0]])  # 0.1 mm step dropped
+    trace.dirty = False
+    trace.extend(np.array([[TRACE_MIN_STEP_MM + 0.2, 0.0, 0.0]]))
+    assert not trace.dirty  # nothing new
+    far = np.column_stack([np.arange(1, TRACE_MAX_POINTS + 1) * 1.0 + 10.0, np.zeros(TRACE_MAX_POINTS), np.zeros(TRACE_MAX_POINTS)])
+    trace.extend(far)
+    pts = trace.points()
+    assert len(pts) <= TRACE_MAX_POINTS
+    np.testing.assert_allclose(pts[0], [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(pts[-1], far[-1])  # the newest point survives the thinning
+
+
+def test_an_estimate_before_the_arm_is_known_is_a_clear_error(arm: Arm, tmp_path) -> None:
+    rec = Recorder(tmp_path / "n.rrd", recording_name="n")
+    rec.begin_tick(0, 0.0)
+    with pytest.raises(RecordingError, match=r"log_static\(\)"):
+        rec.log_estimate(lifted(arm, 0.0))
+    rec.close()
+    assert read_recording(rec.path).ticks() == [0]
