@@ -514,7 +514,15 @@ def test_the_column_builders_round_trip_through_a_file(tmp_path) -> None:
 
     import rerun as rr
 
-    from executive.recording.columns import TimeIndex, arrows_columns, points_column, scalars_column, send, strips_column
+    from executive.recording.columns import (
+        TimeIndex,
+        arrows_columns,
+        points_column,
+        scalars_column,
+        send,
+        strips_column,
+        strips_columns,
+    )
 
     path = tmp_path / "cols.rrd"
     stream = rr.RecordingStream("onwing-test", recording_id=uuid.uuid4())
@@ -526,6 +534,11 @@ def test_the_column_builders_round_trip_through_a_file(tmp_path) -> None:
     # rows of different lengths, and a row with one point: no strip at that tick (an empty batch)
     send(stream, "strips", index.columns(), strips_column([a, b, a[:1], a + 1.0]))
     send(stream, "same_length", index.columns([1, 3]), strips_column([a, a + 2.0]))
+    # several entities converted together: two of the common length (one with an empty row), one of mixed
+    # lengths, one of another length, one with no strip at all
+    sections = [[a, a + 1.0, a + 2.0, a + 3.0], [b, a, b + 1.0, b], [a + 10.0, a[:1], a + 11.0, a + 12.0], [b] * 4, [a[:1]] * 4]
+    for k, cols in enumerate(strips_columns(sections)):
+        send(stream, f"section_{k}", index.columns(), cols)
     send(stream, "arrows", index.columns([0, 1]), arrows_columns([a[:2], np.zeros((0, 3))], [a[1:], np.zeros((0, 3))]))
     send(stream, "tips", index.columns([1, 2]), points_column(np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])))
     send(stream, "one", index.columns([0, 3]), scalars_column(np.array([0.5, 1.5])))
@@ -544,6 +557,14 @@ def test_the_column_builders_round_trip_through_a_file(tmp_path) -> None:
     sims = [t for t, _v in c.rows("same_length", "LineStrips3D:strips", sort_by="sim_time")]
     walls = [t for t, _v in c.rows("same_length", "LineStrips3D:strips", sort_by="wall_time")]
     assert sims == [20_000_000, 60_000_000] and walls == [1_700_000_000_000_000_001, 1_700_000_000_000_000_003]
+    for k, rows in enumerate(sections):
+        got = c.rows(f"section_{k}", "LineStrips3D:strips")
+        assert [t for t, _v in got] == [10, 11, 12, 13], k
+        for (_t, strips_at), want in zip(got, rows):
+            if len(want) < 2:
+                assert strips_at == [], k
+            else:
+                np.testing.assert_allclose(strips_at[0], want)
     arrows = c.rows("arrows", "Arrows3D:vectors")
     assert [len(v) for _t, v in arrows] == [2, 0]
     np.testing.assert_allclose(c.rows("arrows", "Arrows3D:origins")[0][1], a[:2])

@@ -22,6 +22,7 @@ from executive.recording.columns import (
     scalars_column,
     send,
     strips_column,
+    strips_columns,
     text_log_columns,
 )
 from executive.recording.entities import CABLES_ENTITY, SPOOLS_ENTITY, RecordingError, cable_path, section_path, spool_path
@@ -138,8 +139,8 @@ def _send_estimates(
     """The estimated arm: one tapered strip per section (only the part out of the guide), tip frames, tip."""
     at = index.columns([r for r, _e in estimates])
     shapes = [e for _r, e in estimates]
-    for k, strips in enumerate(display.section_strips(shapes)):
-        send(rec, section_path(k), at, strips_column(strips))
+    for k, strips in enumerate(strips_columns(display.section_strips(shapes))):
+        send(rec, section_path(k), at, strips)
     send(rec, "world/arm/frames", at, arrows_columns(*display.frame_arrows(shapes)))
     tips = np.stack([np.asarray(e.backbone_mm[-1], dtype=np.float32) for e in shapes])
     send(rec, "world/arm/tip", at, points_column(tips))
