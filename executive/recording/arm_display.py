@@ -55,10 +55,14 @@ class ArmDisplay:
             return None
         return joined(self.arc_mm >= behind_mm - 1e-6)
 
-    def section_strips(self, estimates: Sequence[ShapeEstimate]) -> list[list[np.ndarray]]:
-        """For each section, the points each estimate draws of it (the part out of the guide; maybe none)."""
+    @staticmethod
+    def shown(estimates: Sequence[ShapeEstimate]) -> list[np.ndarray]:
+        """Each estimate's drawn points: those out of the guide and the one behind them that joins them to the exit."""
+        return [joined(e.exposed) for e in estimates]
+
+    def section_strips(self, estimates: Sequence[ShapeEstimate], shown: Sequence[np.ndarray]) -> list[list[np.ndarray]]:
+        """For each section, the points each estimate draws of it (``shown``: :meth:`shown`; maybe none)."""
         bbs = [np.asarray(e.backbone_mm, dtype=np.float32) for e in estimates]
-        shown = [joined(e.exposed) for e in estimates]
         return [[bb[a:b][m[a:b]] for bb, m in zip(bbs, shown)] for (a, b) in self.spans]
 
     def truth_strip(self, backbone_mm: np.ndarray, behind_mm: float | None) -> np.ndarray:
@@ -66,15 +70,14 @@ class ArmDisplay:
         mask = self.exposed(behind_mm) if len(backbone_mm) == self.n_backbone else None
         return backbone_mm if mask is None else backbone_mm[mask]
 
-    def frame_arrows(self, estimates: Sequence[ShapeEstimate]) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """Tip frames (x, y, z axis arrows) of the sections whose tip is out of the guide, per estimate.
+    def frame_arrows(self, estimates: Sequence[ShapeEstimate], shown: Sequence[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Tip frames (x, y, z axis arrows) of the sections whose tip is drawn (``shown``: :meth:`shown`), per estimate.
 
         Returns:
             origins, vectors: one (3 x sections shown, 3) array each per estimate.
         """
         origins, vectors = [], []
-        for est in estimates:
-            m = joined(est.exposed)
+        for est, m in zip(estimates, shown):
             frames = np.asarray(est.section_frames, dtype=float)
             axes = frames[:, :3, :3].transpose(0, 2, 1) * self.frame_axis_mm  # (sections, axis, xyz)
             vis = m[self._ends] if len(m) else np.ones(self.n_sections, dtype=bool)

@@ -139,9 +139,10 @@ def _send_estimates(
     """The estimated arm: one tapered strip per section (only the part out of the guide), tip frames, tip."""
     at = index.columns([r for r, _e in estimates])
     shapes = [e for _r, e in estimates]
-    for k, strips in enumerate(strips_columns(display.section_strips(shapes))):
+    shown = display.shown(shapes)
+    for k, strips in enumerate(strips_columns(display.section_strips(shapes, shown))):
         send(rec, section_path(k), at, strips)
-    send(rec, "world/arm/frames", at, arrows_columns(*display.frame_arrows(shapes)))
+    send(rec, "world/arm/frames", at, arrows_columns(*display.frame_arrows(shapes, shown)))
     tips = np.stack([np.asarray(e.backbone_mm[-1], dtype=np.float32) for e in shapes])
     send(rec, "world/arm/tip", at, points_column(tips))
     return tips

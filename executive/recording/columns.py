@@ -5,7 +5,7 @@ A flush sends each entity's buffered rows in one ``rr.send_columns`` call: the t
 ``rr.components`` batch under the archetype's descriptor (``rr.ComponentColumn(
 rr.LineStrips3D.descriptor_strips(), rr.components.LineStrip3DBatch(strips), offsets=...)``:
 the column ``rr.LineStrips3D.columns(strips=...).partition(lengths)`` makes, without the
-archetype's conversion of its other fields, for a third of the cost), one batch per row. A row's
+archetype's conversion of its other fields, at a third to a half of the cost), one batch per row. A row's
 batch may be empty (a section still on the drum has no strip at that tick), which clears what
 the entity showed at that time, as a ``log`` of an empty batch would.
 """
