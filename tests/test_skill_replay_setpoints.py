@@ -12,7 +12,7 @@ from executive.runner import Executive
 from executive.safety import SafetyLimits, SafetyMonitor
 from skills.behaviours.replay_setpoints import GUARD_KEY, SETPOINTS_KEY, RecordedSetpoints, ReplaySetpoints
 from skills.pack.protocol import Telemetry
-from tests.fakes import FakeClock, FakeEvents, FakeLink, setup_tree, tick_tree
+from tests.support.fakes import FakeClock, FakeEvents, FakeLink, setup_tree, tick_tree
 
 
 def _path(n: int = 12) -> RecordedSetpoints:
