@@ -25,11 +25,6 @@ def _homed(arm: Arm, ab: AB.AsBuilt, payload_g: float = 0.0, feed_mm: float | No
     return ph
 
 
-@pytest.fixture(scope="module")
-def arm() -> Arm:
-    return Arm.default()
-
-
 # ----------------------------------------------------------------------------- friction
 def test_the_capstan_law_on_one_bend() -> None:
     mu, theta = 0.04, 0.5 * math.pi
