@@ -4,22 +4,60 @@ Nothing in the generated file is written by hand: the mission's own keys and the
 decorators and leaves come from :mod:`executive.schema`, the skills from
 :mod:`skills.behaviours.registry` (only skills of the product's ``skills`` package are listed, not test
 skills). ``onwing docs`` writes it; a test checks the committed file is up to date.
+
+Every example in it is also checked by the mission validator (:func:`example_problems`, run by
+``onwing docs`` and ``onwing docs --check`` and by a test): each node example as the one-node
+tree of a minimal mission (the shipped robot and world, every entry it reads given as an
+initial value), the mission example and the subtree example as the files they are. An example
+that would not paste into a mission fails.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from executive.schema import COMMON_FIELDS, EXEC_PROVIDED_KEYS, NODES, NUDGE_KEY, TOP_LEVEL
+from executive.schema import COMMON_FIELDS, EXEC_PROVIDED_KEYS, NODES, NUDGE_KEY, TOP_LEVEL, Expression, ExpressionError
 from skills.behaviours import registry
-from skills.behaviours.registry import REQUIRED, Param, SkillSpec
+from skills.behaviours.registry import NAMES, REQUIRED, Param, SkillSpec
 
-__all__ = ["missions_markdown", "DOC_PATH", "product_skills"]
+__all__ = ["missions_markdown", "DOC_PATH", "product_skills", "example_problems", "yaml_blocks", "MISSION_EXAMPLE", "SUBTREE_EXAMPLE"]
 
 DOC_PATH = Path(__file__).resolve().parents[1] / "docs" / "missions.md"
+#: the folder the examples' file names are relative to (robots/, worlds/, paths/)
+MISSIONS_DIR = Path(__file__).resolve().parents[1] / "missions"
+
+#: the mission shown at the top of the docs (its files are those under missions/)
+MISSION_EXAMPLE: dict[str, Any] = {
+    "mission": "inspect_stage1",
+    "robot": "robots/slender_25dof.yaml",
+    "world": "worlds/trent_ipc_mockup.yaml",
+    "pack": "embedded",
+    "tick_hz": 50,
+    "blackboard": {"blend_allowed": False},
+    "tree": {
+        "sequence": {
+            "name": "main",
+            "children": [
+                {"uncoil": {"feed_mm": 60.0}},
+                {"timeout": {"seconds": 300, "child": {"tip_follow": {"path_file": "paths/trent_xwb_ipc_stage1.yaml"}}}},
+                {"retry": {"attempts": 2, "child": {"inspect": {"blade": "ipc_r1/00"}}}},
+            ],
+        }
+    },
+}
+
+#: the subtree file shown for ``include`` (the include example names it subtrees/inspect_blade.yaml)
+SUBTREE_EXAMPLE: dict[str, Any] = {
+    "params": {"blade": None, "defect_key": "defect"},
+    "tree": {"sequence": {"children": [{"inspect": {"blade": "${blade}", "defect_key": "${defect_key}"}}]}},
+}
 
 
 def product_skills() -> dict[str, SkillSpec]:
@@ -55,6 +93,10 @@ def _range(p: Param) -> str:
         parts.append(f"{p.length} values")
     if p.file:
         parts.append("file (relative to the mission)")
+    if p.names:
+        parts.append(NAMES[p.names])
+    if p.robot_max:
+        parts.append(f"at most the robot file's `{p.robot_max}`")
     return "; ".join(parts)
 
 
@@ -81,30 +123,16 @@ def missions_markdown() -> str:
         "the node's fields (`{}` for none):",
         "",
         "```yaml",
-        _yaml(
-            {
-                "mission": "inspect_stage1",
-                "robot": "robots/slender_25dof.yaml",
-                "world": "worlds/ipc_stage1.yaml",
-                "pack": "embedded",
-                "tick_hz": 50,
-                "blackboard": {"blend_allowed": False},
-                "tree": {
-                    "sequence": {
-                        "name": "main",
-                        "children": [
-                            {"timeout": {"seconds": 300, "child": {"tip_follow": {"path_file": "paths/stage1_gap.yaml"}}}},
-                            {"retry": {"attempts": 2, "child": {"inspect": {}}}},
-                        ],
-                    }
-                },
-            }
-        ),
+        _yaml(MISSION_EXAMPLE),
         "```",
         "",
         "Check a file with `onwing validate MISSION.yaml` (every problem at once, each as",
         "`file:line:col: field: what (what to do)`, exit code 2; nothing is sent to a pack), run it with",
-        "`onwing run MISSION.yaml`.",
+        "`onwing run MISSION.yaml`. The validator loads the robot and world files the mission names and",
+        "checks what the skills name in them: blades and rows (`inspect: {blade: ipc_r1/07}`), `plan_path`",
+        "targets (parsed and resolved in the world), values the robot file bounds (the spindle's top speed,",
+        "the arm's length), and the fields expressions read from blackboard entries. A tab in the file is",
+        "an error of its own (YAML indents with spaces). The examples below are checked the same way.",
         "",
         "## Mission keys",
         "",
@@ -132,6 +160,10 @@ def missions_markdown() -> str:
         "Expressions (`guard`, `check`) use blackboard names, literals, comparisons, `and`/`or`/`not`,",
         "`+ - * / %`, attributes and items (`defect.depth_mm`) and `abs len min max`. An absent entry",
         "reads as `null`; `x is None` / `x is not None` only test for existence and are not dataflow reads.",
+        "A name nothing writes gets the nearest one that something does (`defect_fund`: did you mean",
+        "`defect_found`?). Where the skills that write an entry declare its fields (listed with each skill",
+        "below), a field they do not write is an error (`defect.depth_mmm`: did you mean `defect.depth_mm`?);",
+        "entries with an initial value, or written by `set`, are checked against the mapping given there.",
         "",
         "The executive itself provides: " + ", ".join(f"`{k}`" for k in EXEC_PROVIDED_KEYS) + f". `{NUDGE_KEY}` is `null` until an",
         "operator runs `onwing remote nudge`; then it holds `{yaw_rad, pitch_rad, seq}` (nudges add up) until the",
@@ -153,15 +185,10 @@ def missions_markdown() -> str:
             L += _table(ns.params)
             L += ["```yaml", _yaml(ns.example), "```", ""]
     L += [
-        "A subtree file for `include`:",
+        "A subtree file for `include` (`subtrees/inspect_blade.yaml` of the example above):",
         "",
         "```yaml",
-        _yaml(
-            {
-                "params": {"blade": None, "defect_key": "defect"},
-                "tree": {"sequence": {"children": [{"inspect": {"defect_key": "${defect_key}"}}]}},
-            }
-        ),
+        _yaml(SUBTREE_EXAMPLE),
         "```",
         "",
         "## Running a mission",
@@ -214,5 +241,120 @@ def missions_markdown() -> str:
                 f"Reads: {', '.join(f'`{k}`' for k in spec.reads) or '—'}. Writes: {', '.join(f'`{k}`' for k in spec.writes) or '—'}.",
                 "",
             ]
-        L += ["```yaml", _yaml({name: dict(spec.example)}), "```", ""]
+        for key, names in spec.fields.items():
+            L += [f"Fields of `{key}`: {', '.join(f'`{f}`' for f in names)}.", ""]
+        L += ["```yaml", _yaml(dict(spec.example)), "```", ""]
     return "\n".join(L).rstrip() + "\n"
+
+
+# ----------------------------------------------------------------------------- the examples, validated
+def yaml_blocks(text: str) -> list[tuple[int, str, str]]:
+    """(line, heading, YAML) of every ```yaml block of a Markdown text; the line (1-based) is the
+    block's first, the heading the nearest one above it."""
+    out: list[tuple[int, str, str]] = []
+    heading, block, start = "the top", None, 0
+    for i, line in enumerate(text.splitlines(), start=1):
+        if block is None and line.startswith("#"):
+            heading = line.lstrip("#").strip()
+        elif block is None and line.strip() == "```yaml":
+            block, start = [], i + 1
+        elif block is not None and line.strip() == "```":
+            out.append((start, heading, "\n".join(block)))
+            block = None
+        elif block is not None:
+            block.append(line)
+    return out
+
+
+def _reads(node: Any) -> set[str]:
+    """The blackboard entries a node (as written) and every node below it read (unresolved by flow)."""
+    out: set[str] = set()
+    if isinstance(node, list):
+        for n in node:
+            out |= _reads(n)
+        return out
+    if not isinstance(node, Mapping):
+        return out
+    for kind, body in node.items():
+        body = body if isinstance(body, Mapping) else {}
+        spec = registry.get(str(kind))
+        if spec is not None:
+            out |= set(registry.resolve_keys(spec.reads, body, spec))
+        text = body.get("expression")
+        if isinstance(text, str):
+            with contextlib.suppress(ExpressionError):  # the validator reports it
+                out |= set(Expression(text).strict_names)
+        for sub in ("children", "child", "condition"):
+            if sub in body:
+                out |= _reads(body[sub])
+    return out
+
+
+def _declared_fields() -> dict[str, tuple[str, ...]]:
+    """Entry name (parameters at their defaults) -> the fields the skill that writes it declares."""
+    out: dict[str, tuple[str, ...]] = {}
+    for spec in product_skills().values():
+        out.update(registry.resolve_fields({}, spec))
+    return out
+
+
+def _example_mission(node: Any) -> dict[str, Any]:
+    """A minimal mission around one example node: the shipped robot and world, and an initial value
+    for every entry it reads (a mapping of the declared fields where the writer declares them)."""
+    fields = _declared_fields()
+    given = {k: ({f: None for f in fields[k]} if k in fields else None) for k in sorted(_reads(node)) if k not in EXEC_PROVIDED_KEYS}
+    return {
+        "mission": "docs_example",
+        "robot": "robots/slender_25dof.yaml",
+        "world": "worlds/trent_ipc_mockup.yaml",
+        **({"blackboard": given} if given else {}),
+        "tree": node,
+    }
+
+
+def example_problems(text: str | None = None) -> list[str]:
+    """Every problem the mission validator finds in the YAML examples of ``text`` (default: the
+    generated docs/missions.md); [] when they all paste.
+
+    A block with ``robot:`` is a mission file, one with ``params:`` and ``tree:`` the subtree file
+    the include example names (``subtrees/inspect_blade.yaml``), any other a node, checked as the
+    one-node tree of a minimal mission. File names are relative to ``missions/``. Each problem
+    reads ``missions.md:LINE (the example under HEADING): field: what (what to do)``.
+    """
+    from executive.mission import check_mission
+
+    text = missions_markdown() if text is None else text
+    problems: list[str] = []
+    blocks = yaml_blocks(text)
+    with tempfile.TemporaryDirectory(prefix="onwing-docs-") as tmp:
+        d = Path(tmp)
+        for sub in ("robots", "worlds", "paths"):
+            os.symlink(MISSIONS_DIR / sub, d / sub)
+        (d / "subtrees").mkdir()
+        cases: list[tuple[int, str, Any]] = []
+        for line, heading, body in blocks:
+            where = f"{DOC_PATH.name}:{line} (the example under {heading!r})"
+            try:
+                data = yaml.safe_load(body)
+            except yaml.YAMLError as exc:
+                problems.append(f"{where}: does not parse: {exc}")
+                continue
+            if isinstance(data, dict) and "params" in data and "tree" in data and "robot" not in data:
+                (d / "subtrees" / "inspect_blade.yaml").write_text(body + "\n", encoding="utf-8")
+                given = {k: "ipc_r1/00" if k == "blade" else v for k, v in (data["params"] or {}).items()}
+                include = {"include": {"file": "subtrees/inspect_blade.yaml", "params": given}}
+                cases.append((line, heading, _example_mission(include)))
+            elif isinstance(data, dict) and "robot" in data:
+                cases.append((line, heading, data))
+            else:
+                cases.append((line, heading, _example_mission(data)))
+        for i, (line, heading, mission) in enumerate(cases):
+            f = d / f"example_{i}.yaml"
+            f.write_text(yaml.safe_dump(mission, sort_keys=False), encoding="utf-8")
+            _m, errors = check_mission(f)
+            for e in errors:
+                fld = f" {e.field}:" if e.field else ""
+                problems.append(
+                    f"{DOC_PATH.name}:{line} (the example under {heading!r}):{fld} {e.message}" + (f" ({e.hint})" if e.hint else "")
+                )
+    return problems

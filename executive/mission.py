@@ -10,8 +10,14 @@ and checks, collecting every problem rather than stopping at the first:
 - ``include``: the file exists, its declared ``params`` are given, no include cycle;
 - the blackboard dataflow: a static pass through the tree that follows sequence order,
   selector alternatives, parallel branches and the initial ``blackboard:`` values, and
-  reports every entry a node reads before anything is sure to have written it;
-- the robot file (and the world file, once ``skills.world`` is installed) load.
+  reports every entry a node reads before anything is sure to have written it (an entry
+  nothing writes gets the nearest name that something does), and every field an expression
+  reads from an entry whose writers declare their fields (``defect.depth_mmm``), located at
+  the name inside the expression;
+- the robot file and the world file load, and what the skills name in them exists: blades
+  and rows, ``plan_path`` targets (parsed and resolved in the world), values the robot bounds
+  (the spindle's top speed, the arm's length), as the registry declares them;
+- a tab in the YAML is named as such (YAML indents with spaces).
 
 Every problem is a :class:`~skills.yamlio.FileError` (``file:line:col: field: what (what to
 do)``); :class:`MissionError` carries the list. Nothing here talks to a pack.
@@ -28,7 +34,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from executive.schema import COMMON_FIELDS, EXEC_PROVIDED_KEYS, NODES, TOP_LEVEL, Expression, ExpressionError, NodeSpec
+import yaml
+
+from executive.schema import COMMON_FIELDS, EXEC_PROVIDED_KEYS, NODES, TOP_LEVEL, Expression, ExpressionError, NameUse, NodeSpec
 from skills.behaviours import registry
 from skills.behaviours.registry import Param, SkillSpec
 from skills.yamlio import Doc, FileError, dotted, load_yaml
@@ -62,6 +70,7 @@ class Node:
         expression: the parsed expression of a ``guard`` or ``check``.
         skill: the skill's registry entry (None for other nodes).
         file, line, col: where the node is written.
+        expr_path: the document path of the expression's text (for errors inside it).
     """
 
     type: str
@@ -75,6 +84,7 @@ class Node:
     line: int = 0
     col: int = 0
     where: str = ""
+    expr_path: tuple[Any, ...] = ()
 
     def walk(self) -> Iterable[Node]:
         """This node and every node below it (conditions included), depth first."""
@@ -113,9 +123,15 @@ class Mission:
 
 
 # ----------------------------------------------------------------------------- helpers
-def _suggest(word: str, options: Iterable[str]) -> str:
+def _closest(word: str, options: Iterable[str]) -> str:
+    """The option nearest ``word`` (difflib), or ""."""
     close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=0.6)
-    return f"did you mean '{close[0]}'?" if close else ""
+    return close[0] if close else ""
+
+
+def _suggest(word: str, options: Iterable[str]) -> str:
+    close = _closest(word, options)
+    return f"did you mean '{close}'?" if close else ""
 
 
 def _type_words(p: Param) -> str:
@@ -134,15 +150,71 @@ def _unit(p: Param) -> str:
 
 
 class _Ctx:
-    """State of one check: errors so far, the include stack, every file read."""
+    """State of one check: errors so far, the include stack, every file read, the models loaded."""
 
     def __init__(self) -> None:
         self.errors: list[FileError] = []
         self.stack: list[Path] = []
         self.files: list[Path] = []
+        self.arm: Any = None
+        self.world: Any = None
+        #: "loaded", "absent" (the mission names none), "failed" (its error is reported) or "off" (not loading models)
+        self.world_state = "off"
+        self.robot_file = ""
+        self._composed: dict[str, tuple[yaml.Node | None, list[str]]] = {}
 
     def err(self, doc: Doc, path: tuple[Any, ...], what: str, hint: str = "") -> None:
         self.errors.append(doc.error(path, what, hint))
+
+    def err_at(self, doc: Doc, path: tuple[Any, ...], text: str, offset: int | None, what: str, hint: str = "") -> None:
+        """An error ``offset`` characters into the text value ``text`` written at ``path`` (at the
+        value's start when the file's columns do not map onto the text's, at the key when unknown)."""
+        line, col = self.text_pos(doc.file, path, text, 0, offset) or doc.where(path)
+        self.errors.append(FileError(doc.file, line, col, dotted(path), what, hint))
+
+    def text_pos(self, file: str, path: tuple[Any, ...], text: str, line: int, col: int | None) -> tuple[int, int] | None:
+        """File (line, col) of the 0-based (line, col) in the text value ``text`` written at ``path``:
+        exact on a one-line scalar written as parsed, else where the value starts; None if unknown."""
+        start = self.value_start(file, path)
+        if start is None:
+            return None
+        l0, c0, raw = start
+        if col is not None and line == 0 and raw == text:
+            return l0, c0 + col
+        return l0, c0
+
+    def value_start(self, file: str, path: tuple[Any, ...]) -> tuple[int, int, str | None] | None:
+        """(line, col) where the text of the scalar at ``path`` starts, and its text when columns
+        inside it are the file's (a one-line plain or quoted scalar without escapes; else None).
+        None when the file or the path cannot be read again. The file is composed again (once)
+        only when an error needs a column inside a value."""
+        if file not in self._composed:
+            try:
+                text = Path(file).read_text(encoding="utf-8")
+                self._composed[file] = (yaml.compose(text, Loader=yaml.SafeLoader), text.splitlines())
+            except (OSError, UnicodeDecodeError, yaml.YAMLError):
+                self._composed[file] = (None, [])
+        node, lines = self._composed[file]
+        for p in path:
+            if isinstance(node, yaml.MappingNode):
+                node = next((v for k, v in node.value if isinstance(k, yaml.ScalarNode) and k.value == str(p)), None)
+            elif isinstance(node, yaml.SequenceNode) and isinstance(p, int) and 0 <= p < len(node.value):
+                node = node.value[p]
+            else:
+                return None
+        if not isinstance(node, yaml.ScalarNode):
+            return None
+        line, col = node.start_mark.line + 1, node.start_mark.column + 1
+        if node.style in ("|", ">"):
+            if line < len(lines):
+                nxt = lines[line]
+                return line + 1, len(nxt) - len(nxt.lstrip(" ")) + 1, None
+            return None
+        quoted = node.style in ('"', "'")
+        one_line = node.start_mark.line == node.end_mark.line
+        raw = lines[line - 1][col - 1 : node.end_mark.column] if one_line and line - 1 < len(lines) else ""
+        body = raw[1:-1] if quoted else raw
+        return line, col + (1 if quoted else 0), node.value if one_line and body == node.value else None
 
 
 def _check_value(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], p: Param, val: Any, base: Path, numbers: bool = True) -> Any:
@@ -240,6 +312,154 @@ def _check_fields(
     return out
 
 
+# ----------------------------------------------------------------------------- the world and the robot
+def _check_models(ctx: _Ctx, doc: Doc, npath: tuple[Any, ...], spec: SkillSpec, fields: dict[str, Any]) -> None:
+    """What a skill's parameters name in the world or the robot exists (as the registry declares)."""
+    for p in spec.params:
+        val = fields.get(p.name)
+        if val is None or val == "":
+            continue
+        path = (*npath, p.name)
+        if p.names and ctx.world_state in ("absent", "loaded"):
+            if ctx.world is None:
+                ctx.err(
+                    doc,
+                    path,
+                    f"{p.name} {val!r} names {registry.NAMES[p.names].split(',')[0]}, but the mission has no world",
+                    "add world: <the engine's world file> to the mission",
+                )
+            elif p.names == "blade":
+                _check_blade(ctx, doc, path, str(val), str(val), 0)
+            elif p.names == "target":
+                _check_target(ctx, doc, path, str(val))
+        if p.robot_max and ctx.arm is not None and isinstance(val, int | float):
+            bound = ctx.arm
+            for attr in p.robot_max.split("."):
+                bound = getattr(bound, attr)
+            if val > float(bound):
+                ctx.err(
+                    doc,
+                    path,
+                    f"{val:g}{_unit(p)} is more than the robot's {p.robot_max} of {float(bound):g}{_unit(p)} ({ctx.robot_file})",
+                    f"use at most {float(bound):g}{_unit(p)}",
+                )
+
+
+def _blade_names(world: Any) -> list[str]:
+    return [r.blade_name(k) for r in world.rows for k in range(r.count)]
+
+
+def _check_blade(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], text: str, blade: str, offset: int) -> bool:
+    """The world has aerofoil ``blade`` (``<row>/<index>``); else an error with what there is."""
+    world = ctx.world
+    try:
+        world.blade(blade)
+        return True
+    except KeyError as exc:
+        why = str(exc.args[0])
+    rows = [r.name for r in world.rows]
+    row_name, _, idx = blade.rpartition("/")
+    if row_name in rows:
+        row = world.row(row_name)
+        hint = f"use {row.blade_name(0)} .. {row.blade_name(row.count - 1)}"
+    else:
+        near = _closest(row_name or blade, rows)
+        hint = f"did you mean '{near}/{idx}'?" if near and idx else f"rows of world {world.name!r}: {', '.join(rows)}"
+    ctx.err_at(doc, path, text, offset, f"{blade!r} is not an aerofoil of world {world.name!r}: {why}", hint)
+    return False
+
+
+def _check_target(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], text: str) -> None:
+    """A plan_path target that parses and that the world can resolve (the blade exists, it has
+    the defect ``look=notch`` asks for), before anything moves."""
+    from skills.planning import TargetError, goal_candidates, parse_target
+
+    try:
+        target = parse_target(text)
+    except TargetError as exc:
+        msg = str(exc)
+        word, hint = _target_hint(text, msg)
+        ctx.err_at(doc, path, text, text.find(word) if word else None, f"target {text!r}: {msg}", hint)
+        return
+    blade = getattr(target, "blade", "")
+    if blade:
+        at = text.find(blade)
+        if not _check_blade(ctx, doc, path, text, blade, at if at >= 0 else 0):
+            return
+    try:
+        goal_candidates(ctx.world, target)
+    except TargetError as exc:
+        ctx.err(doc, path, f"target {text!r}: {exc}", "see `onwing plan-path --help` for the target's words")
+
+
+_TARGET_KEYS_RE = re.compile(r"unknown target key\(s\) (.+); use (.+)$")
+_TARGET_VALUE_RE = re.compile(r"^(\w+)='([^']*)': use (.+)$")
+
+
+def _target_hint(text: str, msg: str) -> tuple[str, str]:
+    """(the word of the target to point at, what to do) for a parse error of a target."""
+    m = _TARGET_KEYS_RE.search(msg)
+    if m:
+        bad = m.group(1).split(", ")[0]
+        near = _closest(bad, [k.strip() for k in m.group(2).split(",")])
+        word = next((w for w in text.split() if w.lower().startswith(f"{bad}=")), "")
+        return word, f"did you mean '{near}'?" if near else "see docs/planning.md for the target's words"
+    m = _TARGET_VALUE_RE.search(msg)
+    if m:
+        key, choices = m.group(1), [c.strip() for c in re.split(r",| or ", m.group(3)) if c.strip()]
+        near = _closest(m.group(2), choices)
+        word = next((w for w in text.split() if w.lower().startswith(f"{key}=")), "")
+        return word, f"did you mean '{key}={near}'?" if near else f"use one of {', '.join(choices)}"
+    return "", "write e.g. 'blade=ipc_r1/00 look=notch' or 'blade=ipc_r1/07 span=60% standoff_mm=15'"
+
+
+# ----------------------------------------------------------------------------- files
+def _load_doc(path: Path) -> Doc:
+    """Read a mission or subtree file; a YAML syntax error caused by a tab says so.
+
+    Raises:
+        FileError: the file cannot be read or does not parse.
+    """
+    try:
+        return load_yaml(path)
+    except FileError as exc:
+        if not exc.message.startswith("YAML"):
+            raise
+        tab = _tab_near(path, exc.line)
+        if tab is None:
+            raise
+        line, col, indent = tab
+        where = "in the indentation" if indent else "where YAML does not allow one"
+        raise FileError(
+            exc.file,
+            line,
+            col,
+            "",
+            f"YAML syntax error: a tab character {where}",
+            "YAML indents with spaces only: replace the tab with spaces",
+        ) from None
+
+
+def _tab_near(path: Path, error_line: int) -> tuple[int, int, bool] | None:
+    """(line, col, in the indentation) of the tab that most likely broke the parse at ``error_line``
+    (on that line, else the last indenting tab above it), or None when no tab is to blame."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return None
+    last = min(error_line, len(lines)) if error_line > 0 else len(lines)
+    if 0 < error_line <= len(lines) and "\t" in lines[error_line - 1]:
+        text = lines[error_line - 1]
+        col = text.index("\t")
+        return error_line, col + 1, not text[:col].strip()
+    for i in range(last - 1, -1, -1):
+        text = lines[i]
+        lead = text[: len(text) - len(text.lstrip(" \t"))]
+        if "\t" in lead:
+            return i + 1, lead.index("\t") + 1, True
+    return None
+
+
 # ----------------------------------------------------------------------------- includes
 def _substitute(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], val: Any, params: dict[str, Any]) -> Any:
     if isinstance(val, dict):
@@ -282,7 +502,7 @@ def _include(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], body: dict[str, Any], b
         ctx.err(doc, (*path, "file"), f"include cycle: {chain}", "a file must not include itself, directly or through others")
         return None
     try:
-        sub = load_yaml(fp)
+        sub = _load_doc(fp)
     except FileError as exc:
         ctx.errors.append(exc)
         return None
@@ -355,6 +575,7 @@ def _node(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], data: Any, base: Path) -> 
         name = body.get("name", kind)
         params = {k: v for k, v in body.items() if k != "name"}
         fields = _check_fields(ctx, doc, npath, params, spec.params, base, f"skill {kind!r}", numbers=True)
+        _check_models(ctx, doc, npath, spec, fields)
         if not isinstance(name, str) or not name or "/" in name:
             ctx.err(doc, (*npath, "name"), f"invalid node name {name!r}", "use text without '/'")
             name = kind
@@ -403,11 +624,11 @@ def _node(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], data: Any, base: Path) -> 
                     doc, npath, "guard needs exactly one of expression or condition", 'add expression: "..." or condition: {<skill>: {...}}'
                 )
             elif has_e and "expression" in fields:
-                node.expression = _expr(ctx, doc, (*npath, "expression"), fields["expression"])
+                node.expression = _expr(ctx, doc, (*npath, "expression"), fields["expression"], node)
             elif has_c:
                 node.condition = _node(ctx, doc, (*npath, "condition"), body["condition"], base)
     elif kind == "check" and "expression" in fields:
-        node.expression = _expr(ctx, doc, (*npath, "expression"), fields["expression"])
+        node.expression = _expr(ctx, doc, (*npath, "expression"), fields["expression"], node)
     elif kind == "set" and "values" in fields:
         for k in fields["values"]:
             if not isinstance(k, str) or not _KEY_RE.match(k):
@@ -417,12 +638,22 @@ def _node(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], data: Any, base: Path) -> 
     return node
 
 
-def _expr(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], text: str) -> Expression | None:
+def _expr(ctx: _Ctx, doc: Doc, path: tuple[Any, ...], text: str, node: Node) -> Expression | None:
+    """Parse a node's expression; note where its text is (for errors inside it)."""
     try:
-        return Expression(text)
+        expr = Expression(text)
     except ExpressionError as exc:
         ctx.err(doc, path, str(exc), 'write e.g. "clearance_mm > 2.0 and defect is not None"')
         return None
+    node.expr_path = path
+    return expr
+
+
+def _expr_pos(ctx: _Ctx, node: Node, line: int, col: int) -> tuple[int, int]:
+    """File (line, col) of a 0-based (line, col) in a node's expression (the node's when unknown)."""
+    if node.expression is None or not node.expr_path:
+        return node.line, node.col
+    return ctx.text_pos(node.file, node.expr_path, node.expression.text, line, col) or (node.line, node.col)
 
 
 def _unique_names(children: list[Node]) -> None:
@@ -482,32 +713,45 @@ def _writes(node: Node) -> list[str]:
     return []
 
 
+def _first_use(node: Node, key: str) -> NameUse | None:
+    """The first use of ``key`` in the node's expression that needs its value."""
+    if node.expression is None:
+        return None
+    return next((u for u in node.expression.uses if u.name == key and u.strict), None)
+
+
 def _dataflow(ctx: _Ctx, root: Node, initial: set[str]) -> None:
     writers: dict[str, list[str]] = {}
     for n in root.walk():
         for k in _writes(n):
             writers.setdefault(k, []).append(n.type)
     reported: set[tuple[str, str, int, int]] = set()
+    known = sorted({*writers, *initial})
 
     def need(node: Node, defined: frozenset[str]) -> None:
         for key in _reads(node):
             if key in defined:
                 continue
-            sig = (key, node.file, node.line, node.col)
+            use = _first_use(node, key)
+            line, col = _expr_pos(ctx, node, use.line, use.col) if use is not None else (node.line, node.col)
+            sig = (key, node.file, line, col)
             if sig in reported:
                 continue
             reported.add(sig)
             who = sorted(set(writers.get(key, [])))
+            near = _closest(key, [k for k in known if k != key])
             if who:
                 hint = f"{', '.join(who)} writes it: put that earlier in a sequence before this node, or give {key} an initial value under blackboard:"
+            elif near:
+                hint = f"did you mean '{near}'? nothing in the tree writes {key!r}"
             else:
                 hint = f"nothing in the tree writes it: add a node that does, or give {key} an initial value under blackboard:"
             ctx.errors.append(
                 FileError(
                     node.file,
-                    node.line,
-                    node.col,
-                    node.where,
+                    line,
+                    col,
+                    f"{node.where}.expression" if use is not None else node.where,
                     f"{node.name} reads blackboard entry {key!r} before anything writes it",
                     hint,
                 )
@@ -556,6 +800,52 @@ def _dataflow(ctx: _Ctx, root: Node, initial: set[str]) -> None:
     flow(root, frozenset(initial))
 
 
+def _entry_fields(root: Node, initial: dict[str, Any]) -> dict[str, list[tuple[str, tuple[str, ...] | None]]]:
+    """For every blackboard entry, who may write it and the fields of what they write (None: not declared)."""
+    out: dict[str, list[tuple[str, tuple[str, ...] | None]]] = {}
+    for k in EXEC_PROVIDED_KEYS:
+        out.setdefault(k, []).append(("the executive", None))
+    for k, v in initial.items():
+        out.setdefault(k, []).append(("blackboard:", tuple(v) if isinstance(v, dict) else None))
+    for n in root.walk():
+        if n.skill is not None:
+            declared = registry.resolve_fields(n.fields, n.skill)
+            for k in _writes(n):
+                out.setdefault(k, []).append((n.type, declared.get(k)))
+        elif n.type == "set":
+            for k, v in (n.fields.get("values") or {}).items():
+                out.setdefault(str(k), []).append(("set", tuple(map(str, v)) if isinstance(v, dict) else None))
+    return out
+
+
+def _check_field_reads(ctx: _Ctx, root: Node, initial: dict[str, Any]) -> None:
+    """Every field an expression reads from an entry exists, where every writer declares its fields."""
+    sources = _entry_fields(root, initial)
+    for node in root.walk():
+        if node.expression is None:
+            continue
+        for u in node.expression.uses:
+            srcs = sources.get(u.name)
+            if not u.field or not srcs or any(f is None for _w, f in srcs):
+                continue
+            fields = sorted({f for _w, fs in srcs for f in fs or ()})
+            if u.field in fields:
+                continue
+            who = ", ".join(sorted({w for w, _f in srcs}))
+            near = _closest(u.field, fields)
+            line, col = _expr_pos(ctx, node, u.line, u.field_col)
+            ctx.errors.append(
+                FileError(
+                    node.file,
+                    line,
+                    col,
+                    f"{node.where}.expression",
+                    f"blackboard entry {u.name!r} has no field {u.field!r} ({who} writes {', '.join(fields) or 'no fields'})",
+                    f"did you mean '{u.name}.{near}'?" if near else f"use one of its fields: {', '.join(fields) or 'none'}",
+                )
+            )
+
+
 # ----------------------------------------------------------------------------- top level
 def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Mission | None, list[FileError]]:
     """Load and check a mission file; returns (mission or None, every error found)."""
@@ -575,7 +865,7 @@ def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Missio
             )
         ]
     try:
-        doc = load_yaml(p)
+        doc = _load_doc(p)
     except FileError as exc:
         return None, [exc]
     base = p.resolve().parent
@@ -618,32 +908,13 @@ def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Missio
                 "params are for subtree files used by include",
                 "give values under blackboard: instead, or include this file",
             )
+        if load_models:
+            _load_models(ctx, vals)  # before the tree: its skills name blades, targets, robot limits
         root = _node(ctx, doc, ("tree",), data["tree"], base)
     if root is not None:
         _dataflow(ctx, root, set(initial) | set(EXEC_PROVIDED_KEYS))
-    arm = world = None
-    if load_models and "robot" in vals:
-        try:
-            from skills.models.arm import Arm
-
-            arm = Arm.load(vals["robot"])
-        except FileError as exc:
-            ctx.errors.append(exc)
-        except Exception as exc:  # noqa: BLE001 - a model bug must still read as an error, not a traceback
-            ctx.errors.append(
-                FileError(vals["robot"], 0, 0, "", f"cannot load the robot file: {type(exc).__name__}: {exc}", "check the robot file")
-            )
-    if load_models and vals.get("world") and importlib.util.find_spec("skills.world") is not None:
-        try:
-            from skills.world import load_world  # type: ignore[import-not-found]
-
-            world = load_world(vals["world"])
-        except FileError as exc:
-            ctx.errors.append(exc)
-        except Exception as exc:  # noqa: BLE001
-            ctx.errors.append(
-                FileError(vals["world"], 0, 0, "", f"cannot load the world file: {type(exc).__name__}: {exc}", "check the world file")
-            )
+        _check_field_reads(ctx, root, initial)
+    arm, world = ctx.arm, ctx.world
     if ctx.errors or root is None:
         return None, _dedupe(ctx.errors)
     mission = Mission(
@@ -662,6 +933,38 @@ def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Missio
         world=world,
     )
     return mission, []
+
+
+def _load_models(ctx: _Ctx, vals: dict[str, Any]) -> None:
+    """Load the robot and the world the mission names (cheap: no solver is built) into ``ctx``."""
+    if "robot" in vals:
+        ctx.robot_file = str(vals["robot"])
+        try:
+            from skills.models.arm import Arm
+
+            ctx.arm = Arm.load(vals["robot"])
+        except FileError as exc:
+            ctx.errors.append(exc)
+        except Exception as exc:  # noqa: BLE001 - a model bug must still read as an error, not a traceback
+            ctx.errors.append(
+                FileError(vals["robot"], 0, 0, "", f"cannot load the robot file: {type(exc).__name__}: {exc}", "check the robot file")
+            )
+    ctx.world_state = "absent"
+    if vals.get("world") and importlib.util.find_spec("skills.world") is not None:
+        ctx.world_state = "failed"
+        try:
+            from skills.world import load_world
+
+            ctx.world = load_world(vals["world"])
+            ctx.world_state = "loaded"
+        except FileError as exc:
+            ctx.errors.append(exc)
+        except Exception as exc:  # noqa: BLE001
+            ctx.errors.append(
+                FileError(vals["world"], 0, 0, "", f"cannot load the world file: {type(exc).__name__}: {exc}", "check the world file")
+            )
+    elif vals.get("world"):
+        ctx.world_state = "off"
 
 
 def doc_text(p: Path) -> str:

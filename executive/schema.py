@@ -40,6 +40,7 @@ __all__ = [
     "NUDGE_KEY",
     "Expression",
     "ExpressionError",
+    "NameUse",
 ]
 
 #: Blackboard entry the executive writes when an operator nudges the tip (``onwing remote nudge``):
@@ -81,7 +82,7 @@ COMMON_FIELDS = (Param("name", str, "node name shown in status, recordings and t
 _SEQ_EXAMPLE = {
     "sequence": {
         "name": "approach",
-        "children": [{"uncoil": {"feed_mm": 300}}, {"tip_follow": {"path_file": "paths/stage1_gap.yaml"}}],
+        "children": [{"uncoil": {"feed_mm": 300}}, {"tip_follow": {"path_file": "paths/trent_xwb_ipc_stage1.yaml"}}],
     }
 }
 
@@ -132,7 +133,7 @@ NODES: dict[str, NodeSpec] = {
                     "name": "watch_while_blending",
                     "policy": "success_on_selected",
                     "selected": ["blend"],
-                    "children": [{"blend": {}}, {"check_clearance": {}}],
+                    "children": [{"blend": {"limit_depth_mm": 1.5, "limit_length_mm": 12.0}}, {"check_clearance": {}}],
                 }
             },
         ),
@@ -150,7 +151,7 @@ NODES: dict[str, NodeSpec] = {
             "Mission time is the pack's clock, so a timeout means the same in lockstep, realtime and xN runs, "
             "and time spent paused does not count.",
             (Param("seconds", float, "mission-clock seconds the child may run", unit="s", minimum=0.001, maximum=86400.0),),
-            {"timeout": {"seconds": 120, "child": {"tip_follow": {"path_file": "paths/stage1_gap.yaml"}}}},
+            {"timeout": {"seconds": 120, "child": {"tip_follow": {"path_file": "paths/trent_xwb_ipc_stage1.yaml"}}}},
         ),
         NodeSpec(
             "repeat",
@@ -177,7 +178,12 @@ NODES: dict[str, NodeSpec] = {
                 Param("expression", str, 'blackboard expression that must stay true, e.g. "clearance_mm > 2.0"', default=None),
                 Param("condition", dict, "a node (usually a condition skill) that must keep succeeding", default=None),
             ),
-            {"guard": {"expression": "tension_ok", "child": {"blend": {}}}},
+            {
+                "guard": {
+                    "expression": "defect.depth_mm < 1.5",
+                    "child": {"blend": {"limit_depth_mm": 1.5, "limit_length_mm": 12.0}},
+                }
+            },
         ),
         NodeSpec(
             "include",
@@ -190,7 +196,7 @@ NODES: dict[str, NodeSpec] = {
                 Param("file", str, "the subtree file, relative to this file", file=True),
                 Param("params", dict, "values for the subtree's declared params", default=None),
             ),
-            {"include": {"file": "subtrees/inspect_blade.yaml", "params": {"blade": 7, "defect_key": "defect_b7"}}},
+            {"include": {"file": "subtrees/inspect_blade.yaml", "params": {"blade": "ipc_r1/07", "defect_key": "defect_b7"}}},
         ),
         NodeSpec(
             "check",
@@ -232,7 +238,35 @@ TOP_LEVEL: tuple[Param, ...] = (
 
 # --------------------------------------------------------------------- expressions
 class ExpressionError(ValueError):
-    """An expression that cannot be parsed or uses something not allowed."""
+    """An expression that cannot be parsed or uses something not allowed.
+
+    Attributes:
+        offset: 0-based position in the expression's text where the problem is (None: unknown).
+    """
+
+    def __init__(self, message: str, offset: int | None = None) -> None:
+        super().__init__(message)
+        self.offset = offset
+
+
+@dataclass(frozen=True)
+class NameUse:
+    """One use of a blackboard name in an expression, and where it is in the expression's text.
+
+    Attributes:
+        name: the blackboard entry.
+        line, col: 0-based line and column of the name in the expression's text.
+        strict: the value is needed (False inside ``x is None`` / ``x is not None``).
+        field: the attribute (or string item) read from the entry right there ("" for none).
+        field_col: 0-based column of that field on ``line`` (of its last line, if it wraps).
+    """
+
+    name: str
+    line: int
+    col: int
+    strict: bool = True
+    field: str = ""
+    field_col: int = 0
 
 
 _BINOPS: dict[type, Callable[[Any, Any], Any]] = {
@@ -270,26 +304,64 @@ class Expression:
 
     def __init__(self, text: str) -> None:
         self.text = text
+        prefix = text[: len(text) - len(text.lstrip())]
+        self._lead_lines = prefix.count("\n")
+        self._lead_col = len(prefix) - (prefix.rfind("\n") + 1)
         try:
             tree = ast.parse(text.strip(), mode="eval")
         except SyntaxError as exc:
-            raise ExpressionError(f"expression {text!r} does not parse: {exc.msg}") from None
+            raise ExpressionError(f"expression {text!r} does not parse: {exc.msg}", self._offset(exc.lineno, exc.offset)) from None
         self._tree = tree.body
         self.names: list[str] = []
+        #: every use of a blackboard name, in the order written (see :class:`NameUse`)
+        self.uses: list[NameUse] = []
         self._strict: set[str] = set()
         self._check(self._tree)
+
+    def _pos(self, lineno: int, col: int) -> tuple[int, int]:
+        """(line, col), 0-based in ``text``, of an ast position in the stripped text."""
+        return (lineno - 1 + self._lead_lines, col + (self._lead_col if lineno == 1 else 0))
+
+    def _offset(self, lineno: int | None, col1: int | None) -> int | None:
+        """0-based offset in ``text`` of a SyntaxError's 1-based (line, column)."""
+        if not lineno or not col1:
+            return None
+        line, col = self._pos(lineno, col1 - 1)
+        lines = self.text.split("\n")
+        if line >= len(lines):
+            return None
+        return sum(len(s) + 1 for s in lines[:line]) + min(col, len(lines[line]))
+
+    def _use(self, n: ast.Name, strict: bool, field_node: ast.Attribute | ast.Subscript | None = None) -> None:
+        line, col = self._pos(n.lineno, n.col_offset)
+        fname, fcol = "", 0
+        if isinstance(field_node, ast.Attribute) and field_node.end_lineno is not None and field_node.end_col_offset is not None:
+            fname = field_node.attr
+            fcol = self._pos(field_node.end_lineno, field_node.end_col_offset - len(fname))[1]
+        elif (
+            isinstance(field_node, ast.Subscript) and isinstance(field_node.slice, ast.Constant) and isinstance(field_node.slice.value, str)
+        ):
+            fname = field_node.slice.value
+            fcol = self._pos(field_node.slice.lineno, field_node.slice.col_offset)[1]
+        self.uses.append(NameUse(n.id, line, col, strict, fname, fcol))
 
     @property
     def strict_names(self) -> list[str]:
         """Names the expression needs a value for (``x is None`` / ``x is not None`` only test existence)."""
         return [n for n in self.names if n in self._strict]
 
+    def _name(self, n: ast.Name, soft: bool = False, field_node: ast.Attribute | ast.Subscript | None = None) -> None:
+        if n.id in _FUNCS:
+            return
+        if n.id not in self.names:
+            self.names.append(n.id)
+        if not soft:
+            self._strict.add(n.id)
+        self._use(n, not soft, field_node)
+
     def _check(self, n: ast.AST, soft: bool = False) -> None:
         if isinstance(n, ast.Name):
-            if n.id not in _FUNCS and n.id not in self.names:
-                self.names.append(n.id)
-            if not soft and n.id not in _FUNCS:
-                self._strict.add(n.id)
+            self._name(n, soft)
         elif (
             isinstance(n, ast.Compare)
             and isinstance(n.left, ast.Name)
@@ -317,9 +389,15 @@ class Expression:
         elif isinstance(n, ast.Attribute):
             if n.attr.startswith("_"):
                 raise ExpressionError(f"attribute {n.attr!r} is not allowed in {self.text!r}")
-            self._check(n.value)
+            if isinstance(n.value, ast.Name):
+                self._name(n.value, field_node=n)
+            else:
+                self._check(n.value)
         elif isinstance(n, ast.Subscript):
-            self._check(n.value)
+            if isinstance(n.value, ast.Name):
+                self._name(n.value, field_node=n)
+            else:
+                self._check(n.value)
             self._check(n.slice)
         elif isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id in _FUNCS and not n.keywords:
             for a in n.args:

@@ -47,7 +47,7 @@ def register_test_skills() -> list[str]:
     return added
 
 
-@_test_skill("t_ok", params=(Param("ticks", int, "ticks until success", default=1, minimum=1),), example={"ticks": 2})
+@_test_skill("t_ok", params=(Param("ticks", int, "ticks until success", default=1, minimum=1),), example={"t_ok": {"ticks": 2}})
 class TOk(Skill):
     """Succeeds after ``ticks`` ticks."""
 

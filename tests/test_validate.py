@@ -152,7 +152,8 @@ def test_expressions_are_reads_but_existence_tests_are_not(tmp_path: Path) -> No
         'robot: ROBOT\ntree:\n  sequence:\n    children:\n      - check: {expression: "a is None"}\n      - check: {expression: "b > 1"}\n'
     )
     errs = errors_of(tmp_path, text)
-    assert len(errs) == 1 and "'b'" in errs[0] and ":6:9:" in errs[0]
+    # located at the name inside the expression (line 6, column of the b), not at the node
+    assert len(errs) == 1 and "'b'" in errs[0] and f":6:{text.splitlines()[5].index('b > 1') + 1}:" in errs[0], errs
 
 
 def test_placeholder_keys_follow_params(tmp_path: Path) -> None:

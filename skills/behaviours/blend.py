@@ -122,7 +122,16 @@ def envelope_depth_mm(centres_uv: np.ndarray, radius_mm: float, u_mm: np.ndarray
             maximum=1.0,
         ),
         Param("limit_span_max", float, "highest span position where blending is allowed", default=1.0, minimum=0.0, maximum=1.0),
-        Param("rpm", float, "spindle speed while cutting, rpm", unit="rpm", default=8000.0, minimum=100.0, maximum=100000.0),
+        Param(
+            "rpm",
+            float,
+            "spindle speed while cutting, rpm",
+            unit="rpm",
+            default=8000.0,
+            minimum=100.0,
+            maximum=100000.0,
+            robot_max="end_effector.spindle_max_rpm",
+        ),
         Param("cut_speed_mm_s", float, "cutter speed along its path, mm/s", unit="mm/s", default=0.5, minimum=0.01, maximum=10.0),
         Param("approach_mm", float, "lead-in and lead-out clear of the edge, mm", unit="mm", default=0.5, minimum=0.0, maximum=10.0),
         Param(
@@ -151,6 +160,7 @@ def envelope_depth_mm(centres_uv: np.ndarray, radius_mm: float, u_mm: np.ndarray
     ),
     reads=("{defect_key}",),
     writes=("blend_plan", "blend_result", "spindle_rpm", "q_cmd", "feed_cmd_mm", "insertion_record"),
+    fields={"blend_plan": ("depth_mm", "length_mm", "radius_mm", "ratio", "span_position", "cutter_diameter_mm", "n_passes", "passes_mm")},
     example={"blend": {"ratio": 6, "limit_depth_mm": 1.5, "limit_length_mm": 12.0}},
 )
 class Blend(SteppedMotionSkill):

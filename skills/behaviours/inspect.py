@@ -20,7 +20,7 @@ from skills.world.cameras import camera_poses
 from skills.world.measure import Defect, measure_defect
 from skills.world.model import World
 
-__all__ = ["Inspect", "capture_pair", "defect_record", "measure"]
+__all__ = ["Inspect", "DEFECT_FIELDS", "capture_pair", "defect_record", "measure"]
 
 
 def capture_pair(link: PackLinkLike, left: str, right: str, timeout_s: float) -> tuple[CameraFrame, CameraFrame]:
@@ -62,11 +62,36 @@ def defect_record(d: Defect) -> dict[str, Any]:
     return out
 
 
+#: the fields of the measurement ``inspect`` writes to ``{defect_key}`` (``defect_record`` and the
+#: capture's feed and model-frame offset; ``standoff_mm`` when the measurement gives one)
+DEFECT_FIELDS = (
+    "depth_mm",
+    "length_mm",
+    "span_position",
+    "uncertainty_mm",
+    "blade",
+    "centre_base_mm",
+    "edge_point_mm",
+    "span_dir",
+    "chord_dir",
+    "span_length_mm",
+    "shape",
+    "edge_offset_mm",
+    "standoff_mm",
+    "feed_mm",
+    "camera_model_offset_mm",
+)
+
+
 @register(
     "inspect",
     params=(
         Param(
-            "blade", str, "the blade in view, <row>/<index> of the world (for the blend's edge frame); empty: the measurement's", default=""
+            "blade",
+            str,
+            "the blade in view, <row>/<index> of the world (for the blend's edge frame); empty: the measurement's",
+            default="",
+            names="blade",
         ),
         Param("left_camera", str, "name of the left camera of the stereo pair", default="left"),
         Param("right_camera", str, "name of the right camera of the stereo pair", default="right"),
@@ -94,7 +119,8 @@ def defect_record(d: Defect) -> dict[str, Any]:
         Param("defect_key", str, "blackboard entry to write the measurement to", default="defect"),
     ),
     writes=("{defect_key}", "defect_found"),
-    example={"inspect": {"max_uncertainty_mm": 0.05}},
+    fields={"{defect_key}": DEFECT_FIELDS},
+    example={"inspect": {"blade": "ipc_r1/00", "max_uncertainty_mm": 0.05}},
 )
 class Inspect(Skill):
     """Capture the stereo pair at the tip's stand-off and measure the leading-edge defect.

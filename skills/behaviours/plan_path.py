@@ -27,6 +27,7 @@ PLANNED_PATH_KEY = "planned_path"
             str,
             'what to reach: "blade=ipc_r1/07 span=60% standoff_mm=15", "blade=ipc_r1/00 look=notch", the same with "for=blend" '
             '(a stand-off from which the tip stage can machine the blend there) or "tcp_mm=x,y,z heading=dx,dy,dz"',
+            names="target",
         ),
         Param(
             "clearance_mm",
@@ -52,6 +53,7 @@ PLANNED_PATH_KEY = "planned_path"
         Param("path_key", str, "blackboard entry to write the planned path to", default=PLANNED_PATH_KEY),
     ),
     writes=("{path_key}",),
+    fields={"{path_key}": ("points_mm", "length_mm", "tcp_mm", "heading", "target", "report")},
     example={"plan_path": {"target": "blade=ipc_r1/00 look=notch", "clearance_mm": 2.0}},
 )
 class PlanPath(Skill):

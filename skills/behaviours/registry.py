@@ -8,6 +8,13 @@ skills or their parameters.
 
 A blackboard name written as ``"{param}"`` means "the value of that parameter", so a
 mission can rename an entry (``inspect`` writes ``{defect_key}``, default ``defect``).
+
+What the validator can check before anything moves is declared here too: a parameter that
+names something of the world (``names="blade"``: a ``<row>/<index>`` the world has;
+``names="target"``: a ``plan_path`` target, parsed and resolved in the world) or is bounded by
+the robot file (``robot_max="end_effector.spindle_max_rpm"``), and the fields of the mapping a
+skill writes to an entry (``fields={"{defect_key}": ("depth_mm", ...)}``), so that
+``defect.depth_mmm`` in an expression is refused with the fields there are.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Param", "SkillSpec", "register", "get", "all_skills", "REQUIRED", "resolve_keys"]
+__all__ = ["Param", "SkillSpec", "register", "get", "all_skills", "REQUIRED", "resolve_keys", "resolve_fields", "NAMES"]
 
 
 class _Required:
@@ -26,6 +33,12 @@ class _Required:
 
 
 REQUIRED: Any = _Required()
+
+#: what a parameter's value may name (Param.names): the validator resolves it in the mission's world
+NAMES = {
+    "blade": "a blade (or vane) of the world, <row>/<index>",
+    "target": "a plan_path target (skills.planning.parse_target), resolved in the world",
+}
 
 
 @dataclass(frozen=True)
@@ -42,6 +55,9 @@ class Param:
         choices: allowed values for str parameters.
         file: True if the value is a path that must exist (relative to the mission file).
         length: required length for list parameters.
+        names: what the value names in the world (a key of :data:`NAMES`; "" for nothing).
+        robot_max: dotted attribute of the robot (:class:`skills.models.arm.Arm`) the value may
+            not exceed, e.g. ``end_effector.spindle_max_rpm`` ("" for none).
     """
 
     name: str
@@ -54,6 +70,12 @@ class Param:
     choices: tuple[str, ...] | None = None
     file: bool = False
     length: int | None = None
+    names: str = ""
+    robot_max: str = ""
+
+    def __post_init__(self) -> None:
+        if self.names and self.names not in NAMES:
+            raise ValueError(f"parameter {self.name!r}: names={self.names!r} is not one of {', '.join(NAMES)}")
 
     @property
     def required(self) -> bool:
@@ -63,7 +85,13 @@ class Param:
 
 @dataclass(frozen=True)
 class SkillSpec:
-    """What the registry knows about one skill."""
+    """What the registry knows about one skill.
+
+    Attributes:
+        fields: for entries the skill writes (named as in ``writes``), the fields of the
+            mapping it writes there; entries not listed are not checked.
+        example: the skill as written in a mission file, ``{name: {parameter: value}}``.
+    """
 
     name: str
     cls: type
@@ -72,6 +100,7 @@ class SkillSpec:
     reads: tuple[str, ...] = ()
     writes: tuple[str, ...] = ()
     example: Mapping[str, Any] = field(default_factory=dict)
+    fields: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def param(self, name: str) -> Param | None:
         """The parameter called ``name``, or None."""
@@ -88,18 +117,39 @@ def register(
     reads: tuple[str, ...] = (),
     writes: tuple[str, ...] = (),
     example: Mapping[str, Any] | None = None,
+    fields: Mapping[str, tuple[str, ...]] | None = None,
 ) -> Callable[[type], type]:
     """Class decorator: register a skill under its mission-file ``name``.
 
-    The class docstring's first paragraph becomes the skill's doc.
+    The class docstring's first paragraph becomes the skill's doc. ``example`` is the node as
+    written in a mission file (``{name: {...}}``); ``fields`` maps entries of ``writes`` to the
+    fields of the mapping written there.
+
+    Raises:
+        ValueError: a second class under the same name, an example that is not ``{name:
+            {...}}``, or fields for an entry the skill does not write.
     """
+    if example is not None and not (len(example) == 1 and isinstance(example.get(name), Mapping)):
+        raise ValueError(f"skill {name!r}: the example must be the node as written in a mission, {{{name!r}: {{...}}}}, got {example!r}")
+    for key in fields or {}:
+        if key not in writes:
+            raise ValueError(f"skill {name!r}: fields declared for {key!r}, which it does not write ({', '.join(writes) or 'nothing'})")
 
     def deco(cls: type) -> type:
         if name in _REGISTRY and _REGISTRY[name].cls is not cls:
             raise ValueError(f"skill {name!r} is registered twice ({_REGISTRY[name].cls.__name__}, {cls.__name__})")
         doc = (cls.__doc__ or "").strip().split("\n\n")[0]
         doc = " ".join(line.strip() for line in doc.splitlines())
-        spec = SkillSpec(name=name, cls=cls, doc=doc, params=params, reads=reads, writes=writes, example=dict(example or {}))
+        spec = SkillSpec(
+            name=name,
+            cls=cls,
+            doc=doc,
+            params=params,
+            reads=reads,
+            writes=writes,
+            example=dict(example or {name: {}}),
+            fields={k: tuple(v) for k, v in (fields or {}).items()},
+        )
         _REGISTRY[name] = spec
         cls.spec = spec  # type: ignore[attr-defined]
         return cls
@@ -133,4 +183,14 @@ def resolve_keys(keys: tuple[str, ...], params: Mapping[str, Any], spec: SkillSp
             out.append(str(val))
         else:
             out.append(k)
+    return out
+
+
+def resolve_fields(params: Mapping[str, Any], spec: SkillSpec) -> dict[str, tuple[str, ...]]:
+    """The declared fields of what the skill writes, by blackboard name (placeholders resolved)."""
+    out = {}
+    for key, names in spec.fields.items():
+        resolved = resolve_keys((key,), params, spec)
+        if resolved:
+            out[resolved[0]] = names
     return out

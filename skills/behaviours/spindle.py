@@ -19,7 +19,16 @@ SPINDLE_KEY = "spindle_rpm"
     "spindle",
     params=(
         Param("on", bool, "true: spin up; false: stop", default=True),
-        Param("rpm", float, "spindle speed, rpm", unit="rpm", default=8000.0, minimum=0.0, maximum=100000.0),
+        Param(
+            "rpm",
+            float,
+            "spindle speed, rpm",
+            unit="rpm",
+            default=8000.0,
+            minimum=0.0,
+            maximum=100000.0,
+            robot_max="end_effector.spindle_max_rpm",
+        ),
         Param("tolerance", float, "at speed when within this fraction of the target", default=0.05, minimum=0.001, maximum=0.5),
         Param(
             "timeout_s",

@@ -18,10 +18,13 @@ from skills.models.drum import exit_transform
 if TYPE_CHECKING:
     from skills.solvers.tip_follower import FollowStep, TipFollower
 
-__all__ = ["TipFollow", "HEADING_KEY", "make_follower"]
+__all__ = ["TipFollow", "HEADING_KEY", "NAVIGATION_FIELDS", "make_follower"]
 
 #: where the endoscope keeps the tip heading (unit vector, base frame)
 HEADING_KEY = "endoscope_heading"
+
+#: the fields of the ``navigation`` entry tip_follow and endoscope write (their step statistics)
+NAVIGATION_FIELDS = ("steps", "feed_mm", "max_drift_mm", "max_tip_error_mm", "min_clearance_mm")
 
 
 #: the guards every navigating skill takes (tip_follow, endoscope), with their units and ranges
@@ -77,6 +80,7 @@ NAVIGATION_GUARDS: tuple[Param, ...] = (
     ),
     reads=("{path_key}",),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation"),
+    fields={"navigation": NAVIGATION_FIELDS},
     example={"tip_follow": {"path_file": "paths/trent_xwb_ipc_stage1.yaml", "drift_limit_mm": 10.0}},
 )
 class TipFollow(SteppedMotionSkill):

@@ -35,7 +35,13 @@ def residual_problem(residuals: dict[str, Any], tol_mm: float, tol_rad: float) -
     "uncoil",
     params=(
         Param(
-            "feed_mm", float, "drum feed to reach: length of arm out of the guide at the end, mm", unit="mm", minimum=0.0, maximum=1300.0
+            "feed_mm",
+            float,
+            "drum feed to reach: length of arm out of the guide at the end, mm",
+            unit="mm",
+            minimum=0.0,
+            maximum=1300.0,
+            robot_max="total_length_mm",
         ),
         Param("step_mm", float, "feed between S-bend solves, mm", unit="mm", default=5.0, minimum=0.5, maximum=50.0),
         Param(

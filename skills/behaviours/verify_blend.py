@@ -210,6 +210,21 @@ def compare_profiles(
     ),
     reads=("blend_result", "{defect_key}"),
     writes=("blend_verified", "blend_error_mm", "blend_check", "q_cmd", "feed_cmd_mm", "insertion_record"),
+    fields={
+        "blend_check": (
+            "error_mm",
+            "error_all_mm",
+            "error_vs_plan_mm",
+            "error_vs_plan_all_mm",
+            "resolved_fraction",
+            "measured_depth_mm",
+            "measured_length_mm",
+            "planned_depth_mm",
+            "planned_length_mm",
+            "uncertainty_mm",
+            "compared",
+        )
+    },
     example={"verify_blend": {"max_error_mm": 0.02}},
 )
 class VerifyBlend(ReplaySkill):
