@@ -14,6 +14,7 @@ that would not paste into a mission fails.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import os
 import tempfile
@@ -23,6 +24,7 @@ from typing import Any
 
 import yaml
 
+from executive.safety import SafetyLimits
 from executive.schema import COMMON_FIELDS, EXEC_PROVIDED_KEYS, NODES, NUDGE_KEY, TOP_LEVEL, Expression, ExpressionError
 from skills.behaviours import registry
 from skills.behaviours.registry import NAMES, REQUIRED, Param, SkillSpec
@@ -111,6 +113,25 @@ def _table(params: tuple[Param, ...]) -> list[str]:
     return out
 
 
+def _usage(command: str) -> str:
+    """The usage line of ``onwing COMMAND``, from its own parser (wrapped at 100 columns)."""
+    from executive.cli import COMMANDS, command_parser
+
+    mod, help_ = COMMANDS[command]
+    parser = command_parser(command, mod, help_)
+    parser.formatter_class = lambda prog: argparse.HelpFormatter(prog, width=100)
+    return parser.format_usage().strip().removeprefix("usage: ")
+
+
+def _nudge_limit_text() -> str:
+    """The endoscope skill's nudge limit, as its parameter declares it."""
+    spec = product_skills().get("endoscope")
+    p = spec.param("max_nudge_deg") if spec is not None else None
+    if p is None or p.maximum is None:
+        return "as the skill declares it"
+    return f"endoscope: default {p.default:g} deg, at most {p.maximum:g}"
+
+
 def missions_markdown() -> str:
     """The full text of ``docs/missions.md``."""
     L: list[str] = [
@@ -194,11 +215,10 @@ def missions_markdown() -> str:
         "## Running a mission",
         "",
         "```",
-        "onwing validate MISSION.yaml                 # every problem at once; exit 2 if any",
-        "onwing run MISSION.yaml [--headless] [--clock lockstep|realtime|xN] [--connect ENDPOINT] [--id ID]",
-        "                        [--tick-hz N] [--out DIR] [--listen ENDPOINT] [--no-record]",
-        "onwing remote [--connect ENDPOINT] [--id r1] status|pause|resume|abort|step|nudge [--yaw-deg D] [--pitch-deg D]",
+        *[_usage(c) for c in ("validate", "run", "remote", "recover")],
         "```",
+        "",
+        "(the commands' own usage; `onwing COMMAND --help` says what each option does)",
         "",
         "- `onwing run` checks the file first (nothing starts if it is wrong), then, unless `--connect` or",
         "  `pack: {connect: ...}` names a router, starts an embedded Zenoh router on loopback and the simulated",
@@ -212,16 +232,20 @@ def missions_markdown() -> str:
         "  time spent paused does not count.",
         "- Above the tree, on every tick (paused or not), the safety layer stops the run when the pack's",
         "  liveliness token disappears, the pack reports a fault or an e-stop, a cable's tension exceeds the",
-        "  robot file's limit, or telemetry stops while the link stays up (200 ms of mission time): the tree",
+        f"  robot file's limit, or telemetry stops while the link stays up ({SafetyLimits().stale_after_s * 1000:g} ms of mission time): the tree",
         "  is halted, the spindle switched off, the arm held, and the summary gives the reason.",
         "- **Pause** stops ticking but keeps every node's state: running skills get `on_pause` (they hold) and",
         "  the pack is told to hold. **Resume** continues exactly where it stopped (`on_resume`). **Step** ticks",
         "  once while paused. **Abort** halts the tree and holds the arm (retracting is the mission's choice).",
-        "  **Nudge** (endoscope mode) adds a yaw/pitch change to `endoscope_nudge`. A malformed, unknown or",
-        "  impossible command gets an error reply with the reason and changes nothing.",
+        "  **Nudge** (endoscope mode) adds a yaw/pitch change to `endoscope_nudge`, each axis clipped to the",
+        f"  running skill's `max_nudge_deg` ({_nudge_limit_text()}); the answer says the angles applied and",
+        "  what was clipped. A malformed, unknown or impossible command gets an error reply with the reason and",
+        "  changes nothing.",
         "- Ctrl-C pauses and asks whether to resume or abort (a second Ctrl-C, or no terminal, aborts).",
         "- After a crash, `onwing recover --journal runs/<mission>-<time>.jsonl [--yes]` attaches to the pack,",
-        "  shows where the arm is against the journal and retracts along the recorded setpoints in reverse.",
+        "  shows where the arm is against the journal and retracts along the recorded setpoints in reverse. It",
+        "  reads the journal first: a run that ended with the arm commanded back to feed 0 has nothing to recover,",
+        "  and one that ended on the embedded simulator has no pack left to attach to (it says so, at once).",
         "- Remote keys: `onwing/@v1/<id>/exec/cmd/{status,pause,resume,abort,step,nudge}` (queryables, JSON",
         "  `ExecCommand`; replies `Ack` or `ExecStatus`), `onwing/@v1/<id>/exec/status` (published JSON",
         "  `ExecStatus`: mission, state, tick, time, active path, every node's status, blackboard summary),",

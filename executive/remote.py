@@ -13,12 +13,20 @@ replies with the ExecStatus; the others reply with an :class:`skills.pack.protoc
 that cannot be carried out gets an error reply (an Ack with ``ok: false`` and the reason)
 and changes nothing.
 
+A nudge is clipped, per axis, to the ``max_nudge_deg`` of the running skill that consumes it
+(the endoscope skill's parameter, the one place that limit is set) before it is handed to the
+executive, and the accepted nudge's Ack says in ``error`` (empty on every other accepted
+command) the angles the heading will turn by and what was clipped: the operator learns what
+happens, not only that something did. A consumer that declares no limit gets the executive's
+own bound (:data:`executive.operator_queue.MAX_NUDGE_RAD`), beyond which a nudge is refused.
+
 :func:`send_command` is the operator's side (used by ``onwing remote``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
 import time
 from typing import Any
@@ -28,7 +36,28 @@ import zenoh
 
 from skills.pack import protocol as P
 
-__all__ = ["RemoteServer", "send_command", "RemoteReply"]
+__all__ = ["RemoteServer", "send_command", "RemoteReply", "clip_nudge"]
+
+#: the blackboard entry nudges go to (executive.schema.NUDGE_KEY; not imported: the client stays light)
+_NUDGE_KEY = "endoscope_nudge"
+
+
+def clip_nudge(yaw_rad: float, pitch_rad: float, limit_deg: float | None, skill: str = "") -> tuple[float, float, str]:
+    """(yaw, pitch) clipped per axis to ``limit_deg`` (None: not clipped), and the sentence the
+    operator's reply gives: the angles the heading turns by and, when clipped, from what and why."""
+    yaw, pitch = yaw_rad, pitch_rad
+    clipped = []
+    if limit_deg is not None and math.isfinite(yaw) and math.isfinite(pitch):
+        lim = math.radians(limit_deg)
+        for name, v in (("yaw", yaw_rad), ("pitch", pitch_rad)):
+            if abs(v) > lim:
+                clipped.append(f"{name} {math.degrees(v):+.1f}")
+        yaw, pitch = max(-lim, min(lim, yaw)), max(-lim, min(lim, pitch))
+    note = f"the heading turns by yaw {math.degrees(yaw):+.1f} deg, pitch {math.degrees(pitch):+.1f} deg; the arm follows from its next advance"
+    if clipped:
+        note += f" (asked {' and '.join(clipped)} deg: clipped to {skill or 'the skill'}'s max_nudge_deg of {limit_deg:g} deg)"
+    return yaw, pitch, note
+
 
 _exec_cmd_decoder = msgspec.json.Decoder(P.ExecCommand)
 _status_decoder = msgspec.json.Decoder(P.ExecStatus)
@@ -88,16 +117,37 @@ class RemoteServer:
             if cmd not in P.EXEC_COMMANDS:
                 query.reply_err(self._ack(False, f"unknown command {cmd!r}: use one of {', '.join(P.EXEC_COMMANDS)}", req.seq))
                 return
+            yaw, pitch, note = req.yaw_rad, req.pitch_rad, ""
+            if cmd == "nudge":
+                limit, skill = self._nudge_limit_deg()
+                yaw, pitch, note = clip_nudge(yaw, pitch, limit, skill)
             ok, err = self.executive.request(
-                cmd, yaw_rad=req.yaw_rad, pitch_rad=req.pitch_rad, operator=req.operator or "remote", wait_s=self.command_wait_s
+                cmd, yaw_rad=yaw, pitch_rad=pitch, operator=req.operator or "remote", wait_s=self.command_wait_s
             )
             if ok:
-                query.reply(query.key_expr, self._ack(True, "", req.seq))
+                query.reply(query.key_expr, self._ack(True, note, req.seq))
             else:
                 query.reply_err(self._ack(False, err, req.seq))
         except Exception as exc:  # noqa: BLE001 - never let a query kill the callback thread
             with contextlib.suppress(Exception):
                 query.reply_err(self._ack(False, f"internal error: {type(exc).__name__}: {exc}"))
+
+    def _nudge_limit_deg(self) -> tuple[float | None, str]:
+        """The smallest ``max_nudge_deg`` of the running skills that consume nudges, and the name of
+        that skill; (None, "") when none runs or none declares one. Reads the skills' parameters
+        (fixed when the tree was built) and their status, never changes the tree."""
+        best: tuple[float | None, str] = (None, "")
+        root = getattr(self.executive, "root", None)
+        if root is None:
+            return best
+        for b in root.iterate():
+            spec = getattr(type(b), "spec", None)
+            if spec is None or _NUDGE_KEY not in spec.reads or getattr(b.status, "value", "") != "RUNNING":
+                continue
+            lim = (getattr(b, "params", None) or {}).get("max_nudge_deg")
+            if isinstance(lim, int | float) and (best[0] is None or lim < best[0]):
+                best = (float(lim), b.name)
+        return best
 
     def _on_status(self, st: P.ExecStatus) -> None:
         now = time.monotonic()
@@ -123,12 +173,14 @@ class RemoteServer:
 
 
 class RemoteReply(msgspec.Struct):
-    """What an operator's command got back."""
+    """What an operator's command got back: ``error`` why it was refused, ``note`` what an
+    accepted one does (a nudge: the angles applied)."""
 
     ok: bool
     error: str = ""
     state: str = ""
     status: P.ExecStatus | None = None
+    note: str = ""
 
 
 def send_command(
@@ -163,4 +215,5 @@ def send_command(
     except P.ProtocolError:
         text = raw.decode("utf-8", "replace")
         return RemoteReply(False, "no answer in time" if text.strip().lower() == "timeout" else text)
-    return RemoteReply(ack.ok and r.ok is not None, ack.error, ack.state)
+    ok = ack.ok and r.ok is not None
+    return RemoteReply(ok, "" if ok else ack.error, ack.state, note=ack.error if ok else "")

@@ -197,7 +197,17 @@ class TEndoscope(Skill):
         return Status.RUNNING
 
 
-TEST_SKILLS = ("t_ok", "t_fail", "t_flaky", "t_forever", "t_write", "t_read", "t_params", "t_move", "t_endoscope")
+@_test_skill(
+    "t_endoscope_max",
+    params=(Param("max_nudge_deg", float, "largest heading change one nudge makes, per axis, deg", unit="deg", default=5.0),),
+    reads=("endoscope_nudge",),
+    writes=("nudges",),
+)
+class TEndoscopeMax(TEndoscope):
+    """As ``t_endoscope``, declaring a per-axis nudge limit (as the endoscope skill does)."""
+
+
+TEST_SKILLS = ("t_ok", "t_fail", "t_flaky", "t_forever", "t_write", "t_read", "t_params", "t_move", "t_endoscope", "t_endoscope_max")
 
 
 @pytest.fixture

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+import numpy as np
 import pytest
 
 from executive import tree as T
@@ -175,6 +176,23 @@ def test_malformed_and_unknown_commands_change_nothing_and_nudge_reaches_the_ski
         assert got["yaw_rad"] == pytest.approx(0.05235988, abs=1e-7) and got["pitch_rad"] == pytest.approx(-0.02617994, abs=1e-7)
         status = send_command(link.session, "r1", "status")
         assert status is not None and status.ok and status.status.state == "running"
+
+
+def test_a_nudge_is_clipped_to_the_skills_limit_and_the_answer_says_what_was_applied(tmp_path: Path, shared_pack: tuple[int, Any]) -> None:
+    tree = "sequence: {children: [{t_endoscope_max: {max_nudge_deg: 5}}]}"
+    with running(tmp_path, tree, shared=shared_pack) as r:
+        ex = r["ex"]
+        assert wait_for(lambda: ex.tick_count > 5)
+        n = remote(r["port"], "nudge", "--yaw-deg", "40", "--pitch-deg", "-3", "--operator", "erin")
+        assert n.returncode == 0, n.stderr
+        assert n.stdout.startswith("nudge: ok, the heading turns by yaw +5.0 deg, pitch -3.0 deg"), n.stdout
+        assert "(asked yaw +40.0 deg: clipped to t_endoscope_max's max_nudge_deg of 5 deg)" in n.stdout, n.stdout
+        endo = T.node_paths(ex.root)["sequence/t_endoscope_max"]
+        assert wait_for(lambda: len(endo.got) == 1)
+        assert endo.got[0]["yaw_rad"] == pytest.approx(np.radians(5.0)) and endo.got[0]["pitch_rad"] == pytest.approx(np.radians(-3.0))
+        small = send_command(r["link"].session, "r1", "nudge", yaw_rad=float(np.radians(2.0)))
+        assert small is not None and small.ok and small.error == ""
+        assert small.note.startswith("the heading turns by yaw +2.0 deg, pitch +0.0 deg") and "clipped" not in small.note
 
 
 def test_status_is_published_and_liveliness_declared(tmp_path: Path, shared_pack: tuple[int, Any]) -> None:

@@ -5,6 +5,7 @@ These use the real skills, robot and world (cheap to load: no solver is built)."
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -201,3 +202,13 @@ def test_register_refuses_an_example_that_is_not_the_node_as_written() -> None:
         registry.register("t_bad_fields", writes=("a",), fields={"b": ("x",)})
     with pytest.raises(ValueError, match="names='planet'"):
         registry.Param("p", str, "a parameter", names="planet")
+
+
+def test_the_endoscope_limit_lies_within_the_executives_bound() -> None:
+    """max_nudge_deg (the operator's limit, set in the mission) can never ask more than the
+    executive accepts, so a nudge clipped to it is never refused for its size."""
+    from executive.operator_queue import MAX_NUDGE_RAD
+
+    p = registry.get("endoscope").param("max_nudge_deg")
+    assert p is not None and p.maximum is not None and p.maximum <= math.degrees(MAX_NUDGE_RAD)
+    assert p.default <= p.maximum

@@ -11,9 +11,15 @@ one-skill tree (``replay_setpoints``, :mod:`skills.behaviours.replay_setpoints`,
 retract order) ticked by the executive (:class:`executive.runner.Executive`) under the same
 safety layer, with its journal (in memory); the measured body's drift from the way-in path is
 the skill's guard (:class:`executive.recovery.DriftGuard`), held within the same bound as
-tip-following's (``--drift-limit-mm``, default the tip_follow default, 10 mm). At the end, or
-on any stop or Ctrl-C, the arm holds. Exit 0 retracted; 1 refused, stopped or no pack; 2 bad
-arguments or a missing, unreadable or foreign journal; 130 interrupted.
+tip-following's (``--drift-limit-mm``, default tip_follow's ``drift_limit_mm`` default). At the end, or
+on any stop or Ctrl-C, the arm holds.
+
+The journal is read before anything connects: a run that ended (its journal has the outcome)
+with the arm commanded back home (its last setpoint at feed 0) has nothing to recover (exit 0);
+a run that ended on the embedded simulated pack left no pack to attach to (the simulator stops
+with ``onwing run``; exit 1) unless ``--connect`` names one. Exit 0 retracted or nothing to
+recover; 1 refused, stopped or no pack; 2 bad arguments or a missing, unreadable or foreign
+journal; 130 interrupted.
 """
 
 from __future__ import annotations
@@ -33,12 +39,21 @@ if TYPE_CHECKING:
     from skills.models.insertion import ShapeEstimate
     from skills.pack.protocol import Telemetry
 
-#: the drift bound when neither the option nor the mission names one (tip_follow's default), mm
-DEFAULT_DRIFT_LIMIT_MM = 10.0
+
+def default_drift_limit_mm() -> float:
+    """The drift bound when the option names none: tip_follow's ``drift_limit_mm`` default, mm
+    (the same bound the way in was held to)."""
+    from skills.behaviours.tip_follow import NAVIGATION_GUARDS
+
+    return float(next(p.default for p in NAVIGATION_GUARDS if p.name == "drift_limit_mm"))
+
+
 #: measured shape checked against the way-in path every this many steps
 DRIFT_CHECK_EVERY = 5
 #: the pack's watchdog is fed at least this often, s
 HEARTBEAT_S = 0.1
+#: a last commanded feed at most this deep counts as the arm back home, mm (retract_order's tolerance)
+HOME_FEED_MM = 0.5
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,7 +65,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--yes", action="store_true", help="retract without asking")
     parser.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the pack")
     parser.add_argument(
-        "--drift-limit-mm", type=float, default=None, help="stop if the body drifts more than this from the way-in path (default 10)"
+        "--drift-limit-mm",
+        type=float,
+        default=None,
+        help="stop if the body drifts more than this from the way-in path, mm (default: tip_follow's drift_limit_mm default)",
     )
     parser.add_argument("--zenoh-config", default=None, metavar="FILE", help="zenoh JSON5 client config (credentials, TLS)")
 
@@ -106,6 +124,9 @@ def main(args: argparse.Namespace) -> int:
     checked = _check_arguments(args, plan)
     if isinstance(checked, int):
         return checked
+    ended = _ended_run(args, plan, records)
+    if ended is not None:
+        return ended
     connect, robot_id, clock_mode, drift_limit = checked
     try:
         link = PackLink(connect, robot_id, zenoh_config_file=args.zenoh_config)
@@ -163,7 +184,36 @@ def _check_arguments(args: argparse.Namespace, plan: JournalPlan) -> tuple[str, 
     if not plan.setpoints:
         _say(f"onwing recover: {args.journal} holds no accepted setpoint: nothing to retract along")
         return 1
-    return connect, robot_id, clock_mode, args.drift_limit_mm or DEFAULT_DRIFT_LIMIT_MM
+    return connect, robot_id, clock_mode, args.drift_limit_mm or default_drift_limit_mm()
+
+
+def _ended_run(args: argparse.Namespace, plan: JournalPlan, records: list[dict[str, Any]]) -> int | None:
+    """The exit code when the journal alone says there is nothing to do (said why), else None.
+
+    A run with an outcome ended under the executive's control: if its last setpoint put the arm
+    back at feed ~0 there is nothing to retract; if its pack was the embedded simulator, that
+    pack stopped with ``onwing run`` and nothing can be attached (unless ``--connect`` names one).
+    """
+    outcome = plan.info.get("outcome")
+    if not outcome:
+        return None  # the executive crashed: the pack may hold the arm anywhere
+    last = plan.setpoints[-1]
+    run = f"the run {plan.info.get('mission') or args.journal.stem!r} ended ({outcome}"
+    run += f": {plan.info['reason']})" if plan.info.get("reason") else ")"
+    if last.feed_mm <= HOME_FEED_MM:
+        print(
+            f"onwing recover: nothing to recover: {run} with the arm commanded back to feed {last.feed_mm:.1f} mm "
+            f"(the journal's last setpoint, tick {last.tick})"
+        )
+        return 0
+    embedded = any(r.get("kind") == "mission" and r.get("embedded") for r in records)
+    if embedded and not args.connect:
+        _say(
+            f"onwing recover: {run} with the arm last commanded to feed {last.feed_mm:.1f} mm, on the embedded simulated pack, "
+            "which stopped with `onwing run`: there is no pack to attach to (for a pack that still runs, give --connect ENDPOINT)"
+        )
+        return 1
+    return None
 
 
 def _attach(link: PackLink, robot_id: str, connect: str, timeout_s: float) -> Telemetry | None:

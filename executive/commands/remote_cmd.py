@@ -1,8 +1,9 @@
 """``onwing remote``: the operator's client to a running executive over Zenoh.
 
 ``onwing remote [--connect ENDPOINT] [--id r1] status|pause|resume|abort|step|nudge``
-(``nudge --yaw-deg D --pitch-deg D`` steers the tip in endoscope mode). Exit codes: 0 done,
-1 refused (the reason is printed), 2 no executive answered or bad arguments.
+(``nudge --yaw-deg D --pitch-deg D`` steers the tip in endoscope mode; each axis is clipped to
+the running skill's ``max_nudge_deg`` and the answer says the angles applied). Exit codes: 0
+done, 1 refused (the reason is printed), 2 no executive answered or bad arguments.
 """
 
 from __future__ import annotations
@@ -20,8 +21,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("command", choices=COMMANDS, help="what to ask the executive")
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="Zenoh router endpoint (default tcp/127.0.0.1:7447)")
     parser.add_argument("--id", default="r1", dest="robot_id", help="robot id (default r1)")
-    parser.add_argument("--yaw-deg", type=float, default=0.0, help="nudge: change of tip heading about +z, deg")
-    parser.add_argument("--pitch-deg", type=float, default=0.0, help="nudge: change of tip heading about +y, deg")
+    parser.add_argument(
+        "--yaw-deg", type=float, default=0.0, help="nudge: change of tip heading about +z, deg (clipped to the skill's max_nudge_deg)"
+    )
+    parser.add_argument(
+        "--pitch-deg", type=float, default=0.0, help="nudge: change of tip heading about +y, deg (clipped to the skill's max_nudge_deg)"
+    )
     parser.add_argument("--operator", default="", help="name recorded in the journal")
     parser.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the reply")
     parser.add_argument("--json", action="store_true", help="print the reply as JSON")
@@ -85,6 +90,9 @@ def main(args: argparse.Namespace) -> int:
             print(f"  reason: {st.reason}")
         for k, v in sorted(st.blackboard.items()):
             print(f"  {k} = {v}")
+    elif reply.ok and args.command == "nudge":
+        what = reply.note or f"asked yaw {args.yaw_deg:+.1f} deg, pitch {args.pitch_deg:+.1f} deg"
+        print(f"nudge: ok, {what} (executive {reply.state})")
     elif reply.ok:
         print(f"{args.command}: ok (executive {reply.state})")
     else:

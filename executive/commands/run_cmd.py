@@ -26,25 +26,38 @@ from pathlib import Path
 from typing import Any
 
 from executive.embedded import die_with_parent, free_port, stop_process
+from executive.schema import TOP_LEVEL
+
+#: the mission's tick_hz parameter: its range and default bound --tick-hz too
+_TICK_HZ = next(p for p in TOP_LEVEL if p.name == "tick_hz")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``onwing run``."""
     parser.add_argument("mission", help="mission file")
-    parser.add_argument("--headless", action="store_true", help="no live viewer (the default; the recording is always written)")
+    parser.add_argument(
+        "--headless",
+        action="store_true",
+        help="no live viewer: the default, display or not (--viewer or --connect-viewer opens one); the recording is written either way",
+    )
     parser.add_argument("--viewer", action="store_true", help="spawn the live Rerun viewer as well as writing the recording")
     parser.add_argument(
         "--connect-viewer",
         default=None,
         metavar="URL",
-        help="stream live to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy)",
+        help="stream live to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy); one that does not answer is an error before the run",
     )
     parser.add_argument("--clock", default="lockstep", help="lockstep (default), realtime or xN (N times real time)")
     parser.add_argument(
         "--connect", default=None, metavar="ENDPOINT", help="use the pack behind this Zenoh router instead of an embedded one"
     )
     parser.add_argument("--id", default=None, dest="robot_id", help="robot id (default: the mission's pack.robot_id, r1)")
-    parser.add_argument("--tick-hz", type=float, default=None, help="tick rate on the mission clock (default: the mission's tick_hz, 50)")
+    parser.add_argument(
+        "--tick-hz",
+        type=float,
+        default=None,
+        help=f"tick rate on the mission clock, {_TICK_HZ.minimum:g}..{_TICK_HZ.maximum:g} (default: the mission's tick_hz, {_TICK_HZ.default:g})",
+    )
     parser.add_argument("--out", type=Path, default=Path("runs"), help="folder for the recording, journal and pack log (default runs/)")
     parser.add_argument(
         "--zenoh-config",
@@ -98,8 +111,15 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a run, i
     except ValueError as exc:
         _say(f"onwing run: {exc}")
         return 2
-    if args.tick_hz is not None and not 1.0 <= args.tick_hz <= 1000.0:
-        _say(f"onwing run: --tick-hz {args.tick_hz} out of range [1, 1000]")
+    assert _TICK_HZ.minimum is not None and _TICK_HZ.maximum is not None
+    if args.tick_hz is not None and not _TICK_HZ.minimum <= args.tick_hz <= _TICK_HZ.maximum:
+        _say(
+            f"onwing run: --tick-hz {args.tick_hz:g} is out of range [{_TICK_HZ.minimum:g}, {_TICK_HZ.maximum:g}] Hz (the mission's tick_hz range)"
+        )
+        return 2
+    why = _viewer_options_problem(args)
+    if why:
+        _say(f"onwing run: {why}")
         return 2
     mission, errors = check_mission(args.mission)
     if errors or mission is None:
@@ -107,6 +127,11 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a run, i
             _say(str(e))
         _say(f"{args.mission}: {len(errors)} problem{'s' if len(errors) != 1 else ''}; nothing was started")
         return 2
+    if args.connect_viewer:
+        why = _viewer_unreachable(args.connect_viewer)
+        if why:
+            _say(f"onwing run: {why}; nothing was started")
+            return 2
     from skills.pack import netconfig
     from skills.pack.protocol import Keys
 
@@ -126,6 +151,29 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a run, i
         return _run(args, mission, robot_id, connect, stack)
     finally:
         stack.close()
+
+
+def _viewer_options_problem(args: argparse.Namespace) -> str:
+    """Why the viewer options contradict each other ("" when they do not)."""
+    live = [o for o, on in (("--viewer", args.viewer), ("--connect-viewer", bool(args.connect_viewer))) if on]
+    if args.headless and live:
+        return f"--headless (no live viewer) contradicts {' and '.join(live)}: give one or the other"
+    if args.no_record and live:
+        return f"{' and '.join(live)} show the recording, which --no-record turns off: drop one"
+    return ""
+
+
+def _viewer_unreachable(url: str) -> str:
+    """Why ``--connect-viewer URL`` cannot be streamed to ("" when a viewer answers there)."""
+    from executive.recording import RecordingError, _check_reachable, normalise_viewer_url
+
+    try:
+        _check_reachable(normalise_viewer_url(url))
+    except RecordingError as exc:
+        return str(exc)
+    except ValueError:  # urllib on a port that is not a number
+        return f"viewer URL {url!r} is not valid (use rerun+http://HOST:PORT/proxy or HOST:PORT)"
+    return ""
 
 
 def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | None, stack: _Stack) -> int:  # noqa: C901

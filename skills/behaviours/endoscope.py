@@ -50,11 +50,12 @@ def apply_nudge(heading: np.ndarray, yaw_rad: float, pitch_rad: float) -> np.nda
         Param(
             "max_nudge_deg",
             float,
-            "largest single nudge accepted (larger ones are clipped), deg",
+            "largest heading change one nudge makes, per axis: a larger nudge is clipped to it "
+            "(`onwing remote nudge` answers with the angles applied), deg",
             unit="deg",
             default=15.0,
             minimum=0.1,
-            maximum=90.0,
+            maximum=20.0,
         ),
         *NAVIGATION_GUARDS,
     ),

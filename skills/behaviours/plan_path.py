@@ -12,11 +12,14 @@ from skills.behaviours.base import Skill
 from skills.behaviours.motion import Report
 from skills.behaviours.registry import Param, register
 from skills.planning import PlanOptions, PlanResult, parse_target, plan_path
+from skills.planning.search import PLANNERS
 
 __all__ = ["PlanPath", "PLANNED_PATH_KEY"]
 
 #: default blackboard entry of the planned path (see :class:`PlanPath`)
 PLANNED_PATH_KEY = "planned_path"
+#: the planner's own defaults are the skill's (one place: skills.planning.PlanOptions)
+_DEFAULTS = PlanOptions()
 
 
 @register(
@@ -34,7 +37,7 @@ PLANNED_PATH_KEY = "planned_path"
             float,
             "clearance required beyond the arm's radius at each section, mm",
             unit="mm",
-            default=2.0,
+            default=_DEFAULTS.margin_mm,
             minimum=0.0,
             maximum=50.0,
         ),
@@ -42,14 +45,25 @@ PLANNED_PATH_KEY = "planned_path"
             "planner",
             str,
             "OMPL planner",
-            default="rrtconnect",
-            choices=("rrtconnect", "rrtstar", "bitstar", "informedrrtstar", "prmstar", "kpiece"),
+            default=_DEFAULTS.planner,
+            choices=PLANNERS,
         ),
-        Param("time_s", float, "time budget of one search, s", unit="s", default=3.0, minimum=0.1, maximum=60.0),
+        Param("time_s", float, "time budget of one search, s", unit="s", default=_DEFAULTS.search_time_s, minimum=0.1, maximum=60.0),
         Param(
-            "check_follow", bool, "also run tip-following on the plan (drift and actual body clearance) before accepting it", default=True
+            "check_follow",
+            bool,
+            "also run tip-following on the plan (drift and actual body clearance) before accepting it",
+            default=_DEFAULTS.follow,
         ),
-        Param("drift_limit_mm", float, "largest acceptable tip-following drift, mm", unit="mm", default=5.0, minimum=0.1, maximum=50.0),
+        Param(
+            "drift_limit_mm",
+            float,
+            "largest acceptable tip-following drift, mm",
+            unit="mm",
+            default=_DEFAULTS.drift_limit_mm,
+            minimum=0.1,
+            maximum=50.0,
+        ),
         Param("path_key", str, "blackboard entry to write the planned path to", default=PLANNED_PATH_KEY),
     ),
     writes=("{path_key}",),
