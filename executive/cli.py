@@ -80,7 +80,7 @@ class CommandParser(argparse.ArgumentParser):
     stderr with exit code 2 (argparse's convention).
     """
 
-    def parse_known_args(self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None) -> Any:
+    def parse_known_args(self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None) -> Any:  # type: ignore[override]
         ns, extras = super().parse_known_args(args, namespace)
         if extras and not getattr(ns, _UNRECOGNISED, None):
             setattr(ns, _UNRECOGNISED, self)  # the innermost parser returns first: it owns the leftovers

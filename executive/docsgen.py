@@ -276,7 +276,8 @@ def yaml_blocks(text: str) -> list[tuple[int, str, str]]:
     """(line, heading, YAML) of every ```yaml block of a Markdown text; the line (1-based) is the
     block's first, the heading the nearest one above it."""
     out: list[tuple[int, str, str]] = []
-    heading, block, start = "the top", None, 0
+    heading, start = "the top", 0
+    block: list[str] | None = None
     for i, line in enumerate(text.splitlines(), start=1):
         if block is None and line.startswith("#"):
             heading = line.lstrip("#").strip()
