@@ -10,7 +10,7 @@ import py_trees
 
 from skills.behaviours.motion import StepResult, clearance_guard
 from skills.behaviours.registry import Param, register
-from skills.behaviours.tip_follow import HEADING_KEY, NAVIGATION_GUARDS, TipFollow, make_follower
+from skills.behaviours.tip_follow import HEADING_KEY, NAVIGATION_FIELDS, NAVIGATION_GUARDS, TipFollow, make_follower
 
 __all__ = ["Endoscope", "NUDGE_KEY", "apply_nudge"]
 
@@ -50,16 +50,18 @@ def apply_nudge(heading: np.ndarray, yaw_rad: float, pitch_rad: float) -> np.nda
         Param(
             "max_nudge_deg",
             float,
-            "largest single nudge accepted (larger ones are clipped), deg",
+            "largest heading change one nudge makes, per axis: a larger nudge is clipped to it "
+            "(`onwing remote nudge` answers with the angles applied), deg",
             unit="deg",
             default=15.0,
             minimum=0.1,
-            maximum=90.0,
+            maximum=20.0,
         ),
         *NAVIGATION_GUARDS,
     ),
     reads=("endoscope_nudge",),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation", "endoscope_heading", "endoscope_nudge"),
+    fields={"navigation": NAVIGATION_FIELDS},
     example={"endoscope": {"length_mm": 200.0, "advance_mm": 10.0}},
 )
 class Endoscope(TipFollow):

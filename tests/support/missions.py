@@ -47,7 +47,7 @@ def register_test_skills() -> list[str]:
     return added
 
 
-@_test_skill("t_ok", params=(Param("ticks", int, "ticks until success", default=1, minimum=1),), example={"ticks": 2})
+@_test_skill("t_ok", params=(Param("ticks", int, "ticks until success", default=1, minimum=1),), example={"t_ok": {"ticks": 2}})
 class TOk(Skill):
     """Succeeds after ``ticks`` ticks."""
 
@@ -202,7 +202,17 @@ class TEndoscope(Skill):
         return Status.RUNNING
 
 
-TEST_SKILLS = ("t_ok", "t_fail", "t_flaky", "t_forever", "t_write", "t_read", "t_params", "t_move", "t_endoscope")
+@_test_skill(
+    "t_endoscope_max",
+    params=(Param("max_nudge_deg", float, "largest heading change one nudge makes, per axis, deg", unit="deg", default=5.0),),
+    reads=("endoscope_nudge",),
+    writes=("nudges",),
+)
+class TEndoscopeMax(TEndoscope):
+    """As ``t_endoscope``, declaring a per-axis nudge limit (as the endoscope skill does)."""
+
+
+TEST_SKILLS = ("t_ok", "t_fail", "t_flaky", "t_forever", "t_write", "t_read", "t_params", "t_move", "t_endoscope", "t_endoscope_max")
 
 
 def write_mission(tmp: Path, tree_yaml: str, *, extra: str = "", name: str = "m.yaml") -> Path:
