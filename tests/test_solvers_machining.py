@@ -1,6 +1,8 @@
-"""Machining IK: the TCP tracks lines, arcs and splines within 0.02 mm at 100 Hz updates."""
+"""Machining IK: the TCP tracks lines, arcs and splines within 0.02 mm at 100 Hz updates; tool paths carry a tool frame."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
@@ -8,6 +10,7 @@ import pytest
 from skills.models import kinematics
 from skills.models.arm import Arm
 from skills.solvers.machining_ik import MachiningIK, arc_path, line_path, spline_path
+from skills.solvers.tool_path import ToolPath, frame_from_axis, frames_between, rotation_vector, turn_axis
 
 
 @pytest.fixture(scope="module")
@@ -68,3 +71,25 @@ def test_unreachable_target_is_reported(arm: Arm, q_work: np.ndarray) -> None:
     assert not r.ok and r.reason.startswith("target ")
     with pytest.raises(ValueError):
         ik.track(np.array([[np.nan, 0, 0]]))
+
+
+def test_tool_paths_carry_the_planned_frame(arm: Arm, q_work: np.ndarray) -> None:
+    F = kinematics.forward_kinematics(arm, q_work).tcp_pose[:3, :3]
+    p0 = np.array([1.0, 2.0, 3.0])
+    line = line_path(p0, p0 + [3.0, 0.0, 0.0], 1.0, 100.0, frame=F[:, 0])
+    assert isinstance(line, ToolPath) and len(line) == 300
+    np.testing.assert_allclose(line.axes, np.repeat(F[None, :, 0], 300, axis=0))
+    np.testing.assert_allclose(np.asarray(line), line.positions_mm)  # array-like as its targets
+    arc = arc_path(p0 + [0.0, 5.0, 0.0], p0, [0.0, 0.0, 1.0], math.pi / 2, 1.0, 100.0, frame=np.eye(3), frame_turns=True)
+    np.testing.assert_allclose(arc.axes[-1], [0.0, 1.0, 0.0], atol=1e-12)  # turned with the arc
+    assert isinstance(line_path(p0, p0 + 1.0), np.ndarray)  # no frame: plain targets as before
+    with pytest.raises(ValueError, match="rotation"):
+        ToolPath(line.positions_mm, 2.0 * np.eye(3))
+    with pytest.raises(ValueError, match="one frame per target"):
+        ToolPath(line.positions_mm, np.repeat(np.eye(3)[None], 3, axis=0))
+    R1 = turn_axis(F, F[:, 0] + 0.1 * F[:, 1])
+    np.testing.assert_allclose(R1[:, 0], frame_from_axis(F[:, 0] + 0.1 * F[:, 1])[:, 0], atol=1e-12)
+    between = frames_between(F, R1, 4)
+    np.testing.assert_allclose(between[-1], R1, atol=1e-12)
+    steps = [np.linalg.norm(rotation_vector(a.T @ b)) for a, b in zip(np.vstack([F[None], between])[:-1], between, strict=True)]
+    np.testing.assert_allclose(steps, steps[0])  # evenly

@@ -14,13 +14,14 @@ estimated from ``det(J J^T)`` over the sum of its 2x2 principal minors; each ite
 change is also capped (a trust region). The null-space
 term keeps the redundant (6 - 3) DoF near the held pose. Joint limits are enforced by clipping.
 
-Tool paths: :func:`line_path`, :func:`arc_path`, :func:`spline_path` sample a path at a feed
-speed and update rate (mm, mm/s, Hz) into (M, 3) targets.
+Tool paths (:mod:`skills.solvers.tool_path`, re-exported here): :func:`line_path`,
+:func:`arc_path`, :func:`spline_path` sample a path at a feed speed and update rate (mm, mm/s,
+Hz) into (M, 3) targets, or with a ``frame`` into a :class:`ToolPath` that carries the planned
+tool frame along.
 """
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 from types import SimpleNamespace
 from typing import Any
@@ -31,8 +32,9 @@ import numpy as np
 from skills.models import kinematics
 from skills.models.arm import Arm
 from skills.models.codegen import compiled_or_none
+from skills.solvers.tool_path import ToolPath, arc_path, line_path, spline_path
 
-__all__ = ["MachiningIK", "TrackResult", "line_path", "arc_path", "spline_path"]
+__all__ = ["MachiningIK", "TrackResult", "ToolPath", "line_path", "arc_path", "spline_path"]
 
 N_TOOL_SECTIONS = 3
 
@@ -168,51 +170,3 @@ class MachiningIK:
             else f"target {int(bad[0])}: TCP {errs[bad[0]]:.3f} mm from the tool path (limit {self.tolerance_mm:g} mm): out of reach of the last 3 sections?"
         )
         return out
-
-
-def _n_samples(length_mm: float, speed_mm_s: float, rate_hz: float) -> int:
-    if not (speed_mm_s > 0 and rate_hz > 0):
-        raise ValueError("speed_mm_s and rate_hz must be > 0")
-    return max(int(math.ceil(length_mm / (speed_mm_s / rate_hz))), 1)
-
-
-def line_path(p0_mm: Any, p1_mm: Any, speed_mm_s: float = 1.0, rate_hz: float = 100.0) -> np.ndarray:
-    """A straight tool path from p0 to p1 at a feed speed, one target per update: (M, 3), p1 last."""
-    a, b = np.asarray(p0_mm, dtype=float), np.asarray(p1_mm, dtype=float)
-    n = _n_samples(float(np.linalg.norm(b - a)), speed_mm_s, rate_hz)
-    u = np.arange(1, n + 1) / n
-    return a + u[:, None] * (b - a)
-
-
-def arc_path(center_mm: Any, start_mm: Any, normal: Any, angle_rad: float, speed_mm_s: float = 1.0, rate_hz: float = 100.0) -> np.ndarray:
-    """A circular tool path about ``center`` from ``start``, turning ``angle_rad`` right-handed about ``normal``."""
-    c, s = np.asarray(center_mm, dtype=float), np.asarray(start_mm, dtype=float)
-    nrm = np.asarray(normal, dtype=float)
-    nrm = nrm / np.linalg.norm(nrm)
-    r0 = s - c
-    r0 = r0 - (r0 @ nrm) * nrm
-    rad = float(np.linalg.norm(r0))
-    if rad < 1e-9:
-        raise ValueError("start must be away from the centre, off the normal")
-    n = _n_samples(rad * abs(angle_rad), speed_mm_s, rate_hz)
-    th = np.arange(1, n + 1) / n * angle_rad
-    e1 = r0 / rad
-    e2 = np.cross(nrm, e1)
-    return c + (s - c - r0) + rad * (np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2)
-
-
-def spline_path(points_mm: Any, speed_mm_s: float = 1.0, rate_hz: float = 100.0) -> np.ndarray:
-    """A smooth tool path through points (cubic spline in chord length), at constant speed."""
-    from scipy.interpolate import CubicSpline
-
-    P = np.asarray(points_mm, dtype=float)
-    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 2:
-        raise ValueError("points_mm must be (K >= 2, 3)")
-    t = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
-    cs = CubicSpline(t, P, axis=0, bc_type="natural" if len(P) > 2 else "not-a-knot")
-    fine_t = np.linspace(0, t[-1], max(200 * len(P), 400))
-    fine = cs(fine_t)
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(fine, axis=0), axis=1))])
-    n = _n_samples(float(s[-1]), speed_mm_s, rate_hz)
-    ss = np.arange(1, n + 1) / n * s[-1]
-    return cs(np.interp(ss, s, fine_t))
