@@ -1,6 +1,6 @@
 """Solver speed: tip-following steps, a 1000-step plan, machining IK rate, and an SLSQP baseline.
 
-Run: ``python bench/bench_solvers.py [--slsqp-every 20] [--repeats 5] [--only-baseline]``. Prints
+Run: ``python bench/bench_solvers.py [--slsqp-every 20] [--repeats 5] [--only-baseline | --only-machining]``. Prints
 the load average, then medians (and p95), wall and CPU (thread) time, measured in this run. The
 baseline is a straightforward ``scipy.optimize.minimize(method="SLSQP")`` of the same
 tip-following objective (same residuals: tip, body-to-path correspondence, closeness to the
@@ -80,19 +80,30 @@ def bench_1000(arm: Arm) -> None:
 
 
 def bench_machining(arm: Arm) -> None:
+    """One machining IK update, each orientation mode, interleaved target by target (same load)."""
     q = arm.zero_q()
     q[9:] = [[0.4, 0.2], [0.3, 0.3], [0.2, -0.1]]
-    ik = MachiningIK(arm, q)
-    p0 = ik.tcp_start_mm
+    iks = {mode: MachiningIK(arm, q, orientation=mode) for mode in ("axis", "frame", "position")}
+    p0 = iks["axis"].tcp_start_mm
     n = 5000
     targets = p0 + np.stack([np.zeros(n), 2 * np.sin(np.linspace(0, 6, n)), np.cos(np.linspace(0, 6, n)) - 1], axis=1)
-    ts = []
+    wall: dict[str, list[float]] = {m: [] for m in iks}
+    cpu: dict[str, list[float]] = {m: [] for m in iks}
+    worst = {m: np.zeros(2) for m in iks}
     for t in targets:
-        t0 = time.perf_counter()
-        ik.update(t)
-        ts.append(time.perf_counter() - t0)
-    med = float(np.median(ts))
-    print(f"machining IK update (3 DLS iterations, from Python): median {1e6 * med:.1f} us = {1 / med:.0f} Hz")
+        for m, ik in iks.items():
+            t0, c0 = time.perf_counter(), time.thread_time()
+            u = ik.update(t)
+            wall[m].append(time.perf_counter() - t0)
+            cpu[m].append(time.thread_time() - c0)
+            worst[m] = np.maximum(worst[m], [u.error_mm, u.axis_error_rad])
+    print("machining IK update (3 DLS iterations, from Python), the arm's arrival frame held, 5000 targets:")
+    for m in iks:
+        med, medc = float(np.median(wall[m])), float(np.median(cpu[m]))
+        print(
+            f"  {m:8s} median {1e6 * med:.1f} us wall ({1 / med:.0f} Hz), {1e6 * medc:.1f} us CPU; "
+            f"worst TCP error {worst[m][0]:.2e} mm, tool axis {np.degrees(worst[m][1]):.3f} deg"
+        )
 
 
 #: the baseline's cost is in units of 100 mm^2: unscaled (costs of 10^2-10^3 mm^2 and gradients
@@ -237,9 +248,13 @@ def main() -> None:
     ap.add_argument("--slsqp-every", type=int, default=20, help="run SLSQP on every Nth step")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved repeats of the onwing plan and the SLSQP steps")
     ap.add_argument("--only-baseline", action="store_true", help="skip the other figures")
+    ap.add_argument("--only-machining", action="store_true", help="only the machining IK figure")
     a = ap.parse_args()
     arm = Arm.default()
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
+    if a.only_machining:
+        bench_machining(arm)
+        return
     if not a.only_baseline:
         bench_steps(arm)
         bench_1000(arm)

@@ -27,6 +27,7 @@ from skills.models.arm import Arm
 from skills.models.insertion import fk_to_base
 from skills.models.kinematics import forward_kinematics, tip_jacobian
 from skills.pack.protocol import SCHEMA, CameraFrame
+from skills.solvers.tool_path import ToolPath, turn_axis
 from skills.world import World, load_world
 from skills.world.measure import Defect
 from tests.fakes import FakeClock, FakeEvents, FakeLink, tick_tree
@@ -128,21 +129,33 @@ def test_inspect_fails_when_a_camera_fails(arm: Arm, world: World, monkeypatch: 
 
 # --------------------------------------------------------------------- blend
 class FakeMachiningIK:
-    """Damped least squares on the last three sections (the solvers' own IK has its tests)."""
+    """Damped least squares of the TCP and the tool axis on the last three sections (the solvers' own IK has its tests)."""
 
     def __init__(self, arm: Arm, q_hold: np.ndarray) -> None:
         self.arm, self.q = arm, np.asarray(q_hold, dtype=float).copy()
 
-    def track(self, targets: np.ndarray) -> list[np.ndarray]:
+    def cut_frame(self, targets: np.ndarray) -> np.ndarray:
+        """The holding pose's tool frame turned to the mean axis the targets take with the axis free."""
+        axes = [forward_kinematics(self.arm, q).tcp_pose[:3, 0] for q in self._solve(np.asarray(targets), None)]
+        return turn_axis(forward_kinematics(self.arm, self.q).tcp_pose[:3, :3], np.mean(axes, axis=0))
+
+    def track(self, path: ToolPath) -> list[np.ndarray]:
+        return self._solve(path.positions_mm, path.axes)
+
+    def _solve(self, targets: np.ndarray, axes: np.ndarray | None) -> list[np.ndarray]:
         out = []
         q = self.q.copy()
-        for t in np.asarray(targets):
+        for i, t in enumerate(targets):
             for _ in range(20):
-                e = t - forward_kinematics(self.arm, q).tcp_pose[:3, 3]
-                if np.linalg.norm(e) < 1e-6:
+                T = forward_kinematics(self.arm, q).tcp_pose
+                J = tip_jacobian(self.arm, q, tcp=True)[:, 18:]
+                e, Jt = t - T[:3, 3], J[:3]
+                if axes is not None:  # turn the tool axis onto the planned one (rates across it)
+                    a = T[:3, 0]
+                    e, Jt = np.r_[e, np.cross(a, axes[i])], np.vstack([Jt, J[3:] - np.outer(a, a @ J[3:])])
+                if np.linalg.norm(e) < 1e-9:
                     break
-                J = tip_jacobian(self.arm, q, tcp=True)[:3, 18:]
-                dq = J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(3), e)
+                dq = Jt.T @ np.linalg.solve(Jt @ Jt.T + 1e-8 * np.eye(len(e)), e)
                 q = q.copy()
                 q[9:] += dq.reshape(3, 2)
             out.append(q.copy())

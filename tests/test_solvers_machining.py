@@ -1,4 +1,9 @@
-"""Machining IK: the TCP tracks lines, arcs and splines within 0.02 mm at 100 Hz updates; tool paths carry a tool frame."""
+"""Machining IK: the TCP tracks lines, arcs and splines within 0.02 mm at 100 Hz updates.
+
+With the default orientation mode the tool axis is held too (``track`` reports a path whose axis
+leaves the planned one by more than 1 deg as not ok); ``tests/test_solvers_machining_pose.py``
+has the 6-D behaviour. The straight-pose test here is the position-only mode's.
+"""
 
 from __future__ import annotations
 
@@ -53,7 +58,7 @@ def test_arc_line_and_spline(arm: Arm, q_work: np.ndarray) -> None:
 
 
 def test_behaves_near_the_straight_singular_pose(arm: Arm) -> None:
-    ik = MachiningIK(arm, arm.zero_q())
+    ik = MachiningIK(arm, arm.zero_q(), orientation="position")
     p0 = ik.tcp_start_mm
     line = line_path(p0, p0 + [-2.0, 3.0, 1.0], 1.0, 100.0)  # partly along the arm's axis
     r = ik.track(line)

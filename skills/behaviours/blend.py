@@ -14,11 +14,12 @@ from skills.behaviours.tip_follow import make_follower
 from skills.models import blendplan as bp
 from skills.models.arm import Arm
 from skills.models.insertion import base_to_fk, tcp_pose_base
+from skills.models.kinematics import forward_kinematics
 from skills.pack.link import LinkError
+from skills.solvers.tool_path import AXIS_TOLERANCE_RAD, TURN_STEP_RAD, ToolPath, frames_between, rotation_vector
 from skills.world.model import World
 
 if TYPE_CHECKING:
-    from skills.solvers.machining_ik import MachiningIK
     from skills.solvers.tip_follower import TipFollower
 
 __all__ = ["Blend", "EdgeFrame", "edge_frame", "envelope_depth_mm"]
@@ -72,9 +73,9 @@ def edge_frame(defect: Mapping[str, Any], world: World | None = None, arm: Arm |
     raise ValueError("the defect record does not say where the edge is (edge_point_mm, span_dir, chord_dir, or a blade of the world model)")
 
 
-def _line(a: np.ndarray, b: np.ndarray, step_mm: float) -> np.ndarray:
-    """Points from a to b (both included) at most ``step_mm`` apart."""
-    n = max(1, int(np.ceil(float(np.linalg.norm(b - a)) / step_mm)))
+def _line(a: np.ndarray, b: np.ndarray, step_mm: float, n_min: int = 1) -> np.ndarray:
+    """Points from a to b (both included) at most ``step_mm`` apart, at least ``n_min`` + 1 of them."""
+    n = max(1, int(n_min), int(np.ceil(float(np.linalg.norm(b - a)) / step_mm)))
     return a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)
 
 
@@ -161,18 +162,21 @@ class Blend(SteppedMotionSkill):
     (``skills.models.blendplan``). The plan is checked against the mission's blend limits before
     anything moves; outside them the skill refuses (the engine comes off the wing instead).
     Then: if the cutter's targets lie ahead of the tool (the inspection stand-off), an approach
-    straight along the tool's heading with the tip-follower (recorded for ``retract``); spindle
-    up; the passes (each a circular arc, deeper each time by at most
-    ``depth_per_pass_mm``) machined with the last three sections (``skills.solvers.machining_ik
-    .MachiningIK``) while the rest of the arm holds, back to the holding pose, spindle down.
+    straight along the tool's heading with the tip-follower (recorded for ``retract``); the
+    whole cut tracked with the last three sections (``skills.solvers.machining_ik.MachiningIK``)
+    while the rest of the arm holds, the cutter's axis held to one direction along the passes
+    (the arrival axis turned to the mean one the cut asks for, ``MachiningIK.cut_frame``);
+    spindle up; the passes (each a circular arc, deeper each time by at most
+    ``depth_per_pass_mm``), back to the holding pose, spindle down.
 
     Reads: ``{defect_key}`` (default ``defect``), ``q_cmd``, ``feed_cmd_mm``.
     Writes: ``insertion_record`` (the approach), ``blend_plan`` (depth_mm, length_mm, radius_mm, ratio, passes_mm, ...);
     ``blend_result`` (the plan plus passes_done, the achieved profile predicted from the
     tracked cutter path: profile_u_mm, profile_depth_mm, predicted_error_mm); ``spindle_rpm``.
     Fails: no defect, a plan outside the limits (saying which), a cutter too big for the
-    arc, an approach the tip-follower cannot make, a target the arm cannot reach within
-    ``ik_tolerance_mm``, the spindle not reaching
+    arc, an approach the tip-follower cannot make, a cutter target the arm cannot reach within
+    ``ik_tolerance_mm`` with the cutter's axis within 1 deg of the planned one (found before
+    the spindle starts: nothing of the cut is sent), the spindle not reaching
     speed, or any pack fault. The spindle is stopped whenever the skill ends or is halted.
     """
 
@@ -236,9 +240,9 @@ class Blend(SteppedMotionSkill):
         self._feed = feed0_mm
         self._pass = 0
         self._queue: list[tuple[np.ndarray, float, np.ndarray]] = []
+        self._cut: list[tuple[np.ndarray, list[tuple[np.ndarray, float, np.ndarray]]]] | None = None
         self._centres_done: list[np.ndarray] = []
         self._max_ik_err = 0.0
-        self._ik: MachiningIK | None = None
         # approach: feed straight along the tool's heading until the cutter's first targets
         # are level with the TCP (the last sections then reach them by bending)
         T = tcp_pose_base(self.arm, q0, feed0_mm)
@@ -252,15 +256,13 @@ class Blend(SteppedMotionSkill):
         # (a tool that does not look into the chord comes level with the cutter's nearest target)
         ahead = (clear_v - v_now) / hv if hv > 0.2 else float(np.min((targets - T[:3, 3]) @ heading))
         self._follower: TipFollower | None = None
+        # the phase "approach" ends with the whole cut tracked (off the tick) before the spindle starts
+        self.phase = "approach"
         if ahead > float(self.params["approach_min_mm"]):
             self._follower = make_follower(self.arm, self.params)
             self._follower.start(None, q0, feed0_mm)
             self._follower.extend_straight(heading, ahead)
-            self.phase = "approach"
             self.log("info", f"{self.name}: approaching {ahead:.2f} mm along the tool's heading")
-        else:
-            self._producing = False
-            self.phase = "approached"
         self.log(
             "info",
             f"{self.name}: blend planned: depth {plan.depth_mm:.3f} mm, length {plan.length_mm:.3f} mm, R {plan.radius_mm:.3f} mm, {len(plan.passes_mm)} passes",
@@ -293,58 +295,105 @@ class Blend(SteppedMotionSkill):
         lead_out = uv[-1] + np.array([0.0, -a])
         return np.vstack([lead_in, uv, lead_out])
 
+    def _plan_cut(self) -> str:
+        """Track every pass and the way back with the machining IK before any of it moves.
+
+        The tool frame held along the passes is the IK's :meth:`~skills.solvers.machining_ik
+        .MachiningIK.cut_frame` for them: the frame the arm arrived in, its axis turned to the
+        mean axis the cut asks for; the tool turns into it on the way to the first pass and back
+        on the way back to the holding pose. Returns "" with the cut in ``self._cut``, or why
+        the arm cannot follow it with the cutter's axis held (nothing of the cut is then sent).
+        """
+        assert self.plan is not None
+        from skills.solvers.machining_ik import MachiningIK
+
+        ik = MachiningIK(self.arm, self._q_hold)
+        tool = tcp_pose_base(self.arm, self._q_hold, self._feed)
+        frame_fk = forward_kinematics(self.arm, self._q_hold).tcp_pose[:3, :3]  # the solver works in the model's frame
+        to_base = tool[:3, :3] @ frame_fk.T  # directions, model frame -> base frame
+        hold_point = tool[:3, 3]
+        step = float(self.params["path_step_mm"])
+        tol = float(self.params["ik_tolerance_mm"])
+        speed = float(self.params["cut_speed_mm_s"])
+        n = len(self.plan.passes_mm)
+        passes = [self.frame.to_base(self._pass_targets(d)) for d in self.plan.passes_mm]
+        cut_frame = ik.cut_frame(base_to_fk(self.arm, np.vstack(passes), self._feed))
+        turn = float(np.linalg.norm(rotation_vector(frame_fk.T @ cut_frame)))
+        n_turn = max(1, int(np.ceil(turn / TURN_STEP_RAD)))  # updates to turn the tool by, at least
+        last = hold_point.copy()
+        cut: list[tuple[np.ndarray, list[tuple[np.ndarray, float, np.ndarray]]]] = []
+        worst_axis = 0.0
+        for k in range(n + 1):
+            if k < n:
+                way = _line(last, passes[k][0], step, n_turn if k == 0 else 1)[:-1]
+                targets_base = np.vstack([way, passes[k]])
+                frames = np.repeat(cut_frame[None], len(targets_base), axis=0)
+                if k == 0:  # turn into the cut's frame on the way to the first pass
+                    frames[: len(way)] = frames_between(frame_fk, cut_frame, len(way))
+                what = f"pass {k + 1} of {n}"
+            else:  # back to the holding point, the cutter clear of the edge, in a straight line, turning back
+                targets_base = _line(last, hold_point, step, n_turn)
+                frames = frames_between(cut_frame, frame_fk, len(targets_base))
+                what = "the way back to the holding pose"
+            path = ToolPath(base_to_fk(self.arm, targets_base, self._feed), frames)
+            qs = [np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2) for q in ik.track(path)]
+            poses = [tcp_pose_base(self.arm, q, self._feed) for q in qs]
+            errs = np.array([float(np.linalg.norm(P[:3, 3] - t)) for P, t in zip(poses, targets_base, strict=True)])
+            planned = path.axes @ to_base.T
+            tilt = np.array([float(np.arccos(np.clip(P[:3, 0] @ a, -1.0, 1.0))) for P, a in zip(poses, planned, strict=True)])
+            self._max_ik_err = max(self._max_ik_err, float(errs.max()))
+            worst_axis = max(worst_axis, float(tilt.max()))
+            bad = np.flatnonzero((errs > tol) | (tilt > AXIS_TOLERANCE_RAD))
+            if bad.size:
+                i = int(bad[0])
+                t = self.frame.to_edge(targets_base[i : i + 1])[0]
+                return (
+                    f"{what}: the arm cannot follow the cutter path within {tol:g} mm with the cutter's axis within "
+                    f"{np.degrees(AXIS_TOLERANCE_RAD):g} deg of the planned one (off by {errs.max():.3f} mm and {np.degrees(tilt.max()):.2f} deg "
+                    f"at worst, first at target {i + 1} of {len(qs)}: {t[0]:.2f} mm along the edge, {t[1]:.2f} mm into the chord); "
+                    "nothing of the cut was sent: machine from a stand-off planned for the blend (plan_path target ... for=blend), "
+                    "or reduce cleanup_margin_mm"
+                )
+            uv = self.frame.to_edge(targets_base)[:, :2]
+            steps = []
+            prev = last
+            for q, t, c in zip(qs, targets_base, uv, strict=True):
+                steps.append((q, float(np.linalg.norm(t - prev)) / speed, c))
+                prev = t
+            cut.append((targets_base, steps))
+            last = targets_base[-1].copy()
+        self._cut = cut
+        self.log(
+            "info",
+            f"{self.name}: cutter path tracked with the tool axis turned {np.degrees(turn):.2f} deg from the arrival: "
+            f"TCP within {self._max_ik_err:.4f} mm, axis within {np.degrees(worst_axis):.3f} deg of the planned one",
+        )
+        return ""
+
     def produce(self) -> StepResult | None:
         assert self.plan is not None
         if self.phase == "approach":
-            assert self._follower is not None  # started with the approach
-            fs = self._follower.next()
-            if fs is None:
-                return None
-            if not fs.ok:
-                return self.step_result(float(fs.insertion_mm), fs.q, f"approach to the edge failed: {fs.reason}")
-            self._q_hold = np.asarray(fs.q, dtype=float).reshape(self.arm.n_sections, 2)
-            self._feed = float(fs.insertion_mm)
-            return self.step_result(self._feed, self._q_hold, insertion_mm=self._feed)
+            if self._follower is not None:
+                fs = self._follower.next()
+                if fs is not None:
+                    if not fs.ok:
+                        return self.step_result(float(fs.insertion_mm), fs.q, f"approach to the edge failed: {fs.reason}")
+                    self._q_hold = np.asarray(fs.q, dtype=float).reshape(self.arm.n_sections, 2)
+                    self._feed = float(fs.insertion_mm)
+                    return self.step_result(self._feed, self._q_hold, insertion_mm=self._feed)
+            if self._cut is None:
+                why = self._plan_cut()
+                if why:
+                    return self.step_result(self._feed, self._q_hold, why)
+            return None
         if not self._queue:
-            n = len(self.plan.passes_mm)
-            if self._pass > n:
+            assert self._cut is not None  # planned at the end of the approach
+            if self._pass >= len(self._cut):
                 return None
-            if self._ik is None:
-                from skills.solvers.machining_ik import MachiningIK
-
-                self._ik = MachiningIK(self.arm, self._q_hold)
-                self._hold_point = tcp_pose_base(self.arm, self._q_hold, self._feed)[:3, 3]
-                self._last_point = self._hold_point.copy()
-            step = float(self.params["path_step_mm"])
-            if self._pass < n:
-                cut = self.frame.to_base(self._pass_targets(self.plan.passes_mm[self._pass]))
-                targets_base = np.vstack([_line(self._last_point, cut[0], step)[:-1], cut])
-                what = f"pass {self._pass + 1}"
-            else:  # back to the holding point, the cutter clear of the edge, in a straight line
-                targets_base = _line(self._last_point, self._hold_point, step)
-                what = "the way back to the holding pose"
-            targets = base_to_fk(self.arm, targets_base, self._feed)  # the solver works in the model's frame
-            qs = [np.asarray(q, dtype=float).reshape(self.arm.n_sections, 2) for q in self._ik.track(targets)]
-            err = max(
-                float(np.linalg.norm(tcp_pose_base(self.arm, q, self._feed)[:3, 3] - t)) for q, t in zip(qs, targets_base, strict=True)
-            )
-            self._max_ik_err = max(self._max_ik_err, err)
-            if err > float(self.params["ik_tolerance_mm"]):
-                return self.step_result(
-                    self._feed,
-                    qs[0],
-                    f"{what}: the arm cannot follow the cutter path within {self.params['ik_tolerance_mm']:g} mm (off by {err:.3f} mm)",
-                )
-            if self.events is not None and self._pass < n:
+            targets_base, steps = self._cut[self._pass]
+            if self.events is not None and self._pass < len(self.plan.passes_mm):
                 self.events.points(f"blend/pass_{self._pass + 1:02d}", targets_base, static=True)
-            uv = self.frame.to_edge(targets_base)[:, :2]
-            speed = float(self.params["cut_speed_mm_s"])
-            prev = self._last_point
-            for q, t, c in zip(qs, targets_base, uv, strict=True):
-                self._queue.append((q, float(np.linalg.norm(t - prev)) / speed, c))
-                prev = t
-            self._last_point = targets_base[-1].copy()
-            self._queue.reverse()
+            self._queue = list(reversed(steps))
             self._pass += 1
         q, dur, c = self._queue.pop()
         self._centres_done.append(c)

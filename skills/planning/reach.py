@@ -15,8 +15,10 @@ moves:
 2. **The cut.** The blend's cutter-centre targets (lead-in, the circular passes, lead-out and
    the way back, at the blend's spacing, from :mod:`skills.models.blendplan`) are tracked from that
    pose with the solvers' own :class:`~skills.solvers.machining_ik.MachiningIK`, exactly as the
-   skill does; the result is the largest tracking error and the reach margin: the smallest
-   singular value of the tool stage's TCP Jacobian along the cut (mm/rad; near 0 = singular).
+   skill does (the cutter's axis held within 1 deg to the cut's frame, the one the tool turns
+   into from the holding pose: ``MachiningIK.cut_frame``); the result
+   is the largest tracking error and the reach margin: the smallest singular value of the tool
+   stage's TCP Jacobian along the cut (mm/rad; near 0 = singular).
 
 Pure: arrays in, arrays out.
 """
@@ -191,8 +193,8 @@ def _tool_jacobian(arm: Arm, q: np.ndarray, n0: int, dq: float = 1e-6) -> np.nda
     return J
 
 
-def _line(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
-    n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step)))
+def _line(a: np.ndarray, b: np.ndarray, step: float, n_min: int = 1) -> np.ndarray:
+    n = max(1, int(n_min), int(math.ceil(float(np.linalg.norm(b - a)) / step)))
     return a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)
 
 
@@ -217,6 +219,7 @@ def blend_reach(
     """
     from skills.models.kinematics import forward_kinematics
     from skills.solvers.machining_ik import MachiningIK
+    from skills.solvers.tool_path import TURN_STEP_RAD, frames_between, rotation_vector
 
     P = np.asarray(points_mm, dtype=float)
     h = np.asarray(heading, dtype=float) / np.linalg.norm(heading)
@@ -241,29 +244,41 @@ def blend_reach(
     def to_fk(pb: np.ndarray) -> np.ndarray:
         return (np.asarray(pb) - o) @ R + np.array([L0, 0.0, 0.0])
 
+    # the skill's own solver and tool frames: the holding pose's frame turned to the cut's
+    # (MachiningIK.cut_frame) on the way to the first pass, held along the passes, turned back
     ik = MachiningIK(arm, q, tolerance_mm=tolerance_mm)
     hold = forward_kinematics(arm, q).tcp_pose[:3, 3].copy()
+    passes = [to_fk(envelope.to_base(uv)) for uv in envelope.passes_uv]
+    cut_frame = ik.cut_frame(np.vstack(passes))
+    n_turn = max(1, int(math.ceil(float(np.linalg.norm(rotation_vector(ik.frame_start.T @ cut_frame))) / TURN_STEP_RAD)))
     last = hold.copy()
     worst = 0.0
+    worst_axis = 0.0
     sigma = math.inf
-    for k in range(len(envelope.passes_uv) + 1):
-        if k < len(envelope.passes_uv):
-            cut = to_fk(envelope.to_base(envelope.passes_uv[k]))
-            tg = np.vstack([_line(last, cut[0], step_mm)[:-1], cut])
+    for k in range(len(passes) + 1):
+        if k < len(passes):
+            way = _line(last, passes[k][0], step_mm, n_turn if k == 0 else 1)[:-1]
+            tg = np.vstack([way, passes[k]])
+            frames = np.repeat(cut_frame[None], len(tg), axis=0)
+            if k == 0:
+                frames[: len(way)] = frames_between(ik.frame_start, cut_frame, len(way))
         else:
-            tg = _line(last, hold, step_mm)
+            tg = _line(last, hold, step_mm, n_turn)
+            frames = frames_between(cut_frame, ik.frame_start, len(tg))
         for i, t in enumerate(tg):
-            _q6, err = ik.update(t)
-            worst = max(worst, err)
+            u = ik.update(t, frames[i])
+            worst = max(worst, u.error_mm)
+            worst_axis = max(worst_axis, u.axis_error_rad)
             if i % 25 == 0:
                 sigma = min(sigma, float(np.linalg.svd(_tool_jacobian(arm, ik.q, n0), compute_uv=False)[-1]))
         last = tg[-1]
     bend = float(np.degrees(np.sum(np.linalg.norm(q[n0:], axis=1))))
-    ok = worst <= tolerance_mm
+    ok = worst <= tolerance_mm and worst_axis <= ik.axis_tolerance_rad
     why = (
         ""
         if ok
-        else f"from this stand-off the last {N_TOOL} sections cannot follow the blend's cutter path (off by {worst:.2f} mm; "
-        f"the tool stage is bent {bend:.0f} deg, reach margin {sigma:.1f} mm/rad)"
+        else f"from this stand-off the last {N_TOOL} sections cannot follow the blend's cutter path with the cutter's axis held "
+        f"(off by {worst:.2f} mm, the axis by {math.degrees(worst_axis):.1f} deg, limits {tolerance_mm:g} mm and "
+        f"{math.degrees(ik.axis_tolerance_rad):g} deg; the tool stage is bent {bend:.0f} deg, reach margin {sigma:.1f} mm/rad)"
     )
     return ReachResult(ok, float(worst), float(sigma), float(ahead), bend, why)
