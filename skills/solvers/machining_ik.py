@@ -362,6 +362,8 @@ class MachiningIK:
     def update(self, target_mm: Any, frame: Any = None) -> IKUpdate:
         """One update toward a TCP target and a planned tool frame ((3,) axis or (3, 3); default ``self.frame``)."""
         t = np.asarray(target_mm, dtype=float).reshape(3)
+        if not np.isfinite(t).all():
+            raise ValueError(f"the TCP target must be finite, got {t.tolist()}")
         Rp = self.frame if frame is None else as_frame(frame)
         return self._step(t, Rp)
 
@@ -373,11 +375,11 @@ class MachiningIK:
     def cut_frame(self, targets_mm: Any) -> np.ndarray:
         """The tool frame to hold along a cut through ``targets_mm`` (M, 3), starting from here.
 
-        The TCP frame at the holding pose turned (by the smallest rotation) to the mean tool axis
-        that a position-only solve of the same targets takes: the axis the cut asks for when the
-        axis is free. The holding pose's own axis is where the arm arrived, but from a tool stage
-        bent as one arc it leaves no room to plunge along that axis (docs/solvers.md). The IK's
-        state is not changed.
+        The TCP frame here (the holding pose's, for a new IK) turned by the smallest rotation to
+        the mean tool axis that a position-only solve of the same targets from here takes: the
+        axis the cut asks for when the axis is free. The holding pose's own axis is where the arm
+        arrived, but from a tool stage bent as one arc it leaves no room to plunge along that
+        axis (docs/solvers.md). The IK's state is not changed.
         """
         T = np.asarray(targets_mm, dtype=float)
         if T.ndim != 2 or T.shape[1] != 3 or len(T) == 0 or not np.isfinite(T).all():
@@ -387,7 +389,7 @@ class MachiningIK:
         for t in T:
             free.update(t)
             axes.append(free.pose_jacobian()[0][:3, 0])
-        return turn_axis(self.frame_start, np.mean(axes, axis=0))
+        return turn_axis(self.pose_jacobian()[0][:3, :3], np.mean(axes, axis=0))
 
     def track(self, path: Any) -> TrackResult:
         """Track a sampled tool path: a :class:`ToolPath`, or (M, 3) targets with ``self.frame`` planned.
@@ -436,7 +438,8 @@ class MachiningIK:
             )
         near = " (near a singular pose: the update was damped)" if float(r.damping_mm[bad].max()) > 1e-3 else ""
         return (
-            f"target {i + 1} of {len(T)} at ({T[i, 0]:.2f}, {T[i, 1]:.2f}, {T[i, 2]:.2f}) mm is out of reach of the last "
-            f"{N_TOOL_SECTIONS} sections{near}: at worst {' and '.join(what)}; "
-            "machine from a stand-off closer to the cut, or with the tool stage more bent (plan_path ... for=blend)"
+            f"target {i + 1} of {len(T)} at ({T[i, 0]:.2f}, {T[i, 1]:.2f}, {T[i, 2]:.2f}) mm (model frame) is out of reach of "
+            f"the last {N_TOOL_SECTIONS} sections{near}: at worst {' and '.join(what)}; the IK is back where the path "
+            "started: machine from a stand-off planned for this cut (plan_path ... for=blend checks it), or plan the "
+            "tool frame with cut_frame"
         )

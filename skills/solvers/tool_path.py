@@ -121,11 +121,11 @@ def _n_samples(length_mm: float, speed_mm_s: float, rate_hz: float) -> int:
     return max(int(math.ceil(length_mm / (speed_mm_s / rate_hz))), 1)
 
 
-def _path(points: np.ndarray, frame: Any) -> ToolPath | np.ndarray:
+def _path(points: np.ndarray, frame: Any) -> np.ndarray | ToolPath:
     return points if frame is None else ToolPath(points, frame)
 
 
-def line_path(p0_mm: Any, p1_mm: Any, speed_mm_s: float = 1.0, rate_hz: float = 100.0, *, frame: Any = None) -> Any:
+def line_path(p0_mm: Any, p1_mm: Any, speed_mm_s: float = 1.0, rate_hz: float = 100.0, *, frame: Any = None) -> np.ndarray | ToolPath:
     """A straight tool path from p0 to p1 at a feed speed, one target per update, p1 last.
 
     Returns (M, 3) targets, or with ``frame`` (a (3,) tool axis or (3, 3) frame held along the
@@ -147,7 +147,7 @@ def arc_path(
     *,
     frame: Any = None,
     frame_turns: bool = False,
-) -> Any:
+) -> np.ndarray | ToolPath:
     """A circular tool path about ``center`` from ``start``, turning ``angle_rad`` right-handed about ``normal``.
 
     Returns (M, 3) targets, or with ``frame`` a :class:`ToolPath`: the frame held along the arc,
@@ -174,7 +174,7 @@ def arc_path(
     return ToolPath(pts, rots @ F0)
 
 
-def spline_path(points_mm: Any, speed_mm_s: float = 1.0, rate_hz: float = 100.0, *, frame: Any = None) -> Any:
+def spline_path(points_mm: Any, speed_mm_s: float = 1.0, rate_hz: float = 100.0, *, frame: Any = None) -> np.ndarray | ToolPath:
     """A smooth tool path through points (cubic spline in chord length), at constant speed.
 
     Returns (M, 3) targets, or with ``frame`` (held along the path) a :class:`ToolPath`.
