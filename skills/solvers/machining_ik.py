@@ -205,8 +205,9 @@ def _update_function(arm: Arm, orientation: str, inner: int, w_mm: float, lam_ma
         lam_hi = ca.fmax(lam_hi, ca.sqrt(lam2))
     pf, Rf, _Jf = pose(qi, B)
     _r, th_axis, th_frame = _rot_error(Rf, Rp, "frame")
-    outs = [qi, pf, ca.norm_2(tgt - pf), th_axis, th_frame, sig_min, lam_hi]
-    f = ca.Function(f"mach_{orientation}_dls{inner}", [q, B, tgt, Rp_v, qref], outs)
+    # one packed output (one copy out of the compiled call): q (6), error mm, axis and frame rad, s, lambda
+    out = ca.vertcat(qi, ca.norm_2(tgt - pf), th_axis, th_frame, sig_min, lam_hi)
+    f = ca.Function(f"mach_{orientation}_dls{inner}", [q, B, tgt, Rp_v, qref], [out])
     comp = compiled_or_none(f)
     if comp is not None:
         return comp
@@ -368,9 +369,10 @@ class MachiningIK:
         return self._step(t, Rp)
 
     def _step(self, t: np.ndarray, Rp: np.ndarray) -> IKUpdate:
-        qn, _p, err, th_a, th_f, sig, lam = self._fn(self._q6, self._B, t, Rp.reshape(-1, order="F"), self._qref)
-        self._q6 = np.asarray(qn, dtype=float).reshape(-1)
-        return IKUpdate(self._q6.copy(), *(float(np.asarray(v).reshape(-1)[0]) for v in (err, th_a, th_f, sig, lam)))
+        out = np.asarray(self._fn(self._q6, self._B, t, Rp.T.reshape(-1), self._qref)[0], dtype=float).reshape(-1)
+        self._q6 = out[:6].copy()
+        err, th_a, th_f, sig, lam = out[6:].tolist()
+        return IKUpdate(out[:6], err, th_a, th_f, sig, lam)
 
     def cut_frame(self, targets_mm: Any) -> np.ndarray:
         """The tool frame to hold along a cut through ``targets_mm`` (M, 3), starting from here.
