@@ -13,7 +13,7 @@ import pytest
 
 from executive.cli import main
 from executive.schema import TOP_LEVEL
-from tests.conftest import free_port
+from tests.support.ports import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 MISSION = REPO / "missions" / "endoscope_survey.yaml"

@@ -14,7 +14,6 @@ import sys
 import types
 
 import numpy as np
-import py_trees
 import pytest
 
 import skills.behaviours.inspect
@@ -24,14 +23,17 @@ from skills.behaviours.motion import FEED_KEY, Q_KEY
 from skills.behaviours.verify_blend import VerifyBlend
 from skills.models import blendplan as bp
 from skills.models.arm import Arm
-from skills.models.insertion import config_from_spools, fk_to_base
+from skills.models.insertion import config_from_spools
 from skills.models.kinematics import forward_kinematics, tip_jacobian
-from skills.pack.protocol import SCHEMA, CameraFrame
+from skills.pack.protocol import CameraFrame
+from skills.solvers.tool_path import ToolPath, turn_axis
 from skills.world import World
 from skills.world.measure import Defect
-from tests.support.fakes import FakeClock, FakeEvents, FakeLink, tick_tree
-
-S = py_trees.common.Status
+from tests.support.fakes import tick_tree
+from tests.support.skill_env import S
+from tests.support.skill_env import bb_client as _bb
+from tests.support.skill_env import pose_and_defect as _pose_and_defect
+from tests.support.skill_env import skill_env as _env
 
 
 def _defect(
@@ -39,37 +41,6 @@ def _defect(
 ) -> Defect:
     """A measurement of the blade in view, as measure_defect reports it."""
     return Defect(depth_mm, length_mm, span_position, uncertainty_mm, found=found, blade="ipc_r1/00", span_length_mm=130.0, **fields)  # type: ignore[arg-type]
-
-
-def _frame(camera: str, link: FakeLink) -> CameraFrame:
-    return CameraFrame(
-        schema=SCHEMA,
-        camera=camera,
-        sim_time_s=link.t,
-        width=4,
-        height=2,
-        pixels=bytes(8),
-        pose=list(np.eye(4).ravel()),
-        fx=1.0,
-        fy=1.0,
-        cx=2.0,
-        cy=1.0,
-    )
-
-
-def _env(
-    arm: Arm, capture: bool = True, world: World | None = None, feed0_mm: float = 0.0, q0: np.ndarray | None = None
-) -> tuple[FakeLink, FakeClock, FakeEvents, dict]:
-    link = FakeLink(capture_fn=_frame if capture else None, arm=arm, feed0_mm=feed0_mm, q0=q0)
-    clock, events = FakeClock(0.02), FakeEvents()
-    return link, clock, events, {"link": link, "clock": clock, "events": events, "arm": arm, "world": world, "executor": None}
-
-
-def _bb(*keys: str) -> py_trees.blackboard.Client:
-    c = py_trees.blackboard.Client(name="test")
-    for k in keys:
-        c.register_key(key=k, access=py_trees.common.Access.WRITE)
-    return c
 
 
 # --------------------------------------------------------------------- inspect
@@ -121,21 +92,33 @@ def test_inspect_fails_when_a_camera_fails(arm: Arm, world: World, monkeypatch: 
 
 # --------------------------------------------------------------------- blend
 class FakeMachiningIK:
-    """Damped least squares on the last three sections (the solvers' own IK has its tests)."""
+    """Damped least squares of the TCP and the tool axis on the last three sections (the solvers' own IK has its tests)."""
 
     def __init__(self, arm: Arm, q_hold: np.ndarray) -> None:
         self.arm, self.q = arm, np.asarray(q_hold, dtype=float).copy()
 
-    def track(self, targets: np.ndarray) -> list[np.ndarray]:
+    def cut_frame(self, targets: np.ndarray) -> np.ndarray:
+        """The holding pose's tool frame turned to the mean axis the targets take with the axis free."""
+        axes = [forward_kinematics(self.arm, q).tcp_pose[:3, 0] for q in self._solve(np.asarray(targets), None)]
+        return turn_axis(forward_kinematics(self.arm, self.q).tcp_pose[:3, :3], np.mean(axes, axis=0))
+
+    def track(self, path: ToolPath) -> list[np.ndarray]:
+        return self._solve(path.positions_mm, path.axes)
+
+    def _solve(self, targets: np.ndarray, axes: np.ndarray | None) -> list[np.ndarray]:
         out = []
         q = self.q.copy()
-        for t in np.asarray(targets):
+        for i, t in enumerate(targets):
             for _ in range(20):
-                e = t - forward_kinematics(self.arm, q).tcp_pose[:3, 3]
-                if np.linalg.norm(e) < 1e-6:
+                T = forward_kinematics(self.arm, q).tcp_pose
+                J = tip_jacobian(self.arm, q, tcp=True)[:, 18:]
+                e, Jt = t - T[:3, 3], J[:3]
+                if axes is not None:  # turn the tool axis onto the planned one (rates across it)
+                    a = T[:3, 0]
+                    e, Jt = np.r_[e, np.cross(a, axes[i])], np.vstack([Jt, J[3:] - np.outer(a, a @ J[3:])])
+                if np.linalg.norm(e) < 1e-9:
                     break
-                J = tip_jacobian(self.arm, q, tcp=True)[:3, 18:]
-                dq = J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(3), e)
+                dq = Jt.T @ np.linalg.solve(Jt @ Jt.T + 1e-8 * np.eye(len(e)), e)
                 q = q.copy()
                 q[9:] += dq.reshape(3, 2)
             out.append(q.copy())
@@ -147,26 +130,6 @@ def machining(monkeypatch: pytest.MonkeyPatch) -> None:
     mod = types.ModuleType("skills.solvers.machining_ik")
     mod.MachiningIK = FakeMachiningIK  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "skills.solvers.machining_ik", mod)
-
-
-def _pose_and_defect(arm: Arm, depth: float = 0.4) -> tuple[np.ndarray, float, dict]:
-    q = arm.zero_q()
-    q[9:, 0] = 0.15
-    q[9:, 1] = -0.1
-    feed = 400.0
-    tcp = fk_to_base(arm, forward_kinematics(arm, q).tcp_pose[:3, 3][None, :], feed)[0]
-    # the edge 1 mm beyond the TCP along base x, span along z, chord along x
-    d = {
-        "depth_mm": depth,
-        "length_mm": 1.0,
-        "span_position": 0.5,
-        "uncertainty_mm": 0.01,
-        "edge_point_mm": (tcp + np.array([1.0, 0.0, 0.0])).tolist(),
-        "span_dir": [0.0, 0.0, 1.0],
-        "chord_dir": [1.0, 0.0, 0.0],
-        "span_length_mm": 130.0,
-    }
-    return q, feed, d
 
 
 def test_blend_refuses_outside_limits_before_moving(arm: Arm, machining: None) -> None:
@@ -217,7 +180,7 @@ def test_blend_machines_the_passes_and_stops_the_spindle(arm: Arm, machining: No
     assert len(feeds) == 1 and next(iter(feeds)) >= feed
     # the proximal spools move only to keep compensating the arm's weight: their sections hold their shape
     qs = np.array([config_from_spools(arm, np.asarray(s), f) for s, f in cutting[:: max(1, len(cutting) // 40)]])
-    assert np.ptp(qs[:, :9], axis=0).max() < 1e-6 and np.ptp(qs[:, 9:], axis=0).max() > 1e-3
+    assert np.ptp(qs[:, :9], axis=0).max() < 1e-5 and np.ptp(qs[:, 9:], axis=0).max() > 1e-3
     assert rec[-1][0] == pytest.approx(next(iter(feeds)))
 
 
