@@ -172,10 +172,11 @@ def _viewer_options_problem(args: argparse.Namespace) -> str:
 
 def _viewer_unreachable(url: str) -> str:
     """Why ``--connect-viewer URL`` cannot be streamed to ("" when a viewer answers there)."""
-    from executive.recording import RecordingError, _check_reachable, normalise_viewer_url
+    from executive.recording import RecordingError, normalise_viewer_url
+    from executive.recording.viewer import check_reachable
 
     try:
-        _check_reachable(normalise_viewer_url(url))
+        check_reachable(normalise_viewer_url(url))
     except RecordingError as exc:
         return str(exc)
     except ValueError:  # urllib on a port that is not a number
