@@ -222,3 +222,12 @@ def at_standoff(arm: Any) -> dict[str, Any]:
     assert steps[-1].ok
     rec = [(0.0, arm.zero_q())] + [(float(s.insertion_mm), np.asarray(s.q)) for s in steps]
     return {"arm": arm, "record": rec}
+
+
+@pytest.fixture
+def fake_solvers(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Any:
+    """The solvers the motion skills call, replaced by small fakes (:mod:`tests.support.motion`)."""
+    from tests.support.motion import install_fake_solvers
+
+    return install_fake_solvers(monkeypatch, tmp_path)
+

@@ -160,7 +160,7 @@ def test_skill_and_cli_take_a_blend_target(world, arm: Arm, tmp_path: Path, caps
     from executive.cli import main as cli_main
     from skills.world import DEFAULT_WORLD
     from tests.support.fakes import FakeEvents, InlineExecutor
-    from tests.test_planning_cli import _skill
+    from tests.support.skill_env import plan_path_skill as _skill
 
     sk = _skill(target=NOTCH + " for=blend", check_follow=False)
     ev = FakeEvents()

@@ -14,6 +14,7 @@ from executive.cli import main as cli_main
 from skills.models.arm import Arm
 from skills.world import DEFAULT_WORLD, load_world
 from tests.support.fakes import FakeEvents, InlineExecutor
+from tests.support.skill_env import plan_path_skill
 
 WORLD = str(DEFAULT_WORLD)
 
@@ -61,17 +62,9 @@ def test_cli_bad_world_file_exits_2(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert rc == 2 and "w.yaml" in err and "annulus" in err
 
 
-def _skill(**params):  # noqa: ANN003, ANN202
-    import skills.behaviours.plan_path  # noqa: F401  (registers the skill)
-    from skills.behaviours.registry import _REGISTRY
-
-    cls = _REGISTRY["plan_path"].cls
-    return cls("plan", **params)
-
-
 def test_skill_writes_the_planned_path_to_the_blackboard() -> None:
     arm, world = Arm.default(), load_world()
-    sk = _skill(target="blade=ipc_r1/01 span=60%", check_follow=False)
+    sk = plan_path_skill(target="blade=ipc_r1/01 span=60%", check_follow=False)
     ev = FakeEvents()
     with ThreadPoolExecutor(max_workers=1) as pool:
         sk.setup(arm=arm, world=world, events=ev, executor=pool)
@@ -96,7 +89,7 @@ def test_skill_writes_the_planned_path_to_the_blackboard() -> None:
 
 def test_skill_fails_with_the_planner_reason_and_writes_nothing() -> None:
     arm, world = Arm.default(), load_world()
-    sk = _skill(target="blade=ipc_r2/06 span=50%", check_follow=False, path_key="p2")
+    sk = plan_path_skill(target="blade=ipc_r2/06 span=50%", check_follow=False, path_key="p2")
     sk.setup(arm=arm, world=world, events=FakeEvents(), executor=InlineExecutor())
     sk.tick_once()
     assert sk.status == py_trees.common.Status.FAILURE
@@ -105,14 +98,14 @@ def test_skill_fails_with_the_planner_reason_and_writes_nothing() -> None:
 
 
 def test_skill_without_a_world_fails_saying_so() -> None:
-    sk = _skill(target="blade=ipc_r1/01 span=60%")
+    sk = plan_path_skill(target="blade=ipc_r1/01 span=60%")
     sk.setup(arm=Arm.default(), world=None, events=FakeEvents(), executor=InlineExecutor())
     sk.tick_once()
     assert sk.status == py_trees.common.Status.FAILURE and "world" in sk.failure_reason
 
 
 def test_skill_bad_target_fails_without_raising() -> None:
-    sk = _skill(target="blade=nowhere/00 span=0.5", check_follow=False)
+    sk = plan_path_skill(target="blade=nowhere/00 span=0.5", check_follow=False)
     sk.setup(arm=Arm.default(), world=load_world(), events=FakeEvents(), executor=InlineExecutor())
     sk.tick_once()
     assert sk.status == py_trees.common.Status.FAILURE and "bad target" in sk.failure_reason

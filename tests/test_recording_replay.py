@@ -14,7 +14,7 @@ import pytest
 
 from executive.commands import replay_cmd as replay
 from skills.models.arm import Arm
-from tests.test_recording import run_fake_mission
+from tests.support.recording_run import run_fake_mission
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,8 @@ from skills.behaviours.motion import FEED_KEY
 from skills.behaviours.tip_follow import TipFollow
 from skills.models.arm import Arm
 from tests.support.fakes import tick_tree
-from tests.test_skill_motion import _bb, _env, fake_solvers  # noqa: F401 - the fixture
+from tests.support.motion import motion_bb as _bb
+from tests.support.motion import motion_env as _env
 
 S = py_trees.common.Status
 
@@ -30,7 +31,7 @@ def _spline_free_paths(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(paths, "path_from_points", lambda pts, source="": types.SimpleNamespace(dense_mm=np.asarray(pts)), raising=False)
 
 
-def test_follows_the_planned_path_on_the_blackboard(arm: Arm, fake_solvers: types.SimpleNamespace, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: F811
+def test_follows_the_planned_path_on_the_blackboard(arm: Arm, fake_solvers: types.SimpleNamespace, monkeypatch: pytest.MonkeyPatch) -> None:
     _spline_free_paths(monkeypatch)
     x = np.linspace(0.0, 30.0, 151)
     _put("planned_path", {"points_mm": np.column_stack([x, np.zeros_like(x), np.zeros_like(x)]), "length_mm": 30.0})
@@ -42,7 +43,7 @@ def test_follows_the_planned_path_on_the_blackboard(arm: Arm, fake_solvers: type
     assert _bb().get(FEED_KEY) == pytest.approx(30.0)
 
 
-def test_fails_clearly_without_a_planned_path(arm: Arm, fake_solvers: types.SimpleNamespace, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: F811
+def test_fails_clearly_without_a_planned_path(arm: Arm, fake_solvers: types.SimpleNamespace, monkeypatch: pytest.MonkeyPatch) -> None:
     _spline_free_paths(monkeypatch)
     link, clock, _ev, kw = _env(arm)
     t = TipFollow("nav", path_key="planned_path")
@@ -52,7 +53,7 @@ def test_fails_clearly_without_a_planned_path(arm: Arm, fake_solvers: types.Simp
     assert not link.setpoints
 
 
-def test_path_key_and_path_file_together_are_refused(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:  # noqa: F811
+def test_path_key_and_path_file_together_are_refused(arm: Arm, fake_solvers: types.SimpleNamespace) -> None:
     link, clock, _ev, kw = _env(arm)
     t = TipFollow("nav", path_key="planned_path", path_file="p_40.yaml")
     t.setup(**kw)

@@ -17,16 +17,6 @@ from tests.support import REPO
 
 TESTS = REPO / "tests"
 
-#: test modules that still import another test module: both ends are being changed on other
-#: branches right now (issue 18), so the helper moves to tests/support there. Remove a line when
-#: its import is gone; the test below fails on a new one and on a line that no longer applies.
-KNOWN_CROSS_IMPORTS = {
-    ("tests/test_recording_replay.py", "tests.test_recording"),  # run_fake_mission
-    ("tests/test_planning_blend.py", "tests.test_planning_cli"),  # _skill
-    ("tests/test_skill_tip_follow_planned.py", "tests.test_skill_motion"),  # _bb, _env, the fake_solvers fixture
-}
-
-
 def _imports(path: Path) -> set[str]:
     out: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
@@ -48,10 +38,7 @@ def test_no_test_module_imports_another_test_module_or_the_conftest() -> None:
             last = mod.split(".")[-1]
             if mod.startswith("tests.") and (last.startswith("test_") or last == "conftest"):
                 found.add((_rel(path), mod))
-    new = found - KNOWN_CROSS_IMPORTS
-    assert not new, f"move the helpers these import into tests/support (fixtures into tests/conftest.py): {sorted(new)}"
-    stale = KNOWN_CROSS_IMPORTS - found
-    assert not stale, f"these imports are gone: remove them from KNOWN_CROSS_IMPORTS: {sorted(stale)}"
+    assert not found, f"move the helpers these import into tests/support (fixtures into tests/conftest.py): {sorted(found)}"
 
 
 def test_bench_imports_only_tests_support() -> None:

@@ -3,6 +3,8 @@ a stand-off pose with a defect record in front of it, a camera frame."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import py_trees
 
@@ -65,3 +67,12 @@ def pose_and_defect(arm: Arm, depth: float = 0.4) -> tuple[np.ndarray, float, di
         "span_length_mm": 130.0,
     }
     return q, feed, d
+
+
+def plan_path_skill(**params: object) -> Any:
+    """A ``plan_path`` skill built from the registry with these parameters."""
+    import skills.behaviours.plan_path  # noqa: F401  (registers the skill)
+    from skills.behaviours.registry import _REGISTRY
+
+    return _REGISTRY["plan_path"].cls("plan", **params)
+
