@@ -21,6 +21,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from skills.pack.link import TickLinkLike
+
 __all__ = ["SafetyLimits", "SafetyMonitor"]
 
 
@@ -58,7 +60,7 @@ class SafetyMonitor:
         self.lockstep = lockstep
         self.factor = factor if factor > 0 else 1.0
 
-    def check(self, link: Any) -> str | None:
+    def check(self, link: TickLinkLike) -> str | None:
         """The reason to stop now, or None if all is well."""
         if not link.alive():
             return "pack gone: its liveliness token disappeared (process died or network lost)"
@@ -66,7 +68,7 @@ class SafetyMonitor:
         if t is None:
             return "no telemetry from the pack"
         if t.state == "estop":
-            why = [r for r in (getattr(t, "estop_reason", ""), *t.faults) if r]
+            why = [r for r in (t.estop_reason, *t.faults) if r]
             return "e-stop: " + ("; ".join(why) if why else "the pack is e-stopped (no reason given)")
         if t.state == "fault":
             return "pack fault: " + ("; ".join(t.faults) if t.faults else "the pack reports a fault")
@@ -75,8 +77,7 @@ class SafetyMonitor:
             i = max(range(len(t.tension_n)), key=lambda k: t.tension_n[k])
             if t.tension_n[i] > lim:
                 return f"tension over limit: cable {i} at {t.tension_n[i]:.1f} N (limit {lim:g} N)"
-        lag_fn = getattr(link, "telemetry_lag", None)
-        lag = lag_fn(self.lockstep) if lag_fn is not None else None
+        lag = link.telemetry_lag(self.lockstep)
         if lag is not None:
             if self.lockstep:
                 if lag > self.limits.stale_after_s:
@@ -87,8 +88,7 @@ class SafetyMonitor:
                 if lag > self.limits.stale_after_s:
                     return f"telemetry stale: the newest frame is {lag * 1000:.0f} ms of sim time old while the link is up"
             else:
-                sim_fn = getattr(link, "telemetry_sim_lag", None)
-                sim_lag = sim_fn() if sim_fn is not None else None
+                sim_lag = link.telemetry_sim_lag()
                 if sim_lag is not None and sim_lag > self.limits.stale_after_s:
                     return f"telemetry stale: the pack's clock is {sim_lag * 1000:.0f} ms ahead of its newest frame while the link is up"
                 thr = max(self.limits.stale_after_s / self.factor, self.limits.min_stale_wall_s)

@@ -28,6 +28,7 @@ from hw_sim.as_built import AsBuilt
 from hw_sim.motors import DRUM, STALL_TIME_S, Motors, Spindle
 from skills.models.arm import Arm
 from skills.pack import protocol as P
+from skills.world.clearance import ClearanceResult
 
 __all__ = ["PackSim", "FAULT_KINDS"]
 
@@ -544,18 +545,6 @@ def _fault_key(reason: str) -> str:
     return " ".join(reason.split()[:3])
 
 
-def _contact_strings(res: Any) -> list[str]:
-    """Contacts from the environment's clearance result, as 'section N: surface' strings."""
-    contacts = getattr(res, "contacts", res)
-    if contacts is None:
-        return []
-    out = []
-    for c in contacts:
-        if hasattr(c, "section") and hasattr(c, "surface"):
-            d = getattr(c, "distance_mm", None)
-            out.append(f"section {c.section}: {c.surface}" + (f" ({d:.2f} mm)" if d is not None else ""))
-        elif isinstance(c, tuple | list) and len(c) >= 2:
-            out.append(f"section {c[0]}: {c[1]}")
-        else:
-            out.append(str(c))
-    return out
+def _contact_strings(res: ClearanceResult) -> list[str]:
+    """Contacts from the environment's clearance check, as 'section N: surface (d mm)' strings."""
+    return [f"section {c.section}: {c.surface} ({c.distance_mm:.2f} mm)" for c in res.contacts]

@@ -23,6 +23,7 @@ from hw_sim.sim import PackSim
 from skills.models.arm import Arm
 from skills.pack import netconfig as nc
 from skills.pack import protocol as P
+from skills.world.clearance import ClearanceResult, Contact
 from tests.support.packproc import wait_alive
 from tests.support.ports import free_port
 
@@ -55,8 +56,10 @@ class FakeEnv:
     def step(self, tcp_pose: np.ndarray, spindle_rpm: float, dt_s: float) -> None:
         self.steps.append((spindle_rpm, dt_s))
 
-    def clearance(self, backbone_mm: np.ndarray) -> list[tuple[int, str]]:
-        return [(11, "row1/03")] if any(rpm > 0 for rpm, _dt in self.steps) else []
+    def clearance(self, backbone_mm: np.ndarray) -> ClearanceResult:
+        contacts = (Contact(11, "row1/03", 0.25, np.zeros(3)),) if any(rpm > 0 for rpm, _dt in self.steps) else ()
+        n = 12
+        return ClearanceResult(np.full(n, np.inf), ("",) * n, contacts, np.full(len(backbone_mm), np.nan))
 
 
 @contextmanager
@@ -108,7 +111,7 @@ def test_capture_and_material_removal_through_the_environment() -> None:
         assert sum(dt for _rpm, dt in cutting) == pytest.approx(0.1, abs=1e-9)
         truth = P.decode_truth(sub.handler.recv().payload.to_bytes())
         sub.undeclare()
-        assert truth.contacts == ["section 11: row1/03"]
+        assert truth.contacts == ["section 11: row1/03 (0.25 mm)"]
 
 
 def test_no_world_means_capture_errors() -> None:

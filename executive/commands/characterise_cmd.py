@@ -218,7 +218,7 @@ def _truth_body(link: Any) -> Any:
     import numpy as np
 
     def body() -> Any:
-        t = link.take_new_truth() if hasattr(link, "take_new_truth") else None
+        t = link.take_new_truth()
         if t is None:
             return None
         return np.asarray(t.backbone_mm, dtype=float).reshape(-1, 3)

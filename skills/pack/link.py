@@ -101,6 +101,15 @@ class TickLinkLike(PackLinkLike, Protocol):
         """The simulator's newest truth frame if one came since the last call (a real pack sends none)."""
         ...
 
+    def telemetry_lag(self, lockstep: bool) -> float | None:
+        """How far the telemetry lags, s (None before the first frame): lockstep, the pack's time minus
+        the newest frame's (sim s); otherwise the wall time since the newest frame arrived."""
+        ...
+
+    def telemetry_sim_lag(self) -> float | None:
+        """The pack's newest time (acks and frames) minus the newest frame's time, s (None before one)."""
+        ...
+
 
 @runtime_checkable
 class PipelinedLinkLike(TickLinkLike, Protocol):

@@ -239,6 +239,22 @@ class FakeLink:
             last_cmd_seq=self.seq,
         )
 
+    def telemetry_lag(self, lockstep: bool) -> float:
+        """The fake's telemetry is always the newest: no lag."""
+        return 0.0
+
+    def telemetry_sim_lag(self) -> float:
+        """No lag (see :meth:`telemetry_lag`)."""
+        return 0.0
+
+    def maybe_heartbeat(self, period_s: float = 0.1) -> None:
+        """The fake pack has no watchdog to feed."""
+        return None
+
+    def take_new_truth(self) -> None:
+        """A fake pack publishes no truth frames."""
+        return None
+
     def alive(self) -> bool:
         return self.is_alive
 

@@ -296,6 +296,9 @@ class FakeLink:
     def telemetry_lag(self, lockstep: bool) -> float:
         return self.t - self._pub_t
 
+    def telemetry_sim_lag(self) -> float:
+        return self.t - self._pub_t
+
     def setpoint(self, spools_mm: Any, drum_feed_mm: float) -> P.Ack:
         self.feed = drum_feed_mm
         return self._cmd("setpoint", drum_feed_mm)
