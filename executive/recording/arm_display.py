@@ -96,10 +96,16 @@ def joined(m: np.ndarray) -> np.ndarray:
 
 
 class TipTrace:
-    """Where the tip has been: points at least 0.5 mm apart, thinned to at most 4000."""
+    """Where the tip has been: points at least 0.5 mm apart (the whole trace thinned to at most 4000).
+
+    The recording logs each new part once (:meth:`take_new`); the blueprint shows the parts from
+    the start up to the time cursor.
+    """
 
     def __init__(self) -> None:
         self._points: list[np.ndarray] = []
+        self._new: list[np.ndarray] = []
+        self._last_taken: np.ndarray | None = None
         #: True when points were added since the trace was last logged
         self.dirty = False
 
@@ -107,7 +113,9 @@ class TipTrace:
         """Add the tips (rows, 3) that moved far enough from the last point."""
         for p in tips:
             if not self._points or float(np.linalg.norm(p - self._points[-1])) >= TRACE_MIN_STEP_MM:
-                self._points.append(np.array(p, dtype=np.float32))
+                pt = np.array(p, dtype=np.float32)
+                self._points.append(pt)
+                self._new.append(pt)
                 self.dirty = True
         if len(self._points) > TRACE_MAX_POINTS:
             self._points = self._points[::2] + ([self._points[-1]] if len(self._points) % 2 == 0 else [])
@@ -115,3 +123,12 @@ class TipTrace:
     def points(self) -> np.ndarray:
         """The trace (N, 3) mm."""
         return np.asarray(self._points)
+
+    def take_new(self) -> np.ndarray:
+        """The points added since the last call (M, 3) mm, after the last point it returned (so the parts join)."""
+        pts = ([self._last_taken] if self._last_taken is not None else []) + self._new
+        if self._new:
+            self._last_taken = self._new[-1]
+        self._new = []
+        self.dirty = False
+        return np.asarray(pts, dtype=np.float32).reshape(-1, 3)

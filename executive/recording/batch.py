@@ -8,7 +8,7 @@ the ``tick``, ``sim_time`` and ``wall_time`` timelines. The recorder decides whe
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -94,7 +94,21 @@ class TickBatch:
         del self.ticks[:-1], self.sim_ns[:-1], self.wall_ns[:-1]
 
 
-def send_batch(rec: rr.RecordingStream, batch: TickBatch, display: ArmDisplay | None, *, channel_entities: bool) -> np.ndarray | None:
+#: which rows of a section's strips to send (section index, its strips row by row) -> a mask; None: all
+SectionFilter = Callable[[int, Sequence[np.ndarray]], Sequence[bool]]
+#: the points of the true backbone to draw (all of them when None)
+TruthPoints = Callable[[np.ndarray], np.ndarray]
+
+
+def send_batch(
+    rec: rr.RecordingStream,
+    batch: TickBatch,
+    display: ArmDisplay | None,
+    *,
+    channel_entities: bool,
+    sections: SectionFilter | None = None,
+    truth_points: TruthPoints | None = None,
+) -> np.ndarray | None:
     """Send every entity's buffered rows as columns and clear them (the times stay: see ``keep_current_row``).
 
     Args:
@@ -102,6 +116,9 @@ def send_batch(rec: rr.RecordingStream, batch: TickBatch, display: ArmDisplay | 
         batch: the buffered ticks.
         display: how the arm is drawn (from ``log_static``); needed when there are shape estimates.
         channel_entities: one entity per spool and per cable instead of two entities of many series.
+        sections: which rows of each section to send (a section that has not moved since it was
+            last sent is not sent again: :meth:`executive.recording.thinning.Thinner.section_rows`).
+        truth_points: the points of each true backbone to draw (:meth:`~executive.recording.thinning.Thinner.truth_points`).
 
     Returns:
         The estimated tips (rows, 3) sent, for the tip trace; None when no estimate was buffered.
@@ -114,10 +131,10 @@ def send_batch(rec: rr.RecordingStream, batch: TickBatch, display: ArmDisplay | 
     if batch.estimates:
         if display is None:
             raise RecordingError("recording: shape estimates need the arm; call log_static() first")
-        tips = _send_estimates(rec, index, batch.estimates, display)
+        tips = _send_estimates(rec, index, batch.estimates, display, sections)
         batch.estimates.clear()
     if batch.truths:
-        _send_truth(rec, index, batch.truths, display)
+        _send_truth(rec, index, batch.truths, display, truth_points)
         batch.truths.clear()
     if batch.telemetry:
         _send_telemetry(rec, index, batch.telemetry, channel_entities)
@@ -134,24 +151,45 @@ def send_batch(rec: rr.RecordingStream, batch: TickBatch, display: ArmDisplay | 
 
 
 def _send_estimates(
-    rec: rr.RecordingStream, index: TimeIndex, estimates: list[tuple[int, ShapeEstimate]], display: ArmDisplay
+    rec: rr.RecordingStream,
+    index: TimeIndex,
+    estimates: list[tuple[int, ShapeEstimate]],
+    display: ArmDisplay,
+    sections: SectionFilter | None = None,
 ) -> np.ndarray:
     """The estimated arm: one tapered strip per section (only the part out of the guide), tip frames, tip."""
-    at = index.columns([r for r, _e in estimates])
+    rows = [r for r, _e in estimates]
+    at = index.columns(rows)
     shapes = [e for _r, e in estimates]
     shown = display.shown(shapes)
-    for k, strips in enumerate(strips_columns(display.section_strips(shapes, shown))):
-        send(rec, section_path(k), at, strips)
+    per_section = display.section_strips(shapes, shown)
+    if sections is None:
+        for k, strips in enumerate(strips_columns(per_section)):
+            send(rec, section_path(k), at, strips)
+    else:  # only the rows where the section moved
+        for k, strips in enumerate(per_section):
+            keep = sections(k, strips)
+            if any(keep):
+                send(
+                    rec,
+                    section_path(k),
+                    index.columns([r for r, m in zip(rows, keep) if m]),
+                    strips_column([s for s, m in zip(strips, keep) if m]),
+                )
     send(rec, "world/arm/frames", at, arrows_columns(*display.frame_arrows(shapes, shown)))
     tips = np.stack([np.asarray(e.backbone_mm[-1], dtype=np.float32) for e in shapes])
     send(rec, "world/arm/tip", at, points_column(tips))
     return tips
 
 
-def _send_truth(rec: rr.RecordingStream, index: TimeIndex, truths: list[TruthRow], display: ArmDisplay | None) -> None:
+def _send_truth(
+    rec: rr.RecordingStream, index: TimeIndex, truths: list[TruthRow], display: ArmDisplay | None, points: TruthPoints | None = None
+) -> None:
     """The simulator's true backbone (the part out of the guide when the arm is known) and tip."""
     at = index.columns([t.row for t in truths])
     strips = [t.backbone_mm if display is None else display.truth_strip(t.backbone_mm, t.behind_mm) for t in truths]
+    if points is not None:
+        strips = [points(s) for s in strips]
     send(rec, "world/truth/backbone", at, strips_column(strips))
     send(rec, "world/truth/tip", at, points_column(np.stack([t.tip_mm for t in truths])))
 

@@ -5,8 +5,10 @@ It owns the Rerun stream and its sinks, the public ``log_*`` API the tick loop c
 buffer of ticks not yet sent (:class:`executive.recording.batch.TickBatch`), and when they go
 out: every ``flush_interval_s`` of wall time (0.1 s), from ``begin_tick`` or from a watchdog
 thread when the loop stops ticking, followed by a flush of the file so a run killed by SIGKILL
-leaves every tick up to :attr:`Recorder.last_flushed_tick`. ``docs/recording.md`` says what
-every entity holds and what it costs.
+leaves every tick up to :attr:`Recorder.last_flushed_tick`. What it keeps of the per-tick data
+is its :class:`~executive.recording.thinning.RecordPolicy` (every tick, or what changes:
+:mod:`executive.recording.thinning`). ``docs/recording.md`` says what every entity holds and
+what it costs.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ from executive.recording.blueprint import DEFAULT_CAMERAS, default_blueprint
 from executive.recording.columns import scalars_column, send
 from executive.recording.entities import APPLICATION_ID, LEVELS, RecordingError, clean_name
 from executive.recording.scene import PLAN_PALETTE, TRACE_RGB, log_frame_and_series, log_plan_points, log_static_scene
-from executive.recording.treeview import tree_markdown
+from executive.recording.thinning import FULL, RecordPolicy, Thinner
+from executive.recording.treeview import TreeGraph, tree_markdown
 from executive.recording.viewer import check_reachable, normalise_viewer_url, start_viewer
 from skills.models.arm import Arm
 from skills.models.insertion import ShapeEstimate, SpoolShapeEstimator
@@ -53,6 +56,12 @@ class Recorder:
         channel_entities: one entity per spool and per cable (``pack/spool_07/position``,
             ``pack/cable_13/tension``) instead of ``pack/spools/position`` (24 series) and
             ``pack/cables/tension`` (48 series); 72 more chunks per flush (see docs/recording.md).
+        policy: what to keep of the per-tick data (default every tick; ``onwing run`` records
+            :data:`~executive.recording.thinning.DEFAULT`, what changes).
+        tree_paths: the mission tree's node paths, parents first, when known before the run:
+            the default layout then fits the tree's graph view to it from the start (otherwise
+            the layout is sent again when the tree is first logged, which a viewer opening the
+            file may not use).
 
     Raises:
         RecordingError: the file cannot be written, the viewer cannot be started or reached.
@@ -68,6 +77,8 @@ class Recorder:
         cameras: Sequence[str] = DEFAULT_CAMERAS,
         flush_interval_s: float = FLUSH_INTERVAL_S,
         channel_entities: bool = False,
+        policy: RecordPolicy = FULL,
+        tree_paths: Sequence[str] = (),
     ) -> None:
         if not 0.0 < flush_interval_s <= FLUSH_INTERVAL_S:
             raise ValueError(f"flush_interval_s = {flush_interval_s} out of range (0, {FLUSH_INTERVAL_S}] s")
@@ -82,7 +93,11 @@ class Recorder:
         self.flush_interval_s = float(flush_interval_s)
         self._cameras = list(dict.fromkeys(str(c) for c in cameras))
         self.channel_entities = bool(channel_entities)
+        self.policy = policy
+        self._thinner = Thinner(policy)
         self._lock = threading.RLock()
+        self._graph: TreeGraph | None = TreeGraph(list(tree_paths)) if tree_paths else None
+        self._graph_logged = False
         # Rerun's own batcher pushes whatever is logged directly (events, images) at least every 50 ms
         batcher = rr.ChunkBatcherConfig(flush_tick=0.05)
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=True, batcher_config=batcher)
@@ -120,6 +135,8 @@ class Recorder:
         self._tree_nodes: dict[str, str] = {}
         self._tree_active: list[str] = []
         self._bb: dict[str, str] = {}
+        self._bb_logged_ns: dict[str, int] = {}  # when each entry was last logged (mission time, ns)
+        self._bb_waiting: dict[str, str] = {}  # changes not logged yet (the policy's blackboard_every_s)
         self._pack_state: str | None = None
         self._pack_faults: set[str] = set()
         self._plan_colors: dict[str, tuple[int, int, int]] = {}
@@ -146,7 +163,10 @@ class Recorder:
             self.path.unlink(missing_ok=True)  # no half-made recording left behind
             raise
         self._network = len(sinks) > 1
-        self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(self._cameras, channel_entities=self.channel_entities))
+        bounds = self._graph.bounds if self._graph is not None else None
+        self.rec.set_sinks(
+            *sinks, default_blueprint=default_blueprint(self._cameras, channel_entities=self.channel_entities, tree_bounds=bounds)
+        )
 
     def __enter__(self) -> Recorder:
         return self
@@ -294,7 +314,7 @@ class Recorder:
             changes = [(p, str(st)) for p, st in nodes.items() if known.get(p) != str(st)]
             active = list(active_path)
             bb = [(k, str(v)) for k, v in blackboard_changes.items() if self._bb.get(k) != str(v)]
-            if not changes and active == self._tree_active and not bb:
+            if not changes and active == self._tree_active and not bb and not self._bb_waiting:
                 return
             self._set_times()
             for path, status in changes:
@@ -304,13 +324,45 @@ class Recorder:
             if changes or active != self._tree_active:
                 self._tree_active = active
                 self.rec.log("tree/status", rr.TextDocument(tree_markdown(known, active), media_type=rr.MediaType.MARKDOWN))
-            row = self._batch.current_row
-            for key, text in bb:
-                self._bb[key] = text
-                if row >= 0:  # buffered with the tick's other data (one chunk per flush, not one log call each)
-                    self._batch.blackboard.append((row, f"{key} = {text}"))
-                else:
-                    self.rec.log("tree/blackboard", rr.TextLog(f"{key} = {text}", level="DEBUG"))
+                self._log_graph(known, active)
+            self._log_blackboard(bb, transition=bool(changes))
+
+    def _log_graph(self, nodes: Mapping[str, str], active: Sequence[str]) -> None:
+        """``tree/graph``: the tree's nodes laid out as a tree (static edges), coloured by status now."""
+        if self._graph is None or not self._graph.covers(nodes):
+            known = self._graph is not None
+            self._graph, self._graph_logged = TreeGraph(list(nodes)), False
+            if known:  # a tree other than the one given: fit the view to it
+                self._send_blueprint()
+        if not self._graph_logged:
+            self.rec.log("tree/graph", self._graph.edges(), static=True)
+            self._graph_logged = True
+        self.rec.log("tree/graph", self._graph.nodes(nodes, active))
+
+    def _log_blackboard(self, bb: Sequence[tuple[str, str]], transition: bool) -> None:
+        """``tree/blackboard``: ``key = value`` for each change, each entry at most every ``blackboard_every_s``
+        (its newest value waits; a tree transition logs every waiting one)."""
+        every_ns = int(self.policy.blackboard_every_s * 1e9)
+        due: list[tuple[str, str]] = []
+        for key, text in bb:
+            self._bb[key] = text
+            last = self._bb_logged_ns.get(key)
+            if every_ns > 0 and not transition and last is not None and self._sim_ns - last < every_ns:
+                self._bb_waiting[key] = text
+            else:
+                self._bb_waiting.pop(key, None)
+                due.append((key, text))
+        for key, text in list(self._bb_waiting.items()):
+            if transition or self._sim_ns - self._bb_logged_ns.get(key, 0) >= every_ns:
+                del self._bb_waiting[key]
+                due.append((key, text))
+        row = self._batch.current_row
+        for key, text in due:
+            self._bb_logged_ns[key] = self._sim_ns
+            if row >= 0:  # buffered with the tick's other data (one chunk per flush, not one log call each)
+                self._batch.blackboard.append((row, f"{key} = {text}"))
+            else:
+                self.rec.log("tree/blackboard", rr.TextLog(f"{key} = {text}", level="DEBUG"))
 
     # -------------------------------------------------------------- EventSinkLike
     def event(self, level: str, text: str) -> None:
@@ -348,11 +400,16 @@ class Recorder:
             )
             self.rec.log(f"{base}/image", rr.Image(pixels, color_model="L"))
             self.images_logged[cam] = self.images_logged.get(cam, 0) + 1
+            self._thinner.note_capture(self._sim_ns)
             if cam not in self._cameras:
                 self._cameras.append(cam)
-                self.rec.send_blueprint(
-                    default_blueprint(self._cameras, channel_entities=self.channel_entities), make_active=False, make_default=True
-                )
+                self._send_blueprint()
+
+    def _send_blueprint(self) -> None:
+        """The default layout again, for the cameras and the tree known now."""
+        bounds = self._graph.bounds if self._graph is not None else None
+        bp = default_blueprint(self._cameras, channel_entities=self.channel_entities, tree_bounds=bounds)
+        self.rec.send_blueprint(bp, make_active=True, make_default=True)
 
     def points(self, name: str, points_mm: np.ndarray, *, static: bool = False) -> None:
         """A named polyline / point set in the base frame -> ``world/plan/<name>`` (a plan, a cutter path, a profile)."""
@@ -428,6 +485,8 @@ class Recorder:
         with self._lock:
             if self._closed:
                 return
+            if self._bb_waiting:
+                self._log_blackboard([], transition=True)  # the newest value of every entry that waited
             self._send_buffered()
             if self._flush_sinks(final=True):
                 self.last_flushed_tick = self._sent_tick
@@ -494,18 +553,45 @@ class Recorder:
         batch = self._batch
         if not batch.ticks or not (self._has_buffered() or batch.auto_pending):
             return
+        self._thin(batch)
         self._estimate_pending(between_ticks)
-        tips = send_batch(self.rec, batch, self._display, channel_entities=self.channel_entities)
+        thin = not self.policy.every_tick
+        tips = send_batch(
+            self.rec,
+            batch,
+            self._display,
+            channel_entities=self.channel_entities,
+            sections=self._thinner.section_rows if thin else None,
+            truth_points=self._thinner.truth_points if thin else None,
+        )
         if tips is not None:
             self._trace.extend(tips)
         if self._trace.dirty:
-            self._set_times()
-            self.rec.log("world/arm/tip_trace", rr.LineStrips3D([self._trace.points()], radii=0.3, colors=[TRACE_RGB]))
-            self._trace.dirty = False
+            # only the new part, joined to the last: the blueprint shows the trace from the start up to the cursor
+            new = self._trace.take_new()
+            if len(new) >= 2:
+                self._set_times()
+                self.rec.log("world/arm/tip_trace", rr.LineStrips3D([new], radii=0.3, colors=[TRACE_RGB]))
         # every tick before the current one is complete; the current one is too when the flush
         # comes from begin_tick (before the next tick's row) rather than from the watchdog
         self._sent_tick = batch.ticks[-1] if between_ticks else batch.ticks[-1] - 1
         batch.keep_current_row()
+
+    def _thin(self, batch: TickBatch) -> None:
+        """Drop the buffered rows the policy does not keep (before any shape is estimated for them)."""
+        if self.policy.every_tick:
+            return
+        arm_keep, scalar_keep = self._thinner.telemetry(batch.telemetry, batch.sim_ns)
+        no_arm = {t.row for t, k in zip(batch.telemetry, arm_keep) if not k}
+        rpm_at = {t.row: float(t.spindle_rpm) for t in batch.telemetry}
+        batch.telemetry = [t for t, k in zip(batch.telemetry, scalar_keep) if k]
+        if no_arm:
+            batch.auto_pending = [a for a in batch.auto_pending if a[0] not in no_arm]
+            batch.estimates = [e for e in batch.estimates if e[0] not in no_arm]
+        arm_rows = {a[0] for a in batch.auto_pending} | {e[0] for e in batch.estimates}
+        if batch.truths:
+            keep = self._thinner.truth(batch.truths, batch.sim_ns, arm_rows, rpm_at)
+            batch.truths = [t for t, k in zip(batch.truths, keep) if k]
 
     def _estimate_pending(self, between_ticks: bool) -> None:
         """Estimate the shape of each buffered telemetry row that no ``log_estimate`` gave a shape."""
