@@ -9,7 +9,7 @@ import numpy as np
 import py_trees
 
 from skills.behaviours.motion import Report, SteppedMotionSkill, StepResult
-from skills.behaviours.registry import Param, register
+from skills.behaviours.registry import Limit, Param, Result, register
 from skills.behaviours.tip_follow import make_follower
 from skills.models import blendplan as bp
 from skills.models.arm import Arm
@@ -87,6 +87,15 @@ def envelope_depth_mm(centres_uv: np.ndarray, radius_mm: float, u_mm: np.ndarray
     return np.clip(reach.max(axis=1), 0.0, None)
 
 
+#: the engine manual's limits a blend is checked against (the blend's parameters)
+BLEND_LIMITS = (
+    Limit("depth_mm", "<=", "limit_depth_mm", "blend depth"),
+    Limit("length_mm", "<=", "limit_length_mm", "blend length"),
+    Limit("span_position", ">=", "limit_span_min", "blend position along the span"),
+    Limit("span_position", "<=", "limit_span_max", "blend position along the span"),
+)
+
+
 @register(
     "blend",
     params=(
@@ -152,6 +161,34 @@ def envelope_depth_mm(centres_uv: np.ndarray, radius_mm: float, u_mm: np.ndarray
     reads=("{defect_key}",),
     writes=("blend_plan", "blend_result", "spindle_rpm", "q_cmd", "feed_cmd_mm", "insertion_record"),
     example={"blend": {"ratio": 6, "limit_depth_mm": 1.5, "limit_length_mm": 12.0}},
+    results=(
+        Result(
+            "blend_result",
+            "blend",
+            "R {radius_mm:.2f} mm, {depth_mm:.2f} mm deep, {length_mm:.2f} mm long, {passes_done} passes at {span_position:.0%} of the span",
+            (
+                "radius_mm",
+                "depth_mm",
+                "length_mm",
+                "ratio",
+                "span_position",
+                "n_passes",
+                "passes_done",
+                "cutter_diameter_mm",
+                "predicted_error_mm",
+                "max_ik_error_mm",
+            ),
+            limits=BLEND_LIMITS,
+        ),
+        Result(
+            "blend_plan",
+            "blend planned",
+            "R {radius_mm:.2f} mm, {depth_mm:.2f} mm deep, {length_mm:.2f} mm long in {n_passes} passes at {span_position:.0%} of the span; not made",
+            ("radius_mm", "depth_mm", "length_mm", "ratio", "span_position", "n_passes", "cutter_diameter_mm"),
+            limits=BLEND_LIMITS,
+            unless="blend_result",
+        ),
+    ),
 )
 class Blend(SteppedMotionSkill):
     """Plan and machine a circular stress-relief blend over the measured defect.

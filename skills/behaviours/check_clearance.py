@@ -9,7 +9,7 @@ import py_trees
 
 from skills.behaviours.base import Skill
 from skills.behaviours.motion import FEED_KEY, Q_KEY, ClearanceGuard, clearance_guard
-from skills.behaviours.registry import Param, register
+from skills.behaviours.registry import Limit, Param, Result, register
 
 __all__ = ["CheckClearance"]
 
@@ -29,6 +29,15 @@ __all__ = ["CheckClearance"]
     ),
     writes=("clearance_mm",),
     example={"check_clearance": {"min_mm": 1.0}},
+    results=(
+        Result(
+            "clearance_mm",
+            "clearance",
+            "{clearance_mm:.2f} mm between the arm and the engine",
+            ("clearance_mm",),
+            limits=(Limit("clearance_mm", ">=", "min_mm", "clearance to the engine"),),
+        ),
+    ),
 )
 class CheckClearance(Skill):
     """Succeed when every exposed section of the arm, as commanded, is at least ``min_mm`` from the engine.

@@ -10,7 +10,7 @@ import py_trees
 
 from skills.behaviours.motion import StepResult, clearance_guard
 from skills.behaviours.registry import Param, register
-from skills.behaviours.tip_follow import HEADING_KEY, NAVIGATION_GUARDS, TipFollow, make_follower
+from skills.behaviours.tip_follow import HEADING_KEY, NAVIGATION_GUARDS, NAVIGATION_RESULT, TipFollow, make_follower
 
 __all__ = ["Endoscope", "NUDGE_KEY", "apply_nudge"]
 
@@ -61,6 +61,7 @@ def apply_nudge(heading: np.ndarray, yaw_rad: float, pitch_rad: float) -> np.nda
     reads=("endoscope_nudge",),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation", "endoscope_heading", "endoscope_nudge"),
     example={"endoscope": {"length_mm": 200.0, "advance_mm": 10.0}},
+    results=(NAVIGATION_RESULT,),
 )
 class Endoscope(TipFollow):
     """Endoscope mode: advance straight along a heading the operator steers with remote nudges.

@@ -11,7 +11,7 @@ import py_trees
 
 from skills.behaviours.base import Skill
 from skills.behaviours.motion import FEED_KEY, Q_KEY, Report
-from skills.behaviours.registry import Param, register
+from skills.behaviours.registry import Limit, Param, Result, register
 from skills.models.arm import Arm
 from skills.models.insertion import tcp_pose_base
 from skills.pack.link import LinkError, PackLinkLike
@@ -95,6 +95,15 @@ def defect_record(d: Defect) -> dict[str, Any]:
     ),
     writes=("{defect_key}", "defect_found"),
     example={"inspect": {"max_uncertainty_mm": 0.05}},
+    results=(
+        Result(
+            "{defect_key}",
+            "defect",
+            "notch on {blade} at {span_position:.0%} of the span, {depth_mm:.2f} ± {uncertainty_mm:.2f} mm deep, {length_mm:.2f} mm long",
+            ("blade", "span_position", "depth_mm", "length_mm", "uncertainty_mm", "shape", "standoff_mm", "feed_mm"),
+            limits=(Limit("uncertainty_mm", "<=", "max_uncertainty_mm", "measurement uncertainty"),),
+        ),
+    ),
 )
 class Inspect(Skill):
     """Capture the stereo pair at the tip's stand-off and measure the leading-edge defect.

@@ -10,7 +10,7 @@ import py_trees
 
 from skills.behaviours.base import Skill
 from skills.behaviours.motion import Report
-from skills.behaviours.registry import Param, register
+from skills.behaviours.registry import Param, Result, register
 from skills.planning import PlanOptions, PlanResult, parse_target, plan_path
 
 __all__ = ["PlanPath", "PLANNED_PATH_KEY"]
@@ -53,6 +53,14 @@ PLANNED_PATH_KEY = "planned_path"
     ),
     writes=("{path_key}",),
     example={"plan_path": {"target": "blade=ipc_r1/00 look=notch", "clearance_mm": 2.0}},
+    results=(
+        Result(
+            "{path_key}",
+            "path",
+            "{length_mm:.0f} mm to {target}, body clearance {min_clearance_mm:.2f} mm beyond the arm's radius",
+            ("length_mm", "target", "report.min_clearance_mm", "report.max_drift_mm"),
+        ),
+    ),
 )
 class PlanPath(Skill):
     """Plan a path from the guide exit to a target through the engine model.

@@ -8,16 +8,35 @@ skills or their parameters.
 
 A blackboard name written as ``"{param}"`` means "the value of that parameter", so a
 mission can rename an entry (``inspect`` writes ``{defect_key}``, default ``defect``).
+
+A skill also declares how the entries it writes read as the run's results (:class:`Result`):
+a line in words for the operator, the fields scripts get (``onwing run --json``) and the
+limits each field is checked against (a parameter of the skill). The run's summary and its
+report print only what is declared here, never a blackboard value's repr.
 """
 
 from __future__ import annotations
 
 import importlib
+import math
+import string
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Param", "SkillSpec", "register", "get", "all_skills", "REQUIRED", "resolve_keys"]
+__all__ = [
+    "Param",
+    "Result",
+    "Limit",
+    "SkillSpec",
+    "register",
+    "get",
+    "all_skills",
+    "REQUIRED",
+    "resolve_keys",
+    "result_fields",
+    "result_text",
+]
 
 
 class _Required:
@@ -62,6 +81,58 @@ class Param:
 
 
 @dataclass(frozen=True)
+class Limit:
+    """A result field checked against the skill parameter that holds its limit.
+
+    Attributes:
+        field: the result's field (``depth_mm``).
+        op: ``"<="`` (the field may not exceed the limit) or ``">="`` (may not fall below it).
+        param: the skill's parameter holding the limit (``limit_depth_mm``); a parameter left
+            unset (None) is no limit.
+        what: what is limited, in words (``blend depth``).
+    """
+
+    field: str
+    op: str
+    param: str
+    what: str
+
+    def holds(self, value: float, limit: float) -> bool:
+        """True when ``value`` is within ``limit``."""
+        return value <= limit if self.op == "<=" else value >= limit
+
+
+@dataclass(frozen=True)
+class Result:
+    """How a blackboard entry a skill writes reads as one of the run's results.
+
+    Attributes:
+        key: the entry (``"{param}"``: the value of that parameter, as in ``writes``).
+        label: the result's name in the summary and the report (``defect``).
+        text: the line in words, a ``str.format`` template over the fields
+            (``"{depth_mm:.2f} mm deep"``); a missing or non-finite value reads ``n/a``.
+        fields: the entry's fields given to scripts and the report, units in their names. A
+            mapping entry gives ``entry[name]``; ``a.b`` reads ``entry[a][b]`` and is named
+            ``b``; an entry that is a plain number, string or bool is its own field, named as
+            the entry's key.
+        limits: the fields checked against the skill's parameters.
+        unless: the result is not shown when this entry holds a value (a later result
+            supersedes it: the blend made supersedes the blend planned).
+    """
+
+    key: str
+    label: str
+    text: str
+    fields: tuple[str, ...]
+    limits: tuple[Limit, ...] = ()
+    unless: str = ""
+
+    def field_names(self) -> tuple[str, ...]:
+        """The fields' names (the last part of a dotted field)."""
+        return tuple(f.rsplit(".", 1)[-1] for f in self.fields)
+
+
+@dataclass(frozen=True)
 class SkillSpec:
     """What the registry knows about one skill."""
 
@@ -72,6 +143,7 @@ class SkillSpec:
     reads: tuple[str, ...] = ()
     writes: tuple[str, ...] = ()
     example: Mapping[str, Any] = field(default_factory=dict)
+    results: tuple[Result, ...] = ()
 
     def param(self, name: str) -> Param | None:
         """The parameter called ``name``, or None."""
@@ -88,18 +160,28 @@ def register(
     reads: tuple[str, ...] = (),
     writes: tuple[str, ...] = (),
     example: Mapping[str, Any] | None = None,
+    results: tuple[Result, ...] = (),
 ) -> Callable[[type], type]:
     """Class decorator: register a skill under its mission-file ``name``.
 
     The class docstring's first paragraph becomes the skill's doc.
+
+    Raises:
+        ValueError: the name is taken by another class, or a result is declared wrongly (its
+            entry not among ``writes``, its text naming a field it does not declare, a limit on
+            an undeclared field or parameter).
     """
 
     def deco(cls: type) -> type:
         if name in _REGISTRY and _REGISTRY[name].cls is not cls:
             raise ValueError(f"skill {name!r} is registered twice ({_REGISTRY[name].cls.__name__}, {cls.__name__})")
+        for res in results:
+            _check_result(name, res, params, writes)
         doc = (cls.__doc__ or "").strip().split("\n\n")[0]
         doc = " ".join(line.strip() for line in doc.splitlines())
-        spec = SkillSpec(name=name, cls=cls, doc=doc, params=params, reads=reads, writes=writes, example=dict(example or {}))
+        spec = SkillSpec(
+            name=name, cls=cls, doc=doc, params=params, reads=reads, writes=writes, example=dict(example or {}), results=tuple(results)
+        )
         _REGISTRY[name] = spec
         cls.spec = spec  # type: ignore[attr-defined]
         return cls
@@ -134,3 +216,68 @@ def resolve_keys(keys: tuple[str, ...], params: Mapping[str, Any], spec: SkillSp
         else:
             out.append(k)
     return out
+
+
+def _check_result(skill: str, res: Result, params: tuple[Param, ...], writes: tuple[str, ...]) -> None:
+    """Raise ValueError when ``res`` cannot be read or checked as declared."""
+    where = f"skill {skill!r}, result {res.label!r}"
+    if res.key not in writes:
+        raise ValueError(f"{where}: entry {res.key!r} is not among the skill's writes {writes}")
+    names = set(res.field_names())
+    for _lit, fname, _spec, _conv in string.Formatter().parse(res.text):
+        if fname is not None and fname not in names:
+            raise ValueError(f"{where}: the text names {{{fname}}}, which is not among its fields {sorted(names)}")
+    pnames = {p.name for p in params}
+    for lim in res.limits:
+        if lim.field not in names or lim.param not in pnames or lim.op not in ("<=", ">="):
+            raise ValueError(f"{where}: limit {lim} needs a declared field, a parameter of the skill and op '<=' or '>='")
+
+
+def _plain(v: Any) -> Any:
+    """A field's value as JSON takes it: numbers, strings, bools and None (a non-finite number is None)."""
+    if isinstance(v, bool) or v is None or isinstance(v, str):
+        return v
+    if isinstance(v, int):
+        return v
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def result_fields(res: Result, value: Any) -> dict[str, Any]:
+    """The declared fields of an entry's ``value``, JSON-ready (a field it lacks is None).
+
+    Only numbers, strings and bools come out: a field holding an array or a mapping is None.
+    """
+    out: dict[str, Any] = {}
+    for f, name in zip(res.fields, res.field_names()):
+        if isinstance(value, Mapping):
+            v: Any = value
+            for part in f.split("."):
+                v = v.get(part) if isinstance(v, Mapping) else None
+        else:
+            v = value if f == res.key else None
+        out[name] = _plain(v)
+    return out
+
+
+class _Words(string.Formatter):
+    """``str.format`` where a missing, None or non-finite value reads ``n/a``."""
+
+    def get_value(self, key: int | str, args: Any, kwargs: Any) -> Any:
+        return kwargs.get(key) if isinstance(key, str) else super().get_value(key, args, kwargs)
+
+    def format_field(self, value: Any, format_spec: str) -> str:
+        if value is None or (isinstance(value, float) and not math.isfinite(value)):
+            return "n/a"
+        try:
+            return super().format_field(value, format_spec)
+        except (TypeError, ValueError):
+            return str(value)
+
+
+def result_text(res: Result, fields: Mapping[str, Any]) -> str:
+    """The result's line in words from its fields (:func:`result_fields`)."""
+    return _Words().format(res.text, **fields)

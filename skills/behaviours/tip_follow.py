@@ -11,7 +11,7 @@ import numpy as np
 import py_trees
 
 from skills.behaviours.motion import Report, SteppedMotionSkill, StepResult, as_q, clearance_guard
-from skills.behaviours.registry import Param, register
+from skills.behaviours.registry import Limit, Param, Result, register
 from skills.models.arm import Arm
 from skills.models.drum import exit_transform
 
@@ -58,6 +58,20 @@ NAVIGATION_GUARDS: tuple[Param, ...] = (
     Param("feed_speed_mm_s", float, "drum speed (0: the drum's feed speed), mm/s", unit="mm/s", default=0.0, minimum=0.0, maximum=20.0),
 )
 
+#: how a navigation (``tip_follow``, ``endoscope``) reads as a result, checked against NAVIGATION_GUARDS
+NAVIGATION_RESULT = Result(
+    "navigation",
+    "navigation",
+    "{steps} steps to {feed_mm:.0f} mm of insertion, max drift {max_drift_mm:.2f} mm, max tip error {max_tip_error_mm:.2f} mm, "
+    "min clearance {min_clearance_mm:.1f} mm",
+    ("steps", "feed_mm", "max_drift_mm", "max_tip_error_mm", "min_clearance_mm"),
+    limits=(
+        Limit("max_drift_mm", "<=", "drift_limit_mm", "body drift from the path"),
+        Limit("max_tip_error_mm", "<=", "tip_error_limit_mm", "tip error from the path"),
+        Limit("min_clearance_mm", ">=", "clearance_mm", "clearance to the engine"),
+    ),
+)
+
 
 @register(
     "tip_follow",
@@ -78,6 +92,7 @@ NAVIGATION_GUARDS: tuple[Param, ...] = (
     reads=("{path_key}",),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation"),
     example={"tip_follow": {"path_file": "paths/trent_xwb_ipc_stage1.yaml", "drift_limit_mm": 10.0}},
+    results=(NAVIGATION_RESULT,),
 )
 class TipFollow(SteppedMotionSkill):
     """Navigate along a path file, to a final-configuration shape, or along the endoscope heading.

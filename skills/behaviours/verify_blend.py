@@ -10,7 +10,7 @@ import py_trees
 
 from skills.behaviours.inspect import capture_pair, measure
 from skills.behaviours.motion import RECORD_KEY, ReplaySkill, Report
-from skills.behaviours.registry import Param, register
+from skills.behaviours.registry import Limit, Param, Result, register
 from skills.behaviours.retract import reverse_record
 from skills.models import blendplan as bp
 from skills.pack.link import LinkError
@@ -211,6 +211,26 @@ def compare_profiles(
     reads=("blend_result", "{defect_key}"),
     writes=("blend_verified", "blend_error_mm", "blend_check", "q_cmd", "feed_cmd_mm", "insertion_record"),
     example={"verify_blend": {"max_error_mm": 0.02}},
+    results=(
+        Result(
+            "blend_check",
+            "verified",
+            "{error_mm:.3f} mm from the plan ({compared}; {resolved_fraction:.0%} of the blend's rows resolved), "
+            "measured {measured_depth_mm:.2f} mm deep, {measured_length_mm:.2f} mm long",
+            (
+                "error_mm",
+                "error_vs_plan_mm",
+                "resolved_fraction",
+                "measured_depth_mm",
+                "measured_length_mm",
+                "planned_depth_mm",
+                "planned_length_mm",
+                "uncertainty_mm",
+                "compared",
+            ),
+            limits=(Limit("error_mm", "<=", "max_error_mm", "blend against its plan"),),
+        ),
+    ),
 )
 class VerifyBlend(ReplaySkill):
     """Re-image the blended edge with the stereo pair and measure its profile against the plan.
