@@ -58,14 +58,15 @@ def test_endoscope_survey_steered_from_another_process(tmp_path: Path) -> None:
     assert nudged, "the endoscope never became active"
     assert run.returncode == 0, out  # the summary prints the tree with statuses when it fails
     assert "SUCCEEDED" in out, out
-    # the nudge reached the skill: the heading it ended with is yawed by 8 deg
-    head = next(ln for ln in out.splitlines() if "endoscope_heading" in ln)
-    assert "[1.,0.,0.]" not in head.replace(" ", ""), head
-    # the journal: the nudge accepted, the survey's 80 mm, the arm back at feed 0, spindle off
+    assert "navigation   " in out and "mm of insertion" in out, out  # the survey's result, in words
+    # the journal: the nudge accepted, the heading it ended with yawed by it, the survey's 80 mm,
+    # the arm back at feed 0, spindle off
     from executive.journal import read_journal
 
-    (jpath,) = tmp_path.glob("*.jsonl")
+    (jpath,) = tmp_path.glob("*/journal.jsonl")
     records = list(read_journal(jpath))
+    head = [r["changes"]["endoscope_heading"] for r in records if r.get("kind") == "blackboard" and "endoscope_heading" in r["changes"]]
+    assert head and "[1.,0.,0.]" not in head[-1].replace(" ", ""), head[-1:]
     assert any(r.get("kind") == "operator" and r.get("command") == "nudge" for r in records), "the nudge is not in the journal"
     outcome = next(r for r in records if r.get("kind") == "outcome")
     assert outcome["outcome"] == "succeeded", outcome

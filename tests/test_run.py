@@ -74,17 +74,50 @@ def test_run_succeeds_with_recording_journal_and_summary(tmp_path: Path) -> None
     assert code == 0, stderr + stdout
     assert "outcome   SUCCEEDED" in stdout and "defect" in stdout and "none_found" in stdout
     assert "Traceback" not in stderr
-    rrd = list(out.glob("okrun-*.rrd"))
-    jl = list(out.glob("okrun-*.jsonl"))
-    assert len(rrd) == 1 and rrd[0].stat().st_size > 0 and str(rrd[0]) in stdout
-    recs = read_journal(jl[0])
-    assert recs[-1]["kind"] == "outcome" and recs[-1]["outcome"] == "succeeded"
-    assert 0.5 <= recs[-1]["sim_time_s"] <= 0.6
+    (folder,) = out.glob("okrun-*")  # one folder per run, everything of the run in it
+    assert folder.is_dir() and {p.name for p in folder.iterdir()} >= {
+        "recording.rrd",
+        "journal.jsonl",
+        "pack.log",
+        "reach.json",
+        "index.json",
+        "report.md",
+        "report.html",
+    }
+    rrd = folder / "recording.rrd"
+    assert rrd.stat().st_size > 0 and str(rrd) in stdout and str(folder / "report.md") in stdout
+    recs = read_journal(folder / "journal.jsonl")
+    outcome = [r for r in recs if r["kind"] == "outcome"]
+    assert len(outcome) == 1 and outcome[0]["outcome"] == "succeeded"
+    assert 0.5 <= outcome[0]["sim_time_s"] <= 0.6
+    assert recs[-1]["kind"] == "results" and recs[-1]["values"] == {"defect": "none_found"}, "the results close the journal"
     sent = [r for r in recs if r["kind"] == "cmd"]
     assert [r["command"] for r in sent[-2:]] == ["spindle", "hold"] and all(r["ok"] for r in sent[-2:]), "the end is journaled"
     warnings = [r for r in recs if r["kind"] in ("warning", "error")]
     assert not warnings, f"recorder, shape estimate and pack link ran without a problem: {warnings}"
     assert not _procs_with("okrun"), "the pack process was stopped"
+
+
+def test_run_json_prints_one_object_on_stdout_and_everything_else_on_stderr(tmp_path: Path) -> None:
+    m = _mission(tmp_path, "sequence: {children: [{wait: {duration_s: 0.2}}, {set: {values: {defect: none_found, n: 3}}}]}", name="jsonrun")
+    out = tmp_path / "runs"
+    proc = _start([str(m), "--headless", "--no-record", "--json", "--out", str(out)])
+    try:
+        code, stdout, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(15)
+    assert code == 0, stderr
+    doc = json.loads(stdout)  # the whole of stdout is the one object
+    assert (doc["mission"], doc["outcome"], doc["robot_id"]) == ("jsonrun", "succeeded", "jsonrun")
+    assert doc["values"] == {"defect": "none_found", "n": 3} and doc["results"] == {} and doc["limits_met"] is True
+    (folder,) = out.glob("jsonrun-*")
+    assert doc["run_dir"] == str(folder) and doc["files"]["journal"] == str(folder / "journal.jsonl") and "recording" not in doc["files"]
+    reach = json.loads((folder / "reach.json").read_text())
+    assert doc["reach"] == {"endpoint": reach["endpoint"], "robot_id": "jsonrun"} and reach["endpoint"] in stderr
+    # the progress and log lines, and the summary in words, went to stderr
+    assert "onwing run: reach it at" in stderr and "outcome   SUCCEEDED" in stderr and "values       defect = none_found, n = 3" in stderr
 
 
 def test_run_remote_pause_resume_then_ctrl_c_aborts_and_cleans_up(tmp_path: Path) -> None:
@@ -122,7 +155,7 @@ def test_run_remote_pause_resume_then_ctrl_c_aborts_and_cleans_up(tmp_path: Path
     assert code == 1, stderr
     assert "outcome   ABORTED: aborted by Ctrl-C" in stdout
     assert "Traceback" not in stderr
-    recs = read_journal(next(out.glob("longrun-*.jsonl")))
+    recs = read_journal(next(out.glob("longrun-*/journal.jsonl")))
     cmds = [r["command"] for r in recs if r["kind"] == "operator"]
     assert cmds == ["pause", "resume", "abort"]
     assert wait_for(lambda: not _procs_with("longrun"), 10), "the pack process was stopped"
@@ -153,7 +186,7 @@ def test_sigkill_of_the_executive_leaves_no_pack_behind(tmp_path: Path) -> None:
     proc = _start([str(m), "--headless", "--out", str(tmp_path / "runs"), "--clock", "realtime", "--no-record"])
     try:
         assert wait_for(lambda: bool(_procs_with("killed")), 60), "the pack started"
-        assert wait_for(lambda: any(p.suffix == ".jsonl" for p in (tmp_path / "runs").glob("*")), 60)
+        assert wait_for(lambda: any((tmp_path / "runs").glob("*/journal.jsonl")), 60)
         proc.kill()
         proc.wait(10)
         assert wait_for(lambda: not _procs_with("killed"), 10), "the pack dies with its executive"
@@ -181,7 +214,7 @@ def test_run_against_a_pack_behind_an_existing_router(tmp_path: Path) -> None:
                 proc.terminate()
                 proc.wait(15)
         assert code == 0 and "outcome   SUCCEEDED" in stdout, stderr
-        assert "embedded router" not in stderr and not list((tmp_path / "runs").glob("*.pack.log"))
+        assert "embedded router" not in stderr and not list((tmp_path / "runs").glob("*/pack.log"))
         assert pack.proc.poll() is None, "an external pack is left running"
 
 

@@ -79,7 +79,9 @@ def test_ctrl_c_pauses_and_prompts_resume_then_abort(tmp_path: Path) -> None:
         os.close(fd)
     text = buf.decode(errors="replace")
     assert "outcome   ABORTED: aborted by console" in text
-    recs = read_journal(next(out.glob("tty-*.jsonl")))
+    recs = read_journal(next(out.glob("tty-*/journal.jsonl")))
     ops = [(r["kind"], r.get("operator")) for r in recs if r["kind"] in ("pause", "resume")]
     assert ops == [("pause", "Ctrl-C"), ("resume", "console"), ("pause", "Ctrl-C")]
-    assert recs[-1]["outcome"] == "aborted"
+    outcome = [r for r in recs if r["kind"] == "outcome"]
+    assert len(outcome) == 1 and outcome[0]["outcome"] == "aborted"
+    assert recs[-1]["kind"] == "results", "the run's results close its journal"

@@ -1,12 +1,17 @@
-"""``onwing run MISSION.yaml``: validate, bring up the pack, run the mission, summarise.
+"""``onwing run MISSION.yaml``: validate, bring up the pack, run the mission, report, summarise.
 
-Steps: check the mission (exit 2 on any problem, nothing started); unless ``--connect`` (or
-the file's ``pack: {connect: ...}``) names a router, start an embedded Zenoh router on a
-loopback port and the simulated pack (``python -m hw_sim``) as a subprocess; connect the
-pack link, wait for the pack; open the Rerun recording and the journal in ``--out``
-(``runs/<mission>-<timestamp>.rrd`` / ``.jsonl``); serve remote control; tick the tree
-with a progress line on a terminal; print a one-screen summary. Exit 0 on success, 1 on a
-mission failure (or a pack that cannot be reached), 2 on a bad mission file or argument.
+Steps: check the mission (exit 2 on any problem, nothing started); make the run's folder
+``<--out>/<mission>-<time>/`` (:class:`executive.journal.RunFolder`); unless ``--connect``
+(or the file's ``pack: {connect: ...}``) names a router, start an embedded Zenoh router on a
+loopback port and the simulated pack (``python -m hw_sim``, its log ``pack.log``) as a
+subprocess; connect the pack link, wait for the pack; open the journal and the Rerun
+recording (what it keeps: ``--record``); serve remote control and write where the run can be
+reached (``reach.json``, the journal, stderr); tick the tree with a progress line on a
+terminal; then, with everything closed, write the run's ``index.json`` and its report
+(``report.md``, :mod:`executive.run_report`) and print the results in words
+(:mod:`executive.run_results`) — or, with ``--json``, one JSON object on stdout and everything
+else on stderr. Exit 0 on success, 1 on a mission failure (or a pack that cannot be reached),
+2 on a bad mission file or argument.
 
 Ctrl-C pauses the mission (the pack holds) and asks whether to resume or abort (without a
 terminal it aborts; a second Ctrl-C aborts). SIGTERM aborts. The router, the pack process
@@ -16,12 +21,15 @@ and every Zenoh session are closed on every way out.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import os
 import signal
 import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +53,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--id", default=None, dest="robot_id", help="robot id (default: the mission's pack.robot_id, r1)")
     parser.add_argument("--tick-hz", type=float, default=None, help="tick rate on the mission clock (default: the mission's tick_hz, 50)")
-    parser.add_argument("--out", type=Path, default=Path("runs"), help="folder for the recording, journal and pack log (default runs/)")
+    parser.add_argument("--out", type=Path, default=Path("runs"), help="where each run writes its folder <mission>-<time>/ (default runs/)")
+    parser.add_argument(
+        "--record",
+        choices=("full", "default", "light"),
+        default="default",
+        help="what the recording keeps: default (what changes, full rate at captures and machining), full (every tick), "
+        "light (the arm at most once a second); docs/recording.md",
+    )
+    parser.add_argument("--json", action="store_true", help="print the results as one JSON object on stdout (everything else on stderr)")
     parser.add_argument(
         "--zenoh-config",
         default=None,
@@ -88,8 +104,35 @@ def _tail(path: Path, n: int = 3000) -> str:
         return ""
 
 
-def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a run, in order
+def main(args: argparse.Namespace) -> int:
     """Validate and run one mission; returns the exit code."""
+    if not args.json:
+        code, _doc = _main(args)
+        return code
+    out = sys.stdout
+    with contextlib.redirect_stdout(sys.stderr):  # stdout holds the JSON object alone
+        code, doc = _main(args)
+    if doc is not None:
+        print(json.dumps(doc, indent=1), file=out, flush=True)
+    return code
+
+
+@dataclass
+class _Done:
+    """What a run that ticked leaves for the report and the summary (once everything is closed)."""
+
+    mission: Any
+    robot_id: str
+    result: Any
+    wall_s: float
+    folder: Any
+    recorded: bool
+    results: Any
+    reach: dict[str, Any]
+
+
+def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noqa: C901 - the checks before a run, in order
+    """Validate and run one mission; (exit code, the results as JSON when the run ticked)."""
     from executive.clock import parse_clock_mode
     from executive.mission import check_mission
 
@@ -97,16 +140,16 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a run, i
         parse_clock_mode(args.clock)
     except ValueError as exc:
         _say(f"onwing run: {exc}")
-        return 2
+        return 2, None
     if args.tick_hz is not None and not 1.0 <= args.tick_hz <= 1000.0:
         _say(f"onwing run: --tick-hz {args.tick_hz} out of range [1, 1000]")
-        return 2
+        return 2, None
     mission, errors = check_mission(args.mission)
     if errors or mission is None:
         for e in errors:
             _say(str(e))
         _say(f"{args.mission}: {len(errors)} problem{'s' if len(errors) != 1 else ''}; nothing was started")
-        return 2
+        return 2, None
     from skills.pack import netconfig
     from skills.pack.protocol import Keys
 
@@ -120,42 +163,43 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a run, i
             netconfig.check_endpoint(args.listen)
     except ValueError as exc:
         _say(f"onwing run: {exc}")
-        return 2
+        return 2, None
     stack = _Stack()
     try:
-        return _run(args, mission, robot_id, connect, stack)
+        code, done = _run(args, mission, robot_id, connect, stack)
     finally:
         stack.close()
+    if done is None:
+        return code, None
+    return code, _after(args, done)
 
 
-def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | None, stack: _Stack) -> int:  # noqa: C901
+def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | None, stack: _Stack) -> tuple[int, _Done | None]:
     from executive import tree as T
-    from executive.clock import MissionClock
-    from executive.journal import Journal
+    from executive.journal import RunFolder
     from executive.packlink import PackLink, open_session
-    from executive.remote import RemoteServer
-    from executive.runner import Executive
-    from executive.safety import SafetyLimits, SafetyMonitor
     from skills.pack import netconfig
     from skills.pack.link import LinkError
 
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    out: Path = args.out
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        folder = RunFolder.create(args.out, mission.name)
     except OSError as exc:
-        _say(f"onwing run: cannot create {out}: {exc}")
-        return 2
-    base = out / f"{mission.name}-{stamp}"
+        _say(f"onwing run: cannot create the run's folder in {args.out}: {exc}")
+        return 2, None
+    try:
+        root = T.build_tree(mission.root)
+    except Exception as exc:  # noqa: BLE001 - a skill's constructor rejected its parameters
+        _say(f"onwing run: cannot build the tree: {type(exc).__name__}: {exc}")
+        return 2, None
     pack_proc: subprocess.Popen[Any] | None = None
-    pack_log = base.with_suffix(".pack.log")
+    pack_log = folder.pack_log
     if connect is None:
         endpoint = args.listen or f"tcp/127.0.0.1:{free_port()}"
         try:
             router = open_session(netconfig.router_config([endpoint]))
         except LinkError as exc:
             _say(f"onwing run: cannot start the embedded router on {endpoint}: {exc}")
-            return 1
+            return 1, None
         stack.push("router", router.close)
         cmd = [
             sys.executable,
@@ -199,40 +243,66 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
         link = PackLink(connect, robot_id, zenoh_config_file=args.zenoh_config)
     except (LinkError, ValueError) as exc:
         _say(f"onwing run: cannot connect to the router at {connect}: {exc}")
-        return 1
+        return 1, None
     stack.push("pack link", link.close)
-    deadline = time.monotonic() + args.pack_timeout
+    if not _pack_up(link, pack_proc, folder, robot_id, connect, args.pack_timeout):
+        return 1, None
+    return _tick(args, mission, robot_id, connect, pack_proc is not None, root, link, folder, stack)
+
+
+def _pack_up(link: Any, pack_proc: Any, folder: Any, robot_id: str, connect: str, timeout_s: float) -> bool:
+    """Wait for the pack to come up and answer; False (said why) when it does not."""
+    from skills.pack.link import LinkError
+
+    deadline = time.monotonic() + timeout_s
     while not link.wait_alive(0.2):
         if pack_proc is not None and pack_proc.poll() is not None:
-            _say(f"onwing run: the simulated pack exited with code {pack_proc.returncode} before coming up:\n{_tail(pack_log)}")
-            return 1
+            _say(f"onwing run: the simulated pack exited with code {pack_proc.returncode} before coming up:\n{_tail(folder.pack_log)}")
+            return False
         if time.monotonic() > deadline:
-            _say(f"onwing run: no pack {robot_id!r} answered at {connect} within {args.pack_timeout:g} s")
-            return 1
+            _say(f"onwing run: no pack {robot_id!r} answered at {connect} within {timeout_s:g} s")
+            return False
     try:
         link.state()
     except LinkError as exc:
         _say(f"onwing run: the pack does not answer: {exc}")
-        return 1
+        return False
+    return True
+
+
+def _tick(
+    args: argparse.Namespace, mission: Any, robot_id: str, connect: str, embedded: bool, root: Any, link: Any, folder: Any, stack: _Stack
+) -> tuple[int, _Done]:
+    """Journal, record, serve remote control and tick the mission to its end."""
+    import py_trees
+
+    from executive import tree as T
+    from executive.clock import MissionClock
+    from executive.journal import Journal, write_reach
+    from executive.remote import RemoteServer
+    from executive.run_results import collect_results
+    from executive.runner import Executive
+    from executive.safety import SafetyLimits, SafetyMonitor
 
     tick_hz = args.tick_hz or mission.tick_hz
     clock = MissionClock(args.clock, tick_hz, source=link.pack_time_s)
     safety = SafetyMonitor(
         SafetyLimits(tension_limit_n=mission.arm.cable.tension_limit_n), lockstep=clock.lockstep, factor=clock.factor or 1.0
     )
-    journal = Journal(base.with_suffix(".jsonl"))
+    journal = Journal(folder.journal)
     stack.push("journal", journal.close)
     recorder = None
-    rrd = base.with_suffix(".rrd")
     if not args.no_record:
-        recorder = _recorder(rrd, mission, spawn_viewer=args.viewer and not args.headless, connect_url=args.connect_viewer)
+        recorder = _recorder(
+            folder.recording,
+            mission,
+            spawn_viewer=args.viewer and not args.headless,
+            connect_url=args.connect_viewer,
+            policy=args.record,
+            tree_paths=list(T.node_paths(root)),
+        )
         if recorder is not None:
             stack.push("recorder", recorder.close)
-    try:
-        root = T.build_tree(mission.root)
-    except Exception as exc:  # noqa: BLE001 - a skill's constructor rejected its parameters
-        _say(f"onwing run: cannot build the tree: {type(exc).__name__}: {exc}")
-        return 2
     ex = Executive(
         root,
         link,
@@ -246,11 +316,28 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
         world=mission.world,
         blackboard=mission.blackboard,
     )
-    journal.write("mission", file=str(mission.file), connect=connect, embedded=pack_proc is not None, tree=T.render(root))
+    journal.write(
+        "mission",
+        file=str(mission.file),
+        connect=connect,
+        embedded=embedded,
+        tree=T.render(root),
+        robot=str(mission.robot_file),
+        world=None if mission.world_file is None else str(mission.world_file),
+        # the embedded simulator's arm as built (its --as-built; None: the robot file's nominal arm)
+        as_built=vars(args).get("as_built") if embedded else None,
+        record=None if recorder is None else args.record,
+    )
     remote = RemoteServer(link.session, robot_id, ex)
     stack.push("remote control", remote.close)
+    reach = write_reach(
+        folder, endpoint=connect, robot_id=robot_id, mission=mission.name, embedded=embedded, zenoh_config=args.zenoh_config
+    )
+    journal.write("reach", **{k: v for k, v in reach.items() if k != "schema"})
+    _say(f"onwing run: mission {mission.name!r} on {robot_id} ({args.clock}, {tick_hz:g} Hz), its record in {folder.path}/")
     _say(
-        f"onwing run: mission {mission.name!r} on {robot_id} ({args.clock}, {tick_hz:g} Hz); remote: onwing remote --connect {connect} --id {robot_id} status"
+        f"onwing run: reach it at {connect} as robot {robot_id} (written to {folder.reach}): "
+        f"onwing remote --connect {connect} --id {robot_id} status"
     )
 
     prompt = _Prompt(ex)
@@ -272,24 +359,62 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     wall = time.monotonic() - t0
     if progress is not None:
         progress.stop()
-    _summary(mission, result, wall, rrd if recorder is not None else None, journal.path, robot_id)
-    return result.exit_code
+    results = collect_results(root, py_trees.blackboard.Blackboard.storage, result.results)
+    journal.write("results", **results.as_json())
+    return result.exit_code, _Done(mission, robot_id, result, wall, folder, ex.recorder is not None, results, reach)
 
 
-def _recorder(path: Path, mission: Any, spawn_viewer: bool, connect_url: str | None = None) -> Any:
+def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
+    """With the run closed: its index and report, the summary (stdout, or stderr with --json); returns the JSON."""
+    from executive.journal import read_journal, run_index, write_index
+
+    folder = done.folder
+    if done.recorded and folder.recording.is_file():
+        from executive.recording import RecordingError
+        from executive.recording.compaction import compact_recording
+
+        try:
+            c = compact_recording(folder.recording)
+            _say(f"onwing run: recording compacted, {c.bytes_before / 1e6:.1f} -> {c.bytes_after / 1e6:.1f} MB in {c.wall_s:.1f} s")
+        except RecordingError as exc:
+            _say(f"onwing run: {exc} (the recording reads the same, only larger)")
+    try:
+        write_index(folder, run_index(read_journal(folder.journal)))
+    except OSError as exc:
+        _say(f"onwing run: could not write {folder.index}: {exc}")
+    report = None
+    try:
+        from executive.run_report import write_report
+
+        t0 = time.monotonic()
+        report = write_report(folder.path)
+        took = time.monotonic() - t0
+        if took > 2.0:
+            _say(f"onwing run: report written in {took:.1f} s")
+    except Exception as exc:  # noqa: BLE001 - the run is over and journalled: say how to make the report later
+        _say(f"onwing run: the report could not be written ({type(exc).__name__}: {exc}); try `onwing report {folder.path}`")
+    print("\n".join(_summary(done, report)), flush=True)
+    return _json(done, report)
+
+
+def _recorder(path: Path, mission: Any, spawn_viewer: bool, connect_url: str | None, policy: str, tree_paths: list[str]) -> Any:
     try:
         from executive.recording import Recorder
+        from executive.recording.thinning import record_policy
     except ImportError as exc:
         _say(f"onwing run: no recording ({exc})")
         return None
     rec = None
+    keep = record_policy(policy)
     try:
-        rec = Recorder(path, recording_name=mission.name, spawn_viewer=spawn_viewer, connect_url=connect_url)
+        rec = Recorder(
+            path, recording_name=mission.name, spawn_viewer=spawn_viewer, connect_url=connect_url, policy=keep, tree_paths=tree_paths
+        )
     except Exception as exc:  # noqa: BLE001 - RecordingError and friends: fall back to the file alone
         if spawn_viewer or connect_url:
             _say(f"onwing run: no live viewer ({exc}); writing the recording only")
             try:
-                rec = Recorder(path, recording_name=mission.name)
+                rec = Recorder(path, recording_name=mission.name, policy=keep, tree_paths=tree_paths)
             except Exception as exc2:  # noqa: BLE001
                 _say(f"onwing run: no recording ({exc2})")
                 return None
@@ -394,22 +519,53 @@ class _Progress:
             self.live.stop()
 
 
-def _summary(mission: Any, result: Any, wall_s: float, rrd: Path | None, journal: Path | None, robot_id: str) -> None:
+def _summary(done: _Done, report: Path | None) -> list[str]:
+    """The end-of-run summary: outcome, results in words, limits, where the record is."""
+    from executive.run_results import results_lines
+
+    m, r, folder = done.mission, done.result, done.folder
     lines = [
         "",
-        f"mission   {mission.name} ({mission.file.name}) on {robot_id}",
-        f"outcome   {result.outcome.upper()}" + (f": {result.reason}" if result.reason else ""),
-        f"time      {result.sim_time_s:.2f} s mission time, {result.ticks} ticks, {wall_s:.1f} s wall",
+        f"mission   {m.name} ({m.file.name}) on {done.robot_id}",
+        f"outcome   {r.outcome.upper()}" + (f": {r.reason}" if r.reason else ""),
+        f"time      {r.sim_time_s:.2f} s mission time, {r.ticks} ticks, {done.wall_s:.1f} s wall",
+        *results_lines(done.results),
     ]
-    if result.results:
-        lines.append("results")
-        for k, v in sorted(result.results.items()):
-            lines.append(f"  {k:<22} {v}")
-    if rrd is not None:
-        lines.append(f"recording {rrd}   (onwing replay {rrd})")
-    if journal is not None:
-        lines.append(f"journal   {journal}")
-    if result.outcome != "succeeded" and result.tree_text:
+    if report is not None:
+        lines.append(f"report    {report}   (onwing report {folder.path} writes it again)")
+    if done.recorded and folder.recording.is_file():
+        size = folder.recording.stat().st_size / 1e6
+        lines.append(f"recording {folder.recording}, {size:.1f} MB   (onwing replay {folder.path})")
+    lines.append(f"journal   {folder.journal}")
+    lines.append(f"reach     {done.reach['endpoint']}, robot {done.robot_id}   ({folder.reach})")
+    if r.outcome != "succeeded" and r.tree_text:
         lines.append("tree")
-        lines += ["  " + ln for ln in result.tree_text.rstrip().splitlines()[:30]]
-    print("\n".join(lines), flush=True)
+        lines += ["  " + ln for ln in r.tree_text.rstrip().splitlines()[:30]]
+    return lines
+
+
+def _json(done: _Done, report: Path | None) -> dict[str, Any]:
+    """The run's outcome and results as one JSON object (``--json``)."""
+    m, r, folder = done.mission, done.result, done.folder
+    files = {"journal": str(folder.journal), "reach": str(folder.reach), "index": str(folder.index)}
+    if done.recorded and folder.recording.is_file():
+        files["recording"] = str(folder.recording)
+    if folder.pack_log.is_file():
+        files["pack_log"] = str(folder.pack_log)
+    if report is not None:
+        files["report"] = str(report)
+    return {
+        "mission": m.name,
+        "file": str(m.file),
+        "robot_id": done.robot_id,
+        "outcome": r.outcome,
+        "reason": r.reason,
+        "sim_time_s": r.sim_time_s,
+        "ticks": r.ticks,
+        "wall_s": round(done.wall_s, 3),
+        **done.results.as_json(),
+        "limits_met": done.results.limits_met,
+        "run_dir": str(folder.path),
+        "files": files,
+        "reach": {"endpoint": done.reach["endpoint"], "robot_id": done.robot_id},
+    }

@@ -4,8 +4,9 @@ While a run goes, the recorder sends every entity's rows every 0.1 s (so a kille
 most that): tens of thousands of small chunks, each with its own schema and times. When the run
 has ended, :func:`compact_recording` has the Rerun CLI merge them (``rerun rrd optimize``, its
 default profile) and puts the result in place of the file; the viewer then loads a few hundred
-chunks instead. Measured on the demo (``docs/recording.md``): 37,835 chunks, 88.8 MiB -> 267
-chunks, 34.7 MiB. If the CLI is missing or fails, the file is left as it was (it reads the same).
+chunks instead. Measured on the demo's default recording (21 Dec 2026): 37,835 chunks, 88.8 MiB
+-> 267 chunks, 34.7 MiB. If the CLI is missing or fails, the file is left as it was (it reads
+the same).
 """
 
 from __future__ import annotations

@@ -81,7 +81,7 @@ class Run:
 
     def journal_path(self) -> Path | None:
         """The run's journal (None before it exists)."""
-        js = sorted(self.out.glob(f"{self.name}-*.jsonl"))
+        js = sorted(self.out.glob(f"{self.name}-*/journal.jsonl"))
         return js[-1] if js else None
 
     def journal(self) -> list[dict[str, Any]]:
@@ -92,7 +92,7 @@ class Run:
 
     def rrd_path(self) -> Path:
         """The run's recording."""
-        rr = sorted(self.out.glob(f"{self.name}-*.rrd"))
+        rr = sorted(self.out.glob(f"{self.name}-*/recording.rrd"))
         assert rr, f"no recording in {self.out}"
         return rr[-1]
 
