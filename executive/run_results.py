@@ -144,8 +144,8 @@ def collect_results(root: py_trees.behaviour.Behaviour, storage: Mapping[str, An
             if limit is None or isinstance(limit, bool) or not isinstance(limit, int | float):
                 continue
             value = fields.get(lim.field)
-            ok = None if not isinstance(value, int | float) or isinstance(value, bool) else lim.holds(float(value), float(limit))
-            val = float(value) if ok is not None else None
+            val = float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+            ok = None if val is None else lim.holds(val, float(limit))
             out.limits.append(LimitCheck(res.label, lim.what, lim.field, lim.op, val, float(limit), lim.param, path, ok))
     for key in sorted(changed - written):
         v = bb.get(key)

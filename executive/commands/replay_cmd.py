@@ -304,9 +304,9 @@ def _load(port: int, run: _Run, proc: subprocess.Popen[bytes]) -> Any:
     end = time.monotonic() + _LOAD_S
     while time.monotonic() < end and proc.poll() is None:
         st = client.get_state()
-        sims = [t for r in st.recordings for t in r.timelines if t.name == "sim_time" and t.end is not None]
+        ends = [int(t.end) for r in st.recordings for t in r.timelines if t.name == "sim_time" and t.end is not None]
         # everything arrived: nothing loading, and the mission time reaches the end the index gives
-        if not st.loading and sims and (t_end is None or max(t.end for t in sims) >= int(float(t_end) * 1e9) - 1):
+        if not st.loading and ends and (t_end is None or max(ends) >= int(float(t_end) * 1e9) - 1):
             return client
         time.sleep(0.2)
     return None

@@ -164,8 +164,8 @@ def _send_estimates(
     shown = display.shown(shapes)
     per_section = display.section_strips(shapes, shown)
     if sections is None:
-        for k, strips in enumerate(strips_columns(per_section)):
-            send(rec, section_path(k), at, strips)
+        for k, cols in enumerate(strips_columns(per_section)):
+            send(rec, section_path(k), at, cols)
     else:  # only the rows where the section moved
         for k, strips in enumerate(per_section):
             keep = sections(k, strips)
