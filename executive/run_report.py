@@ -402,8 +402,15 @@ def _rel(p: str | None) -> str:
 def _pack_text(rec: RunRecord) -> str:
     m = rec.mission
     if m.get("embedded"):
-        built = m.get("as_built")
-        arm = "nominal (the robot file's arm)" if built in (None, "nominal") else f"as built: {built}"
+        built = None if m.get("as_built") is None else str(m["as_built"])
+        if built in (None, "nominal"):
+            arm = "nominal (the robot file's arm)"
+        elif built == "physics":
+            arm = "the robot file's with the simulator's physics (`--as-built physics`)"
+        elif built.isdigit():
+            arm = f"as built, drawn with seed {built} (`--as-built {built}`)"
+        else:
+            arm = f"as built, read from `{_rel(built)}`"
         return f"simulated (hw_sim, started by onwing run), arm {arm}"
     return f"connected through the router at {m.get('connect', '?')} (not started by this run: a real or separate pack)"
 

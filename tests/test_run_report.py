@@ -178,6 +178,10 @@ def test_a_run_without_a_recording_has_a_report_without_figures(tmp_path: Path, 
     folder = make_run(tmp_path, world, arm, record=False)
     md = write_report(folder.path).read_text()
     assert "--no-record" in md and "figures/" not in md and "All limits met." in md
+    # the pack's arm as built, as the run was told (--as-built of the embedded simulator)
+    recs = folder.journal.read_text().splitlines()
+    folder.journal.write_text("\n".join(ln.replace('"as_built":null', '"as_built":"7"') for ln in recs) + "\n")
+    assert "arm as built, drawn with seed 7 (`--as-built 7`)" in write_report(folder.path).read_text()
 
 
 def test_onwing_report_writes_it_again_and_refuses_what_is_not_a_run(reported: RunFolder, tmp_path: Path) -> None:
