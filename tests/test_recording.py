@@ -20,63 +20,8 @@ from executive.recording import (
 )
 from skills.models import insertion, kinematics
 from skills.models.arm import Arm
-from skills.pack.protocol import SCHEMA, CameraFrame, Telemetry, Truth
 from skills.world import load_world
-
-
-def telemetry(
-    i: int, state: str = "ok", faults: list[str] | None = None, feed_mm: float | None = None, spools: list[float] | None = None
-) -> Telemetry:
-    return Telemetry(
-        schema=SCHEMA,
-        seq=i,
-        sim_time_s=0.02 * i,
-        state=state,
-        faults=faults or [],
-        spool_pos_mm=spools if spools is not None else [0.01 * i + k for k in range(24)],
-        spool_vel_mm_s=[0.0] * 24,
-        spool_err_mm=[0.0] * 24,
-        tension_n=[5.0 + 0.1 * k for k in range(48)],
-        drum_feed_mm=0.5 * i if feed_mm is None else feed_mm,
-        drum_vel_mm_s=25.0,
-        spindle_rpm=100.0 * i,
-        spindle_on=i > 0,
-        watchdog_ok=True,
-        last_cmd_seq=i,
-    )
-
-
-def truth(i: int, bb: np.ndarray) -> Truth:
-    tip = np.eye(4)
-    tip[:3, 3] = bb[-1]
-    return Truth(
-        schema=SCHEMA,
-        seq=i,
-        sim_time_s=0.02 * i,
-        q_rad=[0.0] * 24,
-        backbone_mm=(bb + 0.2).ravel().tolist(),
-        tip_pose=tip.ravel().tolist(),
-        payload_g=0.0,
-    )
-
-
-def frame(camera: str, value: int) -> CameraFrame:
-    w, h = 64, 48
-    pose = np.eye(4)
-    pose[:3, 3] = [1270.0, 0.0, 0.0]
-    return CameraFrame(
-        schema=SCHEMA,
-        camera=camera,
-        sim_time_s=0.0,
-        width=w,
-        height=h,
-        pixels=((np.add.outer(np.arange(h), np.arange(w)) * 2 + value) % 256).astype(np.uint8).tobytes(),
-        pose=pose.ravel().tolist(),
-        fx=50.0,
-        fy=50.0,
-        cx=32.0,
-        cy=24.0,
-    )
+from tests.support.recordings import frame, telemetry, truth
 
 
 def lifted(arm: Arm, dz_mm: float) -> insertion.ShapeEstimate:

@@ -11,7 +11,7 @@ from executive.recording.thinning import DEFAULT, FULL, LIGHT, record_policy
 from executive.recording.treeview import STATUS_RGB, TreeGraph
 from skills.models import insertion, kinematics
 from skills.models.arm import Arm
-from tests.test_recording import frame, telemetry, truth
+from tests.support.recordings import frame, telemetry, truth
 
 TICK_S = 0.04  # 25 Hz, the demo's rate
 

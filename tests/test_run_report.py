@@ -13,34 +13,11 @@ from executive.journal import Journal, RunFolder
 from executive.recording import Recorder
 from executive.run_report import ReportError, write_report
 from executive.run_results import LimitCheck, ResultLine, RunResults
-from skills.pack.protocol import SCHEMA, CameraFrame
-from skills.world.cameras import Renderer
 from tests.support import REPO
-from tests.test_world_cameras import tcp_looking_at_notch
+from tests.support.recordings import notch_frames
 
 WORLD_FILE = REPO / "missions" / "worlds" / "trent_ipc_mockup.yaml"
 INSPECT, BLEND, VERIFY, NAV = "mission/inspect", "mission/blend", "mission/verify_blend", "mission/tip_follow"
-
-
-def _frames(world, arm) -> dict[str, CameraFrame]:
-    sp = Renderer(world, arm.end_effector.cameras).render_stereo(tcp_looking_at_notch(world, 15.0), seed=1)
-    K = sp.intrinsics
-    out = {}
-    for cam, img, pose in (("left", sp.left, sp.left_pose), ("right", sp.right, sp.right_pose)):
-        out[cam] = CameraFrame(
-            schema=SCHEMA,
-            camera=cam,
-            sim_time_s=0.0,
-            width=K.width,
-            height=K.height,
-            pixels=np.ascontiguousarray(img).tobytes(),
-            pose=np.asarray(pose).ravel().tolist(),
-            fx=K.fx,
-            fy=K.fy,
-            cx=K.cx,
-            cy=K.cy,
-        )
-    return out
 
 
 def _results(depth_mm: float) -> RunResults:
@@ -73,7 +50,7 @@ def _results(depth_mm: float) -> RunResults:
 def make_run(tmp: Path, world, arm, depth_mm: float = 0.9, record: bool = True) -> RunFolder:
     """A run's folder as ``onwing run`` leaves it: navigate (drift, clearance), inspect, blend, verify, each capture recorded."""
     folder = RunFolder.create(tmp, "repair")
-    frames = _frames(world, arm)
+    frames = notch_frames(world, arm, 15.0)
     j = Journal(folder.journal)
     j.write(
         "mission",
