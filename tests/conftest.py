@@ -230,4 +230,3 @@ def fake_solvers(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Any:
     from tests.support.motion import install_fake_solvers
 
     return install_fake_solvers(monkeypatch, tmp_path)
-

@@ -18,7 +18,7 @@ from executive.recording import (
 )
 from skills.models import insertion
 from skills.models.arm import Arm
-from tests.support.recording_run import frame, lifted, run_fake_mission, telemetry
+from tests.support.recordings import frame, lifted, run_fake_mission, telemetry
 
 
 def test_recording_holds_every_entity_tick_and_capture(arm: Arm, tmp_path) -> None:

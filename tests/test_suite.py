@@ -17,6 +17,7 @@ from tests.support import REPO
 
 TESTS = REPO / "tests"
 
+
 def _imports(path: Path) -> set[str]:
     out: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):

@@ -75,4 +75,3 @@ def plan_path_skill(**params: object) -> Any:
     from skills.behaviours.registry import _REGISTRY
 
     return _REGISTRY["plan_path"].cls("plan", **params)
-

@@ -1,4 +1,5 @@
-"""Recording tests' inputs: telemetry, truth and camera frames, an estimate, a small fake run."""
+"""Made-up pack frames for the recorder's tests: telemetry, the simulator's truth, a camera frame; a
+stereo pair of the notched blade rendered from a stand-off; a small fake run recorded end to end."""
 
 from __future__ import annotations
 
@@ -11,11 +12,13 @@ from skills.models import insertion, kinematics
 from skills.models.arm import Arm
 from skills.pack.protocol import SCHEMA, CameraFrame, Telemetry, Truth
 from skills.world import load_world
+from skills.world.model import World
 
 
 def telemetry(
     i: int, state: str = "ok", faults: list[str] | None = None, feed_mm: float | None = None, spools: list[float] | None = None
 ) -> Telemetry:
+    """Telemetry frame ``i``: spools creeping 0.01 mm a frame, tensions 5-9.7 N, feed 0.5 mm a frame unless given."""
     return Telemetry(
         schema=SCHEMA,
         seq=i,
@@ -36,6 +39,7 @@ def telemetry(
 
 
 def truth(i: int, bb: np.ndarray) -> Truth:
+    """The simulator's truth at frame ``i``: the backbone ``bb`` (N, 3) shifted 0.2 mm, its tip at the last point."""
     tip = np.eye(4)
     tip[:3, 3] = bb[-1]
     return Truth(
@@ -50,6 +54,7 @@ def truth(i: int, bb: np.ndarray) -> Truth:
 
 
 def frame(camera: str, value: int) -> CameraFrame:
+    """A 64x48 camera frame of a diagonal ramp offset by ``value``, the camera 1270 mm out along x."""
     w, h = 64, 48
     pose = np.eye(4)
     pose[:3, 3] = [1270.0, 0.0, 0.0]
@@ -66,6 +71,42 @@ def frame(camera: str, value: int) -> CameraFrame:
         cx=32.0,
         cy=24.0,
     )
+
+
+def tcp_at_notch(world: World, standoff_mm: float) -> np.ndarray:
+    """The TCP pose (base frame) looking at the world's notch along the engine axis from ``standoff_mm``, image y along the span."""
+    (d,) = world.defects
+    E = world.edge_frame(d.blade, d.span_position, base=False)
+    v = np.array([1.0, 0.0, 0.0])
+    z = E[:3, 0] - (E[:3, 0] @ v) * v
+    z /= np.linalg.norm(z)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = v, np.cross(z, v), z, E[:3, 3] - standoff_mm * v
+    return world.base_from_engine @ T
+
+
+def notch_frames(world: World, arm: Arm, standoff_mm: float = 15.0, seed: int = 1) -> dict[str, CameraFrame]:
+    """The tip cameras' frames (left, right) of the notched blade from ``standoff_mm``, as the pack sends them."""
+    from skills.world.cameras import Renderer
+
+    sp = Renderer(world, arm.end_effector.cameras).render_stereo(tcp_at_notch(world, standoff_mm), seed=seed)
+    K = sp.intrinsics
+    out = {}
+    for cam, img, pose in (("left", sp.left, sp.left_pose), ("right", sp.right, sp.right_pose)):
+        out[cam] = CameraFrame(
+            schema=SCHEMA,
+            camera=cam,
+            sim_time_s=0.0,
+            width=K.width,
+            height=K.height,
+            pixels=np.ascontiguousarray(img).tobytes(),
+            pose=np.asarray(pose).ravel().tolist(),
+            fx=K.fx,
+            fy=K.fy,
+            cx=K.cx,
+            cy=K.cy,
+        )
+    return out
 
 
 def lifted(arm: Arm, dz_mm: float) -> insertion.ShapeEstimate:
