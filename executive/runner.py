@@ -11,15 +11,15 @@
 3. unless paused, ticks the tree once, then records what changed (node transitions,
    blackboard entries from its :class:`~executive.blackboard_diff.BlackboardDiff`, the newest
    telemetry frame) in the journal and the recorder;
-4. waits for the next tick: in lockstep it advances the pack by one tick period
-   (``link.advance``); otherwise it sleeps until the next deadline of the wall schedule.
+4. waits for the next tick: in lockstep it collects the reply of the advance by one tick
+   period that it sent once the tree had ticked (``link.advance_begin`` / ``advance_end``);
+   otherwise it sleeps until the next deadline of the wall schedule.
 
-In lockstep with a :class:`~executive.packlink.PackLink` (a
-:class:`~skills.pack.link.PipelinedLinkLike`; any other link is advanced with its plain
-``advance`` after the tick is recorded) the tick costs one round trip: the
-link holds the skill's setpoint and sends it, with a heartbeat, on the tick's ``advance``; the
-advance goes out as soon as the tree has ticked (the telemetry and truth the tick is recorded
-with are taken first), so the pack steps its physics while the executive journals and records
+The link is a :class:`~skills.pack.link.PipelinedLinkLike` (the executive's
+:class:`~executive.packlink.PackLink`; the tests' in-process fakes implement it too). In
+lockstep the tick costs one round trip: the link holds the skill's setpoint and sends it,
+with a heartbeat, on the tick's ``advance``; the advance goes out as soon as the tree has
+ticked (the telemetry and truth the tick is recorded with are taken first), so the pack steps its physics while the executive journals and records
 the tick, and its reply is collected at the end. A setpoint the pack refuses refuses that
 advance whole (no time passes) and comes back to the skill from its next ``setpoint`` call, so
 the skill fails with the pack's reason as before (one tick later, at the same mission time);
@@ -56,7 +56,7 @@ from executive.schema import EXEC_PROVIDED_KEYS, NUDGE_KEY
 from skills.behaviours.base import Skill
 from skills.pack import protocol as P
 from skills.pack.heap import HeapTrimmer
-from skills.pack.link import LinkError, PipelinedLinkLike, SetpointRefused, TickLinkLike
+from skills.pack.link import LinkError, PipelinedLinkLike, SetpointRefused
 
 if TYPE_CHECKING:
     from executive.recording import Recorder
@@ -148,9 +148,8 @@ class Executive:
 
     Args:
         root: the built tree (see :func:`executive.tree.build_tree`).
-        link: the pack link. A :class:`~skills.pack.link.PipelinedLinkLike` link (the
-            executive's :class:`~executive.packlink.PackLink`) carries the tick's setpoint on the
-            lockstep advance, and its commands are journaled.
+        link: the pack link: in lockstep it carries the tick's setpoint on the advance, and
+            its commands are journaled.
         clock: the mission clock.
         mission_name: for status and the journal.
         robot_id: for status.
@@ -166,7 +165,7 @@ class Executive:
     def __init__(
         self,
         root: py_trees.behaviour.Behaviour,
-        link: TickLinkLike,
+        link: PipelinedLinkLike,
         clock: MissionClock,
         *,
         mission_name: str = "mission",
@@ -180,6 +179,12 @@ class Executive:
         workers: int = 2,
         heartbeat_s: float | None = 0.1,
     ) -> None:
+        if not isinstance(link, PipelinedLinkLike):
+            raise TypeError(
+                f"Executive: the link {type(link).__name__} does not implement skills.pack.link.PipelinedLinkLike "
+                "(advance_begin/advance_end, batch_setpoints, setpoint_refusal, last_failure_wall, on_command): "
+                "give it an executive.packlink.PackLink"
+            )
         self.root = root
         self.link = link
         self.clock = clock
@@ -209,15 +214,13 @@ class Executive:
         self._nudge_seq = 0
         self.metrics: dict[str, float] = {}  # latest metrics of the running skills (drift_mm, insertion_mm...)
         self.failures: list[tuple[str, str]] = []  # (node path, reason) of every skill failure, in order
-        # the tick's advance, when it went out before the tick was recorded: the link to collect it from
-        self._inflight: PipelinedLinkLike | None = None
+        # lockstep: the tick's advance went out before the tick was recorded (its reply to collect)
+        self._inflight = False
         self._advance_error: LinkError | None = None
         self._deferred_status: P.ExecStatus | None = None
-        self._pipe: PipelinedLinkLike | None = link if isinstance(link, PipelinedLinkLike) else None
-        if self._pipe is not None:
-            self._pipe.on_command = self._journal_command
-            if clock.lockstep:
-                self._pipe.batch_setpoints = True  # one round trip per tick (see the module docstring)
+        link.on_command = self._journal_command
+        if clock.lockstep:
+            link.batch_setpoints = True  # one round trip per tick (see the module docstring)
         self._bb = py_trees.blackboard.Client(name="executive")
         for k, v in {**EXEC_PROVIDED_KEYS, **(blackboard or {})}.items():
             self._bb.register_key(key=k, access=py_trees.common.Access.WRITE)
@@ -463,7 +466,7 @@ class Executive:
         if self.safety is None:
             return False
         why = self._safety_reason()
-        if not why and settle and self._pipe is not None and time.monotonic() - self._pipe.last_failure_wall < 1.0:
+        if not why and settle and time.monotonic() - self.link.last_failure_wall < 1.0:
             end = time.monotonic() + SETTLE_S
             while not why and time.monotonic() < end:
                 time.sleep(0.005)
@@ -483,15 +486,13 @@ class Executive:
     def _advance(self) -> None:
         if not self.clock.lockstep:
             return
-        inflight, self._inflight = self._inflight, None
+        inflight, self._inflight = self._inflight, False
         err, self._advance_error = self._advance_error, None
         try:
             if err is not None:
                 raise err
-            if inflight is not None:
-                inflight.advance_end()
-            else:
-                self.link.advance(self.clock.tick_period_s)
+            if inflight:
+                self.link.advance_end()
             self.clock.advanced(self.clock.tick_period_s)  # used only by a clock without a pack time source
         except SetpointRefused as exc:
             self.journal.write("warning", text=f"{exc}: this tick's advance did not happen; the skill hears of it on its next setpoint")
@@ -516,13 +517,13 @@ class Executive:
         """The simulator's newest truth frame, when there is a recorder to give it to."""
         return self.link.take_new_truth() if self.recorder is not None else None
 
-    def _begin_advance(self, pipe: PipelinedLinkLike) -> tuple[P.Telemetry | None, P.Truth | None]:
+    def _begin_advance(self) -> tuple[P.Telemetry | None, P.Truth | None]:
         """Lockstep pipelining: take the telemetry and truth this tick is recorded with, then send
         the advance (the pack steps while the tick is recorded). Returns (telemetry, truth)."""
         tel, truth = self._take_telemetry(), self._take_truth()
         try:
-            pipe.advance_begin(self.clock.tick_period_s)
-            self._inflight = pipe
+            self.link.advance_begin(self.clock.tick_period_s)
+            self._inflight = True
         except LinkError as exc:
             self._advance_error = exc
         return tel, truth
@@ -538,16 +539,16 @@ class Executive:
             self.journal.write("error", text="exception in the tree", traceback=traceback.format_exc())
             self._finish("halted", f"internal error while ticking: {type(exc).__name__}: {exc}")
             return
-        pipe = self._pipe
-        if pipe is not None and pipe.setpoint_refusal and self.root.status != Status.FAILURE:
+        link = self.link
+        if link.setpoint_refusal and self.root.status != Status.FAILURE:
             # the refusal of the last tick's setpoint: no skill called setpoint again to take it
-            refusal, pipe.setpoint_refusal = pipe.setpoint_refusal, None
+            refusal, link.setpoint_refusal = link.setpoint_refusal, None
             self._record()
             self._finish("halted", f"{refusal} (the skill that sent it did not send another)")
             return
         taken: tuple[P.Telemetry | None, P.Truth | None] | None = None
-        if pipe is not None and self.clock.lockstep and self.root.status == Status.RUNNING and pipe.batch_setpoints:
-            taken = self._begin_advance(pipe)
+        if self.clock.lockstep and self.root.status == Status.RUNNING:
+            taken = self._begin_advance()
         self._record(taken)
         if self.root.status == Status.SUCCESS:
             self._finish("succeeded", "")
@@ -559,7 +560,7 @@ class Executive:
                 first = self.failures[0]
                 reason += f" (first failure: {first[0].rsplit('/', 1)[-1]}: {first[1]})"
             self._finish("failed", reason)
-        elif self._inflight is not None:
+        elif self._inflight:
             # the tick is done once its setpoint's record (written when the advance's reply comes)
             # is in the journal: its status goes out then (a status never runs ahead of the journal)
             self._deferred_status = self._make_status(fresh=False)
@@ -618,10 +619,8 @@ class Executive:
     def _record_metrics(self, tel: P.Telemetry | None) -> None:
         """The running skills' metrics (``last_metrics``) and the measured insertion, to the recorder."""
         metrics: dict[str, float] = {}
-        for b in self.root.iterate():
-            lm = getattr(b, "last_metrics", None) if b.status == Status.RUNNING else None
-            if isinstance(lm, dict):
-                metrics.update({k: float(v) for k, v in lm.items() if isinstance(v, int | float) and not isinstance(v, bool)})
+        for b in self._running_skills():
+            metrics.update({k: float(v) for k, v in b.last_metrics.items() if isinstance(v, int | float) and not isinstance(v, bool)})
         if tel is not None:
             metrics["insertion_mm"] = float(tel.drum_feed_mm)
         if metrics:

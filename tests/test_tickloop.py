@@ -387,4 +387,22 @@ def test_each_telemetry_frame_is_recorded_once(tmp_path: Path) -> None:
     for _ in range(5):
         ex.iterate()
     assert rec.calls.count("log_telemetry") == 6, "the last frame published (by the 5th advance) once, then nothing"
-    assert not hasattr(link, "batch_setpoints"), "a link that cannot carry setpoints on the advance is not told to"
+    assert link.batch_setpoints, "lockstep: the link is told to carry each setpoint on the advance"
+
+
+class _PlainLink:
+    """A link with the skills' and the safety layer's methods but not the pipelined advance."""
+
+    robot_id = "r1"
+
+    def advance(self, dt_s: float) -> None:
+        return None
+
+
+def test_a_link_without_the_pipelined_advance_is_refused_clearly(tmp_path: Path) -> None:
+    m = load_mission(write_mission(tmp_path, MOVE), load_models=False)
+    fake = FakeLink()
+    assert isinstance(fake, PipelinedLinkLike)  # the fake is a link the executive takes (positive control)
+    Executive(T.build_tree(m.root), fake, MissionClock("lockstep", 50, source=fake.pack_time_s))
+    with pytest.raises(TypeError, match="does not implement skills.pack.link.PipelinedLinkLike"):
+        Executive(T.build_tree(m.root), _PlainLink(), MissionClock("lockstep", 50, source=fake.pack_time_s))  # type: ignore[arg-type]

@@ -45,6 +45,8 @@ class Skill(py_trees.behaviour.Behaviour):
         self.params: dict[str, Any] = {p.name: p.default for p in spec.params if not p.required}
         self.params.update(params)
         self.failure_reason = ""
+        #: what the skill measured on its last tick (``drift_mm``...): the executive records it while the skill runs
+        self.last_metrics: dict[str, float] = {}
         self.link: PackLinkLike | None = None
         self.clock: ClockLike | None = None
         self.events: EventSinkLike | None = None

@@ -18,11 +18,17 @@ further behind the ticks, the arm stops and goes at every step, and mission time
 link a :class:`LockstepExecutor` (``link.executor``; :func:`lockstep_executor` puts one in an
 ``executive.runner.Executive``) and its ``advance`` first lets the work submitted so far
 finish, as the real round trip does.
+
+Both in-process links (:class:`FakeLink` here and ``tests.support.missions.FakeLink``) are
+:class:`~skills.pack.link.PipelinedLinkLike` through :class:`PipelinedFake`, so the executive
+runs them exactly as it runs a ``PackLink``.
 """
 
 from __future__ import annotations
 
 import threading
+import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -32,10 +38,11 @@ import numpy as np
 import py_trees
 
 from skills.models import insertion
-from skills.pack.link import LinkError
+from skills.pack.link import CommandHook, LinkError
 from skills.pack.protocol import N_CABLES, N_SPOOLS, SCHEMA, Ack, CameraFrame, Telemetry
 
 __all__ = [
+    "PipelinedFake",
     "FakeLink",
     "SimFakeLink",
     "FakeClock",
@@ -156,7 +163,54 @@ def lockstep_executor(executive: Any, link: FakeLink, **kw: Any) -> LockstepExec
     return ex
 
 
-class FakeLink:
+class PipelinedFake(ABC):
+    """The part of :class:`~skills.pack.link.PipelinedLinkLike` an in-process pack shares: the
+    advance split in two and the command reports.
+
+    In-process there is nothing for the advance to overlap with, so :meth:`advance_begin` runs
+    the subclass's ``advance`` at once (a :class:`~skills.pack.link.LinkError` it raises is "could
+    not be sent") and :meth:`advance_end` hands back its Ack. A fake applies every setpoint at
+    once and its motors move only on an advance, which is what holding the setpoint for the
+    advance (``batch_setpoints``) amounts to, so it never has a refusal pending
+    (``setpoint_refusal`` stays None: a refused setpoint is refused by ``setpoint`` itself).
+    Subclasses call :meth:`_report` after each command, as ``PackLink`` calls ``on_command``.
+    """
+
+    batch_setpoints: bool = False
+    setpoint_refusal: str | None = None
+    last_failure_wall: float = float("-inf")
+    on_command: CommandHook | None = None
+    _advance_ack: Ack | None = None
+
+    @abstractmethod
+    def advance(self, dt_s: float) -> Ack:
+        """Step the in-process pack by ``dt_s`` and return its Ack (each fake has its physics)."""
+
+    def advance_begin(self, dt_s: float) -> None:
+        """Advance by ``dt_s`` now; :meth:`advance_end` returns the Ack."""
+        if self._advance_ack is not None:
+            self.advance_end()
+        try:
+            self._advance_ack = self.advance(dt_s)
+        except LinkError:
+            self.last_failure_wall = time.monotonic()
+            raise
+
+    def advance_end(self) -> Ack:
+        """The Ack of the advance :meth:`advance_begin` made (LinkError if none was)."""
+        ack, self._advance_ack = self._advance_ack, None
+        if ack is None:
+            raise LinkError("advance: none in flight")
+        return ack
+
+    def _report(self, name: str, fields: dict[str, object], ack: Ack | None, error: str = "") -> None:
+        if ack is None or not ack.ok:
+            self.last_failure_wall = time.monotonic()
+        if self.on_command is not None:
+            self.on_command(name, fields, ack, error)
+
+
+class FakeLink(PipelinedFake):
     """A pack in-process: first-order motor tracking, telemetry, spindle, hold, cameras.
 
     Args:
@@ -259,8 +313,15 @@ class FakeLink:
         return self.is_alive
 
     def setpoint(self, spools_mm: Sequence[float], drum_feed_mm: float) -> Ack:
+        fields: dict[str, object] = {"spools_mm": [float(x) for x in spools_mm], "drum_feed_mm": float(drum_feed_mm)}
         if not self.is_alive:
+            self._report("setpoint", fields, None, "no pack answers on r1 (liveliness token gone)")
             raise LinkError("no pack answers on r1 (liveliness token gone)")
+        ack = self._setpoint(spools_mm, drum_feed_mm)
+        self._report("setpoint", fields, ack)
+        return ack
+
+    def _setpoint(self, spools_mm: Sequence[float], drum_feed_mm: float) -> Ack:
         if len(spools_mm) != N_SPOOLS or not np.all(np.isfinite(spools_mm)) or not np.isfinite(drum_feed_mm):
             return self._ack(False, "bad setpoint")
         if self.refuse:
@@ -277,7 +338,9 @@ class FakeLink:
         self.commands.append(f"spindle {on} {rpm:g}")
         self.spindle_on = bool(on)
         self.spindle_target_rpm = float(rpm) if on else 0.0
-        return self._ack()
+        ack = self._ack()
+        self._report("spindle", {"on": bool(on), "rpm": float(rpm)}, ack)
+        return ack
 
     def hold(self) -> Ack:
         self.commands.append("hold")
@@ -286,7 +349,9 @@ class FakeLink:
         self.spindle_on = False
         self.spindle_target_rpm = 0.0
         self.state = "hold"
-        return self._ack()
+        ack = self._ack()
+        self._report("hold", {}, ack)
+        return ack
 
     def capture(self, camera: str, timeout_s: float = 5.0) -> CameraFrame:
         self.commands.append(f"capture {camera}")
@@ -295,8 +360,8 @@ class FakeLink:
         return self.capture_fn(camera, self)
 
     # ------------------------------------------------------------- simulation
-    def advance(self, dt_s: float) -> None:
-        """Advance the motors by ``dt_s`` (first-order tracking with speed caps).
+    def advance(self, dt_s: float) -> Ack:
+        """Advance the motors by ``dt_s`` (first-order tracking with speed caps); the Ack at the new time.
 
         With an ``executor``, the skills' work submitted so far finishes first (the real
         pack's round trip; see the module docstring).
@@ -315,6 +380,7 @@ class FakeLink:
         d = self.spindle_target_rpm - self.spindle_rpm
         self.spindle_rpm += float(np.clip(d, -rate * dt_s, rate * dt_s))
         self.t += dt_s
+        return Ack(schema=SCHEMA, seq=self.seq, ok=True, error="", sim_time_s=self.t, state=self.state)
 
 
 def setup_tree(root: py_trees.behaviour.Behaviour, **kwargs: Any) -> None:
@@ -385,7 +451,8 @@ class SimFakeLink(FakeLink):
             raise LinkError(f"capture {camera}: the camera did not answer within 5 s")
         return self.env.capture(camera, self.tcp_pose(), self.t)
 
-    def advance(self, dt_s: float) -> None:
-        super().advance(dt_s)
+    def advance(self, dt_s: float) -> Ack:
+        ack = super().advance(dt_s)
         if self.spindle_rpm > 100.0:
             self.env.step(self.tcp_pose(), self.spindle_rpm, dt_s)
+        return ack

@@ -21,6 +21,7 @@ from skills.behaviours.registry import Param
 from skills.pack import protocol as P
 from skills.pack.link import LinkError
 from tests.support import REPO
+from tests.support.fakes import PipelinedFake
 
 ROBOT = REPO / "missions" / "robots" / "slender_25dof.yaml"
 
@@ -223,8 +224,9 @@ def write_mission(tmp: Path, tree_yaml: str, *, extra: str = "", name: str = "m.
     return p
 
 
-class FakeLink:
-    """An in-process pack: lockstep time, telemetry per advance, commands recorded, faults."""
+class FakeLink(PipelinedFake):
+    """An in-process pack: lockstep time, telemetry per advance, commands recorded, faults
+    (a :class:`~skills.pack.link.PipelinedLinkLike` through :class:`~tests.support.fakes.PipelinedFake`)."""
 
     def __init__(self, robot_id: str = "r1") -> None:
         self.robot_id = robot_id
@@ -268,12 +270,16 @@ class FakeLink:
     def _ack(self) -> P.Ack:
         return P.Ack(schema=1, seq=0, ok=True, error="", sim_time_s=self.t, state=self.state_)
 
-    def _cmd(self, name: str, arg: Any = None) -> P.Ack:
+    def _cmd(self, name: str, arg: Any = None, fields: dict[str, object] | None = None) -> P.Ack:
         if not self.is_alive:
+            self._report(name, fields or {}, None, f"{name} not sent: no pack is listening")
             raise LinkError(f"{name} not sent: no pack is listening")
         with self._lock:
             self.commands.append((name, arg))
-        return self._ack()
+        ack = self._ack()
+        if name != "heartbeat":  # clock plumbing that worked is not reported (as PackLink)
+            self._report(name, fields or {}, ack)
+        return ack
 
     def alive(self) -> bool:
         return self.is_alive
@@ -301,10 +307,10 @@ class FakeLink:
 
     def setpoint(self, spools_mm: Any, drum_feed_mm: float) -> P.Ack:
         self.feed = drum_feed_mm
-        return self._cmd("setpoint", drum_feed_mm)
+        return self._cmd("setpoint", drum_feed_mm, {"spools_mm": [float(x) for x in spools_mm], "drum_feed_mm": float(drum_feed_mm)})
 
     def spindle(self, on: bool, rpm: float = 0.0) -> P.Ack:
-        return self._cmd("spindle", (on, rpm))
+        return self._cmd("spindle", (on, rpm), {"on": bool(on), "rpm": float(rpm)})
 
     def hold(self) -> P.Ack:
         return self._cmd("hold")
