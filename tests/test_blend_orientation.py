@@ -1,7 +1,7 @@
 """The blend with the solvers' own machining IK: the cutter's axis planned and held along the cut.
 
-Against the fake pack (``tests.fakes.FakeLink``) from the pose and defect of
-``tests/test_skill_inspect_blend.py``: the skill plans its passes with one tool frame (the IK's
+Against the fake pack (``tests.support.fakes.FakeLink``) from the pose and defect of
+``tests/test_skill_blend.py``: the skill plans its passes with one tool frame (the IK's
 ``cut_frame``), streams exactly the configurations it checked, and those hold the TCP within
 ``ik_tolerance_mm`` and the cutter's axis within 1 deg of the plan; a cut the arm cannot follow
 with the axis held is refused, saying where and what to do, before the spindle starts or

@@ -1,5 +1,5 @@
 """Shared set-ups of the skill tests: the fake pack and clock around one skill, a blackboard client,
-a stand-off pose with a defect record in front of it, a camera frame."""
+a stand-off pose with a defect record in front of it, a camera frame, a measured defect."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from skills.models.insertion import fk_to_base
 from skills.models.kinematics import forward_kinematics
 from skills.pack.protocol import SCHEMA, CameraFrame
 from skills.world import World
+from skills.world.measure import Defect
 from tests.support.fakes import FakeClock, FakeEvents, FakeLink
 
 S = py_trees.common.Status
@@ -75,3 +76,10 @@ def plan_path_skill(**params: object) -> Any:
     from skills.behaviours.registry import _REGISTRY
 
     return _REGISTRY["plan_path"].cls("plan", **params)
+
+
+def measured_defect(
+    depth_mm: float, length_mm: float, span_position: float, uncertainty_mm: float, *, found: bool = True, **fields: object
+) -> Defect:
+    """A measurement of the blade in view (``ipc_r1/00``, 130 mm span), as ``measure_defect`` reports it."""
+    return Defect(depth_mm, length_mm, span_position, uncertainty_mm, found=found, blade="ipc_r1/00", span_length_mm=130.0, **fields)  # type: ignore[arg-type]

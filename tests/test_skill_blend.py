@@ -1,11 +1,9 @@
-"""inspect, blend and verify_blend against the fake pack, with fake measurement and machining IK.
+"""blend against the fake pack with a fake machining IK: refusing a blend outside the limits
+before anything moves, spindle up / passes / spindle down with only the tool stage moving, the
+result written, and the spindle stopped on a halt.
 
-The world's measurement and the solvers' machining IK have their own tests; here they are
-replaced by small fakes so that these tests check what the skills do: off-tick capture and
-measurement, the defect record, refusing a blend outside the limits before anything moves,
-spindle up / passes / spindle down, the result written, the spindle stopped on a halt, and
-the verification against the plan. The fake measurement returns real
-:class:`~skills.world.measure.Defect` records, as ``measure_defect`` would.
+The solvers' machining IK has its own tests; here it is replaced by a small damped least
+squares (:class:`FakeMachiningIK`), so these tests check what the skill does with it.
 """
 
 from __future__ import annotations
@@ -16,19 +14,13 @@ import types
 import numpy as np
 import pytest
 
-import skills.behaviours.inspect
 from skills.behaviours.blend import Blend
-from skills.behaviours.inspect import Inspect
 from skills.behaviours.motion import FEED_KEY, Q_KEY
-from skills.behaviours.verify_blend import VerifyBlend
 from skills.models import blendplan as bp
 from skills.models.arm import Arm
 from skills.models.insertion import config_from_spools
 from skills.models.kinematics import forward_kinematics, tip_jacobian
-from skills.pack.protocol import CameraFrame
 from skills.solvers.tool_path import ToolPath, turn_axis
-from skills.world import World
-from skills.world.measure import Defect
 from tests.support.fakes import tick_tree
 from tests.support.skill_env import S
 from tests.support.skill_env import bb_client as _bb
@@ -36,61 +28,6 @@ from tests.support.skill_env import pose_and_defect as _pose_and_defect
 from tests.support.skill_env import skill_env as _env
 
 
-def _defect(
-    depth_mm: float, length_mm: float, span_position: float, uncertainty_mm: float, *, found: bool = True, **fields: object
-) -> Defect:
-    """A measurement of the blade in view, as measure_defect reports it."""
-    return Defect(depth_mm, length_mm, span_position, uncertainty_mm, found=found, blade="ipc_r1/00", span_length_mm=130.0, **fields)  # type: ignore[arg-type]
-
-
-# --------------------------------------------------------------------- inspect
-@pytest.mark.parametrize(
-    ("measured", "ok", "why"),
-    [
-        (_defect(0.8, 3.0, 0.6, 0.02), True, ""),
-        (_defect(0.8, 3.0, 0.6, 0.2), False, "too uncertain: +-0.200 mm > 0.05 mm"),
-        (_defect(0.0, 0.0, 0.0, 0.05, found=False), False, "no defect found"),
-        (_defect(0.01, 0.5, 0.6, 0.01), False, "no defect found on the leading edge in view (deepest 0.010 mm"),
-    ],
-)
-def test_inspect_measures_or_fails_clearly(
-    arm: Arm, world: World, monkeypatch: pytest.MonkeyPatch, measured: Defect, ok: bool, why: str
-) -> None:
-    seen: list[tuple[str, str]] = []
-
-    def measure_defect(left: CameraFrame, right: CameraFrame, **_kw: object) -> Defect:
-        seen.append((left.camera, right.camera))
-        return measured
-
-    monkeypatch.setattr(skills.behaviours.inspect, "measure_defect", measure_defect)
-    link, clock, ev, kw = _env(arm, world=world)
-    sk = Inspect("inspect", blade="ipc_r1/00")
-    sk.setup(**kw)
-    status = tick_tree(sk, link, clock)
-    assert seen == [("left", "right")]
-    assert link.setpoints == []  # inspect never moves the arm
-    b = _bb("defect", "defect_found")
-    if ok:
-        assert status == S.SUCCESS
-        d = b.get("defect")
-        assert (d["depth_mm"], d["length_mm"], d["span_position"], d["uncertainty_mm"]) == (0.8, 3.0, 0.6, 0.02)
-        assert d["blade"] == "ipc_r1/00" and b.get("defect_found") is True
-        assert [c for c, _f in ev.images] == ["left", "right"]
-    else:
-        assert status == S.FAILURE and why in sk.failure_reason
-        assert b.get("defect_found") is False
-
-
-def test_inspect_fails_when_a_camera_fails(arm: Arm, world: World, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(skills.behaviours.inspect, "measure_defect", lambda *a, **k: _defect(0.8, 3, 0.6, 0.01))
-    link, clock, _ev, kw = _env(arm, capture=False, world=world)
-    sk = Inspect("inspect", blade="ipc_r1/00")
-    sk.setup(**kw)
-    assert tick_tree(sk, link, clock) == S.FAILURE
-    assert sk.failure_reason.startswith("camera: camera 'left' did not answer")
-
-
-# --------------------------------------------------------------------- blend
 class FakeMachiningIK:
     """Damped least squares of the TCP and the tool axis on the last three sections (the solvers' own IK has its tests)."""
 
@@ -200,37 +137,3 @@ def test_blend_halted_stops_the_spindle(arm: Arm, machining: None) -> None:
     assert link.spindle_on and sk.status == S.RUNNING
     sk.stop(S.INVALID)
     assert not link.spindle_on and link.commands[-1] == "spindle False 0"
-
-
-# --------------------------------------------------------------------- verify_blend
-def test_inspect_needs_a_world_and_a_blade(arm: Arm, world: World) -> None:
-    link, clock, _ev, kw = _env(arm)
-    sk = Inspect("inspect", blade="ipc_r1/00")
-    sk.setup(**kw)
-    assert tick_tree(sk, link, clock) == S.FAILURE and "no world model" in sk.failure_reason
-    link, clock, _ev, kw = _env(arm, world=world)
-    sk = Inspect("inspect2")
-    sk.setup(**kw)
-    assert tick_tree(sk, link, clock) == S.FAILURE and "name the blade" in sk.failure_reason
-
-
-@pytest.mark.parametrize(("offset", "ok"), [(0.01, True), (0.05, False)])
-def test_verify_blend_against_the_plan(arm: Arm, world: World, monkeypatch: pytest.MonkeyPatch, offset: float, ok: bool) -> None:
-    plan = bp.plan_blend(0.8, 3.0, 0.6, ratio=4.0, cleanup_margin_mm=0.1)
-    u = np.linspace(-3.0, 3.0, 61)  # mm from the blend's centre, at 0.6 of the 130 mm span
-    depth = bp.arc_depth_mm(plan, u) + offset * (np.abs(u) < 1.0)
-    measured = _defect(plan.depth_mm + offset, plan.length_mm, 0.6, 0.01, profile_w_mm=u + 0.6 * 130.0, profile_depth_mm=depth)
-    monkeypatch.setattr(skills.behaviours.inspect, "measure_defect", lambda *a, **k: measured)
-    link, clock, _ev, kw = _env(arm, world=world)
-    b = _bb("blend_result", "defect", "blend_verified", "blend_error_mm")
-    b.set("blend_result", plan.as_dict())
-    b.set("defect", {"span_length_mm": 130.0, "blade": "ipc_r1/00"})
-    sk = VerifyBlend("verify", max_error_mm=0.02)
-    sk.setup(**kw)
-    status = tick_tree(sk, link, clock)
-    assert b.get("blend_error_mm") == pytest.approx(offset)
-    if ok:
-        assert status == S.SUCCESS and b.get("blend_verified") is True
-    else:
-        assert status == S.FAILURE and "profile error 0.050 mm exceeds 0.02 mm" in sk.failure_reason
-        assert b.get("blend_verified") is False
