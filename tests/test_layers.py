@@ -1,4 +1,5 @@
-"""The layout holds: the import contracts pass and fail when broken, no long functions, no name twice."""
+"""The layout holds: the import contracts pass and fail when broken, no long functions, no name
+twice, every skill's test beside its name."""
 
 from __future__ import annotations
 
@@ -86,3 +87,17 @@ def test_no_two_modules_share_a_name() -> None:
     names = Counter(p.name for pkg in PACKAGES for p in (REPO / pkg).rglob("*.py") if p.name not in ("__init__.py", "__main__.py"))
     twice = sorted(n for n, c in names.items() if c > 1)
     assert not twice, f"module names used at more than one level: {twice}"
+
+
+#: modules of skills/behaviours that are not one skill (the motion bases have test_skill_motion.py)
+NOT_SKILLS = {"__init__", "base", "registry", "catalog"}
+
+
+def test_every_skill_has_its_test_beside_its_name() -> None:
+    behaviours = {p.stem for p in (REPO / "skills" / "behaviours").glob("*.py")}
+    assert {"tip_follow", "uncoil", "inspect", "motion"} <= behaviours  # the glob found the skills
+    tests = {p.stem.removeprefix("test_skill_") for p in (REPO / "tests").glob("test_skill_*.py")}
+    untested = sorted(behaviours - NOT_SKILLS - tests)
+    assert not untested, f"skills without tests/test_skill_<skill>.py: {untested}"
+    stray = sorted(tests - behaviours)
+    assert not stray, f"tests/test_skill_<name>.py with no skills/behaviours/<name>.py: {stray}"
