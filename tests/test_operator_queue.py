@@ -43,7 +43,8 @@ def test_request_without_a_loop_times_out_and_unknown_commands_are_not_queued() 
     t0 = time.monotonic()
     ok, err = q.request("pause", wait_s=0.1)
     assert not ok and err == "pause: the executive did not handle the command within 0.1 s"
-    assert time.monotonic() - t0 < 2.0
+    took = time.monotonic() - t0
+    assert took < 2.0, f"the 0.1 s wait ended after {took:.2f} s: the bound is 2 s (0.1 s and margin for a loaded machine)"
     assert q.request("bogus") == (False, "unknown command 'bogus': use one of pause, resume, step, abort, nudge")
     applied: list[str] = []
     assert q.drain(lambda r: (applied.append(r.cmd), (True, ""))[1], lambda: False) == 1

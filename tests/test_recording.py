@@ -332,6 +332,10 @@ def test_streams_to_a_running_viewer_and_still_writes_the_file(arm: Arm, tmp_pat
         except subprocess.TimeoutExpired:
             srv.kill()
             srv.wait(timeout=10)
+    # stopping the process the test started stopped the server (the test's ``rerun`` is the viewer's
+    # own binary, tests/conftest.py): nothing is left listening on the port it answered on above
+    with pytest.raises(OSError):
+        socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
     assert read_recording(rec.path).ticks() == list(range(10))
 
 

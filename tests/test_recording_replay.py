@@ -83,7 +83,7 @@ def test_the_summary_comes_from_the_index_without_reading_the_recording(
     assert replay.main(_args(run_folder.path, summary=True)) == 0
     took = time.monotonic() - t0
     out = capsys.readouterr().out
-    assert took < 0.5, f"{took:.2f} s"
+    assert took < 0.5, f"the summary took {took:.2f} s: the bound is 0.5 s (it reads the index only: milliseconds, the rest is margin)"
     assert "30 ticks" in out and "mission fake on r1: SUCCEEDED" in out and "sim_time 0.000 .. 0.580 s" in out
     assert "camera left: 2 images" in out and "last: mission: RUNNING -> SUCCESS" in out and "inspection 0.3 s" in out
     # the same from a file in the folder, and from the journal alone when the run left no index (killed)
