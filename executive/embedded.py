@@ -15,9 +15,12 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from executive.packlink import PackLink
 
 __all__ = ["EmbeddedPack", "die_with_parent", "free_port", "stop_process"]
 
@@ -149,7 +152,7 @@ class EmbeddedPack:
         self.close()
 
     @staticmethod
-    def wait(link: Any, timeout_s: float, proc_exited: Any = None) -> bool:
+    def wait(link: PackLink, timeout_s: float, proc_exited: Callable[[], int | None] | None = None) -> bool:
         """Wait until ``link`` sees the pack's liveliness token (False on timeout or exit)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

@@ -20,11 +20,20 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from executive.embedded import DEFAULT_AS_BUILT, as_built_spec
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from executive.embedded import EmbeddedPack
+    from executive.packlink import PackLink
+    from skills.models.arm import Arm
+    from skills.pack.link import TickLinkLike
 
 __all__ = ["add_arguments", "main"]
 
@@ -213,11 +222,11 @@ def _gather(
             emb.close()
 
 
-def _truth_body(link: Any) -> Any:
+def _truth_body(link: TickLinkLike) -> Callable[[], np.ndarray | None]:
     """Body points from the tracker's markers (the simulator publishes them with the tip)."""
     import numpy as np
 
-    def body() -> Any:
+    def body() -> np.ndarray | None:
         t = link.take_new_truth()
         if t is None:
             return None
@@ -229,7 +238,7 @@ def _truth_body(link: Any) -> Any:
 class _SimFixture:
     """Embedded simulator: 'mounting' a load restarts the pack with it, fully uncoiled."""
 
-    def __init__(self, emb: Any, arm: Any, link: Any, wait: Any) -> None:
+    def __init__(self, emb: EmbeddedPack, arm: Arm, link: PackLink, wait: Callable[[], None]) -> None:
         self.emb, self.arm, self.link, self.wait = emb, arm, link, wait
 
     def mount(self, load_g: float) -> None:
