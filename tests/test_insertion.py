@@ -1,4 +1,5 @@
-"""The one insertion model: the recorder, the recovery and the simulator see the same shape for the same spools and feed."""
+"""The one insertion model: a run (the executive and its recorder), the recovery and the simulator
+see the same shape for the same spools and feed."""
 
 from __future__ import annotations
 
@@ -112,3 +113,30 @@ def test_held_and_unfed_sections(arm: Arm) -> None:
     assert unfed.tolist() == [True] * 4 + [False] * 8
     q = np.ones((12, 2))
     assert np.all(insertion.hold_behind(arm, q, feed)[:3] == 0) and np.all(insertion.hold_behind(arm, q, feed)[3:] == 1)
+
+
+def test_a_run_records_the_shape_of_the_spools_and_feed_the_pack_reports(arm: Arm, tmp_path) -> None:
+    """The executive gives the recorder the telemetry and keeps no estimate of its own: the shape a
+    run records is the insertion model's (and so the simulator's) for the pack's spools and feed."""
+    import py_trees
+
+    from executive.clock import MissionClock
+    from executive.runner import Executive
+    from tests.support.fakes import FakeLink
+
+    feed = FEEDS_MM[0]
+    q = _bent_out_of_the_guide(arm, feed)
+    link = FakeLink(arm=arm, feed0_mm=feed, q0=q)
+    est = insertion.shape_from_spools(arm, link.spools, feed)
+    np.testing.assert_allclose(est.q, q, atol=1e-8)
+    rec = Recorder(tmp_path / "run.rrd", recording_name="run")
+    rec.log_static(arm)
+    ex = Executive(py_trees.behaviours.Running("still"), link, MissionClock("lockstep", 50, source=lambda: link.t), recorder=rec, arm=arm)
+    assert ex.run(max_ticks=3).outcome == "halted"
+    rec.close()
+    c = read_recording(rec.path)
+    tips = [v[0] for _t, v in c.rows("world/arm/tip", "Points3D:positions")]
+    assert len(tips) >= 1
+    for tip in tips:
+        np.testing.assert_allclose(tip, est.backbone_mm[-1], atol=1e-3)  # float32 in the file
+    np.testing.assert_allclose(ShapeModel(arm, payload_g=0.0).compute(link.spools, feed).tcp_pose[:3, 3], est.tcp_pose[:3, 3], atol=1e-6)
