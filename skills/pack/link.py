@@ -5,10 +5,11 @@ Skills receive these objects through py_trees' ``setup(**kwargs)`` (keys ``link`
 simulator. These Protocols say what the objects provide; the executive's ``PackLink``,
 ``MissionClock`` and recorder implement them, and tests may pass fakes.
 
-The executive's tick loop needs more of a link than a skill does: :class:`TickLinkLike` (the
-lockstep ``advance``, the watchdog's heartbeat, the simulator's truth frames) of every link, and
-:class:`PipelinedLinkLike` of a link that can carry the tick's setpoint on its ``advance`` and
-send the advance before collecting the reply (the executive's ``PackLink``).
+The executive needs more of a link than a skill does: its safety layer :class:`TickLinkLike`
+(the lockstep ``advance``, the watchdog's heartbeat, the simulator's truth frames, the telemetry
+lag), and its tick loop :class:`PipelinedLinkLike`, a link that carries the tick's setpoint on
+its ``advance`` and sends the advance before collecting the reply (the executive's
+``PackLink``; the tests' in-process fakes implement it too).
 """
 
 from __future__ import annotations
