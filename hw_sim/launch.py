@@ -97,6 +97,13 @@ def main(args: argparse.Namespace) -> int:
     return code
 
 
+def _sha256(path: str) -> str:
+    """SHA-256 (hex) of the robot file's bytes: what the pack's description says it was configured with."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threading.Event, holder: list[Any]) -> int:
     from hw_sim.as_built import resolve as resolve_as_built
     from hw_sim.node import PackNode, parse_clock
@@ -116,6 +123,7 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
             cfg = netconfig.peer_config(args.listen, args.connect)
         zconf = netconfig.zenoh_config(cfg, args.zenoh_config)
         arm = Arm.load(args.robot) if args.robot else Arm.default()
+        robot_sha256 = _sha256(args.robot or arm.source)
         if args.telemetry_hz <= 0 or args.telemetry_hz > 5000:
             raise ValueError(f"--telemetry-hz {args.telemetry_hz:g} out of range (0, 5000]")
         if args.watchdog_ms < 0:
@@ -164,7 +172,7 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
     except ValueError as exc:
         print(f"onwing sim: {exc}", file=sys.stderr)
         return 2
-    node = PackNode(sim, args.robot_id, zconf, clock)
+    node = PackNode(sim, args.robot_id, zconf, clock, robot_sha256=robot_sha256)
     holder.append(node)
     if stop_requested.is_set():
         return 0

@@ -1,7 +1,9 @@
-"""The pack's motors: 24 spool position loops and the drum (vectorised), and the spindle.
+"""The pack's motors: the spool position loops (two per section: 24 for the shipped 12-section
+arm) and the drum (vectorised), and the spindle.
 
-Pure numpy, no I/O. One :class:`Motors` holds 25 position axes (index 0..23 the spools, 24
-the drum) and steps them all at once:
+Pure numpy, no I/O. One :class:`Motors` holds one position axis per spool and the drum after
+them (the shipped arm: index 0..23 the spools, 24 the drum; :attr:`Motors.drum` is the drum's
+index for any arm) and steps them all at once:
 
 - a reference generator drives each axis' reference toward its target within the axis'
   speed and acceleration limits (trapezoidal profile, no overshoot);
@@ -27,10 +29,13 @@ from skills.models.arm import Arm
 
 __all__ = ["Motors", "Spindle", "N_AXES", "DRUM", "SERVO_TAU_S", "STALL_TIME_S", "MOTOR_SPEED_FACTOR"]
 
+#: axes and the drum's index of the shipped 12-section arm (:attr:`Motors.n_axes`, :attr:`Motors.drum` for any arm)
 N_AXES = 25
 DRUM = 24
 #: Servo lag of the spool loops and of the drum loop (s). CHOICE: a stiff position loop.
-SERVO_TAU_S = np.array([0.010] * 24 + [0.050])
+SPOOL_TAU_S = 0.010
+DRUM_TAU_S = 0.050
+SERVO_TAU_S = np.array([SPOOL_TAU_S] * 24 + [DRUM_TAU_S])
 #: The motors' top speed as a multiple of the profile's speed limit (what the servo can do
 #: when it has to catch up, e.g. after an encoder jump). CHOICE.
 MOTOR_SPEED_FACTOR = 1.5
@@ -39,12 +44,12 @@ STALL_TIME_S = 0.10
 
 
 class Motors:
-    """25 position axes stepped together (spools 0..23, drum 24).
+    """The position axes stepped together: the spools (``arm.n_dof`` of them), then the drum.
 
     Axes that are on target, stopped and settled are not stepped (``resting``); whoever changes
     ``enc_offset`` or ``stalled`` directly must call :meth:`wake`.
 
-    Attributes (all (25,) arrays, mm and mm/s; the drum's unit is mm of feed):
+    Attributes (all (n_dof + 1,) arrays, mm and mm/s; the drum's unit is mm of feed):
         target: where each axis is told to go.
         ref, ref_vel: the reference generator's position and speed.
         pos, vel: the true (motor-side) position and speed.
@@ -55,29 +60,33 @@ class Motors:
 
     def __init__(self, arm: Arm, feed0_mm: float = 0.0, spools0_mm: np.ndarray | None = None) -> None:
         sp, dr = arm.spool, arm.drum
-        self.vmax = np.array([sp.max_speed_mm_s] * 24 + [dr.feed_speed_mm_s])
-        self.amax = np.array([sp.max_accel_mm_s2] * 24 + [dr.max_accel_mm_s2])
-        self.resolution = np.array([sp.encoder_resolution_mm] * 24 + [dr.encoder_step_mm])
-        self.ferr_limit = np.array([sp.following_error_limit_mm] * 24 + [max(sp.following_error_limit_mm, 10 * dr.encoder_step_mm)])
-        self.lower = np.array([-sp.stroke_mm] * 24 + [0.0])
-        self.upper = np.array([sp.stroke_mm] * 24 + [arm.total_length_mm])
-        self.tau = SERVO_TAU_S.copy()
+        n = arm.n_dof
+        #: number of spools, and the drum's axis index (after them)
+        self.n_spools = self.drum = n
+        self.n_axes = n + 1
+        self.vmax = np.array([sp.max_speed_mm_s] * n + [dr.feed_speed_mm_s])
+        self.amax = np.array([sp.max_accel_mm_s2] * n + [dr.max_accel_mm_s2])
+        self.resolution = np.array([sp.encoder_resolution_mm] * n + [dr.encoder_step_mm])
+        self.ferr_limit = np.array([sp.following_error_limit_mm] * n + [max(sp.following_error_limit_mm, 10 * dr.encoder_step_mm)])
+        self.lower = np.array([-sp.stroke_mm] * n + [0.0])
+        self.upper = np.array([sp.stroke_mm] * n + [arm.total_length_mm])
+        self.tau = np.array([SPOOL_TAU_S] * n + [DRUM_TAU_S])
         self.vmotor = MOTOR_SPEED_FACTOR * self.vmax
         self.backlash_mm = float(dr.backlash_rad * dr.coil_radius_mm)
-        z = np.zeros(N_AXES)
+        z = np.zeros(self.n_axes)
         self.target = z.copy()
         self.ref = z.copy()
         self.ref_vel = z.copy()
         self.pos = z.copy()
         self.vel = z.copy()
         self.enc_offset = z.copy()
-        self.stalled = np.zeros(N_AXES, dtype=bool)
+        self.stalled = np.zeros(self.n_axes, dtype=bool)
         self.stall_time = z.copy()
         self._dt_cache: dict[float, tuple[np.ndarray, float, np.ndarray, np.ndarray]] = {}
         for a in (self.target, self.ref, self.pos):
-            a[DRUM] = feed0_mm
+            a[n] = feed0_mm
             if spools0_mm is not None:
-                a[:24] = np.asarray(spools0_mm, dtype=float)
+                a[:n] = np.asarray(spools0_mm, dtype=float)
         self.feed_out_mm = float(feed0_mm)
         self.resting = False
         self.brake_pending = False
@@ -90,8 +99,8 @@ class Motors:
     # ------------------------------------------------------------------ commands
     def set_targets(self, spools_mm: np.ndarray, drum_feed_mm: float) -> None:
         """New targets (callers check ranges first)."""
-        self.target[:24] = spools_mm
-        self.target[DRUM] = drum_feed_mm
+        self.target[: self.drum] = spools_mm
+        self.target[self.drum] = drum_feed_mm
         self.resting = False
 
     def stop(self, brake: bool = False) -> None:
@@ -153,7 +162,7 @@ class Motors:
         old = self.pos
         if self.braked or (self.brake_pending and not v_new.any() and (ref == self.target).all()):
             self.braked = True  # powered off: the brakes hold the true positions
-            self.vel = np.zeros(N_AXES)
+            self.vel = np.zeros(self.n_axes)
             self.resting = True
             return
         # servo: first-order lag closed on the measured position (exact discretisation)
@@ -173,7 +182,7 @@ class Motors:
         self.pos = new
         # drum backlash dead band between motor-side feed and true feed
         half = 0.5 * self.backlash_mm
-        m = float(new[DRUM])
+        m = float(new[self.drum])
         if self.feed_out_mm < m - half:
             self.feed_out_mm = m - half
         elif self.feed_out_mm > m + half:
@@ -189,16 +198,16 @@ class Motors:
 
     # ------------------------------------------------------------------ measurement
     def measured(self) -> np.ndarray:
-        """Encoder readings (25,), quantised to each axis' resolution."""
+        """Encoder readings (n_dof + 1,), quantised to each axis' resolution."""
         return np.round((self.pos + self.enc_offset) / self.resolution) * self.resolution
 
     def following_error(self) -> np.ndarray:
-        """Reference minus measured position (25,)."""
+        """Reference minus measured position (n_dof + 1,)."""
         return self.ref - self.measured()
 
     def true_spools_mm(self) -> np.ndarray:
-        """True spool positions (24,) (what sets the cable lengths)."""
-        return self.pos[:24]
+        """True spool positions (n_dof,) (what sets the cable lengths)."""
+        return self.pos[: self.drum]
 
     def faults(self) -> list[str]:
         """Reasons for a fault found in the current state (empty if none)."""
@@ -213,19 +222,18 @@ class Motors:
         tol = 1e-6
         out: list[str] = []
         for i in np.flatnonzero(ferr > self.ferr_limit):
-            out.append(f"{_axis_name(int(i))}: following error {ferr[i]:.3f} mm exceeds {self.ferr_limit[i]:.3f} mm")
+            out.append(f"{self._axis_name(int(i))}: following error {ferr[i]:.3f} mm exceeds {self.ferr_limit[i]:.3f} mm")
         for i in np.flatnonzero(self.stall_time >= STALL_TIME_S):
-            out.append(f"{_axis_name(int(i))}: stalled (commanded to move, no motion for {self.stall_time[i]:.2f} s)")
+            out.append(f"{self._axis_name(int(i))}: stalled (commanded to move, no motion for {self.stall_time[i]:.2f} s)")
         for i in np.flatnonzero((self.pos < self.lower - tol) | (self.pos > self.upper + tol)):
-            what = "stroke" if i < DRUM else "feed range"
+            what = "stroke" if i < self.drum else "feed range"
             out.append(
-                f"{_axis_name(int(i))}: position {self.pos[i]:.3f} mm is beyond its {what} [{self.lower[i]:g}, {self.upper[i]:g}] mm"
+                f"{self._axis_name(int(i))}: position {self.pos[i]:.3f} mm is beyond its {what} [{self.lower[i]:g}, {self.upper[i]:g}] mm"
             )
         return out
 
-
-def _axis_name(i: int) -> str:
-    return f"spool {i}" if i < DRUM else "drum"
+    def _axis_name(self, i: int) -> str:
+        return f"spool {i}" if i < self.drum else "drum"
 
 
 class Spindle:

@@ -2,9 +2,20 @@
 
 Threads: Zenoh calls the queryable callbacks on its own threads; they only put the query in
 an inbox (never any work: callbacks of one entity run one at a time, and the GIL is shared).
-The main thread owns the :class:`~hw_sim.sim.PackSim` and does everything else: it decodes
-and carries out commands, steps the physics and publishes. Camera captures, which render
-images, run on a worker thread of their own so that they never delay a command.
+The main thread owns the :class:`~hw_sim.sim.PackSim`: it decodes and carries out commands
+and steps the physics, the motors and the watchdog. It never sends anything itself: every
+publication and every reply goes into the :class:`Outbox`, which a sender thread of its own
+empties in order (so the frames of an ``advance`` still go out before its reply). A link that
+stops taking data (a cut cable: TCP neither fails nor moves, and Zenoh's congestion control
+blocks a ``put`` up to seconds) stalls that thread alone; the control loop goes on, its
+watchdog holds the arm on time, and publications beyond the outbox's bound are dropped (the
+telemetry's sequence numbers show the gap). Camera captures, which render images, run on a
+worker thread of their own so that they never delay a command.
+
+Describe: the pack serves ``pack/describe`` (its :class:`~skills.pack.protocol.PackDescription`:
+robot name, sections, spools, cables, the robot file's SHA-256) and holds a second liveliness
+token whose key carries the same counts. Commands must name this robot: a query whose key
+expression has wildcards (``onwing/@v1/*/pack/cmd/estop``) is refused, except ``state``.
 
 Memory: the main loop gives the C heap's free memory back to the system every 5 s of wall
 time (:class:`skills.pack.heap.HeapTrimmer`): freed memory that glibc would otherwise keep (49 MB
@@ -22,7 +33,11 @@ session are then closed on every exit path.
 
 from __future__ import annotations
 
+import collections
+import contextlib
+import gc
 import logging
+import os
 import queue
 import threading
 import time
@@ -36,13 +51,127 @@ from skills.pack import protocol as P
 from skills.pack.heap import HeapTrimmer
 from skills.pack.netconfig import zenoh_error_text
 
-__all__ = ["PackNode", "ClockSpec", "parse_clock"]
+__all__ = ["PackNode", "ClockSpec", "parse_clock", "Outbox", "OUTBOX_MAX"]
 
 log = logging.getLogger("hw_sim")
 
 _POLL_S = 0.05
 _JSON = "application/json"
 _MSGPACK = "application/msgpack"
+#: messages the outbox holds before it drops the oldest publication (2 s of 500 Hz telemetry)
+OUTBOX_MAX = 1000
+#: realtime/xN: a loop this far behind the wall clock drops the lost time instead of catching up
+#: in a burst (during which simulated time would run faster than the commands could arrive), s
+RESYNC_S = 0.02
+#: ... and says so when it lost more than this, s
+OVERRUN_LOG_S = 0.1
+#: the control loop's nice value, where the process may raise a thread's priority
+LOOP_NICE = -10
+#: read-only commands that may be sent to many packs at once (a key expression with wildcards)
+_MANY_OK = frozenset({"state"})
+
+
+class Outbox:
+    """What the pack sends, sent in order by a thread of its own, never by the control loop.
+
+    :meth:`publish` and :meth:`reply` return at once. When more than ``maxlen`` messages wait
+    (the link has stopped taking them), the oldest publication is dropped and counted
+    (:attr:`dropped`); replies are kept. The sender logs when it starts dropping and, once the
+    link takes data again, how many it dropped and for how long.
+    """
+
+    def __init__(self, maxlen: int = OUTBOX_MAX) -> None:
+        self.maxlen = maxlen
+        self._q: collections.deque[tuple[Any, ...]] = collections.deque()
+        self._cv = threading.Condition()
+        self._closed = False
+        self.dropped = 0
+        self.sent = 0
+        self._drop_start: float | None = None
+        self._dropped_at_start = 0
+        self._thread = threading.Thread(target=self._run, name="outbox", daemon=True)
+        self._thread.start()
+
+    def publish(self, pub: Any, payload: bytes) -> None:
+        """Queue a publication."""
+        self._put(("pub", pub, payload))
+
+    def reply(self, query: Any, key: Any, payload: bytes, encoding: str, *, error: bool = False) -> None:
+        """Queue a reply (or an error reply) to ``query``; the query is finished after it."""
+        self._put(("err" if error else "reply", query, key, payload, encoding))
+
+    def _put(self, item: tuple[Any, ...]) -> None:
+        with self._cv:
+            if self._closed:
+                if item[0] != "pub":
+                    item[1].drop()
+                return
+            if len(self._q) >= self.maxlen:
+                self._drop_one()
+            self._q.append(item)
+            self._cv.notify()
+
+    def _drop_one(self) -> None:
+        for i, it in enumerate(self._q):
+            if it[0] == "pub":
+                del self._q[i]
+                break
+        else:
+            it = self._q.popleft()
+            it[1].drop()
+        self.dropped += 1
+        if self._drop_start is None:
+            self._drop_start = time.monotonic()
+            self._dropped_at_start = self.dropped - 1
+            log.warning("outbox: the link is not taking data: dropping the oldest publications (the control loop goes on)")
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._q and not self._closed:
+                    self._cv.wait()
+                if not self._q:
+                    return
+                item = self._q.popleft()
+            self._send(item)
+            if self._drop_start is not None and not self._q:
+                n = self.dropped - self._dropped_at_start
+                log.warning(
+                    "outbox: the link takes data again: %d publications dropped over %.1f s", n, time.monotonic() - self._drop_start
+                )
+                self._drop_start = None
+
+    def _send(self, item: tuple[Any, ...]) -> None:
+        kind = item[0]
+        try:
+            if kind == "pub":
+                item[1].put(item[2])
+            elif kind == "reply":
+                item[1].reply(item[2], item[3], encoding=item[4])
+            else:
+                item[1].reply_err(item[3], encoding=item[4])
+            self.sent += 1
+        except zenoh.ZError as exc:
+            log.warning("could not send (%s): %s", kind, zenoh_error_text(exc))
+        except Exception:  # a bug must not end the sender: the control loop depends on it
+            log.exception("outbox: sending failed")
+        finally:
+            if kind != "pub":
+                with contextlib.suppress(Exception):
+                    item[1].drop()
+
+    def close(self, timeout_s: float = 1.0) -> None:
+        """Send what is queued (within ``timeout_s``), then stop; queries left are dropped."""
+        with self._cv:
+            self._closed = True
+            self._cv.notify()
+        self._thread.join(timeout_s)
+        with self._cv:
+            left, self._q = list(self._q), collections.deque()
+        for it in left:
+            if it[0] != "pub":
+                with contextlib.suppress(Exception):
+                    it[1].drop()
 
 
 @dataclass(frozen=True)
@@ -85,9 +214,10 @@ class PackNode:
         robot_id: the robot id of the key expressions.
         config: the ``zenoh.Config`` of the session.
         clock: the clock.
+        robot_sha256: SHA-256 (hex) of the robot file's bytes, for the description.
     """
 
-    def __init__(self, sim: PackSim, robot_id: str, config: Any, clock: ClockSpec) -> None:
+    def __init__(self, sim: PackSim, robot_id: str, config: Any, clock: ClockSpec, robot_sha256: str = "0" * 64) -> None:
         self.sim = sim
         self.keys = P.Keys(robot_id)
         self.config = config
@@ -98,6 +228,29 @@ class PackNode:
         self._pubs: dict[str, Any] = {}
         self.sim.publish = self._publish
         self.ready = threading.Event()
+        self.outbox: Outbox | None = None
+        arm = sim.arm
+        self.description = P.PackDescription(
+            schema=P.SCHEMA,
+            robot_id=robot_id,
+            robot_name=arm.name,
+            sections=arm.n_sections,
+            spools=sim.counts.spools,
+            cables=sim.counts.cables,
+            robot_sha256=robot_sha256,
+            length_mm=round(arm.total_length_mm, 6),
+            stroke_mm=arm.spool.stroke_mm,
+            clock=str(clock),
+            telemetry_hz=1e9 / sim.period_ns,
+            watchdog_ms=sim.watchdog_ns / 1e6,
+            simulator=True,
+            cameras=["left", "right"] if sim.env is not None else [],
+            software="onwing hw_sim",
+        )
+        self._description_bytes = P.encode(self.description)
+        #: wall time (monotonic) of the last heartbeat taken, and the gaps between heartbeats, s
+        self._last_heartbeat_wall: float | None = None
+        self.heartbeat_gaps_s: list[float] = []
 
     def stop(self) -> None:
         """Ask the main loop to end (safe from a signal handler or another thread)."""
@@ -107,8 +260,8 @@ class PackNode:
     # ------------------------------------------------------------------ zenoh
     def _publish(self, kind: str, payload: bytes) -> None:
         pub = self._pubs.get(kind)
-        if pub is not None:
-            pub.put(payload)
+        if pub is not None and self.outbox is not None:
+            self.outbox.publish(pub, payload)
 
     def _on_query(self, name: str) -> Any:
         inbox = self.inbox
@@ -131,6 +284,8 @@ class PackNode:
             return 2
         cam_thread: threading.Thread | None = None
         token = None
+        desc_token = None
+        self.outbox = Outbox()
         try:
             # congestion control BLOCK: a subscriber that cannot keep up for a moment slows the
             # publisher down instead of losing frames (the loop catches up afterwards)
@@ -143,9 +298,11 @@ class PackNode:
             if self.sim.fault_injection:
                 qables.append(session.declare_queryable(k.fault, self._on_query("fault"), complete=True))
             qables.append(session.declare_queryable(f"{k.camera_prefix}/*/capture", self._on_camera, complete=True))
+            qables.append(session.declare_queryable(k.describe, self._on_query("describe"), complete=True))
             self._entities = qables
             cam_thread = threading.Thread(target=self._camera_worker, name="camera", daemon=True)
             cam_thread.start()
+            desc_token = session.liveliness().declare_token(k.alive_pack_describe(self.description))
             token = session.liveliness().declare_token(k.alive_pack)
             log.info(
                 "pack %s up: clock %s, telemetry %.0f Hz, watchdog %.0f ms%s%s",
@@ -157,6 +314,14 @@ class PackNode:
                 ", world loaded" if self.sim.env is not None else ", no world (no cameras)",
             )
             self.ready.set()
+            # what the models allocated at start-up is there for good: keep it out of the
+            # collector's full passes, so none of them pauses the control loop for long
+            gc.collect()
+            gc.freeze()
+            # the control loop before everything else on a shared machine, where the process may
+            # (root, CAP_SYS_NICE): a real pack's loop runs on a controller of its own
+            with contextlib.suppress(OSError, AttributeError):
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), LOOP_NICE)
             try:
                 if self.clock.lockstep:
                     self._loop_lockstep()
@@ -172,6 +337,10 @@ class PackNode:
             self._drain()
             if token is not None:
                 token.undeclare()
+            if desc_token is not None:
+                desc_token.undeclare()
+            self._log_timing()
+            self.outbox.close()
             session.close()
             if cam_thread is not None:
                 cam_thread.join(timeout=1.0)
@@ -188,9 +357,23 @@ class PackNode:
                 q.drop()
 
     def _serve(self, name: str, query: Any) -> None:
+        out = self.outbox
+        assert out is not None
         try:
+            if name == "describe":
+                out.reply(query, self.keys.describe, self._description_bytes, _JSON)
+                return
             payload = query.payload
             data = payload.to_bytes() if payload is not None else b""
+            key = self.keys.pack_cmd(name) if name != "fault" else self.keys.fault
+            if name not in _MANY_OK and str(query.key_expr) != key:
+                reply = self._refusal(
+                    f"{name} sent to {query.key_expr}: a command must name one robot ({key}); only state may go to many packs at once"
+                )
+                out.reply(query, key, reply, _JSON)
+                return
+            if name == "heartbeat":
+                self._heartbeat_taken()
             try:
                 reply = self.sim.handle(name, data)
             except Exception as exc:  # a bug in the simulator: say so, keep serving
@@ -205,11 +388,42 @@ class PackNode:
                         state=self.sim.state,
                     )
                 )
-            query.reply(query.key_expr, reply, encoding=_JSON)
-        except zenoh.ZError as exc:
-            log.warning("could not reply to %s: %s", name, exc)
-        finally:
+            out.reply(query, key, reply, _JSON)
+        except Exception:  # noqa: BLE001 - a bug here must not end the loop; the query is finished
+            log.exception("could not answer %s", name)
             query.drop()
+
+    def _heartbeat_taken(self) -> None:
+        now = time.monotonic()
+        if self._last_heartbeat_wall is not None:
+            self.heartbeat_gaps_s.append(now - self._last_heartbeat_wall)
+            if len(self.heartbeat_gaps_s) > 200_000:
+                del self.heartbeat_gaps_s[:100_000]
+        self._last_heartbeat_wall = now
+
+    def _log_timing(self) -> None:
+        """What the watchdog saw, logged once at the end (``bench/bench_ontime.py`` reads it)."""
+        gaps = sorted(self.heartbeat_gaps_s)
+
+        def p(q: float) -> float:
+            return gaps[min(len(gaps) - 1, int(q * len(gaps)))] * 1e3
+
+        if gaps:
+            log.info(
+                "timing: %d heartbeats, gap median %.1f ms, p99 %.1f ms, worst %.1f ms; watchdog holds %d; outbox dropped %d",
+                len(gaps) + 1,
+                p(0.5),
+                p(0.99),
+                gaps[-1] * 1e3,
+                self.sim.watchdog_trips,
+                self.outbox.dropped if self.outbox is not None else 0,
+            )
+        else:
+            log.info("timing: no heartbeats; watchdog holds %d", self.sim.watchdog_trips)
+
+    def _refusal(self, why: str) -> bytes:
+        log.warning("refused: %s", why)
+        return P.encode(P.Ack(schema=P.SCHEMA, seq=-1, ok=False, error=why, sim_time_s=self.sim.sim_time_s, state=self.sim.state))
 
     # ------------------------------------------------------------------ loops
     def _loop_lockstep(self) -> None:
@@ -241,8 +455,11 @@ class PackNode:
                 if q is not None:
                     self._serve(name, q)
                 continue
-            # behind the wall clock (the process was starved): apply the commands that arrived
-            # meanwhile before stepping on, so a heartbeat sent in time does not trip the watchdog
+            # behind the wall clock (the process was starved, or a step took long): first let the
+            # Zenoh callback threads hand over what arrived meanwhile (they wait for the
+            # interpreter this loop held), then apply it before stepping on, so that a heartbeat
+            # sent in time does not trip the watchdog
+            time.sleep(0)
             while True:
                 try:
                     name, q = self.inbox.get_nowait()
@@ -252,8 +469,10 @@ class PackNode:
                     self._serve(name, q)
             sim.advance(sim_dt, shape_at_end=False)
             deadline += period
-            if now - deadline > 0.1:  # fell far behind (a stall of the machine): do not burst
-                log.warning("clock overrun of %.0f ms: resynchronising", (now - deadline) * 1e3)
+            late = now - deadline
+            if late > RESYNC_S:  # do not burst: simulated time would run ahead of the commands
+                if late > OVERRUN_LOG_S:
+                    log.warning("clock overrun of %.0f ms: resynchronising (simulated time drops it)", late * 1e3)
                 deadline = now + period
 
     # ------------------------------------------------------------------ cameras

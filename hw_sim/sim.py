@@ -25,7 +25,7 @@ import msgspec
 import numpy as np
 
 from hw_sim.as_built import AsBuilt
-from hw_sim.motors import DRUM, STALL_TIME_S, Motors, Spindle
+from hw_sim.motors import STALL_TIME_S, Motors, Spindle
 from skills.models.arm import Arm
 from skills.pack import protocol as P
 
@@ -49,7 +49,8 @@ def _seq_of(payload: bytes) -> int:
 
 
 class PackSim:
-    """One simulated actuation pack: 24 spools, the drum, the spindle, the arm they move.
+    """One simulated actuation pack: two spools a section (24 for the shipped arm), the drum, the
+    spindle, the arm they move.
 
     Args:
         arm: the robot.
@@ -97,6 +98,8 @@ class PackSim:
         if telemetry_hz <= 0 or shape_hz <= 0:
             raise ValueError("telemetry and shape rates must be positive")
         self.arm = arm
+        #: the pack's spools and cables (two and four a section): every length on the wire
+        self.counts = P.Counts.for_sections(arm.n_sections)
         self.lockstep = lockstep
         if not 0.0 <= payload_g <= 10.0 * arm.payload_max_g:
             raise ValueError(f"payload {payload_g} g outside 0..{10.0 * arm.payload_max_g:g} g")
@@ -126,12 +129,16 @@ class PackSim:
         self.last_cmd_seq = -1
         self.last_feed_ns = 0
         self.watchdog_ok = False  # nothing has spoken to the pack yet
+        #: sim time (ns) of a watchdog trip that interrupted motion (state ok) or the spindle:
+        #: setpoints and spindle-on are refused until a hold, reset or e-stop takes the arm as it is
+        self.watchdog_latched_ns: int | None = None
+        self.watchdog_trips = 0  # how often the watchdog held the arm while it moved or the spindle turned
         self.tel_seq = 0
         self.truth_seq = 0
         self.contacts: list[str] = []
         # injected faults
-        self.snapped = np.zeros(P.N_CABLES, dtype=bool)
-        self.tension_offset = np.zeros(P.N_CABLES)
+        self.snapped = np.zeros(self.counts.cables, dtype=bool)
+        self.tension_offset = np.zeros(self.counts.cables)
         self.stall_until: dict[int, int] = {}
         self.over_until: dict[int, int] = {}
         self.freeze_until = -1
@@ -165,18 +172,19 @@ class PackSim:
         m = self.motors
         meas = m.measured()
         ferr = m.ref - meas
+        n, drum = m.n_spools, m.drum
         return P.Telemetry(
             schema=P.SCHEMA,
             seq=max(self.tel_seq - 1, 0) if seq is None else seq,
             sim_time_s=self.sim_time_s,
             state=self.state,
             faults=list(self.faults),
-            spool_pos_mm=meas[:24].tolist(),
-            spool_vel_mm_s=m.vel[:24].tolist(),
-            spool_err_mm=ferr[:24].tolist(),
+            spool_pos_mm=meas[:n].tolist(),
+            spool_vel_mm_s=m.vel[:n].tolist(),
+            spool_err_mm=ferr[:n].tolist(),
             tension_n=self.tension_n().tolist(),
-            drum_feed_mm=float(meas[DRUM]),
-            drum_vel_mm_s=float(m.vel[DRUM]),
+            drum_feed_mm=float(meas[drum]),
+            drum_vel_mm_s=float(m.vel[drum]),
             spindle_rpm=float(self.spindle.rpm),
             spindle_on=self.spindle.on,
             watchdog_ok=self.watchdog_ok,
@@ -309,7 +317,19 @@ class PackSim:
             return
         if self.t_ns - self.last_feed_ns > self.watchdog_ns:
             self.watchdog_ok = False
-            log.warning("watchdog: no command or heartbeat for %.0f ms: holding the arm, spindle off", self.watchdog_ns / 1e6)
+            busy = self.state == "ok" or self.spindle.on
+            if busy:
+                # motion (or the spindle) was interrupted: it is not resumed by a late command
+                self.watchdog_latched_ns = self.t_ns
+                self.watchdog_trips += 1
+            log.log(
+                logging.WARNING if busy else logging.INFO,
+                "watchdog: no command or heartbeat for %.0f ms (the last at t = %.3f s, now t = %.3f s): %s",
+                self.watchdog_ns / 1e6,
+                self.last_feed_ns / _NS,
+                self.t_ns / _NS,
+                "holding the arm, spindle off" if busy else "idle (the arm was holding, the spindle off)",
+            )
             if self.state == "ok":
                 self.state = "hold"
                 self.motors.stop()
@@ -329,7 +349,7 @@ class PackSim:
                     del self.over_until[i]
 
     def _set_stall(self, i: int, on: bool) -> None:
-        if i == 25:
+        if i == self.counts.drum + 1:
             self.spindle.stalled = on
             self.spindle.stall_time = 0.0
             return
@@ -343,7 +363,7 @@ class PackSim:
         Never raises for a bad frame: the Ack says why it was refused, and the state is kept.
         """
         try:
-            msg = P.decode_command(payload, expected=name)
+            msg = P.decode_command(payload, expected=name, counts=self.counts)
         except P.ProtocolError as exc:
             return self._refuse(name, _seq_of(payload), str(exc))
         try:
@@ -372,8 +392,21 @@ class PackSim:
 
     def _feed_watchdog(self, seq: int) -> None:
         self.last_feed_ns = self.t_ns
-        self.watchdog_ok = True
+        self.watchdog_ok = self.watchdog_latched_ns is None
         self.last_cmd_seq = seq
+
+    def _unlatch_watchdog(self) -> None:
+        """A hold, reset or e-stop takes the arm as it is: setpoints are accepted again."""
+        if self.watchdog_latched_ns is not None:
+            log.info("watchdog hold of t = %.3f s acknowledged", self.watchdog_latched_ns / _NS)
+        self.watchdog_latched_ns = None
+
+    def _watchdog_latched(self, what: str) -> str:
+        t = (self.watchdog_latched_ns or 0) / _NS
+        return (
+            f"{what} refused: the watchdog held the arm at t = {t:.3f} s (no command for {self.watchdog_ns / 1e6:.0f} ms) "
+            "and an interrupted motion is not resumed by a late command: send hold (or reset) to take the arm as it is, then new setpoints"
+        )
 
     def _latched(self) -> str:
         why = "; ".join(self.faults) if self.faults else "e-stop"
@@ -389,9 +422,12 @@ class PackSim:
                 raise P.ProtocolError(f"rpm = {msg.rpm:g} is outside 0..{mx:g}")
             if msg.on and self.state in ("fault", "estop"):
                 raise P.ProtocolError(self._latched())
+            if msg.on and self.watchdog_latched_ns is not None:
+                raise P.ProtocolError(self._watchdog_latched("spindle on"))
             self.spindle.command(msg.on, msg.rpm)
             return self._ack(msg.seq)
         if isinstance(msg, P.Hold):
+            self._unlatch_watchdog()
             self.motors.stop()
             self.spindle.command(False, 0.0)
             if self.state == "ok":
@@ -402,11 +438,13 @@ class PackSim:
             if self.state != "estop" or not self.estop_reason:  # the first e-stop's reason stands while latched
                 self.estop_reason = _reason_text(msg.reason)
             self.state = "estop"
+            self._unlatch_watchdog()
             self.motors.stop(brake=True)
             self.spindle.command(False, 0.0)
             return self._ack(msg.seq)
         if isinstance(msg, P.Reset):
             if self.state not in ("fault", "estop"):
+                self._unlatch_watchdog()
                 return self._ack(msg.seq)
             remaining = self._causes()
             if remaining:
@@ -414,6 +452,7 @@ class PackSim:
             log.info("reset from %s (%s)", self.state, "; ".join(self.faults) or "e-stop")
             self.faults.clear()
             self.estop_reason = ""
+            self._unlatch_watchdog()
             self.motors.stall_time[:] = 0.0
             self.motors.hold_here()
             self.state = "hold"
@@ -445,7 +484,11 @@ class PackSim:
         """Check and apply position targets (``setpoint``, or the setpoint an ``advance`` carries)."""
         if self.state in ("fault", "estop"):
             raise P.ProtocolError(self._latched())
+        if self.watchdog_latched_ns is not None:
+            raise P.ProtocolError(self._watchdog_latched("setpoint"))
         arm = self.arm
+        if len(spools_mm) != self.counts.spools:  # decode_command checks it; callers in-process may not
+            raise P.ProtocolError(f"spools_mm has {len(spools_mm)} values, expected {self.counts.spools} (this pack's spools)")
         sp = np.asarray(spools_mm, dtype=float)
         stroke = arm.spool.stroke_mm
         bad = np.flatnonzero(np.abs(sp) > stroke)
@@ -460,7 +503,7 @@ class PackSim:
     def _causes(self) -> list[str]:
         """Fault causes that are still present (a reset is refused while there are any)."""
         out = [f"cable {int(i)} is snapped: replace it" for i in np.flatnonzero(self.snapped)]
-        out += [f"{'spool ' + str(i) if i < 24 else 'the drum'} is stalled" for i in np.flatnonzero(self.motors.stalled)]
+        out += [f"{'spool ' + str(i) if i < self.counts.drum else 'the drum'} is stalled" for i in np.flatnonzero(self.motors.stalled)]
         out += ["the spindle is stalled"] if self.spindle.stalled else []
         lim = self.arm.cable.tension_limit_n
         tens = self.tension_n()
@@ -475,12 +518,15 @@ class PackSim:
         until = self.t_ns + round(msg.duration_s * _NS) if msg.duration_s > 0 else -1
         if kind not in FAULT_KINDS:
             raise P.ProtocolError(f"unknown fault kind {kind!r}: use one of {', '.join(FAULT_KINDS)}")
-        if kind == "stall" and not 0 <= i < P.N_MOTORS:
-            raise P.ProtocolError(f"motor index {i} out of range 0..{P.N_MOTORS - 1} (spools 0..23, drum 24, spindle 25)")
-        if kind == "encoder_jump" and not 0 <= i < 25:
-            raise P.ProtocolError(f"motor index {i} out of range 0..24 (spools 0..23, drum 24)")
-        if kind in ("snap_cable", "over_tension") and not 0 <= i < P.N_CABLES:
-            raise P.ProtocolError(f"cable index {i} out of range 0..{P.N_CABLES - 1}")
+        c = self.counts
+        if kind == "stall" and not 0 <= i < c.motors:
+            raise P.ProtocolError(
+                f"motor index {i} out of range 0..{c.motors - 1} (spools 0..{c.spools - 1}, drum {c.drum}, spindle {c.drum + 1})"
+            )
+        if kind == "encoder_jump" and not 0 <= i <= c.drum:
+            raise P.ProtocolError(f"motor index {i} out of range 0..{c.drum} (spools 0..{c.spools - 1}, drum {c.drum})")
+        if kind in ("snap_cable", "over_tension") and not 0 <= i < c.cables:
+            raise P.ProtocolError(f"cable index {i} out of range 0..{c.cables - 1}")
         if kind == "restore_blades":
             self._restore_blades()
             return

@@ -261,7 +261,9 @@ def test_lockstep_is_deterministic(arm: Arm) -> None:
 
 
 def test_resting_axes_skip_work_and_wake_on_a_change(arm: Arm) -> None:
-    sim, _ = _sim(arm, fault_injection=True)
+    # no watchdog: the long advances below would trip it, and a trip that interrupts motion
+    # refuses setpoints until a hold (test_watchdog_trip_latches_until_hold)
+    sim, _ = _sim(arm, fault_injection=True, watchdog_s=0.0)
     rest = sim.motors.pos[:24].copy()  # where the pack starts: the arm at rest
     sp = rest.copy()
     sp[4] += 2.0

@@ -11,7 +11,10 @@ Key expressions (``<id>`` is the robot id, e.g. ``r1``)::
     onwing/@v1/<id>/pack/truth             publication, msgpack Truth (simulator only)
     onwing/@v1/<id>/pack/camera/<name>/capture   queryable -> msgpack CameraFrame
     onwing/@v1/<id>/pack/fault             queryable, fault injection (tests only, off by default)
+    onwing/@v1/<id>/pack/describe          queryable -> JSON PackDescription (what arm the pack drives)
     onwing/@v1/<id>/alive/pack             liveliness token of the pack
+    onwing/@v1/<id>/alive/pack/describe/<sections>/<spools>/<cables>/<robot sha256, 16 hex>
+                                           liveliness token: the same pack's counts (beside the first)
     onwing/@v1/<id>/alive/exec             liveliness token of the executive
     onwing/@v1/<id>/exec/cmd/<command>     queryables: status, pause, resume, abort, step, nudge
     onwing/@v1/<id>/exec/status            publication, JSON ExecStatus
@@ -20,6 +23,11 @@ Key expressions (``<id>`` is the robot id, e.g. ``r1``)::
 Commands travel as JSON (readable, any language); replies are JSON :class:`Ack`. Telemetry,
 truth and camera frames travel as msgpack. Every message carries ``schema`` (= SCHEMA); a
 frame with another version is refused. Lengths are mm, angles rad, times s, forces N.
+
+Counts: a pack drives two spools per section and four cables per section. :data:`N_SPOOLS` and
+:data:`N_CABLES` are those of the shipped 12-section arm, and what a pack that does not
+describe itself (an older one) is taken to have; every check that depends on them takes the
+pack's own counts (:class:`Counts`, from its :class:`PackDescription`).
 """
 
 from __future__ import annotations
@@ -33,7 +41,13 @@ __all__ = [
     "SCHEMA",
     "N_SPOOLS",
     "N_CABLES",
+    "Counts",
+    "DEFAULT_COUNTS",
     "Keys",
+    "PackDescription",
+    "describe_token_fields",
+    "decode_description",
+    "description_mismatch",
     "Setpoint",
     "Spindle",
     "Hold",
@@ -71,7 +85,7 @@ __all__ = [
 ]
 
 SCHEMA = 1
-N_SPOOLS = 24
+N_SPOOLS = 24  # the shipped 12-section arm's (Counts for any arm)
 N_CABLES = 48
 N_MOTORS = 26  # 24 spools, the drum (24), the spindle (25)
 FAULT_KINDS = ("stall", "encoder_jump", "snap_cable", "freeze_telemetry", "drop_telemetry", "over_tension", "clear", "restore_blades")
@@ -80,6 +94,42 @@ MAX_FRAME_BYTES = 64 * 1024  # commands larger than this are refused unread
 TELEMETRY_STATES = ("ok", "hold", "fault", "estop")
 PACK_COMMANDS = ("setpoint", "spindle", "hold", "estop", "reset", "heartbeat", "advance", "state")
 EXEC_COMMANDS = ("status", "pause", "resume", "abort", "step", "nudge")
+
+
+class Counts(msgspec.Struct, frozen=True):
+    """How many spools and cables a pack drives (two spools and four cables per section).
+
+    Motor indices follow: 0..spools-1 the spools, ``spools`` the drum, ``spools + 1`` the spindle.
+    """
+
+    spools: int = N_SPOOLS
+    cables: int = N_CABLES
+
+    @property
+    def sections(self) -> int:
+        """Sections of the arm (two spools each)."""
+        return self.spools // 2
+
+    @property
+    def drum(self) -> int:
+        """The drum's motor index."""
+        return self.spools
+
+    @property
+    def motors(self) -> int:
+        """Motors: the spools, the drum, the spindle."""
+        return self.spools + 2
+
+    @classmethod
+    def for_sections(cls, sections: int) -> Counts:
+        """The counts of an arm of ``sections`` sections."""
+        if not 1 <= sections <= 64:
+            raise ValueError(f"an arm has 1 to 64 sections, not {sections}")
+        return cls(2 * sections, 4 * sections)
+
+
+#: what a pack that does not describe itself is taken to have (the shipped 12-section arm)
+DEFAULT_COUNTS = Counts()
 
 
 class Keys:
@@ -96,7 +146,10 @@ class Keys:
         self.truth = f"{root}/pack/truth"
         self.camera_prefix = f"{root}/pack/camera"
         self.fault = f"{root}/pack/fault"
+        self.describe = f"{root}/pack/describe"
         self.alive_pack = f"{root}/alive/pack"
+        #: the pack's tokens: ``alive/pack`` and its describe token below it
+        self.alive_pack_all = f"{root}/alive/pack/**"
         self.alive_exec = f"{root}/alive/exec"
         self.exec_cmd_prefix = f"{root}/exec/cmd"
         self.exec_status = f"{root}/exec/status"
@@ -105,6 +158,10 @@ class Keys:
     def pack_cmd(self, name: str) -> str:
         """Key of a pack command queryable."""
         return f"{self.pack_cmd_prefix}/{name}"
+
+    def alive_pack_describe(self, desc: PackDescription) -> str:
+        """The pack's second liveliness token: its counts and robot file in the key (a token has no payload)."""
+        return f"{self.alive_pack}/describe/{desc.sections}/{desc.spools}/{desc.cables}/{desc.robot_sha256[:16]}"
 
     def camera(self, name: str) -> str:
         """Key of a camera's capture queryable."""
@@ -304,6 +361,50 @@ class ExecStatus(msgspec.Struct):
     reason: str = ""
 
 
+class PackDescription(msgspec.Struct, forbid_unknown_fields=True):
+    """What a pack says of itself (JSON, the reply of ``pack/describe``).
+
+    ``robot_sha256`` is the SHA-256 of the robot file's bytes the pack was configured with (its
+    first 16 hex digits are in the describe token's key); ``spools`` = 2 x ``sections`` and
+    ``cables`` = 4 x ``sections``. The executive compares these with its mission's robot
+    before anything moves (:func:`description_mismatch`).
+    """
+
+    schema: int
+    robot_id: str
+    robot_name: str
+    sections: int
+    spools: int
+    cables: int
+    robot_sha256: str
+    length_mm: float
+    stroke_mm: float
+    clock: str = ""  # the simulator's clock: lockstep, realtime, xN ("" for a real pack)
+    telemetry_hz: float = 500.0
+    watchdog_ms: float = 200.0
+    simulator: bool = False
+    cameras: list[str] = msgspec.field(default_factory=list)
+    software: str = ""
+
+    @property
+    def counts(self) -> Counts:
+        """Spools and cables."""
+        return Counts(self.spools, self.cables)
+
+
+def describe_token_fields(key: str) -> tuple[str, int, int, int, str] | None:
+    """(robot id, sections, spools, cables, robot sha256 prefix) from a describe token's key, or
+    None if ``key`` is not one (e.g. the plain ``alive/pack`` token)."""
+    parts = str(key).split("/")
+    if len(parts) != 10 or parts[:2] != ["onwing", "@v1"] or parts[3:6] != ["alive", "pack", "describe"]:
+        return None
+    try:
+        sections, spools, cables = int(parts[6]), int(parts[7]), int(parts[8])
+    except ValueError:
+        return None
+    return parts[2], sections, spools, cables, parts[9]
+
+
 class ProtocolError(ValueError):
     """A frame that cannot be accepted; the message says why."""
 
@@ -337,12 +438,13 @@ def check_finite(name: str, values: float | list[float]) -> None:
             )
 
 
-def decode_command(payload: bytes, expected: str | None = None) -> Command:
+def decode_command(payload: bytes, expected: str | None = None, counts: Counts = DEFAULT_COUNTS) -> Command:
     """Decode and check a command frame.
 
     Args:
         payload: the JSON bytes.
         expected: the command the key named (e.g. ``setpoint``); the frame's ``type`` must match.
+        counts: the pack's spools and cables (the length ``spools_mm`` must have).
 
     Raises:
         ProtocolError: oversized, not JSON, wrong schema, wrong type, missing or extra
@@ -361,9 +463,10 @@ def decode_command(payload: bytes, expected: str | None = None) -> Command:
     tag = type(msg).__struct_config__.tag
     if expected is not None and tag != expected:
         raise ProtocolError(f"a {tag!r} frame was sent to the {expected!r} key")
+    n = counts.spools
     if isinstance(msg, Setpoint):
-        if len(msg.spools_mm) != N_SPOOLS:
-            raise ProtocolError(f"spools_mm has {len(msg.spools_mm)} values, expected {N_SPOOLS}")
+        if len(msg.spools_mm) != n:
+            raise ProtocolError(f"spools_mm has {len(msg.spools_mm)} values, expected {n} (this pack's spools)")
         check_finite("spools_mm", msg.spools_mm)
         check_finite("drum_feed_mm", msg.drum_feed_mm)
     elif isinstance(msg, Spindle):
@@ -375,8 +478,8 @@ def decode_command(payload: bytes, expected: str | None = None) -> Command:
         if (msg.spools_mm is None) != (msg.drum_feed_mm is None):
             raise ProtocolError("advance: spools_mm and drum_feed_mm come together (the tick's setpoint) or not at all")
         if msg.spools_mm is not None and msg.drum_feed_mm is not None:
-            if len(msg.spools_mm) != N_SPOOLS:
-                raise ProtocolError(f"spools_mm has {len(msg.spools_mm)} values, expected {N_SPOOLS}")
+            if len(msg.spools_mm) != n:
+                raise ProtocolError(f"spools_mm has {len(msg.spools_mm)} values, expected {n} (this pack's spools)")
             check_finite("spools_mm", msg.spools_mm)
             check_finite("drum_feed_mm", msg.drum_feed_mm)
     elif isinstance(msg, FaultInject):
@@ -385,8 +488,8 @@ def decode_command(payload: bytes, expected: str | None = None) -> Command:
     return msg
 
 
-def decode_ack(payload: bytes) -> Ack:
-    """Decode an Ack (raises ProtocolError)."""
+def decode_ack(payload: bytes, counts: Counts = DEFAULT_COUNTS) -> Ack:
+    """Decode an Ack; its telemetry (if any) is checked against ``counts`` (raises ProtocolError)."""
     try:
         ack = _ack_decoder.decode(payload)
     except (msgspec.ValidationError, msgspec.DecodeError) as exc:
@@ -395,31 +498,35 @@ def decode_ack(payload: bytes) -> Ack:
         raise ProtocolError(f"ack schema {ack.schema} is not {SCHEMA}")
     if ack.telemetry is not None:
         try:
-            check_telemetry(ack.telemetry)
+            check_telemetry(ack.telemetry, counts)
         except ProtocolError as exc:
             raise ProtocolError(f"invalid ack: {exc}") from None
     return ack
 
 
-def decode_telemetry(payload: bytes) -> Telemetry:
-    """Decode and check a telemetry frame (raises ProtocolError)."""
+def decode_telemetry(payload: bytes, counts: Counts = DEFAULT_COUNTS) -> Telemetry:
+    """Decode and check a telemetry frame of a pack with ``counts`` (raises ProtocolError)."""
     try:
         t = _tel_decoder.decode(payload)
     except (msgspec.ValidationError, msgspec.DecodeError) as exc:
         raise ProtocolError(f"invalid telemetry: {exc}") from None
-    check_telemetry(t)
+    check_telemetry(t, counts)
     return t
 
 
-def check_telemetry(t: Telemetry) -> None:
-    """Check a decoded telemetry frame (a publication or an Ack's snapshot): schema, array
-    lengths, state, finite numbers (raises ProtocolError)."""
+def check_telemetry(t: Telemetry, counts: Counts = DEFAULT_COUNTS) -> None:
+    """Check a decoded telemetry frame (a publication or an Ack's snapshot) of a pack with
+    ``counts``: schema, array lengths, state, finite numbers (raises ProtocolError)."""
     if t.schema != SCHEMA:
         raise ProtocolError(f"telemetry schema {t.schema} is not {SCHEMA}")
-    if len(t.spool_pos_mm) != N_SPOOLS or len(t.tension_n) != N_CABLES:
-        raise ProtocolError("telemetry arrays have the wrong length")
-    if len(t.spool_vel_mm_s) != N_SPOOLS or len(t.spool_err_mm) != N_SPOOLS:
-        raise ProtocolError(f"telemetry spool_vel_mm_s / spool_err_mm must have {N_SPOOLS} values")
+    ns, nc = counts.spools, counts.cables
+    if len(t.spool_pos_mm) != ns or len(t.tension_n) != nc:
+        raise ProtocolError(
+            f"telemetry arrays have the wrong length: {len(t.spool_pos_mm)} spools and {len(t.tension_n)} cables, "
+            f"the pack has {ns} and {nc}"
+        )
+    if len(t.spool_vel_mm_s) != ns or len(t.spool_err_mm) != ns:
+        raise ProtocolError(f"telemetry spool_vel_mm_s / spool_err_mm must have {ns} values")
     if t.state not in TELEMETRY_STATES:
         raise ProtocolError(f"telemetry state {t.state!r} is not one of {', '.join(TELEMETRY_STATES)}")
     check_finite("spool_pos_mm", t.spool_pos_mm)
@@ -432,15 +539,15 @@ def check_telemetry(t: Telemetry) -> None:
     check_finite("spindle_rpm", t.spindle_rpm)
 
 
-def decode_truth(payload: bytes) -> Truth:
-    """Decode a Truth frame (raises ProtocolError)."""
+def decode_truth(payload: bytes, counts: Counts = DEFAULT_COUNTS) -> Truth:
+    """Decode a Truth frame of a pack with ``counts`` (raises ProtocolError)."""
     try:
         t = _truth_decoder.decode(payload)
     except (msgspec.ValidationError, msgspec.DecodeError) as exc:
         raise ProtocolError(f"invalid truth frame: {exc}") from None
     if t.schema != SCHEMA:
         raise ProtocolError(f"truth schema {t.schema} is not {SCHEMA}")
-    if len(t.q_rad) != N_SPOOLS or len(t.backbone_mm) % 3 or len(t.tip_pose) != 16:
+    if len(t.q_rad) != counts.spools or len(t.backbone_mm) % 3 or len(t.tip_pose) != 16:
         raise ProtocolError("truth arrays have the wrong length")
     return t
 
@@ -456,3 +563,47 @@ def decode_camera_frame(payload: bytes) -> CameraFrame:
     if len(f.pixels) != f.width * f.height or len(f.pose) != 16:
         raise ProtocolError(f"camera frame of {f.width}x{f.height} has {len(f.pixels)} pixel bytes and {len(f.pose)} pose values")
     return f
+
+
+_desc_decoder = msgspec.json.Decoder(PackDescription)
+
+
+def decode_description(payload: bytes) -> PackDescription:
+    """Decode and check a :class:`PackDescription` (raises ProtocolError)."""
+    try:
+        d = _desc_decoder.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise ProtocolError(f"invalid pack description: {exc}") from None
+    if d.schema != SCHEMA:
+        raise ProtocolError(f"pack description schema {d.schema} is not {SCHEMA}")
+    if not 1 <= d.sections <= 64 or d.spools != 2 * d.sections or d.cables != 4 * d.sections:
+        raise ProtocolError(
+            f"pack description: {d.sections} sections, {d.spools} spools and {d.cables} cables do not agree "
+            "(two spools and four cables a section)"
+        )
+    if len(d.robot_sha256) != 64 or any(c not in "0123456789abcdef" for c in d.robot_sha256):
+        raise ProtocolError("pack description: robot_sha256 must be 64 lower-case hex digits")
+    check_finite("length_mm", d.length_mm)
+    check_finite("stroke_mm", d.stroke_mm)
+    return d
+
+
+def description_mismatch(pack: PackDescription, robot_name: str, sections: int, robot_sha256: str) -> list[str]:
+    """What differs between the pack's description and the robot a mission was written for
+    (its robot file's name, sections and SHA-256); empty when they match."""
+    out = []
+    if pack.robot_name != robot_name:
+        out.append(f"robot name: the pack drives {pack.robot_name!r}, the mission's robot file is {robot_name!r}")
+    want = Counts.for_sections(sections)
+    if pack.sections != sections:
+        out.append(f"sections: the pack's arm has {pack.sections}, the mission's robot {sections}")
+    if pack.spools != want.spools:
+        out.append(f"spools: the pack has {pack.spools}, the mission's robot needs {want.spools}")
+    if pack.cables != want.cables:
+        out.append(f"cables: the pack has {pack.cables}, the mission's robot needs {want.cables}")
+    if pack.robot_sha256 != robot_sha256:
+        out.append(
+            f"robot file: the pack's has SHA-256 {pack.robot_sha256[:16]}..., the mission's {robot_sha256[:16]}... "
+            "(the same file must configure both: lengths, cables and limits may differ)"
+        )
+    return out

@@ -216,6 +216,8 @@ class PackClient:
         self.timeout_s = timeout_s
         self.session = open_client_session(port)
         self.seq = 0
+        #: the pack's counts the replies are checked against (the shipped arm's until :meth:`describe`)
+        self.counts = P.DEFAULT_COUNTS
 
     def __enter__(self) -> PackClient:
         return self
@@ -253,7 +255,13 @@ class PackClient:
         }[command]
         msg = cls(schema=P.SCHEMA, seq=self.seq, **fields)
         key = self.keys.fault if command == "fault" else self.keys.pack_cmd(command)
-        return P.decode_ack(self.send_raw(key, P.encode(msg)))
+        return P.decode_ack(self.send_raw(key, P.encode(msg)), self.counts)
+
+    def describe(self) -> P.PackDescription:
+        """The pack's description (its counts check the replies from then on)."""
+        d = P.decode_description(self.send_raw(self.keys.describe, b""))
+        self.counts = d.counts
+        return d
 
     def state(self) -> P.Telemetry:
         """The pack's current telemetry (from a ``state`` query)."""
