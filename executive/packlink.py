@@ -10,7 +10,18 @@ to explicit endpoints (multicast scouting off, see :mod:`skills.pack.netconfig`)
 - receives telemetry (msgpack), keeps the newest frame and checks it: sequence gaps,
   time going backwards, and frames that stop coming while the link is up (``stale``);
 - follows the liveliness token (gone in ~2 ms when the pack process dies);
-- sends heartbeats (:meth:`PackLink.maybe_heartbeat`) so the pack's watchdog stays quiet;
+- asks the pack what arm it drives (:meth:`PackLink.describe`; its describe token says the
+  counts at once) and checks every frame against the pack's own counts of spools and cables;
+- sends heartbeats so the pack's watchdog stays quiet: in lockstep they ride on the tick's
+  ``advance``; otherwise :meth:`PackLink.maybe_heartbeat` starts a process of their own
+  (:mod:`executive.heartbeat`: no interpreter lock, collector, tree, journal or recorder to
+  wait for) that sends one every :data:`HEARTBEAT_PERIOD_S` for as long as the tick loop
+  keeps calling it (:data:`LOOP_LEASE_S`): a tick loop that hangs stops them, and the pack
+  holds. Until that process has its first ack (or where it cannot run: a borrowed session),
+  the heartbeats come from this process (the tick thread, then a thread of their own);
+- latches a watchdog trip it sees in the pack's telemetry (:attr:`PackLink.watchdog_trip`):
+  the arm was held because no command reached the pack in time (a cut link, a late
+  executive), and the safety layer stops the run rather than resume the motion;
 - ends every wait for a reply at once when the pack's token disappears (a ``LinkError``
   "pack lost: ..."), instead of waiting out the query's timeout;
 - in lockstep, with :attr:`PackLink.batch_setpoints` on (the executive's tick loop turns it on),
@@ -25,11 +36,16 @@ It declares nothing the executive serves (the remote-control queryables live in
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
+import os
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import msgspec
@@ -39,7 +55,16 @@ from skills.pack import netconfig
 from skills.pack import protocol as P
 from skills.pack.link import CommandHook, LinkError, SetpointRefused
 
-__all__ = ["PackLink", "TelemetryHealth", "open_session", "LinkError", "SetpointRefused", "PACK_LOST"]
+__all__ = [
+    "PackLink",
+    "TelemetryHealth",
+    "open_session",
+    "run_problems",
+    "robot_file_sha256",
+    "LinkError",
+    "SetpointRefused",
+    "PACK_LOST",
+]
 
 
 def open_session(config: dict[str, Any], config_file: str | None = None) -> zenoh.Session:
@@ -61,6 +86,36 @@ def open_session(config: dict[str, Any], config_file: str | None = None) -> zeno
     except Exception as exc:  # noqa: BLE001 - zenoh raises a plain ZError
         eps = config.get("connect", {}).get("endpoints") or config.get("listen", {}).get("endpoints")
         raise LinkError(f"cannot open a Zenoh session ({config.get('mode')} {eps}): {netconfig.zenoh_error_text(exc)}") from None
+
+
+def robot_file_sha256(path: str | Path) -> str:
+    """SHA-256 (hex) of a robot file's bytes, as a pack's description gives it."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def run_problems(link: PackLink, robot_name: str, sections: int, robot_file: str | Path) -> list[str]:
+    """Why a mission for this robot must not run on the pack ``link`` reached (empty: it may).
+
+    Another executive already serving the robot id is one reason; the others are what differs
+    between the pack and the mission's robot: the pack describes itself (:meth:`PackLink.describe`);
+    a pack that does not (an older one) is taken as the shipped 24-spool arm and matches a
+    12-section robot only.
+
+    Raises:
+        LinkError: the pack's description is an error or does not decode.
+    """
+    out = []
+    if list(link.session.liveliness().get(link.keys.alive_exec, timeout=1.0)):
+        out.append(f"robot {link.robot_id!r} already has an executive (its token {link.keys.alive_exec} is up): one executive per robot")
+    desc = link.describe()
+    if desc is None:
+        if sections != P.DEFAULT_COUNTS.sections:
+            out.append(
+                f"the pack does not describe itself (an older pack, taken as the shipped arm of {P.DEFAULT_COUNTS.spools} spools); "
+                f"the mission's robot has {2 * sections} spools ({sections} sections)"
+            )
+        return out
+    return out + P.description_mismatch(desc, robot_name, sections, robot_file_sha256(robot_file))
 
 
 @dataclass
@@ -85,6 +140,23 @@ _frame_decoder = msgspec.msgpack.Decoder(P.CameraFrame)
 PACK_LOST = "pack lost"
 #: a query that ended without a reply waits this long for the pack's token to say it is gone, s
 LOSS_SETTLE_S = 0.1
+#: off lockstep, how long a setpoint waits for its reply, s: the pack answers within ms; longer
+#: means the link or the pack has stopped (its watchdog holds the arm after 200 ms anyway)
+REALTIME_SETPOINT_TIMEOUT_S = 0.5
+#: the heartbeat thread stops when the tick loop has not called maybe_heartbeat for this long, s
+LOOP_LEASE_S = 1.0
+#: the heartbeat thread's period at most, s: a quarter of the pack's 200 ms watchdog, so that a
+#: stall of the process of up to ~150 ms does not let the watchdog hold the arm
+HEARTBEAT_PERIOD_S = 0.05
+#: the heartbeat thread's nice value where the process may raise a thread's priority (root,
+#: CAP_SYS_NICE); elsewhere it keeps the process's own
+HEARTBEAT_NICE = -10
+#: a reply slower than this is reported (on_link_event), s of wall time
+SLOW_REPLY_S = 0.5
+#: how long describe() waits for the pack's description, s
+DESCRIBE_TIMEOUT_S = 2.0
+#: how long wait_alive() waits for the describe token once the pack's token is there, s
+DESCRIBE_TOKEN_WAIT_S = 0.5
 
 
 class PackLink:
@@ -153,17 +225,57 @@ class PackLink:
         self.setpoint_refusal: str | None = None
         self._inflight: Any = None  # (handler, advance message, setpoint message or None, what, timeout)
         self._tokens: set[Any] = set()  # cancellation tokens of the queries waiting for a reply
+        #: the pack's spools and cables (from its describe token or reply; the shipped arm's until then)
+        self.counts: P.Counts = P.DEFAULT_COUNTS
+        self._described = False  # the describe token (or reply) gave the counts
+        #: the pack's description, once :meth:`describe` got it
+        self.description: P.PackDescription | None = None
+        #: a watchdog trip seen in the pack's telemetry that interrupted motion or the spindle (the
+        #: text says when), else None
+        self.watchdog_trip: str | None = None
+        self._wd_fed_seen = False
+        #: called as on_link_event(level, text) on the calling thread for what an operator should hear
+        #: of the link (a slow reply); the executive journals and prints it
+        self.on_link_event: Any = None
+        self._hb_thread: threading.Thread | None = None
+        self._hb_proc: subprocess.Popen[bytes] | None = None
+        self._hb_ready = False
+        self._hb_lines = b""
+        self._hb_stats: dict[str, Any] | None = None
+        self._connect = [connect] if isinstance(connect, str) else list(connect or [])
+        self._config_file = zenoh_config_file
+        self._hb_period_s = 0.1
+        self._loop_seen = 0.0
+        self._hb_failure: str | None = None
+        self._hb_stop = threading.Event()
+        #: heartbeats the thread sent, the failed ones, and the gaps between the sends, s
+        self.heartbeats_sent = 0
+        self.heartbeat_failures = 0
+        self.heartbeat_gaps_s: list[float] = []
+        #: the heartbeat thread's nice value (None: it could not be raised; the process's own)
+        self.heartbeat_nice: int | None = None
         self._subs: list[Any] = []
         try:
             self._subs.append(self.session.declare_subscriber(self.keys.telemetry, self._on_telemetry))
             self._subs.append(self.session.declare_subscriber(self.keys.truth, self._on_truth))
-            self._subs.append(self.session.liveliness().declare_subscriber(self.keys.alive_pack, self._on_alive, history=True))
+            self._subs.append(self.session.liveliness().declare_subscriber(self.keys.alive_pack_all, self._on_alive, history=True))
         except Exception:
             self.close()
             raise
 
     # ------------------------------------------------------------------ callbacks (zenoh threads)
     def _on_alive(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        if key != self.keys.alive_pack:  # the describe token: the pack's counts
+            fields = P.describe_token_fields(key)
+            if fields is not None and sample.kind == zenoh.SampleKind.PUT:
+                _rid, sections, spools, cables, _sha = fields
+                if spools == 2 * sections and cables == 4 * sections and 1 <= sections <= 64:
+                    with self._alive_changed:
+                        self.counts = P.Counts(spools, cables)
+                        self._described = True
+                        self._alive_changed.notify_all()
+            return
         with self._alive_changed:
             self._alive = sample.kind == zenoh.SampleKind.PUT
             tokens = list(self._tokens) if not self._alive else []
@@ -174,7 +286,7 @@ class PackLink:
 
     def _on_telemetry(self, sample: zenoh.Sample) -> None:
         try:
-            t = P.decode_telemetry(sample.payload.to_bytes())
+            t = P.decode_telemetry(sample.payload.to_bytes(), self.counts)
         except P.ProtocolError as exc:
             with self._lock:
                 self.health.bad_frames += 1
@@ -203,6 +315,14 @@ class PackLink:
         if self._latest is None or t.sim_time_s >= self._latest.sim_time_s:
             self._latest, self._latest_wall = t, now
             self._tel_new = True
+            # a trip that interrupted motion or the spindle (what the pack latches): the frame
+            # before it was fed and tracking (ok) or spinning
+            busy, self._wd_fed_seen = self._wd_fed_seen, t.watchdog_ok and (t.state == "ok" or t.spindle_on)
+            if not t.watchdog_ok and busy and self.watchdog_trip is None:
+                self.watchdog_trip = (
+                    f"the pack's watchdog held the arm (pack time {t.sim_time_s:.3f} s, last command it took seq {t.last_cmd_seq}): "
+                    "no command reached it in time (the link was cut, or the executive was late)"
+                )
         if self._pack_time_s is None or t.sim_time_s > self._pack_time_s:
             self._pack_time_s = t.sim_time_s
 
@@ -222,7 +342,12 @@ class PackLink:
             return self._alive and not self._closed
 
     def wait_alive(self, timeout_s: float) -> bool:
-        """Wait until the pack's token appears; True if it did within ``timeout_s``."""
+        """Wait until the pack's token appears; True if it did within ``timeout_s``.
+
+        The pack declares its describe token first; if that has not arrived with the pack's
+        token, wait for it up to :data:`DESCRIBE_TOKEN_WAIT_S` more (an older pack has none),
+        so that the first reply is checked against the pack's own counts.
+        """
         deadline = time.monotonic() + timeout_s
         with self._alive_changed:
             while not self._alive:
@@ -230,6 +355,9 @@ class PackLink:
                 if left <= 0:
                     return False
                 self._alive_changed.wait(min(left, 0.1))
+            end = time.monotonic() + DESCRIBE_TOKEN_WAIT_S
+            while not self._described and time.monotonic() < end:
+                self._alive_changed.wait(0.01)
             return True
 
     def latest(self) -> P.Telemetry | None:
@@ -345,8 +473,20 @@ class PackLink:
             return True
 
     def _query(self, key: str, payload: bytes, timeout_s: float, what: str) -> bytes:
+        t0 = time.monotonic()
         handler, tok = self._send(key, payload, timeout_s, what)
-        return self._receive(handler, tok, key, timeout_s, what)
+        try:
+            return self._receive(handler, tok, key, timeout_s, what)
+        finally:
+            self._maybe_slow(what, time.monotonic() - t0)
+
+    def _maybe_slow(self, what: str, took_s: float) -> None:
+        """Tell the operator (on_link_event) of a reply that took more than SLOW_REPLY_S."""
+        fn = self.on_link_event
+        if fn is None or took_s < SLOW_REPLY_S or threading.current_thread() is self._hb_thread or what.startswith("capture"):
+            return  # (a capture renders its images: slow by nature, and off the tick)
+        with contextlib.suppress(Exception):  # reporting must never break a command
+            fn("warn", f"the pack took {took_s * 1000:.0f} ms to answer {what} (a reply takes ms: the link or the pack stalled)")
 
     def command(self, cmd: P.Command, timeout_s: float | None = None) -> P.Ack:
         """Send one command and return its Ack.
@@ -361,7 +501,8 @@ class PackLink:
         if self._pending_sp is not None and name != "setpoint":
             self._flush_setpoint()  # the pack gets the commands in the order they were made
         try:
-            ack = _decode_ack(self._query(self.keys.pack_cmd(name), P.encode(cmd), timeout_s or self.command_timeout_s, name), name)
+            raw = self._query(self.keys.pack_cmd(name), P.encode(cmd), timeout_s or self.command_timeout_s, name)
+            ack = _decode_ack(raw, name, self.counts)
         except LinkError as exc:
             self.last_failure_wall = time.monotonic()
             self._journal_cmd(name, cmd, None, str(exc))
@@ -415,7 +556,7 @@ class PackLink:
             raise LinkError(why)
         sp = P.Setpoint(schema=P.SCHEMA, seq=self._next_seq(), spools_mm=[float(x) for x in spools_mm], drum_feed_mm=float(drum_feed_mm))
         if not self.batch_setpoints:
-            return self.command(sp)
+            return self.command(sp, min(self.command_timeout_s, REALTIME_SETPOINT_TIMEOUT_S))
         if self._inflight is not None:
             self.advance_end()
         if self._closed:
@@ -461,13 +602,275 @@ class PackLink:
         return ack
 
     def maybe_heartbeat(self, period_s: float = 0.1) -> P.Ack | None:
-        """Send a heartbeat if ``period_s`` has passed on the wall or the pack's clock."""
+        """Keep the pack's watchdog fed; the tick loop calls it every iteration.
+
+        In lockstep (:attr:`batch_setpoints`) send a heartbeat if ``period_s`` has passed on
+        the wall or the pack's clock (the tick's advance usually carries one). Otherwise the
+        first call starts the heartbeat thread (one heartbeat every ``period_s`` of wall time,
+        whatever the tick loop is doing) and every call renews its lease (:data:`LOOP_LEASE_S`);
+        it returns None, and raises a heartbeat failure the thread saw since the last call.
+
+        Raises:
+            LinkError: the heartbeat (lockstep) or one of the thread's failed.
+        """
+        if not self.batch_setpoints:
+            self._loop_seen = time.monotonic()
+            if self._hb_proc is None and self._hb_thread is None and not self._closed:
+                self._hb_period_s = min(period_s, HEARTBEAT_PERIOD_S)
+                self._start_heartbeats()
+            if self._hb_proc is not None:
+                self._tend_heartbeat_process()
+                if not self._hb_ready and self._hb_thread is None:  # until the process's first ack
+                    due = time.monotonic() - self._last_heartbeat_wall >= self._hb_period_s
+                    if due:
+                        self.heartbeat()
+            with self._lock:
+                why, self._hb_failure = self._hb_failure, None
+            if why is not None:
+                raise LinkError(why)
+            return None
         pt = self.pack_time_s()
         due_wall = time.monotonic() - self._last_heartbeat_wall >= period_s
         due_sim = pt is not None and pt - self._last_heartbeat_sim >= period_s
         if due_wall or due_sim:
             return self.heartbeat()
         return None
+
+    def _start_heartbeats(self) -> None:
+        """The heartbeat process (a thread of this process where it cannot run: a borrowed session)."""
+        if self._connect and self._own_session:
+            cmd = [sys.executable, "-m", "executive.heartbeat", "--id", self.robot_id]
+            for ep in self._connect:
+                cmd += ["--connect", ep]
+            if self._config_file:
+                cmd += ["--zenoh-config", str(self._config_file)]
+            cmd += ["--period-s", f"{self._hb_period_s:g}", "--lease-s", f"{LOOP_LEASE_S:g}", "--timeout-s", f"{HEARTBEAT_TIMEOUT_S:g}"]
+            env = dict(os.environ)
+            repo = str(Path(__file__).resolve().parents[1])
+            env["PYTHONPATH"] = os.pathsep.join([repo, *([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])])
+            try:
+                self._hb_proc = subprocess.Popen(
+                    cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, preexec_fn=_die_with_parent
+                )
+            except OSError:
+                self._hb_proc = None
+            else:
+                assert self._hb_proc.stdin is not None and self._hb_proc.stdout is not None
+                os.set_blocking(self._hb_proc.stdin.fileno(), False)
+                os.set_blocking(self._hb_proc.stdout.fileno(), False)
+                return
+        self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
+        self._hb_thread.start()
+
+    def _tend_heartbeat_process(self) -> None:
+        """Renew the heartbeat process's lease (a byte on its stdin) and read what it said."""
+        proc = self._hb_proc
+        assert proc is not None and proc.stdin is not None and proc.stdout is not None
+        with contextlib.suppress(BlockingIOError, BrokenPipeError, OSError):
+            os.write(proc.stdin.fileno(), b".")
+        self._read_heartbeat_lines()
+        if proc.poll() is not None and self._hb_thread is None and not self._closed:
+            # it ended (it could not open its session?): heartbeats from a thread of this process
+            self._hb_failure = f"the heartbeat process ended (exit {proc.returncode}): heartbeats now come from the executive's process"
+            self._hb_ready = False
+            self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
+            self._hb_thread.start()
+
+    def _read_heartbeat_lines(self) -> None:
+        proc = self._hb_proc
+        if proc is None or proc.stdout is None:
+            return
+        try:
+            data = os.read(proc.stdout.fileno(), 65536)
+        except (BlockingIOError, OSError):
+            data = b""
+        self._take_heartbeat_output(data)
+
+    def _take_heartbeat_output(self, data: bytes, last: bool = False) -> None:
+        """The heartbeat process's lines: ready, fail <why>, stats <json>."""
+        self._hb_lines += data + (b"\n" if last else b"")
+        *lines, self._hb_lines = self._hb_lines.split(b"\n")
+        for raw in lines:
+            line = raw.decode("utf-8", "replace").strip()
+            if line == "ready":
+                self._hb_ready = True
+            elif line.startswith("fail "):
+                self.heartbeat_failures += 1
+                self.last_failure_wall = time.monotonic()
+                with self._lock:
+                    self._hb_failure = line[5:]
+            elif line.startswith("stats "):
+                with contextlib.suppress(ValueError):
+                    self._hb_stats = json.loads(line[6:])
+
+    def _stop_heartbeat_process(self) -> None:
+        proc, self._hb_proc = self._hb_proc, None
+        if proc is None:
+            return
+        with contextlib.suppress(OSError):
+            assert proc.stdin is not None
+            proc.stdin.close()  # it sends its stats and exits
+        try:
+            proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=2.0)
+        if proc.stdout is not None:
+            with contextlib.suppress(OSError, ValueError):
+                os.set_blocking(proc.stdout.fileno(), True)
+                self._take_heartbeat_output(proc.stdout.read() or b"", last=True)
+            with contextlib.suppress(OSError):
+                proc.stdout.close()
+
+    def _heartbeat_loop(self) -> None:
+        """The heartbeat thread: one heartbeat every period on a fixed schedule, while the tick
+        loop's lease lasts. It does not wait for the replies (a callback takes them), so a slow
+        reply never delays the next heartbeat; heartbeats go at real-time priority, express (not
+        batched). It journals nothing (the tick thread does, from maybe_heartbeat)."""
+        period = self._hb_period_s
+        self.heartbeat_nice = _raise_priority(HEARTBEAT_NICE)
+        nxt = time.monotonic()
+        last_sent: float | None = None
+        key = self.keys.pack_cmd("heartbeat")
+        timeout = min(self.command_timeout_s, HEARTBEAT_TIMEOUT_S)
+        while not self._closed and not self._hb_stop.is_set():
+            now = time.monotonic()
+            if nxt > now:
+                if self._hb_stop.wait(nxt - now):
+                    return
+                now = time.monotonic()
+            nxt = max(nxt + period, now)  # late (a stall): the next one a full period on, no burst
+            if now - self._loop_seen > LOOP_LEASE_S or not self.alive():
+                last_sent = None  # the tick loop stopped (or no pack): let the pack's watchdog act
+                continue
+            if last_sent is not None:
+                self.heartbeat_gaps_s.append(now - last_sent)
+                if len(self.heartbeat_gaps_s) > 100_000:
+                    del self.heartbeat_gaps_s[:50_000]
+            last_sent = now
+            msg = P.Heartbeat(schema=P.SCHEMA, seq=self._next_seq())
+            state = {"answered": False}
+            try:
+                self.session.get(
+                    key,
+                    zenoh.handlers.Callback(self._hb_reply(state), self._hb_done(state, msg.seq)),
+                    payload=P.encode(msg),
+                    timeout=timeout,
+                    priority=zenoh.Priority.REAL_TIME,
+                    express=True,
+                )
+                self.heartbeats_sent += 1
+                self.commands_sent += 1
+            except Exception as exc:  # noqa: BLE001 - zenoh errors are plain exceptions
+                self._hb_failed(f"heartbeat: query failed: {exc}")
+
+    def _hb_failed(self, why: str) -> None:
+        self.heartbeat_failures += 1
+        self.last_failure_wall = time.monotonic()
+        with self._lock:
+            self._hb_failure = why
+
+    def _hb_reply(self, state: dict[str, bool]) -> Any:
+        def on_reply(r: Any) -> None:
+            state["answered"] = True
+            if r.ok is None:
+                err = r.err.payload.to_bytes().decode("utf-8", "replace") if r.err is not None else "?"
+                if err.strip().lower() == "timeout":
+                    self._hb_failed(f"heartbeat: the pack did not answer within {HEARTBEAT_TIMEOUT_S:g} s")
+                else:
+                    self._hb_failed(f"heartbeat: the pack replied with an error: {err}")
+                return
+            try:
+                ack = _decode_ack(r.ok.payload.to_bytes(), "heartbeat", self.counts)
+            except LinkError as exc:
+                self._hb_failed(str(exc))
+                return
+            self._took_ack(ack)
+            self._last_heartbeat_wall = time.monotonic()
+            self._last_heartbeat_sim = ack.sim_time_s
+            if not ack.ok:
+                self._hb_failed(f"pack refused heartbeat: {ack.error}")
+
+        return on_reply
+
+    def _hb_done(self, state: dict[str, bool], seq: int) -> Any:
+        def on_done() -> None:
+            if not state["answered"] and not self._closed and self.alive():
+                self._hb_failed(f"heartbeat {seq}: no reply (no queryable answered)")
+
+        return on_done
+
+    def stop_heartbeats(self) -> None:
+        """Stop the heartbeats (the run is over: the pack's watchdog may hold the arm from now)."""
+        self._hb_stop.set()
+        self._stop_heartbeat_process()
+        hb = self._hb_thread
+        if hb is not None and hb is not threading.current_thread():
+            hb.join(timeout=HEARTBEAT_TIMEOUT_S + 0.5)
+
+    def heartbeat_timing(self) -> dict[str, Any]:
+        """The heartbeat thread's figures: sent, failed, the gaps between sends (median, p99, worst, ms)."""
+        gaps = sorted(self.heartbeat_gaps_s)
+
+        def q(f: float) -> float:
+            return round(gaps[min(len(gaps) - 1, int(f * len(gaps)))] * 1e3, 2) if gaps else 0.0
+
+        if self._hb_stats is not None:  # the heartbeat process's own figures (it sent them)
+            return {"by": "process", "period_ms": round(self._hb_period_s * 1e3, 1), **self._hb_stats}
+        return {
+            "by": "thread",
+            "sent": self.heartbeats_sent,
+            "failed": self.heartbeat_failures,
+            "period_ms": round(self._hb_period_s * 1e3, 1),
+            "nice": self.heartbeat_nice,
+            "gap_median_ms": q(0.5),
+            "gap_p99_ms": q(0.99),
+            "gap_worst_ms": round(gaps[-1] * 1e3, 2) if gaps else 0.0,
+        }
+
+    def take_arm_as_it_is(self) -> bool:
+        """Send ``hold`` if the pack's newest telemetry shows a watchdog hold (it refuses setpoints
+        after one that interrupted motion until a hold: ``docs/protocol.md`` §4); True if it did.
+        For a new run or a recovery, which decide afresh what the arm does."""
+        t = self.latest()
+        if t is None or t.state != "hold" or t.watchdog_ok or t.last_cmd_seq < 0:
+            return False
+        self.hold()
+        return True
+
+    def describe(self, timeout_s: float = DESCRIBE_TIMEOUT_S) -> P.PackDescription | None:
+        """Ask the pack what it drives (``pack/describe``); its counts then check every frame.
+
+        Returns:
+            The description, or None if no pack answered (an older pack that does not describe
+            itself: it is taken as the shipped 24-spool arm, :data:`skills.pack.protocol.DEFAULT_COUNTS`).
+
+        Raises:
+            LinkError: the pack answered with an error or with a description that does not decode.
+        """
+        try:
+            replies = list(self.session.get(self.keys.describe, timeout=timeout_s))
+        except Exception as exc:  # noqa: BLE001 - zenoh errors are plain exceptions
+            raise LinkError(f"describe: query failed: {exc}") from None
+        if not replies:
+            return None
+        r = replies[0]
+        if r.ok is None:
+            err = r.err.payload.to_bytes().decode("utf-8", "replace") if r.err is not None else "?"
+            if err.strip().lower() == "timeout":
+                return None
+            raise LinkError(f"describe: the pack replied with an error: {err}")
+        try:
+            desc = P.decode_description(r.ok.payload.to_bytes())
+        except P.ProtocolError as exc:
+            raise LinkError(f"describe: {exc}") from None
+        if desc.robot_id != self.robot_id:
+            raise LinkError(f"describe: the pack that answered as {self.robot_id!r} calls itself {desc.robot_id!r}")
+        with self._lock:
+            self.description = desc
+            self.counts = desc.counts
+            self._described = True
+        return desc
 
     def advance(self, dt_s: float) -> P.Ack:
         """Lockstep only: advance the pack's simulated time by ``dt_s`` (reply when done).
@@ -525,13 +928,16 @@ class PackLink:
             raise LinkError("advance: none in flight")
         handler, tok, msg, sp = self._inflight
         self._inflight = None
+        t0 = time.monotonic()  # the wait for the reply (the executive recorded the tick since it went out)
         key = self.keys.pack_cmd("advance")
         try:
-            ack = _decode_ack(self._receive(handler, tok, key, self.advance_timeout_s, "advance"), "advance")
+            ack = _decode_ack(self._receive(handler, tok, key, self.advance_timeout_s, "advance"), "advance", self.counts)
         except LinkError as exc:
             self.last_failure_wall = time.monotonic()
             self._journal_advance(sp, msg, None, str(exc))
+            self._maybe_slow("advance", time.monotonic() - t0)
             raise
+        self._maybe_slow("advance", time.monotonic() - t0)
         self._journal_advance(sp, msg, ack, "")
         self._took_ack(ack)
         if not ack.ok:
@@ -558,7 +964,7 @@ class PackLink:
         msg = P.FaultInject(schema=P.SCHEMA, seq=self._next_seq(), kind=kind, index=index, value=value, duration_s=duration_s)
         raw = self._query(self.keys.fault, P.encode(msg), self.command_timeout_s, "fault")
         try:
-            ack = P.decode_ack(raw)
+            ack = P.decode_ack(raw, self.counts)
         except P.ProtocolError as exc:
             raise LinkError(f"fault: {exc}") from None
         if not ack.ok:
@@ -574,7 +980,7 @@ class PackLink:
             frame = _frame_decoder.decode(raw)
         except (msgspec.ValidationError, msgspec.DecodeError):
             try:
-                ack = P.decode_ack(raw)
+                ack = P.decode_ack(raw, self.counts)
             except P.ProtocolError:
                 raise LinkError(f"capture {camera}: the reply is neither a camera frame nor an ack") from None
             raise LinkError(f"capture {camera} refused: {ack.error}") from None
@@ -588,6 +994,8 @@ class PackLink:
         if self._closed:
             return
         self._closed = True
+        self._hb_stop.set()
+        self._stop_heartbeat_process()
         with self._lock:
             tokens = list(self._tokens)
         for tok in tokens:
@@ -598,6 +1006,9 @@ class PackLink:
             with contextlib.suppress(Exception):
                 s.undeclare()
         self._subs.clear()
+        hb = self._hb_thread
+        if hb is not None and hb is not threading.current_thread():
+            hb.join(timeout=HEARTBEAT_TIMEOUT_S + 0.5)
         if self._own_session:
             with contextlib.suppress(Exception):
                 self.session.close()
@@ -609,9 +1020,27 @@ class PackLink:
         self.close()
 
 
-def _decode_ack(raw: bytes, name: str) -> P.Ack:
-    """The pack's reply to command ``name``, validated (a malformed reply is a LinkError)."""
+def _die_with_parent() -> None:
+    """In the heartbeat process (Linux): SIGTERM when the executive dies, even by SIGKILL."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, 15)  # PR_SET_PDEATHSIG, SIGTERM
+
+
+def _raise_priority(nice: int) -> int | None:
+    """Give the calling thread ``nice`` (Linux: per thread) if the process may; the value, or None."""
     try:
-        return P.decode_ack(raw)
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+        return nice
+    except (OSError, AttributeError):  # not permitted, or not Linux: the thread keeps the process's
+        return None
+
+
+def _decode_ack(raw: bytes, name: str, counts: P.Counts = P.DEFAULT_COUNTS) -> P.Ack:
+    """The pack's reply to command ``name``, validated against the pack's counts (a malformed reply is a LinkError)."""
+    try:
+        return P.decode_ack(raw, counts)
     except P.ProtocolError as exc:
         raise LinkError(f"{name}: {exc}") from None

@@ -7,6 +7,9 @@ to stop, or None:
 - pack fault or e-stop: the pack's state says so (with the pack's own reasons, and the
   e-stop's reason text from ``Telemetry.estop_reason``);
 - a cable's tension over the robot file's ``cable.tension_limit_n``;
+- the pack's watchdog held the arm during the run (no command reached it in time: a cut link,
+  a late executive): the link latches it (``watchdog_trip``), and the run stops rather than
+  resume the interrupted motion (the pack itself refuses setpoints until a hold);
 - telemetry stale: frames stopped (or lag) while the link stays up. The lag is measured on
   simulated time (the pack time of the last ack, e.g. ``advance`` or a heartbeat, minus the
   newest frame's time); in realtime/xN also on the wall clock (frames stopped altogether).
@@ -34,8 +37,9 @@ class SafetyLimits:
         min_stale_wall_s: floor on the wall-clock threshold (realtime/xN), s: it catches a pack
             whose every message stopped (frozen process) on a loaded machine without false
             alarms; telemetry that stops while the pack still answers is caught on sim time.
-        delivery_grace_wall_s: in lockstep, how long (wall) frames the pack has already
-            published may take to reach the subscriber before they count as stale.
+        delivery_grace_wall_s: how long (wall) frames the pack has already published may take
+            to reach the subscriber before they count as stale (in realtime: frames that came
+            while the executive's process was starved).
     """
 
     tension_limit_n: float | None = None
@@ -75,6 +79,9 @@ class SafetyMonitor:
             i = max(range(len(t.tension_n)), key=lambda k: t.tension_n[k])
             if t.tension_n[i] > lim:
                 return f"tension over limit: cable {i} at {t.tension_n[i]:.1f} N (limit {lim:g} N)"
+        trip = getattr(link, "watchdog_trip", None)
+        if isinstance(trip, str) and trip:
+            return trip
         lag_fn = getattr(link, "telemetry_lag", None)
         lag = lag_fn(self.lockstep) if lag_fn is not None else None
         if lag is not None:
@@ -92,6 +99,10 @@ class SafetyMonitor:
                 if sim_lag is not None and sim_lag > self.limits.stale_after_s:
                     return f"telemetry stale: the pack's clock is {sim_lag * 1000:.0f} ms ahead of its newest frame while the link is up"
                 thr = max(self.limits.stale_after_s / self.factor, self.limits.min_stale_wall_s)
+                if lag > thr:
+                    # frames that came while this process was starved (its subscriber's thread
+                    # waits for the interpreter too) may still be queued: a bounded moment for them
+                    lag = self._after_grace(lambda _lockstep: link.telemetry_lag(False), thr)
                 if lag > thr:
                     return f"telemetry stale: no frame for {lag * 1000:.0f} ms (wall) while the link is up"
         return None

@@ -152,6 +152,11 @@ def main(args: argparse.Namespace) -> int:
             return 1
         if not _confirmed(args.yes, link):
             return 1
+        try:  # a watchdog hold that interrupted the run refuses setpoints until a hold takes the arm as it is
+            link.take_arm_as_it_is()
+        except LinkError as exc:
+            _say(f"onwing recover: the pack does not take the hold: {exc}; the arm holds")
+            return 1
         return _retract(link, arm, order, guard, clock_mode, plan.info, robot_id)
     finally:
         link.close()

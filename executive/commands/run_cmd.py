@@ -16,6 +16,7 @@ and every Zenoh session are closed on every way out.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import signal
 import subprocess
@@ -187,7 +188,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     from executive import tree as T
     from executive.clock import MissionClock
     from executive.journal import Journal
-    from executive.packlink import PackLink, open_session
+    from executive.packlink import PackLink, open_session, run_problems
     from executive.remote import RemoteServer
     from executive.runner import Executive
     from executive.safety import SafetyLimits, SafetyMonitor
@@ -266,10 +267,19 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
             _say(f"onwing run: no pack {robot_id!r} answered at {connect} within {args.pack_timeout:g} s")
             return 1
     try:
+        problems = run_problems(link, mission.arm.name, mission.arm.n_sections, mission.robot_file)
         link.state()
+        if not problems and link.take_arm_as_it_is():
+            _say("onwing run: the pack's watchdog held the arm after its last run: taking it as it is (hold)")
     except LinkError as exc:
         _say(f"onwing run: the pack does not answer: {exc}")
         return 1
+    if problems:  # before anything moves
+        _say(f"onwing run: the mission cannot run on pack {robot_id!r} at {connect} ({mission.robot_file}):")
+        for d in problems:
+            _say(f"  {d}")
+        _say("onwing run: nothing was moved; run the mission on the pack of its robot, or give it that pack's robot file")
+        return 2
 
     tick_hz = args.tick_hz or mission.tick_hz
     clock = MissionClock(args.clock, tick_hz, source=link.pack_time_s)
@@ -305,6 +315,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     journal.write("mission", file=str(mission.file), connect=connect, embedded=pack_proc is not None, tree=T.render(root))
     remote = RemoteServer(link.session, robot_id, ex)
     stack.push("remote control", remote.close)
+    link.on_link_event = lambda level, text: (ex.events.event(level, text), _say(f"onwing run: {text}"))
     _say(
         f"onwing run: mission {mission.name!r} on {robot_id} ({args.clock}, {tick_hz:g} Hz); remote: onwing remote --connect {connect} --id {robot_id} status"
     )
@@ -323,9 +334,15 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
         took = time.monotonic() - t_setup
         if took > 2.0:
             _say(f"onwing run: skills set up in {took:.1f} s (solvers compiled on a first run are cached for the next)")
+    gc.collect()
+    gc.freeze()  # the models, solvers and tree are there for good: no full collection pauses the ticks for them
     t0 = time.monotonic()
     result = ex.run(max_ticks=args.max_ticks)
     wall = time.monotonic() - t0
+    link.stop_heartbeats()
+    hb = link.heartbeat_timing()
+    if hb["sent"]:
+        journal.write("heartbeats", **hb)
     if progress is not None:
         progress.stop()
     _summary(mission, result, wall, rrd if recorder is not None else None, journal.path, robot_id)
