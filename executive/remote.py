@@ -1,7 +1,9 @@
 """Remote control of a running mission over Zenoh: the executive's side and the operator's.
 
 The executive (:class:`RemoteServer`) serves ``onwing/@v1/<id>/exec/cmd/<command>``
-(status, pause, resume, abort, step, nudge) as queryables, publishes its status
+(status, pause, resume, abort, step, nudge) as queryables (a command must name its robot: a
+query with wildcards, ``onwing/@v1/*/exec/cmd/abort``, is refused; only ``status`` may go to
+every robot at once, which is how :func:`list_robots` sees the fleet), publishes its status
 (:class:`skills.pack.protocol.ExecStatus`, JSON) at ``onwing/@v1/<id>/exec/status`` (at most
 every ``min_period_s`` of wall time, and at once on every state change), and holds the
 liveliness token ``onwing/@v1/<id>/alive/exec``.
@@ -20,7 +22,7 @@ command) the angles the heading will turn by and what was clipped: the operator 
 happens, not only that something did. A consumer that declares no limit gets the executive's
 own bound (:data:`executive.operator_queue.MAX_NUDGE_RAD`), beyond which a nudge is refused.
 
-:func:`send_command` is the operator's side (used by ``onwing remote``).
+:func:`send_command` and :func:`list_robots` are the operator's side (used by ``onwing remote``).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ import zenoh
 
 from skills.pack import protocol as P
 
-__all__ = ["RemoteServer", "send_command", "RemoteReply", "clip_nudge"]
+__all__ = ["RemoteServer", "send_command", "RemoteReply", "clip_nudge", "RobotEntry", "list_robots"]
 
 #: the blackboard entry nudges go to (executive.schema.NUDGE_KEY; not imported: the client stays light)
 _NUDGE_KEY = "endoscope_nudge"
@@ -99,6 +101,12 @@ class RemoteServer:
         try:
             key = str(query.key_expr)
             cmd = key.rsplit("/", 1)[-1]
+            if key != self.keys.exec_cmd(cmd) and cmd != "status":
+                query.reply_err(
+                    self._ack(False, f"{cmd!r} sent to {key}: a command must name one robot ({self.keys.exec_cmd_prefix}/<command>)")
+                )
+                return
+            own = self.keys.exec_cmd(cmd)  # replies on this robot's own key (the query's may have wildcards)
             payload = query.payload.to_bytes() if query.payload is not None else b""
             if len(payload) > P.MAX_FRAME_BYTES:
                 query.reply_err(self._ack(False, f"{cmd!r} request of {len(payload)} bytes exceeds {P.MAX_FRAME_BYTES}: refused unread"))
@@ -112,7 +120,7 @@ class RemoteServer:
                 query.reply_err(self._ack(False, f"schema {req.schema} is not supported (the executive speaks {P.SCHEMA})", req.seq))
                 return
             if cmd == "status":
-                query.reply(query.key_expr, msgspec.json.encode(self.executive.status()))
+                query.reply(own, msgspec.json.encode(self.executive.status()))
                 return
             if cmd not in P.EXEC_COMMANDS:
                 query.reply_err(self._ack(False, f"unknown command {cmd!r}: use one of {', '.join(P.EXEC_COMMANDS)}", req.seq))
@@ -125,7 +133,7 @@ class RemoteServer:
                 cmd, yaw_rad=yaw, pitch_rad=pitch, operator=req.operator or "remote", wait_s=self.command_wait_s
             )
             if ok:
-                query.reply(query.key_expr, self._ack(True, note, req.seq))
+                query.reply(own, self._ack(True, note, req.seq))
             else:
                 query.reply_err(self._ack(False, err, req.seq))
         except Exception as exc:  # noqa: BLE001 - never let a query kill the callback thread
@@ -217,3 +225,80 @@ def send_command(
         return RemoteReply(False, "no answer in time" if text.strip().lower() == "timeout" else text)
     ok = ack.ok and r.ok is not None
     return RemoteReply(ok, "" if ok else ack.error, ack.state, note=ack.error if ok else "")
+
+
+class RobotEntry(msgspec.Struct):
+    """One robot present on the network: who holds its tokens, what arm its pack drives (from
+    the pack's describe token), and its executive's status (None if none answered)."""
+
+    robot_id: str
+    pack: bool = False
+    executive: bool = False
+    sections: int | None = None
+    spools: int | None = None
+    cables: int | None = None
+    robot_sha256_prefix: str = ""
+    status: P.ExecStatus | None = None
+
+
+#: how long list_robots listens to the executives' status publications, s (they publish every 50 ms while they run)
+LIST_LISTEN_S = 0.4
+
+
+def list_robots(session: zenoh.Session, timeout_s: float = 2.0) -> list[RobotEntry]:
+    """Every robot with a pack or an executive reachable from ``session`` (any router of a mesh),
+    sorted by robot id: the liveliness tokens ``onwing/@v1/*/alive/**`` say who is up; what each
+    executive does comes from one ``status`` query to all of them (``onwing/@v1/*/exec/cmd/status``,
+    which operators may send) and from their status publications, heard for :data:`LIST_LISTEN_S`
+    (what viewers may see)."""
+    robots: dict[str, RobotEntry] = {}
+    heard: dict[str, P.ExecStatus] = {}
+    lock = threading.Lock()
+
+    def on_status(sample: zenoh.Sample) -> None:
+        try:
+            st = _status_decoder.decode(sample.payload.to_bytes())
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            return
+        with lock:
+            heard[st.robot_id] = st
+
+    sub = session.declare_subscriber("onwing/@v1/*/exec/status", on_status)
+    t_listen = time.monotonic()
+
+    def entry(rid: str) -> RobotEntry:
+        return robots.setdefault(rid, RobotEntry(robot_id=rid))
+
+    for r in session.liveliness().get("onwing/@v1/*/alive/**", timeout=timeout_s):
+        if r.ok is None:
+            continue
+        key = str(r.ok.key_expr)
+        parts = key.split("/")
+        if len(parts) < 5 or parts[:2] != ["onwing", "@v1"] or parts[3] != "alive":
+            continue
+        e = entry(parts[2])
+        fields = P.describe_token_fields(key)
+        if fields is not None:
+            _rid, e.sections, e.spools, e.cables, e.robot_sha256_prefix = fields
+        elif parts[4:] == ["pack"]:
+            e.pack = True
+        elif parts[4:] == ["exec"]:
+            e.executive = True
+    body = P.encode(P.ExecCommand(schema=P.SCHEMA))
+    for r in session.get("onwing/@v1/*/exec/cmd/status", payload=body, timeout=timeout_s):
+        if r.ok is None:
+            continue
+        try:
+            st = _status_decoder.decode(r.ok.payload.to_bytes())
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            continue
+        e = entry(st.robot_id)
+        e.status = st
+    time.sleep(max(0.0, LIST_LISTEN_S - (time.monotonic() - t_listen)))
+    sub.undeclare()
+    with lock:
+        for rid, st in heard.items():
+            e = entry(rid)
+            if e.status is None:
+                e.status = st
+    return [robots[k] for k in sorted(robots)]

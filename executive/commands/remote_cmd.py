@@ -4,6 +4,11 @@
 (``nudge --yaw-deg D --pitch-deg D`` steers the tip in endoscope mode; each axis is clipped to
 the running skill's ``max_nudge_deg`` and the answer says the angles applied). Exit codes: 0
 done, 1 refused (the reason is printed), 2 no executive answered or bad arguments.
+
+``onwing remote --connect ENDPOINT list`` shows every robot present, from any router of a mesh:
+its id, whether its pack and its executive are up (liveliness), the arm its pack drives
+(sections, spools, cables: the pack's describe token), and its executive's mission, state,
+running skill, tick and mission time (``--id`` is not used). Exit 0, also when none is there.
 """
 
 from __future__ import annotations
@@ -13,12 +18,12 @@ import json
 import math
 import sys
 
-COMMANDS = ("status", "pause", "resume", "abort", "step", "nudge")
+COMMANDS = ("status", "pause", "resume", "abort", "step", "nudge", "list")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``onwing remote``."""
-    parser.add_argument("command", choices=COMMANDS, help="what to ask the executive")
+    parser.add_argument("command", choices=COMMANDS, help="what to ask the executive (list: every robot present)")
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="Zenoh router endpoint (default tcp/127.0.0.1:7447)")
     parser.add_argument("--id", default="r1", dest="robot_id", help="robot id (default r1)")
     parser.add_argument(
@@ -62,6 +67,11 @@ def main(args: argparse.Namespace) -> int:
     except (LinkError, ValueError) as exc:
         print(f"onwing remote: {exc}", file=sys.stderr)
         return 2
+    if args.command == "list":
+        try:
+            return _list(session, args)
+        finally:
+            session.close()
     try:
         reply = send_command(
             session,
@@ -98,3 +108,39 @@ def main(args: argparse.Namespace) -> int:
     else:
         print(f"{args.command} refused: {reply.error} (executive {reply.state})", file=sys.stderr)
     return 0 if reply.ok else 1
+
+
+def _list(session: object, args: argparse.Namespace) -> int:
+    """Print the fleet: one line a robot."""
+    import msgspec
+
+    from executive.remote import list_robots
+
+    robots = list_robots(session, timeout_s=args.timeout)  # type: ignore[arg-type]
+    if args.json:
+        print(json.dumps(msgspec.to_builtins(robots), indent=2))
+        return 0
+    if not robots:
+        print(f"no robot at {args.connect} (no pack or executive liveliness token)")
+        return 0
+    rows = [("robot", "pack", "arm", "executive", "mission", "state", "skill", "tick", "time s")]
+    for r in robots:
+        arm = f"{r.sections} sections, {r.spools} spools, {r.cables} cables" if r.sections is not None else ("?" if r.pack else "-")
+        st = r.status
+        rows.append(
+            (
+                r.robot_id,
+                "up" if r.pack else "-",
+                arm,
+                "up" if r.executive else "-",
+                st.mission if st else "-",
+                (st.state + (f" ({st.reason})" if st.reason else "")) if st else "-",
+                st.active_path[-1] if st and st.active_path else "-",
+                str(st.tick) if st else "-",
+                f"{st.sim_time_s:.2f}" if st else "-",
+            )
+        )
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    for row in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())
+    return 0

@@ -1,14 +1,21 @@
 """``onwing router``: a Zenoh router (from the Python binding) where pack, executive and operators meet.
 
 Zenoh peers do not relay for each other (zenoh >= 1.9), and with multicast scouting off
-nobody finds anybody by chance: every onwing node is a client of one router. The router's
-config file is zenoh's own JSON5 format, so the same file runs the standard ``zenohd
---config FILE`` (see ``deploy/router.json5``).
+nobody finds anybody by chance: every onwing node is a client of one router. Routers link to
+each other with ``--connect`` (a cell's router to the site's, the hangar's to the office's):
+the routers of such a mesh route between their clients, so every robot is reachable from any
+of them (``onwing remote --connect ... list``). The router's config file is zenoh's own JSON5
+format, so the same file runs the standard ``zenohd --config FILE`` (see ``deploy/``).
+
+A config file whose user dictionary (``transport/auth/usrpwd/dictionary_file``) still holds the
+shipped example passwords (``CHANGE-ME-...``) is refused unless ``--demo`` says this is a
+demonstration: the message says how to make real credentials.
 
 Examples::
 
     onwing router                                   # tcp/127.0.0.1:7447
     onwing router --listen tcp/127.0.0.1:7500
+    onwing router --listen tcp/10.0.1.1:7447 --connect tcp/10.0.0.1:7447   # linked to the site router
     onwing router --config deploy/router.json5      # endpoints, TLS, ACL from the file
 """
 
@@ -16,11 +23,16 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import json
 import signal
 import sys
 import threading
+from pathlib import Path
 
-__all__ = ["add_arguments", "main", "bound_allocator"]
+__all__ = ["add_arguments", "main", "bound_allocator", "demo_credentials"]
+
+#: how the shipped example passwords begin (deploy/secure/users.example.txt)
+DEMO_PASSWORD_PREFIX = "CHANGE-ME"
 
 M_MMAP_THRESHOLD = -3  # glibc mallopt parameters (malloc.h)
 M_ARENA_MAX = -8
@@ -62,7 +74,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447, or the config file's)",
     )
-    parser.add_argument("--config", metavar="FILE", help="zenoh JSON5 config file (the zenohd format); --listen overrides its endpoints")
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="another router to link to (repeatable; a mesh of routers routes between all their clients)",
+    )
+    parser.add_argument(
+        "--config", metavar="FILE", help="zenoh JSON5 config file (the zenohd format); --listen and --connect override its endpoints"
+    )
+    parser.add_argument(
+        "--demo",
+        action="store_true",
+        help="allow the shipped example passwords (CHANGE-ME-...) of the config's user dictionary: a demonstration on this machine only",
+    )
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.add_argument(
         "--malloc",
@@ -86,12 +112,20 @@ def main(args: argparse.Namespace) -> int:
             overrides: dict[str, object] = {"mode": "router"}
             if args.listen:
                 overrides["listen"] = {"endpoints": [netconfig.check_endpoint(e) for e in args.listen]}
+            if args.connect:
+                overrides["connect"] = {"endpoints": [netconfig.check_endpoint(e) for e in args.connect]}
             conf = netconfig.zenoh_config(overrides, args.config)
         else:
-            conf = netconfig.zenoh_config(netconfig.router_config(args.listen or [netconfig.DEFAULT_ENDPOINT]))
+            conf = netconfig.zenoh_config(netconfig.router_config(args.listen or [netconfig.DEFAULT_ENDPOINT], args.connect or []))
+        demo = demo_credentials(conf)
     except (ValueError, OSError) as exc:
         print(f"onwing router: {exc}", file=sys.stderr)
         return 2
+    if demo and not args.demo:
+        print(_demo_refusal(*demo), file=sys.stderr)
+        return 2
+    if demo and not args.quiet:
+        print(f"onwing router: DEMONSTRATION: {demo[0]} holds the example passwords of {', '.join(demo[1])}; never on a site network")
     stop = threading.Event()
 
     def on_signal(_signum: int, _frame: object) -> None:
@@ -106,8 +140,10 @@ def main(args: argparse.Namespace) -> int:
         return 2
     try:
         listen = conf.get_json("listen/endpoints")
+        peers = json.loads(conf.get_json("connect/endpoints") or "[]")
         if not args.quiet:
-            print(f"onwing router: listening on {listen} (zid {session.zid()}); Ctrl-C stops", flush=True)
+            linked = f", linked to {peers}" if peers else ""
+            print(f"onwing router: listening on {listen}{linked} (zid {session.zid()}); Ctrl-C stops", flush=True)
         while not stop.wait(0.1):
             pass
     finally:
@@ -115,3 +151,39 @@ def main(args: argparse.Namespace) -> int:
     if not args.quiet:
         print("onwing router: stopped", flush=True)
     return 0
+
+
+def demo_credentials(conf: object) -> tuple[str, list[str]] | None:
+    """(dictionary file, users) when the config's user dictionary holds example passwords
+    (``CHANGE-ME...``), else None (no dictionary, or real passwords).
+
+    Raises:
+        OSError: the dictionary file cannot be read (the router could not start with it either).
+    """
+    try:
+        raw = conf.get_json("transport/auth/usrpwd/dictionary_file")  # type: ignore[attr-defined]
+    except Exception:  # noqa: BLE001 - no such setting
+        return None
+    path = json.loads(raw) if raw else None
+    if not path:
+        return None
+    users = []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        user, sep, password = line.strip().partition(":")
+        if sep and password.startswith(DEMO_PASSWORD_PREFIX):
+            users.append(user)
+    return (str(path), users) if users else None
+
+
+def _demo_refusal(path: str, users: list[str]) -> str:
+    return (
+        f"onwing router: {path} holds the shipped example passwords ({DEMO_PASSWORD_PREFIX}-...) of {', '.join(users)}: "
+        "anyone who has read this repository could log in as them. Not started.\n"
+        "  Make real credentials: deploy/secure/make-credentials.sh DIR writes DIR/users.txt (random passwords, mode 600), "
+        "DIR/router.json5 pointing at it and a client config per role in DIR/clients/; start with "
+        "onwing router --config DIR/router.json5 and give each node its own client config.\n"
+        "  Or by hand: copy the file, give every user a password of its own "
+        '(python -c "import secrets; print(secrets.token_urlsafe(18))"), chmod 600, point '
+        "transport/auth/usrpwd/dictionary_file at it and put the same passwords in the clients' configs.\n"
+        "  For a demonstration on this machine only: onwing router --config ... --demo"
+    )
