@@ -54,7 +54,7 @@ def test_operator_commands_work_viewer_commands_do_not(tmp_path: Path) -> None:
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     m = load_mission(write_mission(tmp_path, "sequence: {children: [{t_forever: {}}]}"), load_models=False)
-    with start_router(port, extra_args=["--config", "deploy/secure/router.json5"]):
+    with start_router(port, extra_args=["--config", "deploy/secure/router.json5", "--demo"]):
         log = (tmp_path / "pack.log").open("wb")
         pack = subprocess.Popen(
             [

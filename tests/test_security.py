@@ -33,7 +33,7 @@ import pytest
 import zenoh
 
 from executive.packlink import PackLink
-from executive.remote import RemoteServer, send_command
+from executive.remote import RemoteServer, list_robots, send_command
 from skills.pack import netconfig as nc
 from skills.pack import protocol as P
 from skills.pack.link import LinkError
@@ -41,7 +41,9 @@ from tests.support.packproc import REPO, ProcessError, rest_spools, stop_process
 from tests.support.ports import free_port
 
 SECURE = REPO / "deploy" / "secure"
-ROLES = ("executive", "pack", "operator", "viewer", "tracker")
+ROLES = ("executive", "pack", "operator-r1", "operator-r2", "viewer", "tracker")
+#: the shipped client config each role starts from (an operator of any robot: operator.json5)
+CLIENT_FILE = {"operator-r1": "operator", "operator-r2": "operator"}
 RID = "r1"
 KEYS = P.Keys(RID)
 
@@ -69,7 +71,7 @@ class Site:
         """The shipped client config of ``role`` with this site's endpoint and password."""
         pw = self.passwords[role] if password is None else password
         cfg = nc.client_config([self.endpoint], user=role, password=pw, **kw)
-        return nc.zenoh_config(cfg, str(SECURE / "clients" / f"{role}.json5"))
+        return nc.zenoh_config(cfg, str(SECURE / "clients" / f"{CLIENT_FILE.get(role, role)}.json5"))
 
     def session(self, role: str) -> zenoh.Session:
         return zenoh.open(self.config(role))
@@ -150,7 +152,8 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
 class FakeMission:
     """What RemoteServer steers: records every request that reaches the executive."""
 
-    def __init__(self) -> None:
+    def __init__(self, robot_id: str = RID) -> None:
+        self.robot_id = robot_id
         self.listeners: list[Any] = []
         self.state = "running"
         self.requests: list[tuple[str, str]] = []
@@ -159,7 +162,7 @@ class FakeMission:
     def status(self) -> P.ExecStatus:
         return P.ExecStatus(
             schema=P.SCHEMA,
-            robot_id=RID,
+            robot_id=self.robot_id,
             mission="secure_test",
             state=self.state,  # type: ignore[arg-type]
             tick=len(self.requests),
@@ -233,7 +236,7 @@ HOSTILE_PACK_COMMANDS = [
 # ----------------------------------------------------------------------------- connection
 @pytest.mark.parametrize(
     "user, password",
-    [("operator", "wrong-password"), ("nobody", "whatever"), ("viewer", ""), (None, None)],
+    [("operator-r1", "wrong-password"), ("nobody", "whatever"), ("viewer", ""), (None, None)],
     ids=["wrong-password", "unknown-user", "empty-password", "no-credentials"],
 )
 def test_wrong_or_missing_credentials_are_refused_at_connection(site: Site, user: str | None, password: str | None) -> None:
@@ -241,7 +244,7 @@ def test_wrong_or_missing_credentials_are_refused_at_connection(site: Site, user
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         zenoh.open(nc.zenoh_config(cfg)).close()
     # the same config with a user's right password connects
-    good = nc.client_config([site.endpoint], user="operator", password=site.passwords["operator"], connect_timeout_ms=600)
+    good = nc.client_config([site.endpoint], user="operator-r1", password=site.passwords["operator-r1"], connect_timeout_ms=600)
     with zenoh.open(nc.zenoh_config(good)) as s:
         assert len(s.info.routers_zid()) == 1
 
@@ -254,7 +257,7 @@ def test_every_role_with_its_password_connects(site: Site) -> None:
 
 # ----------------------------------------------------------------------------- executive
 def test_operator_commands_work_and_viewer_sees_status_and_liveliness(site: Site) -> None:
-    with executive(site) as (_link, mission, _server), site.session("operator") as op, site.session("viewer") as vw:
+    with executive(site) as (_link, mission, _server), site.session("operator-r1") as op, site.session("viewer") as vw:
         seen: list[P.ExecStatus] = []
         sub = vw.declare_subscriber(KEYS.exec_status, lambda s: seen.append(msgspec.json.decode(s.payload.to_bytes(), type=P.ExecStatus)))
         try:
@@ -278,7 +281,7 @@ def test_operator_commands_work_and_viewer_sees_status_and_liveliness(site: Site
 @pytest.mark.parametrize("role", ["viewer", "tracker", "pack"])
 def test_a_non_operator_cannot_command_the_executive(site: Site, role: str) -> None:
     cmds = ("pause", "step", "nudge", "status", "abort")
-    with executive(site) as (_link, mission, _server), site.session(role) as s, site.session("operator") as op:
+    with executive(site) as (_link, mission, _server), site.session(role) as s, site.session("operator-r1") as op:
         for cmd in cmds:
             assert replies(s, KEYS.exec_cmd(cmd), P.encode(P.ExecCommand(schema=P.SCHEMA)), 0.5) == [], cmd
             assert send_command(s, RID, cmd, timeout_s=0.5) is None
@@ -294,7 +297,7 @@ def test_a_non_operator_cannot_command_the_executive(site: Site, role: str) -> N
 def test_only_the_executive_commands_the_pack(site: Site) -> None:
     with executive(site) as (link, _mission, _server):
         before = pack_state(link)
-        for role in ("operator", "viewer", "tracker"):
+        for role in ("operator-r1", "viewer", "tracker"):
             with site.session(role) as s:
                 for name, payload in HOSTILE_PACK_COMMANDS:
                     assert replies(s, KEYS.pack_cmd(name), payload, 0.5) == [], (role, name)
@@ -322,7 +325,7 @@ def test_only_the_executive_commands_the_pack(site: Site) -> None:
 def test_operators_and_viewers_do_not_receive_pack_telemetry(site: Site) -> None:
     with (
         executive(site) as (link, _m, _s),
-        site.session("operator") as op,
+        site.session("operator-r1") as op,
         site.session("viewer") as vw,
         site.session("executive") as ex,
     ):
@@ -367,13 +370,14 @@ def test_impostors_cannot_serve_exec_or_pack_queryables(site: Site) -> None:
         ]
         try:
             time.sleep(0.3)
-            with site.session("operator") as op:
+            with site.session("operator-r1") as op, site.session("operator-r2") as op2:
                 # the operator reaches only the real executive, never the impostor
                 rs = replies(op, KEYS.exec_cmd("status"), b"", 1.0)
                 assert len(rs) == 1 and rs[0].ok is not None
                 assert msgspec.json.decode(rs[0].ok.payload.to_bytes(), type=P.ExecStatus).mission == "secure_test"
-                assert replies(op, "onwing/@v1/r2/exec/cmd/status", b"", 0.5) == []
-                assert list(op.liveliness().get("onwing/@v1/r2/alive/*", timeout=0.5)) == []
+                # (r2's operator, who may query r2: the impostor's queryable is what stays unreached)
+                assert replies(op2, "onwing/@v1/r2/exec/cmd/status", b"", 0.5) == []
+                assert list(op2.liveliness().get("onwing/@v1/r2/alive/*", timeout=0.5)) == []
             # the executive reaches only the real pack
             for name in ("state", "hold", "heartbeat"):
                 rs = replies(
@@ -397,7 +401,7 @@ def test_impostors_cannot_serve_exec_or_pack_queryables(site: Site) -> None:
                         assert fake_link.wait_alive(5.0), "the pack role's liveliness token makes r2's pack appear"
                         rs = replies(link.session, "onwing/@v1/r2/pack/cmd/state", _cmd(P.StateQuery), 2.0)
                         assert [P.decode_ack(r.ok.payload.to_bytes()).state for r in rs if r.ok is not None] == ["ok"]
-                        with site.session("operator") as op:
+                        with site.session("operator-r2") as op:
                             rs = replies(op, "onwing/@v1/r2/exec/cmd/status", b"", 2.0)
                             assert [msgspec.json.decode(r.ok.payload.to_bytes(), type=P.ExecStatus).mission for r in rs] == ["real_r2"]
                             alive = {str(r.ok.key_expr) for r in op.liveliness().get("onwing/@v1/r2/alive/*", timeout=1.0) if r.ok}
@@ -412,7 +416,7 @@ def test_impostors_cannot_serve_exec_or_pack_queryables(site: Site) -> None:
                 e.undeclare()
 
 
-@pytest.mark.parametrize("role", ["viewer", "operator", "tracker", "pack"])
+@pytest.mark.parametrize("role", ["viewer", "operator-r1", "tracker", "pack"])
 def test_impostors_cannot_publish_status(site: Site, role: str) -> None:
     with executive(site) as (_link, mission, _server), site.session("viewer") as vw, site.session(role) as imp:
         got: list[bytes] = []
@@ -436,7 +440,7 @@ def test_impostors_cannot_publish_status(site: Site, role: str) -> None:
 def test_impostors_cannot_publish_telemetry_to_the_executive(site: Site) -> None:
     with (
         executive(site) as (link, _m, _s),
-        site.session("operator") as op,
+        site.session("operator-r1") as op,
         site.session("tracker") as tr,
         site.session("pack") as pk,
     ):
@@ -476,12 +480,12 @@ def test_impostors_cannot_publish_telemetry_to_the_executive(site: Site) -> None
 
 
 def test_only_the_tracker_publishes_tip_measurements(site: Site) -> None:
-    with site.session("executive") as ex, site.session("tracker") as tr, site.session("operator") as op, site.session("viewer") as vw:
+    with site.session("executive") as ex, site.session("tracker") as tr, site.session("operator-r1") as op, site.session("viewer") as vw:
         got: list[str] = []
         sub = ex.declare_subscriber(KEYS.tracker_tip, lambda s: got.append(s.payload.to_bytes().decode()))
         try:
             time.sleep(0.2)
-            for name, s in (("operator", op), ("viewer", vw), ("tracker", tr)):  # (the pack may too: its simulated tracker)
+            for name, s in (("operator-r1", op), ("viewer", vw), ("tracker", tr)):  # (the pack may too: its simulated tracker)
                 s.put(KEYS.tracker_tip, name.encode())
             end = time.monotonic() + 2.0
             while not got and time.monotonic() < end:
@@ -490,3 +494,98 @@ def test_only_the_tracker_publishes_tip_measurements(site: Site) -> None:
             assert got == ["tracker"]
         finally:
             sub.undeclare()
+
+
+# ----------------------------------------------------------------------------- per-robot rights
+def test_an_operator_has_rights_on_named_robots_only_and_viewers_see_every_robot(site: Site) -> None:
+    """operator-r1 pauses r1 and is refused on r2 (no executive answers it, r2 never hears of it);
+    operator-r2 pauses r2 (the positive control); a viewer's list shows both robots."""
+    with site.session("executive") as es, site.session("operator-r1") as op1, site.session("operator-r2") as op2:
+        m1, m2 = FakeMission("r1"), FakeMission("r2")
+        servers = [RemoteServer(es, "r1", m1, min_period_s=0.0), RemoteServer(es, "r2", m2, min_period_s=0.0)]
+        stop = threading.Event()
+
+        def tick() -> None:  # the executives' status publications, as a ticking executive makes them
+            while not stop.wait(0.02):
+                for m in (m1, m2):
+                    for fn in list(m.listeners):
+                        fn(m.status())
+
+        ticker = threading.Thread(target=tick, daemon=True)
+        ticker.start()
+        try:
+            time.sleep(0.3)
+            r = send_command(op1, "r1", "pause", operator="op1", timeout_s=2.0)
+            assert r is not None and r.ok, r
+            assert m1.requests == [("pause", "op1")]
+            assert send_command(op1, "r2", "pause", operator="op1", timeout_s=1.0) is None, "operator-r1 reached r2's executive"
+            assert send_command(op1, "r2", "status", timeout_s=1.0) is None
+            assert m2.requests == [] and m2.state == "running"
+            # a wildcard for the robot reaches no executive either (the ACL, and each executive refuses it)
+            body = P.encode(P.ExecCommand(schema=P.SCHEMA, operator="op1"))
+            list(op1.get("onwing/@v1/*/exec/cmd/abort", payload=body, timeout=1.0))
+            assert m2.requests == [] and [c for c, _ in m1.requests] == ["pause"]
+            # the positive control: r2's operator pauses r2
+            r = send_command(op2, "r2", "pause", operator="op2", timeout_s=2.0)
+            assert r is not None and r.ok, r
+            assert m2.requests == [("pause", "op2")] and m2.state == "paused"
+            assert send_command(op2, "r1", "resume", operator="op2", timeout_s=1.0) is None and m1.state == "paused"
+            with site.session("viewer") as vw:
+                fleet = {e.robot_id: e for e in list_robots(vw, timeout_s=1.0)}
+            assert set(fleet) >= {"r1", "r2"}, fleet
+            assert fleet["r1"].executive and fleet["r2"].executive
+            assert fleet["r1"].status is not None and fleet["r1"].status.state == "paused"
+            assert fleet["r2"].status is not None and fleet["r2"].status.state == "paused"
+            assert fleet["r1"].pack and fleet["r1"].sections == 12, "the viewer sees the pack's describe token"
+        finally:
+            stop.set()
+            ticker.join(2)
+            for sv in servers:
+                sv.close()
+
+
+# ----------------------------------------------------------------------------- credentials
+def _router(config: Path, port: int, *extra: str) -> subprocess.Popen[bytes]:
+    cmd = [sys.executable, "-m", "executive.cli", "router", "--config", str(config), "--listen", f"tcp/127.0.0.1:{port}", *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=str(REPO))
+
+
+def test_the_secure_router_refuses_the_example_passwords_unless_told_it_is_a_demo() -> None:
+    port = free_port()
+    p = _router(SECURE / "router.json5", port)
+    try:
+        _out, err = p.communicate(timeout=30)
+    finally:
+        stop_process(p)
+    text = err.decode()
+    assert p.returncode == 2, text
+    assert "example passwords" in text and "make-credentials.sh" in text and "--demo" in text, text
+    assert "Traceback" not in text
+    p = _router(SECURE / "router.json5", port, "--demo")
+    try:
+        wait_port(port, 15.0, p)
+    finally:
+        stop_process(p)
+
+
+def test_make_credentials_makes_a_router_and_clients_that_work(tmp_path: Path) -> None:
+    out = tmp_path / "site"
+    r = subprocess.run(["sh", str(SECURE / "make-credentials.sh"), str(out)], capture_output=True, text=True, cwd=str(REPO), timeout=60)
+    assert r.returncode == 0, r.stderr
+    users = dict(ln.split(":", 1) for ln in (out / "users.txt").read_text().splitlines())
+    assert set(users) >= {"executive", "pack", "operator-r1", "operator-r2", "viewer", "tracker"}
+    assert not any(pw.startswith("CHANGE-ME") for pw in users.values()) and len(set(users.values())) == len(users)
+    assert (out / "users.txt").stat().st_mode & 0o077 == 0, "the dictionary is readable by others"
+    port = free_port()
+    p = _router(out / "router.json5", port)  # real passwords: no --demo needed
+    try:
+        wait_port(port, 15.0, p)
+        ep = nc.loopback_endpoint(port)
+        conf = nc.zenoh_config({"connect": {"endpoints": [ep]}}, str(out / "clients" / "operator-r1.json5"))
+        with zenoh.open(conf) as s:
+            assert len(s.info.routers_zid()) == 1
+        wrong = nc.zenoh_config(nc.client_config([ep], user="operator-r1", password="CHANGE-ME-operator-r1", connect_timeout_ms=600))
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(wrong).close()
+    finally:
+        stop_process(p)

@@ -11,6 +11,13 @@ session from a config built here, so that all of them agree on the few settings 
 - Zenoh's shared-memory transport off (``transport/shared_memory/enabled``): messages go over
   the link as bytes (with it on, the router's memory stepped once in every demo soak, and a
   real pack at the end of a cable cannot use it: ``docs/safety.md``, "Load and soak");
+- a link lease of :data:`LEASE_MS` with :data:`KEEP_ALIVE` keep-alives per lease
+  (``transport/link/tx``): a cut cable leaves TCP half-open (neither side sees a reset), and
+  Zenoh notices only when nothing has come over the link for a lease; zenoh's default of 10 s
+  becomes 1 s, so a partition is seen within 1 s on every side (the pack's liveliness token
+  disappears, queries waiting for its replies end: ``docs/safety.md``, "Network cuts");
+- reconnection every :data:`RETRY_MIN_MS`..:data:`RETRY_MAX_MS` (``connect/retry``), so a
+  client is back within a second of its link;
 - optional user name and password (``transport/auth/usrpwd``), and optional extra settings
   merged in (TLS, access control: the security work in ``deploy/``).
 
@@ -37,6 +44,10 @@ from typing import Any
 
 __all__ = [
     "DEFAULT_ENDPOINT",
+    "LEASE_MS",
+    "KEEP_ALIVE",
+    "RETRY_MIN_MS",
+    "RETRY_MAX_MS",
     "client_config",
     "peer_config",
     "router_config",
@@ -50,6 +61,13 @@ __all__ = [
 
 #: The router's default endpoint (zenoh's usual port, loopback only).
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: link lease, ms: a link over which nothing came for this long is closed (zenoh's default 10 000)
+LEASE_MS = 1000
+#: keep-alive messages per lease (one every LEASE_MS / KEEP_ALIVE ms when there is no other traffic)
+KEEP_ALIVE = 4
+#: reconnection attempts of a lost connect endpoint: first after RETRY_MIN_MS, doubling up to RETRY_MAX_MS
+RETRY_MIN_MS = 250
+RETRY_MAX_MS = 1000
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/(\S+)$")
 
@@ -100,9 +118,15 @@ def _base(
             "multicast": {"enabled": False},
             "gossip": {"enabled": False},
         },
-        # bytes over the link, no shared-memory pools (module docstring)
-        "transport": {"shared_memory": {"enabled": False}},
+        "transport": {
+            # bytes over the link, no shared-memory pools (module docstring)
+            "shared_memory": {"enabled": False},
+            # a cut link is seen within a lease (module docstring)
+            "link": {"tx": {"lease": LEASE_MS, "keep_alive": KEEP_ALIVE}},
+        },
     }
+    if connect:
+        cfg["connect"]["retry"] = {"period_init_ms": RETRY_MIN_MS, "period_max_ms": RETRY_MAX_MS, "period_increase_factor": 2}
     if connect_timeout_ms is not None:
         # how long opening the session waits for the connect endpoints (-1: for ever)
         cfg["connect"]["timeout_ms"] = int(connect_timeout_ms)
@@ -204,11 +228,15 @@ def to_json5(cfg: Mapping[str, Any], comment: str = "") -> str:
     return head + json.dumps(cfg, indent=2) + "\n"
 
 
+#: settings zenoh sets only whole (``insert_json5`` refuses their sub-keys)
+_WHOLE = frozenset({"connect/retry", "listen/retry"})
+
+
 def _leaves(d: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
     out: list[tuple[str, Any]] = []
     for k, v in d.items():
         key = f"{prefix}/{k}" if prefix else str(k)
-        if isinstance(v, Mapping) and v:
+        if isinstance(v, Mapping) and v and key not in _WHOLE:
             out.extend(_leaves(v, key))
         else:
             out.append((key, v))
