@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -12,6 +13,7 @@ from hw_sim.motors import DRUM, Motors, Spindle
 from hw_sim.sim import PackSim
 from skills.models.arm import Arm
 from skills.pack import protocol as P
+from tests.support.robots import ten_section_robot
 
 
 def _run(m: Motors, seconds: float, dt: float = 0.002) -> dict[str, float]:
@@ -468,3 +470,51 @@ def test_restore_blades_is_test_control_refused_without_a_world_or_with_the_spin
         _cmd(sim, "advance", dt_s=0.02)
     assert _cmd(sim, "fault", kind="restore_blades").ok
     assert math.isclose(env.profile(d.blade)[1].max(), d.depth_mm, abs_tol=1e-9)
+
+
+def test_watchdog_trip_latches_until_hold(arm: Arm) -> None:
+    # a trip that interrupted motion is not undone by a late command: setpoints and spindle-on
+    # are refused (heartbeats are taken) until a hold takes the arm as it is
+    sim, _ = _sim(arm, watchdog_s=0.2)
+    feed = arm.total_length_mm
+    rest = sim.motors.pos[:24].copy()  # where the pack starts: the arm at rest
+    sp = rest.copy()
+    sp[4] += 2.0
+    _cmd(sim, "setpoint", spools_mm=sp.tolist(), drum_feed_mm=feed)
+    _cmd(sim, "advance", dt_s=0.3)
+    assert sim.state == "hold" and sim.watchdog_trips == 1
+    late = _cmd(sim, "setpoint", spools_mm=sp.tolist(), drum_feed_mm=feed)
+    assert not late.ok and "watchdog held the arm" in late.error and "send hold" in late.error
+    assert not _cmd(sim, "spindle", on=True, rpm=3000.0).ok
+    assert _cmd(sim, "heartbeat").ok and not sim.watchdog_ok  # fed, but still latched
+    assert _cmd(sim, "hold").ok
+    assert sim.watchdog_ok
+    again = _cmd(sim, "setpoint", spools_mm=rest.tolist(), drum_feed_mm=feed)
+    assert again.ok and sim.state == "ok"
+
+
+def test_an_idle_pack_whose_watchdog_expires_does_not_latch(arm: Arm) -> None:
+    sim, _ = _sim(arm, watchdog_s=0.2)
+    _cmd(sim, "hold")
+    _cmd(sim, "advance", dt_s=0.5)
+    assert sim.watchdog_trips == 0 and sim.watchdog_latched_ns is None
+    rest = sim.motors.pos[:24].copy()
+    assert _cmd(sim, "setpoint", spools_mm=rest.tolist(), drum_feed_mm=arm.total_length_mm).ok
+
+
+def test_a_ten_section_pack_counts_twenty_spools_and_forty_cables(tmp_path: Path) -> None:
+    arm10 = Arm.load(ten_section_robot(tmp_path))
+    sim, _ = _sim(arm10)
+    assert (sim.counts.spools, sim.counts.cables, sim.counts.drum) == (20, 40, 20)
+    t = sim.telemetry()
+    assert len(t.spool_pos_mm) == 20 and len(t.tension_n) == 40
+    P.check_telemetry(t, sim.counts)
+    with pytest.raises(P.ProtocolError, match="wrong length"):
+        P.check_telemetry(t)  # against the shipped arm's 24 and 48
+    shipped = _cmd(sim, "setpoint", spools_mm=_sp(), drum_feed_mm=arm10.total_length_mm)
+    assert not shipped.ok and "expected 20" in shipped.error
+    ok = P.decode_ack(
+        sim.handle("setpoint", P.encode(P.Setpoint(schema=P.SCHEMA, seq=2, spools_mm=[0.0] * 20, drum_feed_mm=arm10.total_length_mm))),
+        sim.counts,
+    )
+    assert ok.ok

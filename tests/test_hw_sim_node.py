@@ -142,3 +142,35 @@ def test_clock_names_parse(text: str) -> None:
 def test_bad_clock_names_are_refused(text: str) -> None:
     with pytest.raises(ValueError, match="invalid clock"):
         parse_clock(text)
+
+
+def test_the_outbox_never_blocks_the_caller_and_drops_the_oldest_publications() -> None:
+    import threading
+    import time
+
+    from hw_sim.node import Outbox
+
+    class StuckPub:
+        """A publisher whose link has stopped taking data (a cut cable): put blocks."""
+
+        def __init__(self) -> None:
+            self.release = threading.Event()
+            self.got: list[bytes] = []
+
+        def put(self, payload: bytes) -> None:
+            self.release.wait(10.0)
+            self.got.append(payload)
+
+    pub = StuckPub()
+    box = Outbox(maxlen=10)
+    try:
+        t0 = time.monotonic()
+        for i in range(100):
+            box.publish(pub, str(i).encode())
+        took = time.monotonic() - t0
+        assert took < 0.5, f"publishing into a stuck link took {took:.2f} s"
+        assert box.dropped >= 89  # the sender holds one, ten wait, the rest are dropped
+    finally:
+        pub.release.set()
+        box.close(2.0)
+    assert pub.got[-1] == b"99" and b"50" not in pub.got  # the newest kept, the oldest dropped
