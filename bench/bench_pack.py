@@ -197,38 +197,64 @@ def bench_large_replies(n: int = 300, repeats: int = 3) -> None:
 
 
 def bench_advance_cpu(n: int = 500) -> None:
+    """One 20 ms lockstep advance in process, the nominal arm (the controller's own models) against the
+    as-built arm (hw_sim.arm_physics), interleaved in blocks so both see the same machine load."""
     import logging
 
+    from hw_sim.as_built import draw
     from hw_sim.sim import PackSim
     from skills.models.arm import Arm
+    from skills.models.insertion import spools_for
 
     logging.getLogger("hw_sim").setLevel(logging.ERROR)
     arm = Arm.default()
-    sim = PackSim(arm, feed0_mm=700.0)
-    sp = [0.0] * 24
-    costs = []
+    sims = {"nominal": PackSim(arm, feed0_mm=700.0), "as-built 0": PackSim(arm, feed0_mm=700.0, as_built=draw(arm, 0))}
+    # a tip section bending to and fro at 700 mm of feed, the feed creeping: the spools of that shape
+    q = arm.zero_q()
+    plan = []
     for i in range(n):
-        sp[22] = 3.0 * (i % 50) / 50  # a tip section, out of the guide at 700 mm of feed
-        sim.handle("setpoint", P.encode(P.Setpoint(schema=1, seq=i, spools_mm=sp, drum_feed_mm=700.0 + i * 0.01)))
-        t0 = time.process_time()
-        sim.advance(0.02)
-        costs.append((time.process_time() - t0) * 1e3)
-    shape_ms = sim.stats_shape_s / n * 1e3
-    assert sim.state == "ok", sim.faults
-    med = statistics.median(costs)
-    print(f"lockstep advance of 20 ms in process ({n} advances, 10 telemetry frames + 1 shape + 1 truth each):")
-    print(f"  CPU median {med:.3f} ms, p99 {_pct(costs, 99):.3f} ms (budget 2 ms); of which shape+truth {shape_ms:.3f} ms")
-    print(f"  the demo mission's 30,000 advances: about {med * 30:.0f} s of pack CPU")
+        q[-2, 0] = 0.3 * (i % 50) / 50
+        feed = 700.0 + i * 0.01
+        plan.append((spools_for(arm, q, feed).tolist(), feed))
+    costs: dict[str, list[float]] = {k: [] for k in sims}
+    for block in range(0, n, 50):
+        for name, sim in sims.items():
+            for i in range(block, min(n, block + 50)):
+                sp, feed = plan[i]
+                sim.handle("setpoint", P.encode(P.Setpoint(schema=1, seq=i, spools_mm=sp, drum_feed_mm=feed)))
+                t0 = time.process_time()
+                sim.advance(0.02)
+                costs[name].append((time.process_time() - t0) * 1e3)
+    print(f"lockstep advance of 20 ms in process ({n} advances each, 10 telemetry frames + 1 shape + 1 truth each):")
+    for name, sim in sims.items():
+        assert sim.state == "ok", (name, sim.faults)
+        med = statistics.median(costs[name])
+        shape_ms = sim.stats_shape_s / n * 1e3
+        print(
+            f"  {name:11s} CPU median {med:.3f} ms, p99 {_pct(costs[name], 99):.3f} ms (budget 2 ms); of which shape+truth {shape_ms:.3f} ms"
+        )
+    ratio = statistics.median(costs["as-built 0"]) / statistics.median(costs["nominal"])
+    print(
+        f"  as-built / nominal: {ratio:.2f}x; the demo's ~35,000 advances on the as-built arm: about "
+        f"{statistics.median(costs['as-built 0']) * 35:.0f} s of pack CPU"
+    )
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0, help="telemetry run length (default 60)")
     ap.add_argument("--round-trips", type=int, default=5000, help="queries per round-trip measurement")
-    ap.add_argument("--only", choices=["large"], help="run only one part: large = the shared-memory comparison")
+    ap.add_argument(
+        "--only",
+        choices=["large", "advance"],
+        help="run only one part: large = the shared-memory comparison, advance = the lockstep advance's CPU",
+    )
     args = ap.parse_args()
     if args.only == "large":
         bench_large_replies()
+        return 0
+    if args.only == "advance":
+        bench_advance_cpu()
         return 0
     bench_advance_cpu()
     port = free_port()

@@ -79,7 +79,9 @@ def load_journal(path: str | Path) -> tuple[list[dict[str, Any]], int]:
     try:
         raw = p.read_bytes()
     except OSError as exc:
-        raise JournalError(f"cannot read the journal {p}: {exc.strerror or exc} (runs keep it as runs/<mission>-<time>.jsonl)") from None
+        raise JournalError(
+            f"cannot read the journal {p}: {exc.strerror or exc} (runs keep it as runs/<mission>-<time>/journal.jsonl)"
+        ) from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -58,7 +58,7 @@ HOME_FEED_MM = 0.5
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``onwing recover``."""
-    parser.add_argument("--journal", type=Path, required=True, help="the run's journal (runs/<mission>-<time>.jsonl)")
+    parser.add_argument("--journal", type=Path, required=True, help="the run's journal (runs/<mission>-<time>/journal.jsonl)")
     parser.add_argument("--connect", default=None, metavar="ENDPOINT", help="router endpoint (default: the one in the journal)")
     parser.add_argument("--id", default=None, dest="robot_id", help="robot id (default: the one in the journal)")
     parser.add_argument("--clock", default=None, help="lockstep, realtime or xN (default: the journal's)")
