@@ -620,10 +620,11 @@ class PackLink:
                 self._start_heartbeats()
             if self._hb_proc is not None:
                 self._tend_heartbeat_process()
-                if not self._hb_ready and self._hb_thread is None:  # until the process's first ack
-                    due = time.monotonic() - self._last_heartbeat_wall >= self._hb_period_s
-                    if due:
-                        self.heartbeat()
+                if not self._hb_ready and not self._hb_thread_running():
+                    # until the process's first ack (it takes a second or two to start and open
+                    # its session) a thread of this process sends them: never the tick thread,
+                    # whose first ticks may take hundreds of ms
+                    self._start_heartbeat_thread()
             with self._lock:
                 why, self._hb_failure = self._hb_failure, None
             if why is not None:
@@ -669,12 +670,19 @@ class PackLink:
         with contextlib.suppress(BlockingIOError, BrokenPipeError, OSError):
             os.write(proc.stdin.fileno(), b".")
         self._read_heartbeat_lines()
-        if proc.poll() is not None and self._hb_thread is None and not self._closed:
+        if proc.poll() is not None and self._hb_ready and not self._closed:
             # it ended (it could not open its session?): heartbeats from a thread of this process
             self._hb_failure = f"the heartbeat process ended (exit {proc.returncode}): heartbeats now come from the executive's process"
             self._hb_ready = False
-            self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
-            self._hb_thread.start()
+        if proc.poll() is not None and not self._hb_thread_running() and not self._closed:
+            self._start_heartbeat_thread()
+
+    def _hb_thread_running(self) -> bool:
+        return self._hb_thread is not None and self._hb_thread.is_alive()
+
+    def _start_heartbeat_thread(self) -> None:
+        self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
+        self._hb_thread.start()
 
     def _read_heartbeat_lines(self) -> None:
         proc = self._hb_proc
@@ -734,6 +742,9 @@ class PackLink:
         key = self.keys.pack_cmd("heartbeat")
         timeout = min(self.command_timeout_s, HEARTBEAT_TIMEOUT_S)
         while not self._closed and not self._hb_stop.is_set():
+            proc = self._hb_proc
+            if proc is not None and self._hb_ready and proc.poll() is None:
+                return  # the heartbeat process has taken over
             now = time.monotonic()
             if nxt > now:
                 if self._hb_stop.wait(nxt - now):
@@ -799,6 +810,12 @@ class PackLink:
                 self._hb_failed(f"heartbeat {seq}: no reply (no queryable answered)")
 
         return on_done
+
+    @property
+    def heartbeats_by_process(self) -> bool:
+        """True while the heartbeat process sends the heartbeats (it has had its first ack)."""
+        proc = self._hb_proc
+        return proc is not None and self._hb_ready and proc.poll() is None
 
     def stop_heartbeats(self) -> None:
         """Stop the heartbeats (the run is over: the pack's watchdog may hold the arm from now)."""

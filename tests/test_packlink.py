@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -272,3 +273,53 @@ def test_estop_reason_in_telemetry_and_the_safety_reason(lockstep_pack: int) -> 
         assert t.state == "hold" and t.estop_reason == "", "reset clears it"
     finally:
         link.close()
+
+
+def _hold_the_interpreter(seconds: float) -> float:
+    """Tree work at its worst: C calls that never release the interpreter lock, for ``seconds``
+    of wall time; returns the wall time it took."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        sum(range(2_000_000))  # one C call, the lock held throughout (tens of ms)
+    return time.monotonic() - t0
+
+
+def _tick_heartbeat(link: PackLink) -> None:
+    """What the tick loop does every iteration: renew the heartbeats; a late heartbeat's failure
+    is a warning (executive/runner.py journals it), not the end of the run."""
+    with contextlib.suppress(LinkError):
+        link.maybe_heartbeat(0.1)
+
+
+def test_heartbeats_do_not_wait_for_the_tick_thread_and_stop_when_its_loop_hangs(monkeypatch: pytest.MonkeyPatch) -> None:
+    import executive.packlink as PL
+
+    monkeypatch.setattr(PL, "LOOP_LEASE_S", 4.0)  # a lease longer than the stall below, on any load
+    port = free_port()
+    with start_router(port), start_pack(port, "hb", clock="realtime"):
+        link = PackLink(f"tcp/127.0.0.1:{port}", "hb")
+        try:
+            assert link.wait_alive(10.0)
+            spools = [float(x) for x in link.state().telemetry.spool_pos_mm]  # where it rests
+            end = time.monotonic() + 60.0
+            while not link.heartbeats_by_process:
+                assert time.monotonic() < end, "the heartbeat process never took over"
+                _tick_heartbeat(link)
+                time.sleep(0.02)
+            _tick_heartbeat(link)
+            assert link.setpoint(spools, link.latest().drum_feed_mm).ok  # the arm "moves": a trip would latch
+            stalled = _hold_the_interpreter(1.0)  # five watchdog periods with this process stalled
+            _tick_heartbeat(link)
+            assert stalled >= 1.0
+            ack = link.setpoint(spools, link.latest().drum_feed_mm)
+            assert ack.ok, f"the pack's watchdog held the arm while the tick thread stalled {stalled:.2f} s: {ack.error}"
+            assert link.watchdog_trip is None
+            # a tick loop that hangs (no call for longer than the lease) stops the heartbeats: the pack holds
+            time.sleep(PL.LOOP_LEASE_S + 1.0)
+            deadline = time.monotonic() + 5.0
+            while link.watchdog_trip is None and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert link.watchdog_trip is not None, "the heartbeats went on without the tick loop"
+            assert link.latest().state == "hold" and not link.latest().watchdog_ok
+        finally:
+            link.close()

@@ -135,7 +135,10 @@ def test_run_remote_pause_resume_then_ctrl_c_aborts_and_cleans_up(tmp_path: Path
             return ""
 
         assert wait_for(lambda: state() == "running", 60), proc.stderr.read() if proc.poll() is not None else "no status"
-        assert len(_procs_with("longrun")) == 1, "the simulated pack (--id longrun) is running"
+        packs = [p for p in _procs_with("longrun") if "hw_sim" in (p.info["cmdline"] or [])]
+        assert len(packs) == 1, "the simulated pack (--id longrun) is running"
+        # and beside it, off lockstep, the executive's heartbeat process (stopped with the rest below)
+        assert any("executive.heartbeat" in (p.info["cmdline"] or []) for p in _procs_with("longrun"))
         p = remote(port, "pause", "--id", "longrun")
         assert p.returncode == 0, p.stderr
         assert state() == "paused"
@@ -158,7 +161,7 @@ def test_run_remote_pause_resume_then_ctrl_c_aborts_and_cleans_up(tmp_path: Path
     recs = read_journal(next(out.glob("longrun-*/journal.jsonl")))
     cmds = [r["command"] for r in recs if r["kind"] == "operator"]
     assert cmds == ["pause", "resume", "abort"]
-    assert wait_for(lambda: not _procs_with("longrun"), 10), "the pack process was stopped"
+    assert wait_for(lambda: not _procs_with("longrun"), 10), "the pack process and the heartbeat process were stopped"
 
 
 @pytest.mark.usefixtures("test_registry")
