@@ -174,6 +174,17 @@ class Outbox:
                     it[1].drop()
 
 
+def _raise_all_threads(nice: int) -> None:
+    """Set every thread of this process to ``nice`` where allowed (Linux: nice is per thread)."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [threading.get_native_id()]
+    for tid in tids:
+        with contextlib.suppress(OSError, AttributeError):
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+
+
 @dataclass(frozen=True)
 class ClockSpec:
     """``lockstep``, or wall-clock driven with a speed factor (1.0 = realtime)."""
@@ -318,10 +329,12 @@ class PackNode:
             # collector's full passes, so none of them pauses the control loop for long
             gc.collect()
             gc.freeze()
-            # the control loop before everything else on a shared machine, where the process may
-            # (root, CAP_SYS_NICE): a real pack's loop runs on a controller of its own
-            with contextlib.suppress(OSError, AttributeError):
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), LOOP_NICE)
+            # the pack before everything else on a shared machine, where the process may (root,
+            # CAP_SYS_NICE): a real pack runs on a controller of its own. Every thread of it, not
+            # the loop alone: a loop above the Zenoh threads that bring the commands in went on
+            # simulating while they starved, and its watchdog held the arm at load 20 with every
+            # heartbeat sent on time (the network-cut test)
+            _raise_all_threads(LOOP_NICE)
             try:
                 if self.clock.lockstep:
                     self._loop_lockstep()
