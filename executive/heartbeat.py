@@ -65,7 +65,7 @@ def run(session: Any, robot_id: str, period_s: float, lease_s: float, timeout_s:
     key = P.Keys(robot_id).pack_cmd("heartbeat")
     fd = sys.stdin.fileno()
     os.set_blocking(fd, False)
-    seen = time.monotonic()
+    seen = -1e9  # nothing sent before the tick loop's first byte (the executive may start this early)
     sent = failed = 0
     gaps: list[float] = []
     last: float | None = None

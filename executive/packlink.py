@@ -637,6 +637,16 @@ class PackLink:
             return self.heartbeat()
         return None
 
+    def start_heartbeat_process(self, period_s: float = HEARTBEAT_PERIOD_S) -> bool:
+        """Off lockstep, start the heartbeat process now (before the skills are set up), so that it
+        has opened its session and sends from the first tick on; it sends only once the tick loop
+        calls :meth:`maybe_heartbeat`. True if the process started."""
+        if self.batch_setpoints or self._hb_proc is not None or self._hb_thread is not None or self._closed:
+            return self._hb_proc is not None
+        self._hb_period_s = min(period_s, HEARTBEAT_PERIOD_S)
+        self._start_heartbeats()
+        return self._hb_proc is not None
+
     def _start_heartbeats(self) -> None:
         """The heartbeat process (a thread of this process where it cannot run: a borrowed session)."""
         if self._connect and self._own_session:

@@ -434,6 +434,9 @@ def _tick(
         stack.push("progress", progress.stop)
         ex.listeners.append(progress.update)
         prompt.progress = progress
+    if not clock.lockstep:
+        # open the heartbeat process's session while the skills are set up: it sends from the first tick
+        link.start_heartbeat_process()
     t_setup = time.monotonic()
     if ex.setup():
         took = time.monotonic() - t_setup
