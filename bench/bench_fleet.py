@@ -71,8 +71,16 @@ def _pack(procs: list[Any], port: int, rid: str, clock: str, log: Path) -> None:
     procs.append(subprocess.Popen(cmd, cwd=str(REPO), env=ENV, stdout=log.open("wb"), stderr=subprocess.STDOUT))
 
 
-def _session(port: int) -> zenoh.Session:
-    return zenoh.open(netconfig.zenoh_config(netconfig.client_config([netconfig.loopback_endpoint(port)])))
+def _session(port: int, timeout_s: float = 60.0) -> zenoh.Session:
+    """A client session of the router on ``port``, waiting for the router to come up (a loaded machine)."""
+    end = time.monotonic() + timeout_s
+    while True:
+        try:
+            return zenoh.open(netconfig.zenoh_config(netconfig.client_config([netconfig.loopback_endpoint(port)])))
+        except zenoh.ZError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.5)
 
 
 def _wait_alive(s: zenoh.Session, rids: list[str], timeout_s: float) -> None:
