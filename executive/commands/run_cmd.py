@@ -331,6 +331,26 @@ def _pack_up(link: Any, pack_proc: Any, folder: Any, robot_id: str, connect: str
     return True
 
 
+#: the executive's nice value off lockstep, where the process may raise it (the pack's loop and
+#: the heartbeat process take -10)
+EXEC_NICE = -5
+
+
+def _raise_all_threads(nice: int) -> bool:
+    """Set every thread of this process to ``nice`` where allowed (Linux: nice is per thread);
+    True if any was."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return False
+    done = False
+    for tid in tids:
+        with contextlib.suppress(OSError, AttributeError):
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+            done = True
+    return done
+
+
 def _pack_fits(link: Any, mission: Any, robot_id: str, connect: str) -> int:
     """Check, before anything moves, that the pack drives the mission's robot (its description)
     and that the robot has no other executive; 0 when it may run, else the exit code (said why).
@@ -437,6 +457,10 @@ def _tick(
     if not clock.lockstep:
         # open the heartbeat process's session while the skills are set up: it sends from the first tick
         link.start_heartbeat_process()
+        # on a shared machine the ticks before other work, where the process may (root): a tick
+        # loop starved for over a second (load 25) ends the heartbeats' lease and the pack holds
+        if _raise_all_threads(EXEC_NICE):
+            journal.write("priority", nice=EXEC_NICE)
     t_setup = time.monotonic()
     if ex.setup():
         took = time.monotonic() - t_setup
