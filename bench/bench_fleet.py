@@ -188,17 +188,18 @@ def missions(k: int, tmp: Path) -> dict[str, Any]:
     (tmp / "fleet_arc.yaml").write_text(PATH)
     robot = REPO / "missions" / "robots" / "slender_25dof.yaml"
     rids = [f"m{i}" for i in range(k)]
+    solo = "solo"  # the mission alone runs on a pack of its own (it leaves its arm out)
     with _procs() as procs:
         _router(procs, pa)
         time.sleep(0.5)
         _router(procs, pb, pa)
-        for i, rid in enumerate(rids):
+        for i, rid in enumerate([*rids, solo]):
             _pack(procs, pa if i % 2 == 0 else pb, rid, "lockstep", tmp / f"{rid}.log")
         with contextlib.closing(_session(pa)) as s:
-            _wait_alive(s, rids, 120.0)
+            _wait_alive(s, [*rids, solo], 120.0)
 
         def start(rid: str, tag: str) -> tuple[subprocess.Popen[str], float]:
-            i = rids.index(rid)
+            i = [*rids, solo].index(rid)
             m = tmp / f"{tag}_{rid}.yaml"
             m.write_text(MISSION.format(name=f"{tag}_{rid}", robot=robot, rid=rid, path=tmp / "fleet_arc.yaml"))
             port = pb if i % 2 == 0 else pa  # the executive on the other router from its pack
@@ -214,7 +215,7 @@ def missions(k: int, tmp: Path) -> dict[str, Any]:
             outcome = next((ln.split(None, 1)[1] for ln in out.splitlines() if ln.startswith("outcome")), err[-300:])
             return {"outcome": outcome, "wall_s": round(time.monotonic() - t0, 1), "navigation": nav}
 
-        alone = result(*start(rids[0], "alone"))
+        alone = result(*start(solo, "alone"))
         loads: list[float] = []
         started = [start(rid, "together") for rid in rids]
         done: list[dict[str, Any]] = []
