@@ -115,7 +115,7 @@ def _router(cfg_file: Path | None, port: int) -> subprocess.Popen[bytes]:
 
 
 def bench_secure(n: int, tmp: Path) -> None:
-    pw = {r: secrets.token_urlsafe(12) for r in ("executive", "operator", "viewer")}
+    pw = {r: secrets.token_urlsafe(12) for r in ("executive", "operator-r1", "viewer")}  # operator-r1 operates r1
     users = tmp / "users.txt"
     users.write_text("".join(f"{r}:{p}\n" for r, p in pw.items()))
     cfg = tmp / "router.json5"
@@ -134,7 +134,7 @@ def bench_secure(n: int, tmp: Path) -> None:
             return zenoh.open(nc.zenoh_config(nc.client_config([ep], **creds)))
 
         try:
-            with sess("executive") as ex, sess("operator") as op, sess("viewer") as vw:
+            with sess("executive") as ex, sess("operator-r1") as op, sess("viewer") as vw:
                 q = ex.declare_queryable(keys.exec_cmd_prefix + "/*", lambda query: query.reply(query.key_expr, b"{}"), complete=True)
                 time.sleep(0.3)
                 ms = median_ms(lambda op=op: list(op.get(keys.exec_cmd("status"), payload=status, timeout=2.0)), n)
