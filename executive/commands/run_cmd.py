@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import os
 import signal
@@ -304,6 +305,9 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     stack.push("pack link", link.close)
     if not _pack_up(link, pack_proc, folder, robot_id, connect, args.pack_timeout):
         return 1, None
+    code = _pack_fits(link, mission, robot_id, connect)
+    if code:
+        return code, None
     return _tick(args, mission, robot_id, connect, pack_proc is not None, root, link, folder, stack)
 
 
@@ -325,6 +329,49 @@ def _pack_up(link: Any, pack_proc: Any, folder: Any, robot_id: str, connect: str
         _say(f"onwing run: the pack does not answer: {exc}")
         return False
     return True
+
+
+#: the executive's nice value off lockstep, where the process may raise it (the pack's loop and
+#: the heartbeat process take -10)
+EXEC_NICE = -5
+
+
+def _raise_all_threads(nice: int) -> bool:
+    """Set every thread of this process to ``nice`` where allowed (Linux: nice is per thread);
+    True if any was."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return False
+    done = False
+    for tid in tids:
+        with contextlib.suppress(OSError, AttributeError):
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+            done = True
+    return done
+
+
+def _pack_fits(link: Any, mission: Any, robot_id: str, connect: str) -> int:
+    """Check, before anything moves, that the pack drives the mission's robot (its description)
+    and that the robot has no other executive; 0 when it may run, else the exit code (said why).
+    A watchdog hold left by the pack's last run is then taken as it is (a hold)."""
+    from executive.packlink import run_problems
+    from skills.pack.link import LinkError
+
+    try:
+        problems = run_problems(link, mission.arm.name, mission.arm.n_sections, mission.robot_file)
+        if not problems and link.take_arm_as_it_is():
+            _say("onwing run: the pack's watchdog held the arm after its last run: taking it as it is (hold)")
+    except LinkError as exc:
+        _say(f"onwing run: the pack does not answer: {exc}")
+        return 1
+    if problems:
+        _say(f"onwing run: the mission cannot run on pack {robot_id!r} at {connect} ({mission.robot_file}):")
+        for d in problems:
+            _say(f"  {d}")
+        _say("onwing run: nothing was moved; run the mission on the pack of its robot, or give it that pack's robot file")
+        return 2
+    return 0
 
 
 def _tick(
@@ -387,6 +434,7 @@ def _tick(
     )
     remote = RemoteServer(link.session, robot_id, ex)
     stack.push("remote control", remote.close)
+    link.on_link_event = lambda level, text: (ex.events.event(level, text), _say(f"onwing run: {text}"))
     reach = write_reach(
         folder, endpoint=connect, robot_id=robot_id, mission=mission.name, embedded=embedded, zenoh_config=args.zenoh_config
     )
@@ -406,14 +454,27 @@ def _tick(
         stack.push("progress", progress.stop)
         ex.listeners.append(progress.update)
         prompt.progress = progress
+    if not clock.lockstep:
+        # open the heartbeat process's session while the skills are set up: it sends from the first tick
+        link.start_heartbeat_process()
+        # on a shared machine the ticks before other work, where the process may (root): a tick
+        # loop starved for over a second (load 25) ends the heartbeats' lease and the pack holds
+        if _raise_all_threads(EXEC_NICE):
+            journal.write("priority", nice=EXEC_NICE)
     t_setup = time.monotonic()
     if ex.setup():
         took = time.monotonic() - t_setup
         if took > 2.0:
             _say(f"onwing run: skills set up in {took:.1f} s (solvers compiled on a first run are cached for the next)")
+    gc.collect()
+    gc.freeze()  # the models, solvers and tree are there for good: no full collection pauses the ticks for them
     t0 = time.monotonic()
     result = ex.run(max_ticks=args.max_ticks)
     wall = time.monotonic() - t0
+    link.stop_heartbeats()
+    hb = link.heartbeat_timing()
+    if hb["sent"]:
+        journal.write("heartbeats", **hb)
     if progress is not None:
         progress.stop()
     results = collect_results(root, py_trees.blackboard.Blackboard.storage, result.results)
