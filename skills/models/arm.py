@@ -5,21 +5,31 @@ the spools, the drum, the cables, the end-effector and the payload model. Everyt
 downstream (kinematics, cables, statics, solvers, the simulator) reads the arm from here and
 nowhere else. Internally every length is in mm and every angle in radians; the file uses
 degrees where an operator writes angles, and says the unit in every field name.
+
+A calibrated robot file (``onwing calibrate`` writes one) carries the identified values in the
+design's own fields (section lengths, cable radii, the end-effector's mass, the coil, the
+compliance) and what the design has no field for in a ``calibration:`` block
+(:class:`Calibration`: each spool's zero and scale, each section's cable lever, the guide
+exit's offset and angle, the guide, the drum's feed scale, each section's bend compliance), with the design's
+values it replaced (``calibration.design``) so that :meth:`Arm.as_designed` gives the arm as
+designed back. Without the block every model behaves exactly as for the design.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from skills.yamlio import Doc, FileError, load_yaml
 
-__all__ = ["Arm", "Section", "Spool", "Drum", "Cable", "EndEffector", "Cameras", "DEFAULT_ROBOT"]
+__all__ = ["Arm", "Section", "Spool", "Drum", "Cable", "EndEffector", "Cameras", "Calibration", "DEFAULT_ROBOT"]
 
 
 def _default_robot_path() -> Path:
@@ -149,6 +159,83 @@ class EndEffector:
     cameras: Cameras
 
 
+#: the design's fields a calibration may replace: (name in ``calibration.design``, what it is)
+DESIGN_FIELDS = (
+    ("section_length_mm", "each section's length, base first"),
+    ("cable_radius_mm", "each section's cable pitch radius at its tip disk"),
+    ("end_effector_mass_g", "the end-effector's mass"),
+    ("coil_radius_mm", "the drum's coil radius"),
+    ("helix_pitch_mm", "the drum's helix pitch"),
+    ("compliance_scale", "payload.compliance_scale"),
+)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What calibrating one arm identified that its design has no field for (``calibration:``).
+
+    Every default is the identity: an arm without the block behaves exactly as designed.
+
+    Attributes:
+        spool_zero_mm: (2n,) per spool, the encoder reading at which the model's cable pull is
+            zero (the homing's error); empty: zeros.
+        spool_scale: (2n,) per spool, mm of cable pulled per mm the encoder reads; empty: ones.
+        cable_lever_scale: (2n,) per section and axis (beta1, beta2), the gain of the spool map:
+            every cable's lever across that section's joints (its holes' offsets toward the
+            bend, ``skills.models.cables``) over the design's; empty: ones.
+        exit_offset_mm: (dy, dz) of the guide exit's axis in the base frame.
+        exit_angle_rad: (yaw, pitch) of the guide exit's axis (the file gives degrees).
+        guide_length_mm: the guide's length from the drum's tangent point to the exit; 0: the
+            design's default 2R (``skills.models.drum.guide_length_mm``).
+        guide_play_mm: the arm's diametral play in the guide; negative: the design's default.
+        drum_feed_scale: mm of arm fed per mm the drum's encoder reads.
+        bend_compliance_scale: (n,) per section, how much the stretch of the cables holding its
+            joints bent takes off a commanded bend (``skills.models.statics.deflection_q``);
+            empty: zeros (the cables inextensible, as the design's spool map takes them).
+        identified: when and how the values were identified (for people; not compared).
+        design: the design's values the calibrated file replaced, as (name, value) pairs of
+            :data:`DESIGN_FIELDS` (not compared; :meth:`Arm.as_designed` restores them).
+    """
+
+    spool_zero_mm: tuple[float, ...] = ()
+    spool_scale: tuple[float, ...] = ()
+    cable_lever_scale: tuple[float, ...] = ()
+    exit_offset_mm: tuple[float, float] = (0.0, 0.0)
+    exit_angle_rad: tuple[float, float] = (0.0, 0.0)
+    guide_length_mm: float = 0.0
+    guide_play_mm: float = -1.0
+    drum_feed_scale: float = 1.0
+    bend_compliance_scale: tuple[float, ...] = ()
+    identified: str = field(default="", compare=False)
+    design: tuple[tuple[str, Any], ...] = field(default=(), compare=False)
+
+    @property
+    def is_identity(self) -> bool:
+        """True when nothing here changes any model (an uncalibrated arm)."""
+        return self == Calibration()
+
+    def spool_zeros(self, n_spools: int) -> np.ndarray:
+        """The spools' zero readings (n_spools,), mm (zeros when not calibrated)."""
+        return np.zeros(n_spools) if not self.spool_zero_mm else np.asarray(self.spool_zero_mm, dtype=float)
+
+    def spool_scales(self, n_spools: int) -> np.ndarray:
+        """The spools' scales (n_spools,), cable mm per encoder mm (ones when not calibrated)."""
+        return np.ones(n_spools) if not self.spool_scale else np.asarray(self.spool_scale, dtype=float)
+
+    def lever_scales(self, n_spools: int) -> np.ndarray:
+        """The spool map's gain per section and axis (n_spools,) (ones when not calibrated)."""
+        return np.ones(n_spools) if not self.cable_lever_scale else np.asarray(self.cable_lever_scale, dtype=float)
+
+    def bend_compliances(self, n_sections: int) -> np.ndarray:
+        """The sections' bend compliance scales (n_sections,) (zeros when not calibrated)."""
+        return np.zeros(n_sections) if not self.bend_compliance_scale else np.asarray(self.bend_compliance_scale, dtype=float)
+
+    @property
+    def has_exit_misalignment(self) -> bool:
+        """True when the exit's axis is offset or tilted."""
+        return any(self.exit_offset_mm) or any(self.exit_angle_rad)
+
+
 @dataclass(frozen=True)
 class Arm:
     """An immutable description of the arm.
@@ -165,6 +252,7 @@ class Arm:
     payload_max_g: float
     compliance_scale: float
     source: str = field(default="", compare=False)
+    calibration: Calibration = field(default_factory=Calibration)
 
     # ------------------------------------------------------------------ hashing
     @cached_property
@@ -214,6 +302,44 @@ class Arm:
     def zero_q(self) -> np.ndarray:
         """The straight configuration, shape (12, 2)."""
         return np.zeros((self.n_sections, 2))
+
+    @property
+    def is_calibrated(self) -> bool:
+        """True for a calibrated robot file (one with a ``calibration:`` block that changes something)."""
+        return not self.calibration.is_identity or bool(self.calibration.design)
+
+    def as_designed(self) -> Arm:
+        """The arm as designed: the design's values a calibration replaced, without the calibration.
+
+        The pack is built (and the simulator draws its as-built arms) to the design, whatever the
+        controller has learnt of it. An uncalibrated arm is returned as it is.
+        """
+        if not self.is_calibrated:
+            return self
+        d = dict(self.calibration.design)
+        secs = []
+        for k, s in enumerate(self.sections):
+            length = float(d["section_length_mm"][k]) if "section_length_mm" in d else s.length_mm
+            radius = float(d["cable_radius_mm"][k]) if "cable_radius_mm" in d else s.cable_radius_mm
+            secs.append(
+                dataclasses.replace(
+                    s, length_mm=length, disk_thickness_mm=(length / s.n_segments - 2.0 * s.joint_length_mm) / 2.0, cable_radius_mm=radius
+                )
+            )
+        ee = dataclasses.replace(self.end_effector, mass_g=float(d.get("end_effector_mass_g", self.end_effector.mass_g)))
+        dr = dataclasses.replace(
+            self.drum,
+            coil_radius_mm=float(d.get("coil_radius_mm", self.drum.coil_radius_mm)),
+            helix_pitch_mm=float(d.get("helix_pitch_mm", self.drum.helix_pitch_mm)),
+        )
+        return dataclasses.replace(
+            self,
+            sections=tuple(secs),
+            end_effector=ee,
+            drum=dr,
+            compliance_scale=float(d.get("compliance_scale", self.compliance_scale)),
+            calibration=Calibration(),
+        )
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -279,6 +405,7 @@ def _parse(doc: Doc) -> Arm:
     name = doc.get(("name",))
     if not isinstance(name, str) or not name:
         raise doc.error(("name",), "missing", "give the robot a name")
+    calibration = _calibration(doc, len(sections), spool)
     return Arm(
         name=name,
         sections=sections,
@@ -289,6 +416,7 @@ def _parse(doc: Doc) -> Arm:
         payload_max_g=num(("payload", "max_g"), minimum=0, unit="g"),
         compliance_scale=num(("payload", "compliance_scale"), minimum=0, exclusive_min=True),
         source=doc.file,
+        calibration=calibration,
     )
 
 
@@ -478,3 +606,84 @@ def _end_effector(doc: Doc) -> EndEffector:
         spindle_spinup_s=num((*ep, "spindle_spinup_s"), minimum=0, unit="s"),
         cameras=cams,
     )
+
+
+#: the ``calibration:`` block's fields: name -> (count: "spools" | "sections" | 2 | 1, minimum, maximum, unit)
+_CAL_FIELDS: dict[str, tuple[Any, float, float, str]] = {
+    "spool_zero_mm": ("spools", -1.0, 1.0, "mm"),  # the bound is the spools' stroke (set per arm)
+    "spool_scale": ("spools", 0.8, 1.2, ""),
+    "cable_lever_scale": ("spools", 0.8, 1.2, ""),
+    "exit_offset_mm": (2, -10.0, 10.0, "mm"),
+    "exit_angle_deg": (2, -5.0, 5.0, "deg"),
+    "guide_length_mm": (1, 0.0, 10000.0, "mm"),
+    "guide_play_mm": (1, 0.0, 100.0, "mm"),
+    "drum_feed_scale": (1, 0.9, 1.1, ""),
+    "bend_compliance_scale": ("sections", 0.0, 50.0, ""),
+}
+_CAL_TEXT = ("identified",)
+
+
+def _calibration(doc: Doc, n_sections: int, spool: Spool) -> Calibration:
+    """The ``calibration:`` block (optional): what onwing calibrate identified beyond the design's fields."""
+    cp = ("calibration",)
+    block = doc.get(cp)
+    if block is None:
+        return Calibration()
+    if not isinstance(block, dict):
+        raise doc.error(cp, "must be a mapping", "see docs/as-built.md (Calibration) for its fields")
+    for key in block:
+        if key not in _CAL_FIELDS and key not in _CAL_TEXT and key != "design":
+            raise doc.error((*cp, key), f"unknown field {key!r}", f"use {', '.join([*_CAL_FIELDS, *_CAL_TEXT, 'design'])}")
+    values: dict[str, Any] = {}
+    for key, (count, lo, hi, unit) in _CAL_FIELDS.items():
+        if key not in block:
+            continue
+        if key == "spool_zero_mm":
+            lo, hi = -spool.stroke_mm, spool.stroke_mm
+        size = {"spools": 2 * n_sections, "sections": n_sections}.get(count, count)  # type: ignore[call-overload]
+        if size == 1:
+            values[key] = doc.number((*cp, key), minimum=lo, maximum=hi, unit=unit)
+            continue
+        raw = block[key]
+        if not isinstance(raw, list) or len(raw) != size:
+            raise doc.error((*cp, key), f"must be a list of {size} numbers", "one per spool, section or axis, in the robot's order")
+        values[key] = tuple(doc.number((*cp, key, i), minimum=lo, maximum=hi, unit=unit) for i in range(size))
+    text = block.get("identified", "")
+    if not isinstance(text, str):
+        raise doc.error((*cp, "identified"), "must be text", "say when and how the values were identified")
+    return Calibration(
+        spool_zero_mm=values.get("spool_zero_mm", ()),
+        spool_scale=values.get("spool_scale", ()),
+        cable_lever_scale=values.get("cable_lever_scale", ()),
+        exit_offset_mm=values.get("exit_offset_mm", (0.0, 0.0)),
+        exit_angle_rad=tuple(math.radians(v) for v in values.get("exit_angle_deg", (0.0, 0.0))),  # type: ignore[arg-type]
+        guide_length_mm=values.get("guide_length_mm", 0.0),
+        guide_play_mm=values.get("guide_play_mm", -1.0),
+        drum_feed_scale=values.get("drum_feed_scale", 1.0),
+        bend_compliance_scale=values.get("bend_compliance_scale", ()),
+        identified=text,
+        design=_design(doc, n_sections),
+    )
+
+
+def _design(doc: Doc, n_sections: int) -> tuple[tuple[str, Any], ...]:
+    """``calibration.design``: the design's values the calibrated fields replaced."""
+    dp = ("calibration", "design")
+    block = doc.get(dp)
+    if block is None:
+        return ()
+    if not isinstance(block, dict):
+        raise doc.error(dp, "must be a mapping of the design's values the calibration replaced")
+    known = dict(DESIGN_FIELDS)
+    out: list[tuple[str, Any]] = []
+    for key in block:
+        if key not in known:
+            raise doc.error((*dp, key), f"unknown field {key!r}", f"use {', '.join(known)}")
+        if key in ("section_length_mm", "cable_radius_mm"):
+            raw = block[key]
+            if not isinstance(raw, list) or len(raw) != n_sections:
+                raise doc.error((*dp, key), f"must be a list of {n_sections} numbers", "one per section, base first")
+            out.append((key, tuple(doc.number((*dp, key, i), minimum=0, exclusive_min=True, unit="mm") for i in range(n_sections))))
+        else:
+            out.append((key, doc.number((*dp, key), minimum=0, exclusive_min=True)))
+    return tuple(out)

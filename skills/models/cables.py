@@ -39,6 +39,11 @@ pair mismatch ``dL_first + dL_second``, which the simulator turns into tension
 (:mod:`skills.models.statics`). The spool map includes all coupling, so spools from
 :func:`spool_positions` put every section where q asks, whatever the proximal sections do.
 
+Calibration. A calibrated robot file's ``calibration.cable_lever_scale`` (per section and axis)
+scales every cable's lever across that section's joints (``d1``, ``d2`` of :class:`CableGeometry`):
+the gain of the spool map that calibration identifies where the holes' radii alone cannot say it
+(``skills.models.arm.Calibration``). Uncalibrated, the geometry is the design's exactly.
+
 Everything is written once (:func:`cable_lengths_generic`) for numpy and CasADi SX; the
 fast path evaluates compiled C (via :mod:`skills.models.codegen`), with the Jacobian, so the
 Newton inverses (:func:`q_from_spools`, :func:`q_from_cable_lengths`) cost tens of
@@ -158,6 +163,10 @@ def geometry(arm: Arm) -> CableGeometry:
         t2[passing, j] = s_dr2
         n2 = 2 * sec.n_segments
         straight[passing] += n2 * (sec.joint_length_mm + sec.disk_thickness_mm) + s_dr1 + s_dr2
+    if arm.calibration.cable_lever_scale:
+        lever = arm.calibration.lever_scales(arm.n_dof)
+        d1 = d1 * lever[0::2][None, :]
+        d2 = d2 * lever[1::2][None, :]
     ro = [x.copy() for x in (sect, theta, d1, d2, t1, t2, w1, w2, straight)]
     for x in ro:
         x.setflags(write=False)

@@ -29,6 +29,11 @@ more than a few centimetres are out. Everything is in the base frame: +x along t
 the drum on the -y side of the guide. :func:`exit_transform` is the pose of the arm's centreline
 at the exit relative to the ideal one (identity = no error); the uncoil S-bend and tip-following
 correct it.
+
+A calibrated robot file (``skills.models.arm.Calibration``) gives the guide's length and play as
+identified, and the exit's misalignment as built: its axis offset by (dy, dz) and turned by
+(yaw, pitch), a rigid transform composed onto the tilt (:func:`exit_transform`). Uncalibrated,
+the guide is the default above and the exit has no misalignment.
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ __all__ = [
     "guide_length_mm",
     "helix_angle_rad",
     "play_mm",
+    "misalignment_transform",
     "tangent_arc_mm",
     "GUIDE_SETTLE_MOMENT_NMM",
 ]
@@ -91,13 +97,37 @@ class ExitError(tuple):  # type: ignore[type-arg]
 
 
 def guide_length_mm(arm: Arm) -> float:
-    """Default length of the guide from the drum's tangent point to the exit: 2R, mm."""
+    """Length of the guide from the drum's tangent point to the exit, mm: the calibration's, else 2R."""
+    if arm.calibration.guide_length_mm > 0.0:
+        return float(arm.calibration.guide_length_mm)
     return 2.0 * arm.drum.coil_radius_mm
 
 
 def play_mm(arm: Arm) -> float:
-    """Default diametral play of the arm in the guide: helix pitch minus base diameter, mm."""
+    """Diametral play of the arm in the guide, mm: the calibration's, else helix pitch minus base diameter."""
+    if arm.calibration.guide_play_mm >= 0.0:
+        return float(arm.calibration.guide_play_mm)
     return max(arm.drum.helix_pitch_mm - arm.sections[0].outer_diameter_mm, 0.0)
+
+
+def _rotation(yaw: float, pitch: float) -> np.ndarray:
+    """``Rz(yaw) @ Ry(-pitch)``: the heading (cos yaw cos pitch, sin yaw cos pitch, sin pitch)."""
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    Ry = np.array([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]])  # Ry(-pitch)
+    return Rz @ Ry
+
+
+def misalignment_transform(arm: Arm) -> np.ndarray:
+    """The exit axis' misalignment as built (4x4, base frame): the calibration's offset (0, dy, dz)
+    and turn ``Rz(yaw) @ Ry(-pitch)``; the identity for an uncalibrated arm."""
+    T = np.eye(4)
+    cal = arm.calibration
+    if cal.has_exit_misalignment:
+        T[:3, :3] = _rotation(*cal.exit_angle_rad)
+        T[:3, 3] = (0.0, *cal.exit_offset_mm)
+    return T
 
 
 def helix_angle_rad(arm: Arm) -> float:
@@ -195,18 +225,18 @@ def exit_error(arm: Arm, feed_mm: float, *, guide_mm: float | None = None, play:
 def exit_transform(arm: Arm, feed_mm: float, *, guide_mm: float | None = None, play: float | None = None) -> np.ndarray:
     """The true pose (4x4, base frame) of the arm's centreline at the exit relative to the ideal.
 
-    Translation (0, dy, dz); rotation ``Rz(yaw) @ Ry(-pitch)``, so the exit heading is
-    ``(cos yaw cos pitch, sin yaw cos pitch, sin pitch)``. Identity means no error. A point
-    ``p`` of the ideal (error-free) arm maps to ``T[:3, :3] @ p + T[:3, 3]``.
+    The tilt in the guide's play (:func:`exit_error`): translation (0, dy, dz), rotation
+    ``Rz(yaw) @ Ry(-pitch)``, so the exit heading is ``(cos yaw cos pitch, sin yaw cos pitch,
+    sin pitch)``; then, in a calibrated file, the exit axis' misalignment
+    (:func:`misalignment_transform`) on top. Identity means no error. A point ``p`` of the ideal
+    (error-free) arm maps to ``T[:3, :3] @ p + T[:3, 3]``.
     """
     dy, dz, yaw, pitch = exit_error(arm, feed_mm, guide_mm=guide_mm, play=play)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    Ry = np.array([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]])  # Ry(-pitch)
     T = np.eye(4)
-    T[:3, :3] = Rz @ Ry
+    T[:3, :3] = _rotation(yaw, pitch)
     T[:3, 3] = (0.0, dy, dz)
+    if arm.calibration.has_exit_misalignment:
+        T = misalignment_transform(arm) @ T
     return T
 
 

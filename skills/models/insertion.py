@@ -15,11 +15,17 @@ At drum feed ``f`` (mm of arm out of the guide):
    the coil's bend for every cable that runs through it (:func:`spools_for`,
    :func:`config_from_spools`); sections wholly behind the exit count as straight in ``q``;
    out of the guide the arm sags under its weight, so the spools command the shape that sags
-   to ``q`` (:func:`sag_q`, the statics' linear model with the robot file's compliance);
+   to ``q`` (:func:`sag_q`, the statics' linear model with the robot file's compliance, and in a
+   calibrated file the bend its cables' stretch gives up: ``statics.deflection_q``); a spool's
+   encoder reads the cable it pulls through the calibration's zero and scale
+   (:func:`cable_pulls_mm`, :func:`encoder_mm`: the identity in an uncalibrated file);
 3. the kinematic model's points shift by ``-(L - f)`` along x, so the exit is the origin;
 4. the whole arm then takes the coil's exit error, a rigid transform ``T(f)``
    (:func:`skills.models.drum.exit_transform`): the arm leaves the guide offset and tilted
    within its play, and the part of it still in the guide lies along that tilted line.
+
+The feed ``f`` is the arm's, mm out of the guide; the drum's encoder reads ``f / s_f`` with the
+calibration's ``drum_feed_scale`` s_f (:func:`drum_feed_mm`, :func:`arm_feed_mm`; 1 uncalibrated).
 
 Units: mm, rad. Pure functions of arrays, no I/O.
 """
@@ -51,13 +57,47 @@ __all__ = [
     "spools_for",
     "config_from_spools",
     "sag_q",
+    "cable_pulls_mm",
+    "encoder_mm",
+    "drum_feed_mm",
+    "arm_feed_mm",
 ]
+
+
+def cable_pulls_mm(arm: Arm, encoder_mm: np.ndarray) -> np.ndarray:
+    """What the spools (24,) have pulled in of their pairs' first cables, mm, from their encoder
+    readings (..., 24): ``scale (encoder - zero)`` with the calibration's zeros and scales."""
+    e = np.asarray(encoder_mm, dtype=float)
+    cal = arm.calibration
+    if not (cal.spool_zero_mm or cal.spool_scale):
+        return e
+    return cal.spool_scales(arm.n_dof) * (e - cal.spool_zeros(arm.n_dof))
+
+
+def encoder_mm(arm: Arm, pulls_mm: np.ndarray) -> np.ndarray:
+    """The encoder readings (..., 24) at which the spools have pulled ``pulls_mm`` in (the inverse of :func:`cable_pulls_mm`)."""
+    p = np.asarray(pulls_mm, dtype=float)
+    cal = arm.calibration
+    if not (cal.spool_zero_mm or cal.spool_scale):
+        return p
+    return p / cal.spool_scales(arm.n_dof) + cal.spool_zeros(arm.n_dof)
+
+
+def drum_feed_mm(arm: Arm, feed_mm: float) -> float:
+    """What the drum's encoder reads (what to command the pack) for the arm fed ``feed_mm`` out of the guide."""
+    return float(feed_mm) / arm.calibration.drum_feed_scale
+
+
+def arm_feed_mm(arm: Arm, drum_mm: float) -> float:
+    """How far the arm is fed out of the guide, mm, when the drum's encoder reads ``drum_mm``."""
+    return float(drum_mm) * arm.calibration.drum_feed_scale
 
 
 def sag_q(arm: Arm, q: np.ndarray, feed_mm: float) -> np.ndarray:
     """How much the arm commanded to ``q`` (n, 2) sags at this feed under its own weight and the
-    end-effector's (:func:`skills.models.statics.gravity_sag_q` over the sections out of the guide)."""
-    return statics.gravity_sag_q(arm, q, ~unfed_sections(arm, feed_mm))
+    end-effector's, and in a calibrated file gives up of its bend to its cables' stretch
+    (:func:`skills.models.statics.deflection_q` over the sections out of the guide)."""
+    return statics.deflection_q(arm, q, ~unfed_sections(arm, feed_mm))
 
 
 def spools_for(arm: Arm, q: np.ndarray, feed_mm: float, *, weight: bool = True) -> np.ndarray:
@@ -67,18 +107,33 @@ def spools_for(arm: Arm, q: np.ndarray, feed_mm: float, *, weight: bool = True) 
     :func:`sag_q`; ``weight=False``: the cables' kinematic positions, as if it weighed nothing),
     plus the coil's and the guide's bend behind the exit, so that the cables running through the
     coil do not bend the arm beyond it. ``q``'s rows of sections not wholly out of the guide
-    should be zero (a command keeps them straight).
+    should be zero (a command keeps them straight). In a calibrated file the commanded shape also
+    makes up for the bend the cables' stretch gives up, and the positions are the encoders'
+    readings (:func:`encoder_mm`).
     """
     qd = np.asarray(q, dtype=float).reshape(arm.n_sections, 2)
     qc = qd
-    if weight:  # the commanded shape qc with qc + sag(qc) = q (the sag changes little with the shape)
+    if weight and not arm.calibration.bend_compliance_scale:
+        # the commanded shape qc with qc + sag(qc) = q (the sag changes little with the shape)
         for _ in range(8):
             nxt = qd - sag_q(arm, qc, feed_mm)
             done = float(np.abs(nxt - qc).max()) < 1e-11
             qc = nxt
             if done:
                 break
-    return np.asarray(cables.spool_positions(arm, qc + drum.coil_bend_q(arm, feed_mm)), dtype=float)
+    elif weight:
+        # qc + sag(qc) - B(qc) qc = q: the bend term is linear in qc, solved exactly at each step
+        free = ~unfed_sections(arm, feed_mm)
+        eye = np.eye(arm.n_dof)
+        for _ in range(12):
+            sag = statics.gravity_sag_q(arm, qc, free)
+            B = statics.bend_matrix(arm, qc, free)
+            nxt = np.linalg.solve(eye - B, (qd - sag).reshape(-1)).reshape(qd.shape)
+            done = float(np.abs(nxt - qc).max()) < 1e-11
+            qc = nxt
+            if done:
+                break
+    return encoder_mm(arm, np.asarray(cables.spool_positions(arm, qc + drum.coil_bend_q(arm, feed_mm)), dtype=float))
 
 
 def config_from_spools(arm: Arm, spools_mm: np.ndarray, feed_mm: float, q0: np.ndarray | None = None) -> np.ndarray:
@@ -92,7 +147,8 @@ def config_from_spools(arm: Arm, spools_mm: np.ndarray, feed_mm: float, q0: np.n
     """
     coil = drum.coil_bend_q(arm, feed_mm)
     warm = None if q0 is None else np.asarray(q0, dtype=float).reshape(arm.n_sections, 2) + coil
-    qc = np.asarray(cables.q_from_spools(arm, np.asarray(spools_mm, dtype=float), q0=warm), dtype=float).reshape(arm.n_sections, 2) - coil
+    pulls = cable_pulls_mm(arm, np.asarray(spools_mm, dtype=float))
+    qc = np.asarray(cables.q_from_spools(arm, pulls, q0=warm), dtype=float).reshape(arm.n_sections, 2) - coil
     return qc + sag_q(arm, qc, feed_mm)
 
 

@@ -31,6 +31,11 @@ in rad. Gravity is -z in the base frame.
   ``stiffness_n_per_mm * L_total / L_cable``). Under a TCP force F the arm sags by
   ``dq = s K^-1 J^T F``, with s = ``payload.compliance_scale`` calibrated (robot file) so
   that the paper's Table IV pose sags 5.4 / 10.3 / 15.7 / 21.1 mm under 50..200 g.
+- Deflection of a commanded bend (:func:`deflection_q`): the cables that hold the joints bent
+  stretch under the joints' own elastic moment, so a commanded bend ``q`` comes out short by
+  ``K^-1 S_b K_joints q`` besides the sag; ``S_b`` holds the calibration's
+  ``bend_compliance_scale`` of each section (0 in an uncalibrated robot file: the cables
+  inextensible, as the spool map takes them).
 """
 
 from __future__ import annotations
@@ -65,6 +70,8 @@ __all__ = [
     "q_stiffness_nmm_per_rad",
     "payload_sag_q",
     "gravity_sag_q",
+    "deflection_q",
+    "bend_matrix",
     "table_iv_q",
     "tcp_deflection_mm",
     "calibrate_compliance_scale",
@@ -354,6 +361,38 @@ def gravity_sag_q(
     K = q_stiffness_nmm_per_rad(arm, qa)[np.ix_(dofs, dofs)]
     out.reshape(-1)[dofs] = s * np.linalg.solve(K, tau[dofs])
     return out
+
+
+def bend_matrix(arm: Arm, q: Any, free: np.ndarray | None = None) -> np.ndarray:
+    """The bend deflection's matrix B (24, 24): a commanded bend q comes out ``-B q`` short.
+
+    ``B = K(q)^-1 S_b K_joints`` over the DoFs of the sections in ``free`` (zero elsewhere), S_b
+    each section's ``bend_compliance_scale`` of the calibration: the cables that hold the joints
+    bent stretch under the joints' elastic moment (and the proximal sections give under it
+    through the coupling). Zero for an uncalibrated arm.
+    """
+    qa = _q(arm, q)
+    out = np.zeros((arm.n_dof, arm.n_dof))
+    fr = np.ones(arm.n_sections, dtype=bool) if free is None else np.asarray(free, dtype=bool)
+    if not arm.calibration.bend_compliance_scale or not fr.any():
+        return out
+    dofs = np.repeat(fr, 2)
+    moment = np.repeat(arm.calibration.bend_compliances(arm.n_sections), 2) * _joint_stiffness_diag(arm)
+    K = q_stiffness_nmm_per_rad(arm, qa)[np.ix_(dofs, dofs)]
+    out[np.ix_(dofs, dofs)] = np.linalg.solve(K, np.diag(moment[dofs]))
+    return out
+
+
+def deflection_q(arm: Arm, q: Any, free: np.ndarray | None = None, payload_g: float = 0.0) -> np.ndarray:
+    """How far the arm commanded to q comes out from it, (12, 2) rad: its sag under gravity and
+    a payload (:func:`gravity_sag_q`) less the bend its cables' stretch gives up (:func:`bend_matrix`).
+
+    For an uncalibrated arm (no bend compliance) this is :func:`gravity_sag_q` exactly.
+    """
+    sag = gravity_sag_q(arm, q, free, payload_g)
+    if not arm.calibration.bend_compliance_scale:
+        return sag
+    return sag - (bend_matrix(arm, q, free) @ _q(arm, q).reshape(-1)).reshape(sag.shape)
 
 
 def table_iv_q(arm: Arm) -> np.ndarray:
