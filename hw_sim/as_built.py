@@ -181,14 +181,37 @@ class AsBuilt:
                 d[name] = round(float(v) * scale, 9)
         return d
 
-    def write(self, path: Path) -> None:
-        """Write this arm as an as-built file (``docs/as-built.md`` says the format)."""
+    def write(self, path: Path, equivalent: dict[str, Any] | None = None) -> None:
+        """Write this arm as an as-built file (``docs/as-built.md`` says the format).
+
+        Args:
+            path: the file.
+            equivalent: the arm in the controller model's terms (``hw_sim.equivalent``), written as
+                the ``model_equivalent`` block for comparison (never read back).
+        """
         header = (
             f"# An as-built arm for the simulated pack (onwing sim --as-built FILE); {self.source}.\n"
             "# Every value is this arm's true one; the robot file holds the nominal. Units are in the\n"
             "# field names (mm, N, g, deg, fractions). Format: docs/as-built.md.\n"
         )
-        Path(path).write_text(header + yaml.safe_dump(self.to_doc(), sort_keys=False, width=120, default_flow_style=None))
+        doc = self.to_doc()
+        if equivalent is not None:
+            block = {}
+            for name, v in equivalent.items():
+                fname, scale = _file_name(name)
+                block[fname] = (
+                    [round(float(x) * scale, 9) for x in v] if isinstance(v, list | tuple | np.ndarray) else round(float(v) * scale, 9)
+                )
+            doc["model_equivalent"] = block
+        text = yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None)
+        if equivalent is not None:
+            text = text.replace(
+                "model_equivalent:",
+                "# the arm in the controller model's terms: what a perfect calibration identifies (onwing calibrate\n"
+                "# compares with it; the pack does not read it; hw_sim/equivalent.py says what each value means)\n"
+                "model_equivalent:",
+            )
+        Path(path).write_text(header + text)
 
 
 def _file_name(field: str) -> tuple[str, float]:

@@ -42,6 +42,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="publish the true TCP position on tracker/tip, as an external tip tracker would (characterise)",
     )
+    parser.add_argument(
+        "--tracker-noise-mm",
+        type=float,
+        default=0.02,
+        help="the tracker's measurement noise, a normal error of this sd on each coordinate, mm (default 0.02; 0: exact)",
+    )
+    parser.add_argument("--tracker-seed", type=int, default=0, help="seed of the tracker's noise (default 0)")
     parser.add_argument("--telemetry-hz", type=float, default=500.0, help="telemetry rate (default 500; lockstep: per second of sim time)")
     parser.add_argument(
         "--watchdog-ms", type=float, default=200.0, help="hold the arm after this long without a command (sim time; 0 = off)"
@@ -115,7 +122,9 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
         else:
             cfg = netconfig.peer_config(args.listen, args.connect)
         zconf = netconfig.zenoh_config(cfg, args.zenoh_config)
-        arm = Arm.load(args.robot) if args.robot else Arm.default()
+        # the pack is built to the design: a calibrated robot file's identified values are the
+        # controller's knowledge of the arm, not the arm (docs/as-built.md, Calibration)
+        arm = (Arm.load(args.robot) if args.robot else Arm.default()).as_designed()
         if args.telemetry_hz <= 0 or args.telemetry_hz > 5000:
             raise ValueError(f"--telemetry-hz {args.telemetry_hz:g} out of range (0, 5000]")
         if args.watchdog_ms < 0:
@@ -124,7 +133,9 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
         if args.write_as_built:
             if as_built is None:
                 raise ValueError("--write-as-built needs --as-built SEED, FILE or physics (the nominal arm is the robot file itself)")
-            as_built.write(Path(args.write_as_built))
+            from hw_sim.equivalent import model_equivalent
+
+            as_built.write(Path(args.write_as_built), equivalent=model_equivalent(arm, as_built))
             print(f"onwing sim: wrote the as-built arm ({as_built.source}) to {args.write_as_built}")
             return 0
     except (ValueError, FileError, OSError) as exc:
@@ -155,6 +166,8 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
             feed0_mm=args.feed_mm,
             fault_injection=args.fault_injection,
             tracker=args.tracker,
+            tracker_noise_mm=args.tracker_noise_mm,
+            tracker_seed=args.tracker_seed,
             env=env,
             as_built=as_built,
         )

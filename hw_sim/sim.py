@@ -66,6 +66,9 @@ class PackSim:
         fault_injection: accept ``fault`` frames.
         tracker: also publish the true TCP position as an external tip tracker would
             (``protocol.TrackerSample`` on ``tracker/tip``), for ``onwing characterise``.
+        tracker_noise_mm: the tracker's measurement noise: each sample's coordinates get a normal
+            error of this standard deviation, mm (0: exact).
+        tracker_seed: seed of the tracker's noise (a run is reproducible).
         as_built: the arm as built (``hw_sim.as_built``), simulated with the physics the
             controller's model leaves out (``hw_sim.arm_physics``); None: the robot file's
             perfect arm, simulated with the controller's own models.
@@ -86,6 +89,8 @@ class PackSim:
         feed0_mm: float = 0.0,
         fault_injection: bool = False,
         tracker: bool = False,
+        tracker_noise_mm: float = 0.0,
+        tracker_seed: int = 0,
         env: Any = None,
         publish: Callable[[str, bytes], None] | None = None,
         as_built: AsBuilt | None = None,
@@ -107,6 +112,10 @@ class PackSim:
         self.fault_injection = fault_injection
         self.tracker = tracker
         self.tracker_seq = 0
+        if not (tracker_noise_mm >= 0.0 and np.isfinite(tracker_noise_mm)):
+            raise ValueError(f"tracker noise {tracker_noise_mm!r} mm must be a finite number >= 0")
+        self.tracker_noise_mm = float(tracker_noise_mm)
+        self._tracker_rng = np.random.default_rng([int(tracker_seed), 0x7AC])
         self.env = env
         self.env_lock = threading.Lock()  # held while the blades change (cutting) or are rendered
         self.publish = publish or (lambda kind, payload: None)
@@ -275,8 +284,11 @@ class PackSim:
         self.truth_seq += 1
         if self.tracker:
             tcp = self.shape.tcp_pose[:3, 3]
+            if self.tracker_noise_mm > 0.0:
+                tcp = tcp + self._tracker_rng.normal(0.0, self.tracker_noise_mm, 3)
+            src = "hw_sim truth (TCP)" if self.tracker_noise_mm == 0.0 else f"hw_sim truth (TCP) + {self.tracker_noise_mm:g} mm noise"
             sample = P.TrackerSample(
-                schema=P.SCHEMA, seq=self.tracker_seq, time_s=self.sim_time_s, tip_mm=[float(v) for v in tcp], source="hw_sim truth (TCP)"
+                schema=P.SCHEMA, seq=self.tracker_seq, time_s=self.sim_time_s, tip_mm=[float(v) for v in tcp], source=src
             )
             self.publish("tracker", _msgpack.encode(sample))
             self.tracker_seq += 1
