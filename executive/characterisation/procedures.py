@@ -148,6 +148,7 @@ class Mover:
     max_move_s: float = 60.0
     on_step: Callable[[], None] | None = None
     sim_time_s: float = 0.0
+    last_telemetry: P.Telemetry | None = None
 
     def _tick(self) -> P.Telemetry:
         if self.lockstep:
@@ -163,9 +164,15 @@ class Mover:
         if tel.state in ("fault", "estop"):
             raise CharacterisationError(f"the pack is in {tel.state}: {'; '.join(tel.faults) or 'no reason given'}")
         self.sim_time_s = tel.sim_time_s
+        self.last_telemetry = tel
         if self.on_step is not None:
             self.on_step()
         return tel
+
+    def _drum_mm(self, feed_mm: float) -> float:
+        """The drum's reading for the arm's feed (``insertion.drum_feed_mm``), within the drum's travel (the design's length)."""
+        travel = float(self.arm.as_designed().total_length_mm)
+        return float(min(max(insertion.drum_feed_mm(self.arm, feed_mm), 0.0), travel))
 
     def move(self, q: np.ndarray, feed_mm: float) -> P.Telemetry:
         """Command ``q`` (12, 2) at ``feed_mm`` and wait until every motor has settled.
@@ -175,23 +182,49 @@ class Mover:
             LinkError: the pack does not answer.
         """
         spools = insertion.spools_for(self.arm, q, feed_mm)  # the coil's bend behind the exit and the weight compensated
+        return self.move_spools(spools, feed_mm)
+
+    def move_spools(self, spools: np.ndarray, feed_mm: float) -> P.Telemetry:
+        """Command spool positions (24,) mm (the encoders' readings) at the arm's feed ``feed_mm``
+        and wait until every motor has settled (the drum is commanded its encoder's reading for
+        the feed: ``insertion.drum_feed_mm``).
+
+        Raises:
+            CharacterisationError: refused, faulted, or not settled within ``max_move_s``.
+            LinkError: the pack does not answer.
+        """
+        spools = np.asarray(spools, dtype=float)
+        drum_mm = self._drum_mm(feed_mm)
         t0 = None
         deadline_wall = time.monotonic() + max(30.0, 4 * self.max_move_s)
         while True:
-            ack = self.link.setpoint([float(v) for v in spools], float(feed_mm))
+            ack = self.link.setpoint([float(v) for v in spools], float(drum_mm))
             if not ack.ok:
                 raise CharacterisationError(f"the pack refused the setpoint: {ack.error}")
             tel = self._tick()
             t0 = tel.sim_time_s if t0 is None else t0
             pos_err = np.abs(np.asarray(tel.spool_pos_mm) - spools).max()
             vel = np.abs(np.asarray(tel.spool_vel_mm_s)).max()
-            feed_err = abs(tel.drum_feed_mm - feed_mm)
+            feed_err = abs(tel.drum_feed_mm - drum_mm)
             if pos_err < self.settle_tol_mm and vel < 0.05 and feed_err < 0.01 and abs(tel.drum_vel_mm_s) < 0.01:
                 return tel
             if tel.sim_time_s - t0 > self.max_move_s or time.monotonic() > deadline_wall:
                 raise CharacterisationError(
                     f"the arm did not settle within {self.max_move_s:.0f} s (spool error {pos_err:.3f} mm, feed error {feed_err:.3f} mm)"
                 )
+
+    def step_towards(self, spools: np.ndarray, feed_mm: float) -> P.Telemetry:
+        """Command spool positions (24,) mm and the arm's feed for one step, without waiting to settle
+        (a ramp of setpoints: the caller moves the target on each step).
+
+        Raises:
+            CharacterisationError: refused or faulted.
+            LinkError: the pack does not answer.
+        """
+        ack = self.link.setpoint([float(v) for v in np.asarray(spools, dtype=float)], self._drum_mm(feed_mm))
+        if not ack.ok:
+            raise CharacterisationError(f"the pack refused the setpoint: {ack.error}")
+        return self._tick()
 
     def dwell(self, seconds: float) -> None:
         """Keep the pack alive (heartbeats) for ``seconds`` of mission time."""

@@ -177,7 +177,7 @@ def _gather(
 
         fixture: C.LoadFixture = _SimFixture(emb, arm, link, wait_pack) if emb is not None else _OperatorFixture()
         if emb is not None:
-            emb.start_pack("--feed-mm", f"{arm.total_length_mm}")
+            emb.start_pack("--feed-mm", f"{arm.as_designed().total_length_mm}")  # the drum's full travel
         wait_pack()
         # a lockstep pack (a simulator) accepts advance; a pack on its own clock refuses it
         lockstep = bool(link.advance(0.001).ok)
@@ -233,7 +233,7 @@ class _SimFixture:
         self.emb, self.arm, self.link, self.wait = emb, arm, link, wait
 
     def mount(self, load_g: float) -> None:
-        self.emb.start_pack("--payload-g", f"{load_g}", "--feed-mm", f"{self.arm.total_length_mm}")
+        self.emb.start_pack("--payload-g", f"{load_g}", "--feed-mm", f"{self.arm.as_designed().total_length_mm}")
         self.wait()
 
 
