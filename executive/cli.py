@@ -40,6 +40,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "recover": ("executive.commands.recover_cmd", "attach to a pack after a crash and retract along the journal"),
     "plan-path": ("executive.commands.plan_path_cmd", "plan a path through the engine model to a target"),
     "characterise": ("executive.commands.characterise_cmd", "qualify the arm: payload, navigation, pose tests"),
+    "calibrate": ("executive.commands.calibrate_cmd", "identify the arm's parameters on its pack; write a calibrated robot file"),
     "docs": ("executive.commands.docs_cmd", "regenerate docs generated from the code (docs/missions.md)"),
 }
 
