@@ -108,3 +108,19 @@ def test_bad_arguments_exit_2(tmp_path: Path) -> None:
     bad.write_text("payload: {max_slope_mm_per_g: -1, min_r2: 0.9, paper_tolerance_pct: 5}\n")
     r = _characterise("--limits", str(bad), "--report", str(tmp_path / "y"))
     assert r.returncode == 2 and "limits.yaml:1" in r.stderr and "max_slope_mm_per_g" in r.stderr
+
+
+def test_positioning_and_arc_on_the_nominal_arm_meet_the_papers_figures(tmp_path: Path) -> None:
+    """On the nominal arm (the simulator is the robot file) the model's TCP is the tracked one to
+    the tracker's noise: positioning well under 1 mm, the arc's profile well under 0.2 mm."""
+    out = tmp_path / "report"
+    r = _characterise("--tests", "positioning,arc", "--report", str(out), "--as-built", "nominal", "--pack-timeout", "120", timeout_s=900.0)
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = (out / "report.md").read_text()
+    assert "## End positioning accuracy (paper VI.C)" in report and "## Machining a circular arc (paper VI.C)" in report
+    data = json.loads((out / "data.json").read_text())
+    pos, arc = data["positioning"], data["arc"]
+    assert pos["error"] == "" and arc["error"] == ""
+    assert len(pos["errors_mm"]) == 20 and max(pos["errors_mm"]) < 0.1
+    assert len(arc["attained_mm"]) == 19 and max(arc["profile_errors_mm"]) < 0.1
+    assert arc["fitted_radius_mm"] == pytest.approx(5.0, abs=0.05)

@@ -226,11 +226,27 @@ class Mover:
             raise CharacterisationError(f"the pack refused the setpoint: {ack.error}")
         return self._tick()
 
+    def keep_alive(self) -> None:
+        """Feed the pack's watchdog (a heartbeat).
+
+        On a lockstep pack a heartbeat whose reply comes late (a loaded machine) is not an error:
+        the pack's clock, and so its watchdog, waits for the next ``advance``, which has the full
+        command timeout and fails if the pack is gone.
+
+        Raises:
+            LinkError: the heartbeat failed on a pack on its own clock.
+        """
+        try:
+            self.link.heartbeat()
+        except LinkError:
+            if not self.lockstep:
+                raise
+
     def dwell(self, seconds: float) -> None:
         """Keep the pack alive (heartbeats) for ``seconds`` of mission time."""
         t_end = self.sim_time_s + seconds
         while self.sim_time_s < t_end:
-            self.link.heartbeat()
+            self.keep_alive()
             self._tick()
 
 
@@ -248,7 +264,7 @@ def measure_tip(tracker: Tracker, mover: Mover, samples: int = 5, timeout_s: flo
         while tracker.count() <= n:
             if time.monotonic() > deadline:
                 tracker.wait_new(n, 0.0)  # raises the tracker error
-            mover.link.heartbeat()
+            mover.keep_alive()
             mover._tick()
         s = tracker.latest()
         assert s is not None
@@ -276,6 +292,8 @@ class PayloadResult:
     deflections_mm: list[float] = field(default_factory=list)
     fit: LinearFit | None = None
     error: str = ""
+    unloaded_tip_mm: list[float] = field(default_factory=list)  # the tracked TCP at the pose without a load
+    unloaded_model_mm: list[float] = field(default_factory=list)  # where the robot file's model puts it (its sag compensated)
 
     def paper_errors_pct(self) -> dict[float, float]:
         """Relative error against Table IV per load, %."""
@@ -342,6 +360,8 @@ def run_payload(
             tip = measure_tip(tracker_of(), mover)
             if base_tip is None:
                 base_tip = tip
+                res.unloaded_tip_mm = [float(v) for v in tip]
+                res.unloaded_model_mm = [float(v) for v in insertion.tcp_pose_base(arm, q, feed)[:3, 3]]
                 continue
             res.loads_g.append(float(g))
             res.tips_mm.append([float(v) for v in tip])

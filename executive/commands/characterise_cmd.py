@@ -28,7 +28,7 @@ from executive.embedded import DEFAULT_AS_BUILT, as_built_spec
 
 __all__ = ["add_arguments", "main"]
 
-TESTS = ("payload", "navigation", "pose")
+TESTS = ("payload", "navigation", "pose", "positioning", "arc")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,7 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", metavar="FILE", help="robot file (default: the shipped slender_25dof.yaml)")
     parser.add_argument("--connect", metavar="ENDPOINT", help="router of a real pack (default: start the embedded simulator)")
     parser.add_argument("--id", default="r1", dest="robot_id", help="robot id (default r1)")
-    parser.add_argument("--tests", default="payload,navigation,pose", help="comma-separated: payload, navigation, pose")
+    parser.add_argument(
+        "--tests", default=",".join(TESTS), help="comma-separated: payload, navigation, pose, positioning, arc (default all)"
+    )
     parser.add_argument("--report", default=None, metavar="DIR", help="report folder (default runs/characterise-<timestamp>)")
     parser.add_argument("--limits", metavar="FILE", help="pass/fail limits (default missions/limits/characterisation.yaml)")
     parser.add_argument("--path", action="append", default=[], metavar="FILE", help="navigation path file(s) (default: the Trent path)")
@@ -65,10 +67,17 @@ def _load_limits(path: Path) -> dict[str, dict[str, float]]:
         "payload": ("max_slope_mm_per_g", "min_r2", "paper_tolerance_pct"),
         "navigation": ("max_deviation_mm", "max_rms_mm"),
         "pose": ("max_ap_mm", "max_rp_mm"),
+        "positioning": ("max_error_mm",),
+        "arc": ("max_profile_error_mm",),
     }
+    #: sections a limits file written before them may leave out: the paper's figures
+    defaults = {"positioning": {"max_error_mm": 1.0}, "arc": {"max_profile_error_mm": 0.2}}
     if not isinstance(doc.data, dict):
         raise doc.error((), "a limits file must be a mapping", "see missions/limits/characterisation.yaml")
     for sect, names in spec.items():
+        if sect in defaults and doc.get((sect,)) is None:
+            out[sect] = dict(defaults[sect])
+            continue
         out[sect] = {n: doc.number((sect, n), minimum=0) for n in names}
     for key in doc.data:
         if key not in spec:
@@ -140,6 +149,7 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps, in order
 def _gather(
     args: argparse.Namespace, arm: Any, robot_file: Path, tests: list[str], paths: list[Path], results: dict[str, Any], out: Path
 ) -> None:
+    from executive.characterisation import accuracy as ACC
     from executive.characterisation import procedures as C
     from executive.embedded import EmbeddedPack
     from executive.packlink import PackLink
@@ -202,6 +212,10 @@ def _gather(
                     fixture.mount(0.0)
             elif test == "pose":
                 results["pose"] = C.run_pose(arm, mover, tracker, repetitions=args.repetitions)
+            elif test == "positioning":
+                results["positioning"] = ACC.run_positioning(arm, mover, tracker)
+            elif test == "arc":
+                results["arc"] = ACC.run_arc(arm, mover, tracker)
     except (C.CharacterisationError, LinkError) as exc:
         results["error"] = str(exc)
     finally:
@@ -261,6 +275,7 @@ def _write_report(
 ) -> dict[str, bool]:  # noqa: C901
     import numpy as np
 
+    from executive.characterisation import accuracy as ACC
     from executive.characterisation.iso9283 import PAPER_TABLE_IV
 
     lines = [f"# Characterisation of {arm.name}", ""]
@@ -291,6 +306,7 @@ def _write_report(
                 "",
                 f"Linear fit: slope {pr.fit.slope:.5f} mm/g, intercept {pr.fit.intercept:.3f} mm, R² {pr.fit.r2:.5f} (n = {pr.fit.n}).",
             ]
+            lines += ACC.payload_self_weight_lines(arm, pr)
             ok = ok and pr.fit.slope <= lim["max_slope_mm_per_g"] and pr.fit.r2 >= lim["min_r2"]
             ok = ok and all(abs(e) <= lim["paper_tolerance_pct"] for e in errs.values())
         if pr.error:
@@ -358,6 +374,7 @@ def _write_report(
         ]
         verdicts["pose"] = ok
 
+    lines += ACC.report_lines(results, limits, verdicts)
     lines += ["## Sign-off", "", "Engineer: ____________________  Date: ____________  Signature: ____________________", ""]
     (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
     data = {

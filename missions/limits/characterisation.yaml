@@ -11,3 +11,7 @@ navigation:
 pose:
   max_ap_mm: 1.0               # paper: max 1 mm positioning error at the target
   max_rp_mm: 0.5
+positioning:
+  max_error_mm: 1.0            # paper VI.C: max 1 mm end positioning error (tracked TCP against the model's)
+arc:
+  max_profile_error_mm: 0.2    # paper VI.C: 0.2 mm on a machined circular arc (its mean offset removed)
