@@ -81,6 +81,7 @@ class Group:
         needs: what in the measurements informs it ("" anything; "feeds": poses at partial
             feeds; "payloads": poses with a payload).
         lower: the smallest value the model takes (a compliance is not negative).
+        default: identified when all groups are asked for (``--groups all``).
     """
 
     name: str
@@ -90,6 +91,7 @@ class Group:
     truth: str
     needs: str = ""
     lower: float = -math.inf
+    default: bool = True
 
     def count(self, arm: Arm) -> int:
         """The group's number of values for ``arm``."""
@@ -108,7 +110,9 @@ GROUPS: tuple[Group, ...] = (
     Group("spool_scale", "spools", 0.003, "mm of cable per mm of each spool's encoder (its radius)", "as-built"),
     Group("end_effector_mass_g", 1, 2.0, "the end-effector's mass", "as-built"),
     Group("compliance_scale", 1, 1.0, "the deflection under gravity and payloads (statics' linear model)", "", "payloads", 0.05),
-    Group("bend_compliance_scale", "sections", 3.0, "per section, the bend its cables' stretch gives up", "", lower=0.0),
+    # not by default: on the as-built arm it took up the gain errors the levers carry, at values (up to 7) where
+    # the command's inverse (I - B)^-1 in insertion.spools_for is near singular and drove the arm into a fault
+    Group("bend_compliance_scale", "sections", 3.0, "per section, the bend its cables' stretch gives up", "", lower=0.0, default=False),
     Group("exit_offset_mm", 2, 0.2, "(dy, dz) of the guide exit's axis, the arm on the guide's wall", "equivalent"),
     Group("exit_angle_rad", 2, 2.0e-3, "(yaw, pitch) of the guide exit's axis, the arm on the guide's wall", "equivalent"),
     Group("coil_radius_mm", 1, 0.5, "the coil's radius on the drum", "as-built", "feeds"),

@@ -55,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--groups",
         default="all",
-        help=f"comma-separated parameter groups to identify (default all: {', '.join(GROUP_NAMES)})",
+        help=f"comma-separated parameter groups to identify (default all but bend_compliance_scale: {', '.join(GROUP_NAMES)})",
     )
     parser.add_argument(
         "--measurements",
@@ -89,7 +89,7 @@ def _groups(spec: str, quick: bool) -> list[str]:
 
     names = [g.name for g in GROUPS]
     if spec.strip() == "all":
-        return [g.name for g in GROUPS if not (quick and g.needs)]
+        return [g.name for g in GROUPS if g.default and not (quick and g.needs)]
     asked = [s.strip() for s in spec.split(",") if s.strip()]
     aliases = {n.replace("_rad", "_deg"): n for n in names}
     out = [aliases.get(a, a) for a in asked]
