@@ -36,7 +36,6 @@ It declares nothing the executive serves (the remote-control queryables live in
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import subprocess
@@ -51,6 +50,7 @@ from typing import Any
 import msgspec
 import zenoh
 
+from skills.models.arm import Arm
 from skills.pack import netconfig
 from skills.pack import protocol as P
 from skills.pack.link import CommandHook, LinkError, SetpointRefused
@@ -60,7 +60,7 @@ __all__ = [
     "TelemetryHealth",
     "open_session",
     "run_problems",
-    "robot_file_sha256",
+    "robot_design_sha256",
     "LinkError",
     "SetpointRefused",
     "PACK_LOST",
@@ -88,9 +88,10 @@ def open_session(config: dict[str, Any], config_file: str | None = None) -> zeno
         raise LinkError(f"cannot open a Zenoh session ({config.get('mode')} {eps}): {netconfig.zenoh_error_text(exc)}") from None
 
 
-def robot_file_sha256(path: str | Path) -> str:
-    """SHA-256 (hex) of a robot file's bytes, as a pack's description gives it."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+def robot_design_sha256(path: str | Path) -> str:
+    """SHA-256 (hex) of a robot file's arm as designed, as a pack's description gives it
+    (:meth:`skills.models.arm.Arm.design_sha256`: a calibrated file names its design's arm)."""
+    return Arm.load(path).design_sha256()
 
 
 def run_problems(link: PackLink, robot_name: str, sections: int, robot_file: str | Path) -> list[str]:
@@ -115,7 +116,7 @@ def run_problems(link: PackLink, robot_name: str, sections: int, robot_file: str
                 f"the mission's robot has {2 * sections} spools ({sections} sections)"
             )
         return out
-    return out + P.description_mismatch(desc, robot_name, sections, robot_file_sha256(robot_file))
+    return out + P.description_mismatch(desc, robot_name, sections, robot_design_sha256(robot_file))
 
 
 @dataclass

@@ -13,7 +13,7 @@ telemetry's sequence numbers show the gap). Camera captures, which render images
 worker thread of their own so that they never delay a command.
 
 Describe: the pack serves ``pack/describe`` (its :class:`~skills.pack.protocol.PackDescription`:
-robot name, sections, spools, cables, the robot file's SHA-256) and holds a second liveliness
+robot name, sections, spools, cables, the SHA-256 of its arm as designed) and holds a second liveliness
 token whose key carries the same counts. Commands must name this robot: a query whose key
 expression has wildcards (``onwing/@v1/*/pack/cmd/estop``) is refused, except ``state``.
 
@@ -225,7 +225,7 @@ class PackNode:
         robot_id: the robot id of the key expressions.
         config: the ``zenoh.Config`` of the session.
         clock: the clock.
-        robot_sha256: SHA-256 (hex) of the robot file's bytes, for the description.
+        robot_sha256: SHA-256 (hex) of the robot file's arm as designed, for the description.
     """
 
     def __init__(self, sim: PackSim, robot_id: str, config: Any, clock: ClockSpec, robot_sha256: str = "0" * 64) -> None:

@@ -364,8 +364,8 @@ class ExecStatus(msgspec.Struct):
 class PackDescription(msgspec.Struct, forbid_unknown_fields=True):
     """What a pack says of itself (JSON, the reply of ``pack/describe``).
 
-    ``robot_sha256`` is the SHA-256 of the robot file's bytes the pack was configured with (its
-    first 16 hex digits are in the describe token's key); ``spools`` = 2 x ``sections`` and
+    ``robot_sha256`` is the digest of the arm as designed in the robot file the pack was configured
+    with (``skills.models.arm.Arm.design_sha256``; a calibrated file gives its design's; its first 16 hex digits are in the describe token's key); ``spools`` = 2 x ``sections`` and
     ``cables`` = 4 x ``sections``. The executive compares these with its mission's robot
     before anything moves (:func:`description_mismatch`).
     """
@@ -604,6 +604,6 @@ def description_mismatch(pack: PackDescription, robot_name: str, sections: int, 
     if pack.robot_sha256 != robot_sha256:
         out.append(
             f"robot file: the pack's has SHA-256 {pack.robot_sha256[:16]}..., the mission's {robot_sha256[:16]}... "
-            "(the same file must configure both: lengths, cables and limits may differ)"
+            "(both must be configured from the same design file, or the mission from a calibration of it)"
         )
     return out
