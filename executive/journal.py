@@ -35,6 +35,8 @@ __all__ = [
     "run_index",
     "write_index",
     "read_index",
+    "list_runs",
+    "run_ended",
 ]
 
 #: the ``schema`` of reach.json and index.json
@@ -227,6 +229,52 @@ def write_index(folder: RunFolder, index: Mapping[str, Any]) -> None:
 def read_index(folder: RunFolder) -> dict[str, Any] | None:
     """``index.json`` of a run folder, or None when it is missing (a run still going or killed) or not one."""
     return _read_json(folder.index, INDEX_SCHEMA)
+
+
+def _started(folder: RunFolder) -> float:
+    reach = read_reach(folder)
+    t = reach.get("started_wall_time") if reach else None
+    if isinstance(t, int | float):
+        return float(t)
+    try:
+        return folder.path.stat().st_mtime
+    except OSError:
+        return 0.0
+
+
+def list_runs(out: str | Path) -> list[RunFolder]:
+    """The run folders in ``out`` (each with a journal or a recording), oldest first by when they
+    started (``reach.json``; the folder's time when it has none); [] when ``out`` is no folder."""
+    p = Path(out)
+    if not p.is_dir():
+        return []
+    runs = [f for f in (RunFolder.of(c) for c in p.iterdir() if c.is_dir()) if f is not None and f.path.parent == p]
+    return sorted(runs, key=lambda f: (_started(f), f.path.name))
+
+
+def run_ended(folder: RunFolder, tail_bytes: int = 256 * 1024) -> dict[str, Any] | None:
+    """The run's ``outcome`` record when it has ended (from ``index.json``, else the journal's
+    last ``tail_bytes``), None while it has not (running, or killed before it could say)."""
+    idx = read_index(folder)
+    if idx is not None and idx.get("outcome"):
+        return {"kind": "outcome", "outcome": idx["outcome"], "reason": idx.get("reason")}
+    try:
+        with folder.journal.open("rb") as fh:
+            size = fh.seek(0, os.SEEK_END)
+            fh.seek(max(0, size - tail_bytes))
+            tail = fh.read().decode("utf-8", "replace").splitlines()
+    except OSError:
+        return None
+    for line in reversed(tail):
+        if '"kind":"outcome"' not in line:
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and rec.get("kind") == "outcome":
+            return rec
+    return None
 
 
 _ERROR_LEVELS = ("error", "critical", "fault", "fatal")

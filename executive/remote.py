@@ -36,7 +36,7 @@ import zenoh
 
 from skills.pack import protocol as P
 
-__all__ = ["RemoteServer", "send_command", "RemoteReply", "clip_nudge"]
+__all__ = ["RemoteServer", "send_command", "RemoteReply", "clip_nudge", "executives_present"]
 
 #: the blackboard entry nudges go to (executive.schema.NUDGE_KEY; not imported: the client stays light)
 _NUDGE_KEY = "endoscope_nudge"
@@ -170,6 +170,18 @@ class RemoteServer:
         for ent in (self._q, self._pub, self._token):
             with contextlib.suppress(Exception):
                 ent.undeclare()
+
+
+def executives_present(session: zenoh.Session, timeout_s: float = 1.0) -> list[str]:
+    """The robot ids whose executive holds its liveliness token on this router, sorted (for an
+    operator who asked for an id nobody answers to)."""
+    ids = set()
+    for r in session.liveliness().get(P.Keys("any").alive_exec.replace("/any/", "/*/"), timeout=timeout_s):
+        if r.ok is not None:
+            parts = str(r.ok.key_expr).split("/")
+            if len(parts) > 2:
+                ids.add(parts[2])
+    return sorted(ids)
 
 
 class RemoteReply(msgspec.Struct):

@@ -392,10 +392,7 @@ def _tick(
     )
     journal.write("reach", **{k: v for k, v in reach.items() if k != "schema"})
     _say(f"onwing run: mission {mission.name!r} on {robot_id} ({args.clock}, {tick_hz:g} Hz), its record in {folder.path}/")
-    _say(
-        f"onwing run: reach it at {connect} as robot {robot_id} (written to {folder.reach}): "
-        f"onwing remote --connect {connect} --id {robot_id} status"
-    )
+    _say(f"onwing run: reach it at {connect} as robot {robot_id} (written to {folder.reach}): onwing remote --run {folder.path} status")
 
     prompt = _Prompt(ex)
     old_int = signal.signal(signal.SIGINT, lambda *_: prompt.interrupt())
