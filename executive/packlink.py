@@ -73,6 +73,8 @@ class TelemetryHealth:
     seq_backwards: int = 0
     time_backwards: int = 0
     last_error: str = ""
+    #: times the pack's watchdog held the arm (a frame with ``watchdog_ok`` false after one with it true)
+    watchdog_holds: int = 0
 
 
 _truth_decoder = msgspec.msgpack.Decoder(P.Truth)
@@ -194,6 +196,8 @@ class PackLink:
                     h.time_backwards += 1
                     h.last_error = f"telemetry time went back from {prev.sim_time_s:.4f} s to {t.sim_time_s:.4f} s"
             h.frames += 1
+            if prev is not None and prev.watchdog_ok and not t.watchdog_ok and t.seq > prev.seq:
+                h.watchdog_holds += 1
             if prev is None or (t.seq > prev.seq and t.sim_time_s >= prev.sim_time_s):
                 # only a new frame counts as fresh: a repeated (frozen) one does not
                 self._latest_pub, self._latest_pub_wall = t, now

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from skills.models.arm import Arm
 
 __all__ = [
+    "HOME_FEED_MM",
     "JournalError",
     "Setpoint",
     "JournalPlan",
@@ -43,6 +44,10 @@ __all__ = [
     "describe_record",
     "compact_records",
 ]
+
+#: a feed at most this deep counts as the arm back home (out of the engine), mm: ``onwing
+#: recover`` has nothing to do, ``onwing run``'s summary gives no recover command
+HOME_FEED_MM = 0.5
 
 
 class JournalError(ValueError):

@@ -34,6 +34,7 @@ the arm. Long work never blocks a tick: skills submit it to the worker pool they
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 import traceback
@@ -78,6 +79,8 @@ EXIT_CODES = {"succeeded": 0, "failed": 1, "aborted": 1, "halted": 1}
 
 #: how long a link-level command failure waits for the safety layer to name the cause, s (wall)
 SETTLE_S = 0.1
+#: the event levels said on the operator's terminal as well (``Executive(say=...)``)
+SAID_LEVELS = frozenset({"warn", "warning", "error"})
 
 
 @dataclass
@@ -107,6 +110,8 @@ class RunEvents:
         self.recorder = recorder
         self._on_error = on_error
         self.lines: list[tuple[str, str]] = []
+        #: where warnings and errors are said as well (the operator's terminal), or None
+        self.say: Callable[[str, str], None] | None = None
 
     def _rec(self, method: str, *args: Any, **kwargs: Any) -> None:
         if self.recorder is None:
@@ -122,6 +127,8 @@ class RunEvents:
         self.lines.append((level, text))
         self.journal.write("event", level=level, text=text)
         self._rec("event", level, text)
+        if self.say is not None and level.lower() in SAID_LEVELS:
+            self.say(level, text)
 
     def image(self, camera: str, frame: P.CameraFrame) -> None:
         """A captured image (journal keeps only its size and time)."""
@@ -161,6 +168,10 @@ class Executive:
         blackboard: initial blackboard values.
         workers: threads in the worker pool given to skills.
         heartbeat_s: heartbeat period (None: no heartbeats).
+        say: where what happens during the run is said, one line each (``onwing run``: stderr):
+            every operator command (and its refusal), every skill's start and end, the pack's
+            watchdog holds, faults and e-stops, warnings and errors. None: nothing is said
+            (the journal and the recording have it all either way).
     """
 
     def __init__(
@@ -179,8 +190,12 @@ class Executive:
         blackboard: Mapping[str, Any] | None = None,
         workers: int = 2,
         heartbeat_s: float | None = 0.1,
+        say: Callable[[str], None] | None = None,
     ) -> None:
         self.root = root
+        self.say = say
+        self._watchdog_holds = 0  # the link's count of watchdog holds already said
+        self._pack_state = ""  # the pack's state in the newest frame said about
         self.link = link
         self.clock = clock
         self.mission_name = mission_name
@@ -194,6 +209,8 @@ class Executive:
         self.executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="skill")
         self._recorder_failed = False
         self.events = RunEvents(self.journal, recorder, self._recorder_error)
+        if say is not None:
+            self.events.say = lambda level, text: self._tell(f"{level}: {text}")
         self.state = "starting"
         self.reason = ""
         self.tick_count = 0
@@ -232,6 +249,55 @@ class Executive:
             self.journal.write("cmd", command=name, **out, ok=ack.ok, ack_state=ack.state, ack_time_s=ack.sim_time_s, error=ack.error)
         else:
             self.journal.write("cmd", command=name, **out, ok=False, error=error)
+
+    def _tell(self, text: str) -> None:
+        """Say one line of what happened, stamped with the mission time (nothing without ``say``)."""
+        if self.say is None:
+            return
+        with contextlib.suppress(Exception):  # a closed terminal must never stop the arm's run
+            self.say(f"[{self.clock.now():8.2f} s] {text}")
+
+    def _tell_pack(self, tel: P.Telemetry | None) -> None:
+        """Say the pack's watchdog holds (counted by the link on every frame) and its faults and e-stops."""
+        health = getattr(self.link, "health", None)
+        holds = getattr(health, "watchdog_holds", 0)
+        if isinstance(holds, int) and holds > self._watchdog_holds:
+            n = holds - self._watchdog_holds
+            self._watchdog_holds = holds
+            text = "pack: its watchdog held the arm (no command or heartbeat in time), spindle off" + (f" ({n} times)" if n > 1 else "")
+            self.events.event("warn", text)
+        if tel is None or tel.state == self._pack_state:
+            return
+        before, self._pack_state = self._pack_state, tel.state
+        if tel.state == "fault":
+            self._tell_event("error", f"pack: fault: {'; '.join(tel.faults) or 'no reason given'}")
+        elif tel.state == "estop":
+            self._tell_event("error", f"pack: e-stop: {tel.estop_reason or 'no reason given'}")
+        elif before in ("fault", "estop"):
+            self._tell(f"pack: {before} cleared, now {tel.state}")
+
+    def _tell_event(self, level: str, text: str) -> None:
+        """An event for the journal and the recording, said as well."""
+        self.events.event(level, text)
+        if level.lower() not in SAID_LEVELS:
+            self._tell(text)
+
+    def _tell_skills(self, changes: Mapping[str, str]) -> None:
+        """Say each skill that started, succeeded or failed this tick."""
+        if self.say is None:
+            return
+        paths = T.node_paths(self.root)
+        for p, st in changes.items():
+            b = paths.get(p)
+            if not isinstance(b, Skill) or st == "INVALID":
+                continue
+            if st == "RUNNING":
+                self._tell(f"{p}: started")
+            elif st == "SUCCESS":
+                self._tell(f"{p}: succeeded")
+            elif st == "FAILURE":
+                why = b.failure_reason or b.feedback_message
+                self._tell(f"{p}: failed" + (f": {why}" if why else ""))
 
     # ------------------------------------------------------------------ recorder guard
     def _recorder_error(self, method: str, exc: Exception) -> None:
@@ -321,6 +387,7 @@ class Executive:
                 ok, err = False, f"step needs a paused mission (state {self.state}): pause first"
         elif req.cmd == "abort":
             self.journal.write("operator", command="abort", operator=who)
+            self._tell(f"operator {who}: abort: the tree halts, the spindle stops, the pack holds the arm")
             self._finish("aborted", f"aborted by {who}")
         elif req.cmd == "nudge":
             ok, err = self._nudge(req.yaw_rad, req.pitch_rad, who)
@@ -330,8 +397,25 @@ class Executive:
             self.journal.write("operator", command=req.cmd, operator=who)
         elif not ok:
             self.journal.write("operator_refused", command=req.cmd, operator=who, error=err)
+        self._tell_operator(req, ok, err)
         self._publish(force=True)
         return ok, err
+
+    def _tell_operator(self, req: OperatorRequest, ok: bool, err: str) -> None:
+        """Say an operator's command: what it did, or why it was refused (an abort is said before it halts the run)."""
+        if not ok:
+            self._tell(f"operator {req.who}: {req.cmd} refused: {err}")
+        elif req.cmd == "pause":
+            self._tell(f"operator {req.who}: pause: the mission waits, the pack holds the arm")
+        elif req.cmd == "resume":
+            self._tell(f"operator {req.who}: resume")
+        elif req.cmd == "step":
+            self._tell(f"operator {req.who}: step: one tick, paused again (tick {self.tick_count})")
+        elif req.cmd == "nudge":
+            self._tell(
+                f"operator {req.who}: nudge yaw {np.degrees(req.yaw_rad):+.1f} deg, pitch {np.degrees(req.pitch_rad):+.1f} deg"
+                " (the arm follows from its next advance)"
+            )
 
     def _running_skills(self) -> list[Skill]:
         return [b for b in self.root.iterate() if isinstance(b, Skill) and b.status == Status.RUNNING]
@@ -591,6 +675,7 @@ class Executive:
                     faults=tel.faults,
                 )
         self._record_metrics(tel)
+        self._tell_pack(tel)
         if truth is not None:
             self._rec("log_truth", truth)
         self.journal.flush()
@@ -603,6 +688,7 @@ class Executive:
         if not changes:
             return False
         self.journal.write("tree", changes=changes)
+        self._tell_skills(changes)
         paths = None
         for p, st in changes.items():
             if st == "FAILURE":
@@ -654,8 +740,8 @@ class Executive:
     def _finish(self, outcome: str, reason: str) -> None:
         if self.finished:
             return
+        tree_text = T.render(self.root)  # before the halt: what had succeeded, what was running ([*])
         self._halt_tree()
-        tree_text = T.render(self.root)
         try:
             if self.link.alive():
                 self.link.spindle(False, 0.0)

@@ -52,8 +52,6 @@ def default_drift_limit_mm() -> float:
 DRIFT_CHECK_EVERY = 5
 #: the pack's watchdog is fed at least this often, s
 HEARTBEAT_S = 0.1
-#: a last commanded feed at most this deep counts as the arm back home, mm (retract_order's tolerance)
-HOME_FEED_MM = 0.5
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -194,6 +192,8 @@ def _ended_run(args: argparse.Namespace, plan: JournalPlan, records: list[dict[s
     back at feed ~0 there is nothing to retract; if its pack was the embedded simulator, that
     pack stopped with ``onwing run`` and nothing can be attached (unless ``--connect`` names one).
     """
+    from executive.recovery import HOME_FEED_MM
+
     outcome = plan.info.get("outcome")
     if not outcome:
         return None  # the executive crashed: the pack may hold the arm anywhere

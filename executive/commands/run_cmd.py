@@ -148,6 +148,9 @@ class _Done:
     recorded: bool
     results: Any
     reach: dict[str, Any]
+    #: the measured drum feed when the run ended (None: no telemetry), and whether the pack was the embedded one
+    feed_mm: float | None = None
+    embedded: bool = False
 
 
 def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noqa: C901 - the checks before a run, in order
@@ -372,6 +375,7 @@ def _tick(
         arm=mission.arm,
         world=mission.world,
         blackboard=mission.blackboard,
+        say=lambda text: _say(f"onwing run: {text}"),
     )
     journal.write(
         "mission",
@@ -415,7 +419,9 @@ def _tick(
         progress.stop()
     results = collect_results(root, py_trees.blackboard.Blackboard.storage, result.results)
     journal.write("results", **results.as_json())
-    return result.exit_code, _Done(mission, robot_id, result, wall, folder, ex.recorder is not None, results, reach)
+    tel = link.latest()
+    feed = None if tel is None else float(tel.drum_feed_mm)
+    return result.exit_code, _Done(mission, robot_id, result, wall, folder, ex.recorder is not None, results, reach, feed, embedded)
 
 
 def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
@@ -592,9 +598,26 @@ def _summary(done: _Done, report: Path | None) -> list[str]:
         lines.append(f"recording {folder.recording}, {size:.1f} MB   (onwing replay {folder.path})")
     lines.append(f"journal   {folder.journal}")
     lines.append(f"reach     {done.reach['endpoint']}, robot {done.robot_id}   ({folder.reach})")
+    if r.outcome != "succeeded":
+        lines += _where_the_arm_is(done)
     if r.outcome != "succeeded" and r.tree_text:
-        lines.append("tree")
+        lines.append("tree      as it stood when the run stopped ([✓] succeeded, [*] was running, [-] not reached)")
         lines += ["  " + ln for ln in r.tree_text.rstrip().splitlines()[:30]]
+    return lines
+
+
+def _where_the_arm_is(done: _Done) -> list[str]:
+    """After an abort, a halt or a failure: where the arm was left and the command that retracts it."""
+    from executive.recovery import HOME_FEED_MM
+
+    cmd = f"onwing recover --journal {done.folder.journal}"
+    if done.feed_mm is None:
+        return [f"arm       where is unknown (no telemetry at the end); to retract along the way in: {cmd}"]
+    if done.feed_mm <= HOME_FEED_MM:
+        return [f"arm       at feed {done.feed_mm:.1f} mm: out of the engine, nothing to recover"]
+    lines = [f"arm       held by the pack at feed {done.feed_mm:.1f} mm (measured), in the engine; to retract it: {cmd}"]
+    if done.embedded:
+        lines.append("          (the embedded simulated pack stopped with this run: the command is for a pack that still runs)")
     return lines
 
 
