@@ -37,6 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "remote": ("executive.commands.remote_cmd", "operator's client: status, pause, resume, abort, step, nudge"),
     "replay": ("executive.commands.replay_cmd", "open a run's recording in the Rerun viewer"),
     "report": ("executive.commands.report_cmd", "write a run's repair record (report.md) again from its journal and recording"),
+    "runs": ("executive.commands.runs_cmd", "list the run folders and their disk use; prune all but the newest N"),
     "recover": ("executive.commands.recover_cmd", "attach to a pack after a crash and retract along the journal"),
     "plan-path": ("executive.commands.plan_path_cmd", "plan a path through the engine model to a target"),
     "characterise": ("executive.commands.characterise_cmd", "qualify the arm: payload, navigation, pose tests"),
