@@ -74,6 +74,18 @@ def did_you_mean(word: str, options: Sequence[str]) -> str:
     return f"did you mean '{close[0]}'?" if close else ""
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: print the version and exit 0, looked up only when asked (reading the
+    package metadata costs a tenth of a second on a loaded machine, every command's start-up)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help="show the version and exit", **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: Any, **_kw: Any) -> None:
+        print(f"onwing {version()}", flush=True)  # on stdout, as argparse's own version action
+        parser.exit(0)
+
+
 class CommandParser(argparse.ArgumentParser):
     """An ArgumentParser whose errors say which command they belong to and what was meant.
 
@@ -155,7 +167,7 @@ def _top_parser(commands: dict[str, tuple[str, str]]) -> CommandParser:
         + "\n\n`onwing COMMAND --help` describes a command.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--version", action="version", version=f"onwing {version()}")
+    parser.add_argument("--version", action=_VersionAction)
     return parser
 
 
@@ -163,7 +175,7 @@ def build_parser(commands: dict[str, tuple[str, str]] | None = None) -> argparse
     """The top-level parser, with a sub-parser for each available command."""
     commands = _available() if commands is None else commands
     parser = CommandParser(prog="onwing", description=_DESCRIPTION)
-    parser.add_argument("--version", action="version", version=f"onwing {version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (mod, help_) in commands.items():
         p = sub.add_parser(name, help=help_, description=help_)
