@@ -219,6 +219,7 @@ class Executive:
         self.bb_diff = BlackboardDiff(BLACKBOARD_JOURNAL_TICKS, not_results=EXEC_PROVIDED_KEYS)
         self._paused_nodes: list[Skill] = []
         self._prev_status: dict[str, str] = {}
+        self._last_done: dict[str, str] = {}  # path -> the last status other than INVALID each node had
         self._snap_tick = -1  # the tick the cached snapshot below belongs to
         self._snap: tuple[dict[str, str], list[str], dict[str, str]] = ({}, [], {})  # nodes, active path, blackboard
         self._last_tel: P.Telemetry | None = None  # the newest frame recorded (a new one is recorded once)
@@ -685,6 +686,7 @@ class Executive:
         prev = self._prev_status
         changes = {p: s for p, s in nodes.items() if prev.get(p, "INVALID") != s}
         self._prev_status = nodes
+        self._last_done.update({p: s for p, s in changes.items() if s != "INVALID"})
         if not changes:
             return False
         self.journal.write("tree", changes=changes)
@@ -740,7 +742,10 @@ class Executive:
     def _finish(self, outcome: str, reason: str) -> None:
         if self.finished:
             return
-        tree_text = T.render(self.root)  # before the halt: what had succeeded, what was running ([*])
+        # before the halt, each node as it last was: what had succeeded (a selector that moved on
+        # forgets it), what was running ([*])
+        now = {p: s for p, s in T.statuses(self.root).items() if s != "INVALID"}
+        tree_text = T.render_statuses(self.root, {**self._last_done, **now})
         self._halt_tree()
         try:
             if self.link.alive():

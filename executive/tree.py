@@ -16,6 +16,7 @@ active path (the tip of the tree) and a printable tree with statuses.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import py_trees
@@ -258,6 +259,38 @@ def active_path(root: py_trees.behaviour.Behaviour) -> list[str]:
 def render(root: py_trees.behaviour.Behaviour) -> str:
     """The tree with each node's status (for failure messages and the journal)."""
     return py_trees.display.unicode_tree(root, show_status=True)
+
+
+def _symbol(b: py_trees.behaviour.Behaviour) -> str:
+    sym = py_trees.display.unicode_symbols
+    memory = getattr(b, "memory", False)
+    if isinstance(b, py_trees.composites.Sequence):
+        return str(sym["sequence_with_memory" if memory else "sequence_without_memory"])
+    if isinstance(b, py_trees.composites.Selector):
+        return str(sym["selector_with_memory" if memory else "selector_without_memory"])
+    if isinstance(b, py_trees.composites.Parallel):
+        return str(sym["parallel"])
+    if isinstance(b, py_trees.decorators.Decorator):
+        return str(sym["decorator"])
+    return str(sym["behaviour"])
+
+
+def render_statuses(root: py_trees.behaviour.Behaviour, statuses: Mapping[str, str]) -> str:
+    """The tree as :func:`render` draws it, each node with the status ``statuses`` gives its path
+    (``RUNNING``, ``SUCCESS``...; its own where none is given): e.g. the last each node had in a
+    run, which the tree forgets when a selector moves on or the run is halted."""
+    marks = {st.value: str(py_trees.display.unicode_symbols[st]) for st in Status}
+    lines: list[str] = []
+
+    def walk(b: py_trees.behaviour.Behaviour, depth: int, path: str) -> None:
+        st = statuses.get(path, b.status.value)
+        msg = f" -- {b.feedback_message}" if b.feedback_message else ""
+        lines.append(f"{'    ' * depth}{_symbol(b)} {b.name} [{marks.get(st, '?')}]{msg}")
+        for c in b.children:
+            walk(c, depth + 1, f"{path}/{c.name}")
+
+    walk(root, 0, root.name)
+    return "\n".join(lines) + "\n"
 
 
 def failure_reason(root: py_trees.behaviour.Behaviour) -> str:

@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import pytest
 
+from executive import tree as T
 from executive.commands.run_cmd import _where_the_arm_is
 from executive.journal import RunFolder, read_journal
 from tests.support.missions import ROBOT
@@ -144,3 +145,25 @@ def test_the_link_counts_each_watchdog_hold_in_the_telemetry() -> None:
     for seq, ok in enumerate([False, True, True, False, False, True, False], start=1):
         link._on_telemetry(frame(seq, ok))  # type: ignore[arg-type]
     assert link.health.frames == 7 and link.health.watchdog_holds == 2, "ok -> not ok twice; not before the first command"
+
+
+def test_the_tree_after_a_failure_shows_what_had_succeeded(tmp_path: Path) -> None:
+    from executive.clock import MissionClock
+    from executive.mission import load_mission
+    from executive.runner import Executive
+    from tests.support.fakes import FakeLink
+    from tests.support.missions import write_mission
+
+    tree = (
+        "selector: {name: mission, children: [\n"
+        "  {sequence: {name: repair, children: [{wait: {name: uncoil, duration_s: 0.04}}, {check: {name: verify, expression: 'n == 2'}}]}},\n"
+        "  {sequence: {name: fallback, children: [{wait: {name: retract, duration_s: 0.04}}, {check: {name: repaired, expression: 'n == 3'}}]}}]}"
+    )
+    m = load_mission(write_mission(tmp_path, tree, extra="blackboard: {n: 1}\n"), load_models=False)
+    root = T.build_tree(m.root)
+    r = Executive(root, FakeLink(), MissionClock("lockstep", 50), blackboard=m.blackboard).run(max_ticks=50)
+    assert r.outcome == "failed", r.reason
+    st = T.statuses(root)
+    assert st["mission/repair/uncoil"] == st["mission/repair"] == "INVALID", "the selector cleared the branch it left"
+    for words in ("uncoil [✓]", "verify [✕]", "repair [✕]", "retract [✓]", "repaired [✕]", "mission [✕]"):
+        assert words in r.tree_text, f"{words!r} not in\n{r.tree_text}"
