@@ -1,7 +1,7 @@
 """``onwing runs [list]`` / ``onwing runs prune --keep N``: the run folders and the disk they use.
 
-Each ``onwing run`` leaves a folder in ``runs/`` (``--out``), most of it the recording (about
-350 MB for the demo at ``--record full``, less at the default: ``docs/recording.md``). ``list``
+Each ``onwing run`` leaves a folder in ``runs/`` (``--out``), most of it the recording (the
+demo's: about 30 MB at the default ``--record``, 245 MB at ``full``; ``docs/recording.md``). ``list``
 prints each run, oldest first, with its outcome and size, and the total; ``prune --keep N``
 deletes every run folder but the newest N (``--dry-run``: only says which). Only folders that
 are runs (a journal or a recording in them) are touched, and never a run that is still going
