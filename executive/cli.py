@@ -37,6 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "remote": ("executive.commands.remote_cmd", "operator's client: status, pause, resume, abort, step, nudge"),
     "replay": ("executive.commands.replay_cmd", "open a run's recording in the Rerun viewer"),
     "report": ("executive.commands.report_cmd", "write a run's repair record (report.md) again from its journal and recording"),
+    "runs": ("executive.commands.runs_cmd", "list the run folders and their disk use; prune all but the newest N"),
     "recover": ("executive.commands.recover_cmd", "attach to a pack after a crash and retract along the journal"),
     "plan-path": ("executive.commands.plan_path_cmd", "plan a path through the engine model to a target"),
     "characterise": ("executive.commands.characterise_cmd", "qualify the arm: payload, navigation, pose tests"),
@@ -72,6 +73,18 @@ def did_you_mean(word: str, options: Sequence[str]) -> str:
     else:
         close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
     return f"did you mean '{close[0]}'?" if close else ""
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: print the version and exit 0, looked up only when asked (reading the
+    package metadata costs a tenth of a second on a loaded machine, every command's start-up)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help="show the version and exit", **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: Any, **_kw: Any) -> None:
+        print(f"onwing {version()}", flush=True)  # on stdout, as argparse's own version action
+        parser.exit(0)
 
 
 class CommandParser(argparse.ArgumentParser):
@@ -155,7 +168,7 @@ def _top_parser(commands: dict[str, tuple[str, str]]) -> CommandParser:
         + "\n\n`onwing COMMAND --help` describes a command.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--version", action="version", version=f"onwing {version()}")
+    parser.add_argument("--version", action=_VersionAction)
     return parser
 
 
@@ -163,7 +176,7 @@ def build_parser(commands: dict[str, tuple[str, str]] | None = None) -> argparse
     """The top-level parser, with a sub-parser for each available command."""
     commands = _available() if commands is None else commands
     parser = CommandParser(prog="onwing", description=_DESCRIPTION)
-    parser.add_argument("--version", action="version", version=f"onwing {version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (mod, help_) in commands.items():
         p = sub.add_parser(name, help=help_, description=help_)
