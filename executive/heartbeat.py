@@ -14,7 +14,8 @@ every loop iteration (:class:`executive.packlink.PackLink` does, from ``maybe_he
 none came for ``--lease-s`` it stops sending (a hung tick loop: the pack then holds the arm), and
 when stdin closes (the executive ended or died) it exits. It writes to stdout ``ready`` after its
 first acknowledged heartbeat, ``fail <why>`` for a heartbeat that failed, and, at exit, ``stats
-<json>`` (sent, failed, the gaps between sends: median, p99, worst, ms).
+<json>`` (sent, failed, the gaps between sends: median, p99, worst, ms). Its heartbeats are
+numbered from :data:`SEQ_BASE`.
 """
 
 from __future__ import annotations
@@ -37,6 +38,9 @@ from skills.pack import protocol as P
 __all__ = ["main"]
 
 NICE = -10
+#: this process numbers its heartbeats from here, so that the pack's ``last_cmd_seq`` tells them
+#: from the executive's own commands (numbered from 1 by its link)
+SEQ_BASE = 1_000_000_000
 
 
 def _say(text: str) -> None:
@@ -99,7 +103,7 @@ def run(session: Any, robot_id: str, period_s: float, lease_s: float, timeout_s:
             _say(f"fail heartbeat: the pack replied with an error: {err}")
 
     nxt = time.monotonic()
-    seq = 0
+    seq = SEQ_BASE
     while True:
         now = time.monotonic()
         wait = max(0.0, nxt - now)
