@@ -136,10 +136,15 @@ def test_the_link_counts_each_watchdog_hold_in_the_telemetry() -> None:
     link._lock, link.health = threading.Lock(), TelemetryHealth()
     link._latest_pub = link._latest = link._pack_time_s = None
     link._latest_pub_wall = link._latest_wall = 0.0
-    z = [0.0] * 24
+    link.counts = P.DEFAULT_COUNTS  # the shipped arm's, as a pack that has not described itself
+    link._wd_fed_seen = link._tel_new = False
+    link.watchdog_trip = None
+    z = [0.0] * link.counts.spools
 
     def frame(seq: int, ok: bool) -> SimpleNamespace:
-        t = P.Telemetry(P.SCHEMA, seq, 0.01 * seq, "ok" if ok else "hold", [], z, z, z, [0.0] * P.N_CABLES, 0.0, 0.0, 0.0, False, ok, seq)
+        t = P.Telemetry(
+            P.SCHEMA, seq, 0.01 * seq, "ok" if ok else "hold", [], z, z, z, [0.0] * link.counts.cables, 0.0, 0.0, 0.0, False, ok, seq
+        )
         return SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: msgspec.msgpack.encode(t)))
 
     for seq, ok in enumerate([False, True, True, False, False, True, False], start=1):
