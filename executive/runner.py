@@ -179,6 +179,7 @@ class Executive:
         blackboard: Mapping[str, Any] | None = None,
         workers: int = 2,
         heartbeat_s: float | None = 0.1,
+        turning: Any = None,
     ) -> None:
         self.root = root
         self.link = link
@@ -190,6 +191,7 @@ class Executive:
         self.recorder = recorder
         self.arm = arm
         self.world = world
+        self.turning = turning  # a TurningLinkLike (the turning tool) or None
         self.heartbeat_s = heartbeat_s
         self.executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="skill")
         self._recorder_failed = False
@@ -254,6 +256,7 @@ class Executive:
             "arm": self.arm,
             "world": self.world,
             "executor": self.executor,
+            "turning": self.turning,
         }
         for node in self.root.iterate():
             try:

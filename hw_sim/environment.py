@@ -5,6 +5,10 @@
 spinning cutter removes (:meth:`~SimEnvironment.step`), the blades' leading-edge profiles
 (:meth:`~SimEnvironment.profile`) and the arm's clearance and contacts
 (:meth:`~SimEnvironment.clearance`). All poses are in the arm's base frame, lengths in mm.
+
+A turning tool (``hw_sim.turning``) turns a rotor stage with :meth:`~SimEnvironment.set_rotor`:
+the world's blades of that row move (``skills.world.rotor.turned``) and the cameras, clearance and
+material follow; the cuts made so far stay on their blades.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from skills.world.cameras import CAMERA_NAMES, Renderer
 from skills.world.clearance import Clearance, ClearanceResult
 from skills.world.material import BladeMaterial
 from skills.world.model import World
+from skills.world.rotor import turned
 
 __all__ = ["SimEnvironment", "CAMERA_NAMES"]
 
@@ -34,6 +39,8 @@ class SimEnvironment:
 
     def __init__(self, world: World, arm: Arm, noise_dn: float = 1.0) -> None:
         self.world = world
+        self.built_world = world  # as the world file builds it, before any turn
+        self.rotor_rad: dict[str, float] = {}
         self.arm = arm
         self.cutter_radius_mm = 0.5 * arm.end_effector.cutter_diameter_mm
         self._renderer: Renderer | None = None
@@ -49,6 +56,23 @@ class SimEnvironment:
         if self._renderer is None:
             self._renderer = Renderer(self.world, self.arm.end_effector.cameras, noise_dn=self._noise)
         return self._renderer
+
+    # ------------------------------------------------------------------ rotor
+    def set_rotor(self, stage: str, angle_rad: float) -> None:
+        """Put the blades of rotor stage ``stage`` at ``angle_rad`` from where the world file
+        builds them (about the engine's +X axis): the cameras, clearance and material follow."""
+        a = float(angle_rad)
+        if self.rotor_rad.get(stage, 0.0) == a:
+            return
+        self.rotor_rad[stage] = a
+        w = self.built_world
+        for name, ang in self.rotor_rad.items():
+            w = turned(w, name, ang)
+        self.world = w
+        self._clearance = Clearance(w, self.arm)
+        for mat in self.materials.values():
+            mat.world = w
+        self._renderer = None  # rebuilt on the next capture, with the blades where they now are
 
     # ------------------------------------------------------------------ cameras
     def capture(self, camera_name: str, tcp_pose_base: np.ndarray, sim_time_s: float) -> CameraFrame:

@@ -36,6 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="listen as a peer on this endpoint (repeatable)")
     parser.add_argument("--clock", default="lockstep", help="lockstep (default), realtime or xN (N times real time)")
     parser.add_argument("--world", metavar="FILE", help="world file: enables cameras and material removal")
+    parser.add_argument(
+        "--turning-tool",
+        metavar="STAGE",
+        help="also simulate a turning tool on this rotor stage of the world (e.g. ipc_r1), with its own keys and liveliness",
+    )
     parser.add_argument("--fault-injection", action="store_true", help="serve the fault-injection key (tests only)")
     parser.add_argument(
         "--tracker",
@@ -164,6 +169,17 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
     except ValueError as exc:
         print(f"onwing sim: {exc}", file=sys.stderr)
         return 2
+    if args.turning_tool:
+        if env is None:
+            print("onwing sim: --turning-tool needs --world (the stage it turns)", file=sys.stderr)
+            return 2
+        from hw_sim.turning import TurningToolSim
+
+        try:
+            sim.turning = TurningToolSim(args.turning_tool, env, fault_injection=args.fault_injection)
+        except KeyError as exc:
+            print(f"onwing sim: --turning-tool {args.turning_tool}: {exc.args[0]}", file=sys.stderr)
+            return 2
     node = PackNode(sim, args.robot_id, zconf, clock)
     holder.append(node)
     if stop_requested.is_set():

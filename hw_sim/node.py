@@ -33,6 +33,7 @@ import zenoh
 
 from hw_sim.sim import PackSim
 from skills.pack import protocol as P
+from skills.pack import turning as TP
 from skills.pack.heap import HeapTrimmer
 from skills.pack.netconfig import zenoh_error_text
 
@@ -98,6 +99,11 @@ class PackNode:
         self._pubs: dict[str, Any] = {}
         self.sim.publish = self._publish
         self.ready = threading.Event()
+        self.turning_keys = TP.TurningKeys(robot_id)
+        self._turning_token: Any = None
+        self._turning_entities: list[Any] = []
+        if sim.turning is not None:
+            sim.turning.publish = lambda payload: self._publish("turning", payload)
 
     def stop(self) -> None:
         """Ask the main loop to end (safe from a signal handler or another thread)."""
@@ -147,6 +153,8 @@ class PackNode:
             cam_thread = threading.Thread(target=self._camera_worker, name="camera", daemon=True)
             cam_thread.start()
             token = session.liveliness().declare_token(k.alive_pack)
+            if self.sim.turning is not None:
+                self._declare_turning(session)
             log.info(
                 "pack %s up: clock %s, telemetry %.0f Hz, watchdog %.0f ms%s%s",
                 k.robot_id,
@@ -172,10 +180,33 @@ class PackNode:
             self._drain()
             if token is not None:
                 token.undeclare()
+            self._drop_turning()
             session.close()
             if cam_thread is not None:
                 cam_thread.join(timeout=1.0)
             log.info("pack %s stopped", k.robot_id)
+
+    def _declare_turning(self, session: Any) -> None:
+        """The turning tool's own keys: its command queryables, telemetry and liveliness token."""
+        tk = self.turning_keys
+        tool = self.sim.turning
+        self._pubs["turning"] = session.declare_publisher(tk.telemetry, encoding=_MSGPACK, congestion_control=zenoh.CongestionControl.BLOCK)
+        names = [*TP.TURN_COMMANDS, *(["fault"] if tool.fault_injection else [])]
+        for name in names:
+            key = tk.fault if name == "fault" else tk.cmd(name)
+            self._turning_entities.append(session.declare_queryable(key, self._on_query(f"turning:{name}"), complete=True))
+        self._turning_token = session.liveliness().declare_token(tk.alive)
+        log.info("turning tool on stage %s up (%s)", tool.stage, tk.alive)
+
+    def _drop_turning(self) -> None:
+        """The turning tool goes (its token first): on ``lost`` and when the node stops."""
+        if self._turning_token is not None:
+            self._turning_token.undeclare()
+            self._turning_token = None
+        for q in self._turning_entities:
+            q.undeclare()
+        self._turning_entities = []
+        self._pubs.pop("turning", None)
 
     def _drain(self) -> None:
         """Drop queries nobody will answer (so queriers are not left hanging)."""
@@ -192,7 +223,14 @@ class PackNode:
             payload = query.payload
             data = payload.to_bytes() if payload is not None else b""
             try:
-                reply = self.sim.handle(name, data)
+                if name.startswith("turning:"):
+                    if self.sim.turning.lost:
+                        return  # a lost tool answers nothing (the query times out)
+                    reply = self.sim.turning.handle(name[len("turning:") :], data)
+                    if self.sim.turning.lost:
+                        self._drop_turning()
+                else:
+                    reply = self.sim.handle(name, data)
             except Exception as exc:  # a bug in the simulator: say so, keep serving
                 log.exception("internal error while handling %s", name)
                 reply = P.encode(

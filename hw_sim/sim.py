@@ -144,6 +144,7 @@ class PackSim:
         self._last_contact_ns = -(2**62)
         self.contact_period_ns = round(_NS / contact_hz)
         self.stats_shape_s = 0.0
+        self.turning: Any = None  # a hw_sim.turning.TurningToolSim stepped with the pack's clock, or None
 
     # ------------------------------------------------------------------ telemetry
     @property
@@ -236,6 +237,9 @@ class PackSim:
                 self._update_shape()
             if t1 == nxt:
                 self._publish_telemetry()
+        if self.turning is not None:
+            with self.env_lock:  # the blades move: not while a camera renders them
+                self.turning.step(dt_s)
 
     def _update_shape(self) -> None:
         c0 = time.process_time()

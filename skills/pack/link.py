@@ -1,7 +1,7 @@
 """What skills may use of the world outside the tree: the pack link, the clock, the event sink.
 
 Skills receive these objects through py_trees' ``setup(**kwargs)`` (keys ``link``, ``clock``,
-``events``, ``arm``, ``world``, ``executor``) and never import the executive or the
+``events``, ``arm``, ``world``, ``executor``; ``turning`` when the mission has a turning tool) and never import the executive or the
 simulator. These Protocols say what the objects provide; the executive's ``PackLink``,
 ``MissionClock`` and recorder implement them, and tests may pass fakes.
 
@@ -19,11 +19,13 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from skills.pack.protocol import Ack, CameraFrame, Telemetry, Truth
+from skills.pack.turning import TurnAck, TurningTelemetry
 
 __all__ = [
     "PackLinkLike",
     "TickLinkLike",
     "PipelinedLinkLike",
+    "TurningLinkLike",
     "CommandHook",
     "ClockLike",
     "EventSinkLike",
@@ -176,4 +178,30 @@ class EventSinkLike(Protocol):
 
     def scalar(self, name: str, value: float) -> None:
         """A named time series value at the current tick."""
+        ...
+
+
+@runtime_checkable
+class TurningLinkLike(Protocol):
+    """The executive's connection to the turning tool (``skills.pack.turning``): commands are
+    answered at once (the turn goes on); the telemetry says where the rotor is."""
+
+    def latest(self) -> TurningTelemetry | None:
+        """The newest turning-tool telemetry received (None before the first)."""
+        ...
+
+    def alive(self) -> bool:
+        """True while the turning tool's liveliness token is present."""
+        ...
+
+    def turn_to(self, angle_rad: float, speed_rad_s: float) -> TurnAck:
+        """Turn the rotor to an absolute angle (raises LinkError when the tool cannot be reached)."""
+        ...
+
+    def turn_by(self, delta_rad: float, speed_rad_s: float) -> TurnAck:
+        """Turn the rotor by an angle."""
+        ...
+
+    def stop(self) -> TurnAck:
+        """Stop the rotor where it is (and clear a latched fault)."""
         ...
