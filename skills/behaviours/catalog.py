@@ -22,6 +22,9 @@ SKILL_MODULES = (
     "skills.behaviours.spindle",
     "skills.behaviours.check_clearance",
     "skills.behaviours.plan_path",
+    "skills.behaviours.turn_rotor",
+    "skills.behaviours.survey",
+    "skills.behaviours.classify",
 )
 
 for _m in SKILL_MODULES:
