@@ -120,6 +120,7 @@ class Mission:
     files: list[Path] = field(default_factory=list)
     arm: Any = None
     world: Any = None
+    turning_tool: str | None = None  # the rotor stage a turning tool turns, or None
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -915,6 +916,7 @@ def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Missio
         _dataflow(ctx, root, set(initial) | set(EXEC_PROVIDED_KEYS))
         _check_field_reads(ctx, root, initial)
     arm, world = ctx.arm, ctx.world
+    _check_turning_tool(ctx, doc, vals.get("turning_tool"), world)
     if ctx.errors or root is None:
         return None, _dedupe(ctx.errors)
     mission = Mission(
@@ -931,8 +933,23 @@ def check_mission(path: str | Path, *, load_models: bool = True) -> tuple[Missio
         files=ctx.files,
         arm=arm,
         world=world,
+        turning_tool=vals.get("turning_tool") or None,
     )
     return mission, []
+
+
+def _check_turning_tool(ctx: _Ctx, doc: Any, stage: str | None, world: Any) -> None:
+    """The turning tool's stage must be a blade row of the mission's world."""
+    if not stage:
+        return
+    if "world" not in doc.data:
+        ctx.err(doc, ("turning_tool",), "a turning tool needs the mission's world (the stage it turns)", "add world: worlds/....yaml")
+        return
+    if world is None:
+        return  # the world did not load: said already
+    rows = [r.name for r in world.rows if r.kind == "blade"]
+    if stage not in rows:
+        ctx.err(doc, ("turning_tool",), f"{stage!r} is not a rotor stage of world {world.name!r}", f"use one of {', '.join(rows)}")
 
 
 def _load_models(ctx: _Ctx, vals: dict[str, Any]) -> None:

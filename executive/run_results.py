@@ -81,11 +81,23 @@ class RunResults:
 
     def as_json(self) -> dict[str, Any]:
         """A JSON-ready dict: results keyed by their blackboard entry, the limit checks, the values."""
-        return {
+        out: dict[str, Any] = {
             "results": {r.key: {"label": r.label, "text": r.text, "node": r.node, "skill": r.skill, **r.fields} for r in self.results},
             "limits": [asdict(c) for c in self.limits],
             "values": dict(self.values),
         }
+        survey = self.survey()
+        if survey is not None:
+            out["survey"] = survey
+        return out
+
+    def survey(self) -> list[dict[str, Any]] | None:
+        """The survey's one entry per blade {blade, kind, depth_mm, length_mm, span_position,
+        uncertainty_mm, decision, repair, ...}, or None when the run surveyed nothing."""
+        for r in self.results:
+            if r.label == "survey" and isinstance(r.fields.get("blades"), list):
+                return list(r.fields["blades"])
+        return None
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> RunResults:

@@ -229,6 +229,13 @@ TOP_LEVEL: tuple[Param, ...] = (
         "reached through a Zenoh router; `{robot_id: ID}` names the embedded pack's id",
         default="embedded",
     ),
+    Param(
+        "turning_tool",
+        str,
+        "the rotor stage (a blade row of the world, e.g. ipc_r1) a turning tool turns: the embedded simulator "
+        "starts one beside the pack; a connected pack's tool is reached on the same router (docs/protocol.md §9)",
+        default=None,
+    ),
     Param("tick_hz", float, "tick rate of the tree on the mission clock", unit="Hz", default=50.0, minimum=1.0, maximum=1000.0),
     Param("blackboard", dict, "initial blackboard values (name -> value)", default=None),
     Param("params", dict, "for subtree files: declared parameters and their defaults (null: required)", default=None),

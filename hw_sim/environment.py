@@ -6,7 +6,7 @@ spinning cutter removes (:meth:`~SimEnvironment.step`), the blades' leading-edge
 (:meth:`~SimEnvironment.profile`) and the arm's clearance and contacts
 (:meth:`~SimEnvironment.clearance`). All poses are in the arm's base frame, lengths in mm.
 
-A turning tool (``hw_sim.turning``) turns a rotor stage with :meth:`~SimEnvironment.set_rotor`:
+A turning tool (``hw_sim.turning_tool``) turns a rotor stage with :meth:`~SimEnvironment.set_rotor`:
 the world's blades of that row move (``skills.world.rotor.turned``) and the cameras, clearance and
 material follow; the cuts made so far stay on their blades.
 """

@@ -173,7 +173,7 @@ def _run(args: argparse.Namespace, log: logging.Logger, stop_requested: threadin
         if env is None:
             print("onwing sim: --turning-tool needs --world (the stage it turns)", file=sys.stderr)
             return 2
-        from hw_sim.turning import TurningToolSim
+        from hw_sim.turning_tool import TurningToolSim
 
         try:
             sim.turning = TurningToolSim(args.turning_tool, env, fault_injection=args.fault_injection)

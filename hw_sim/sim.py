@@ -144,7 +144,7 @@ class PackSim:
         self._last_contact_ns = -(2**62)
         self.contact_period_ns = round(_NS / contact_hz)
         self.stats_shape_s = 0.0
-        self.turning: Any = None  # a hw_sim.turning.TurningToolSim stepped with the pack's clock, or None
+        self.turning: Any = None  # a hw_sim.turning_tool.TurningToolSim stepped with the pack's clock, or None
 
     # ------------------------------------------------------------------ telemetry
     @property

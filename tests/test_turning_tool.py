@@ -1,4 +1,4 @@
-"""The simulated turning tool (hw_sim.turning), its protocol (skills.pack.turning) and the world
+"""The simulated turning tool (hw_sim.turning_tool), its protocol (skills.pack.turning) and the world
 turned with it (skills.world.rotor, SimEnvironment.set_rotor): turns at a set speed, faults
 stall and slip, refusals, and the cameras and clearance following the blades."""
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hw_sim.environment import SimEnvironment
-from hw_sim.turning import STALL_DETECT_S, TurningToolSim
+from hw_sim.turning_tool import STALL_DETECT_S, TurningToolSim
 from skills.pack import turning as T
 from skills.pack.protocol import SCHEMA, ProtocolError
 from skills.world.measure import measure_defect

@@ -276,6 +276,8 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
             cmd += ["--telemetry-hz", f"{args.tick_hz or mission.tick_hz:g}"]
         if mission.world_file is not None:
             cmd += ["--world", str(mission.world_file)]
+        if mission.turning_tool:
+            cmd += ["--turning-tool", mission.turning_tool]
         if args.fault_injection:
             cmd.append("--fault-injection")
         cmd += ["--as-built", args.as_built]
@@ -304,7 +306,18 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     stack.push("pack link", link.close)
     if not _pack_up(link, pack_proc, folder, robot_id, connect, args.pack_timeout):
         return 1, None
-    return _tick(args, mission, robot_id, connect, pack_proc is not None, root, link, folder, stack)
+    turning = None
+    if mission.turning_tool:
+        from executive.turninglink import TurningLink
+
+        turning = TurningLink(link.session, robot_id)
+        stack.push("turning link", turning.close)
+        if not turning.wait_alive(args.pack_timeout):
+            _say(
+                f"onwing run: no turning tool of {robot_id!r} answered at {connect} within {args.pack_timeout:g} s (its token {turning.keys.alive})"
+            )
+            return 1, None
+    return _tick(args, mission, robot_id, connect, pack_proc is not None, root, link, folder, stack, turning)
 
 
 def _pack_up(link: Any, pack_proc: Any, folder: Any, robot_id: str, connect: str, timeout_s: float) -> bool:
@@ -328,7 +341,16 @@ def _pack_up(link: Any, pack_proc: Any, folder: Any, robot_id: str, connect: str
 
 
 def _tick(
-    args: argparse.Namespace, mission: Any, robot_id: str, connect: str, embedded: bool, root: Any, link: Any, folder: Any, stack: _Stack
+    args: argparse.Namespace,
+    mission: Any,
+    robot_id: str,
+    connect: str,
+    embedded: bool,
+    root: Any,
+    link: Any,
+    folder: Any,
+    stack: _Stack,
+    turning: Any = None,
 ) -> tuple[int, _Done]:
     """Journal, record, serve remote control and tick the mission to its end."""
     import py_trees
@@ -372,6 +394,7 @@ def _tick(
         arm=mission.arm,
         world=mission.world,
         blackboard=mission.blackboard,
+        turning=turning,
     )
     journal.write(
         "mission",

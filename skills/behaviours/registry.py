@@ -314,7 +314,9 @@ def _plain(v: Any) -> Any:
 def result_fields(res: Result, value: Any) -> dict[str, Any]:
     """The declared fields of an entry's ``value``, JSON-ready (a field it lacks is None).
 
-    Only numbers, strings and bools come out: a field holding an array or a mapping is None.
+    Only numbers, strings and bools come out, and tables of them (a list of mappings, each
+    mapping's plain values: the survey's one entry per blade); a field holding an array or a
+    mapping is None.
     """
     out: dict[str, Any] = {}
     for f, name in zip(res.fields, res.field_names()):
@@ -324,7 +326,10 @@ def result_fields(res: Result, value: Any) -> dict[str, Any]:
                 v = v.get(part) if isinstance(v, Mapping) else None
         else:
             v = value if f == res.key else None
-        out[name] = _plain(v)
+        if isinstance(v, list) and v and all(isinstance(x, Mapping) for x in v):
+            out[name] = [{str(k): _plain(x) for k, x in row.items()} for row in v]
+        else:
+            out[name] = _plain(v)
     return out
 
 

@@ -1,6 +1,6 @@
 """An in-process turning tool for tests that run skills on a :class:`tests.support.fakes.SimFakeLink`:
 :class:`SimTurningLink` speaks the turning-tool protocol (``skills.pack.turning``, encoded and
-decoded as over Zenoh) to a ``hw_sim.turning.TurningToolSim`` that turns the fake pack's
+decoded as over Zenoh) to a ``hw_sim.turning_tool.TurningToolSim`` that turns the fake pack's
 world and is stepped with the fake pack's clock."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from typing import Any
 
 import msgspec
 
-from hw_sim.turning import TurningToolSim
+from hw_sim.turning_tool import TurningToolSim
 from skills.pack import turning as T
 from skills.pack.link import LinkError
 from skills.pack.protocol import SCHEMA
