@@ -380,6 +380,70 @@ def _navigation_figure(rec: RunRecord, results: RunResults) -> Figure | None:
     )
 
 
+_DECISION_COLOURS = {"serviceable": "tab:green", "blend": "tab:orange", "reject": "tab:red"}
+
+
+def _survey_figure(rec: RunRecord, results: RunResults) -> Figure | None:
+    """The surveyed stage as a disk (``figures/survey.png``): each blade a spoke at its place on
+    the rotor, coloured by its decision (grey: not classified), the damaged ones numbered."""
+    blades = results.survey()
+    if not blades:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(blades)
+    fig, ax = plt.subplots(figsize=(5.6, 5.6), dpi=110)
+    ax.add_patch(plt.Circle((0.0, 0.0), 0.42, color="0.85"))
+    for i, b in enumerate(blades):
+        phi = 2.0 * np.pi * i / n  # blade k at k pitches from the datum, clockwise from the top as seen from upstream
+        x, y = np.sin(phi), np.cos(phi)
+        colour = _DECISION_COLOURS.get(str(b.get("decision")), "0.6")
+        ax.plot([0.45 * x, 0.95 * x], [0.45 * y, 0.95 * y], color=colour, lw=5.0 if b.get("kind") else 3.0, solid_capstyle="round")
+        label = str(b.get("blade", "")).rsplit("/", 1)[-1]
+        ax.text(1.07 * x, 1.07 * y, label, ha="center", va="center", fontsize=7, weight="bold" if b.get("kind") else "normal")
+    for dec, colour in _DECISION_COLOURS.items():
+        ax.plot([], [], color=colour, lw=4.0, label=f"{dec} ({sum(1 for b in blades if b.get('decision') == dec)})")
+    ax.legend(loc="center", fontsize=8, frameon=False)
+    ax.set_xlim(-1.2, 1.2)
+    ax.set_ylim(-1.2, 1.2)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    out = rec.folder.path / "figures" / "survey.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, bbox_inches="tight")
+    plt.close(fig)
+    return Figure("figures/survey.png", f"the stage's {n} blades from the datum (00, top), coloured by decision", "survey")
+
+
+def _survey_blocks(results: RunResults | None, figures: Mapping[str, list[Figure]]) -> list[Block]:
+    """The survey's section: the disk and a row per damaged blade."""
+    blades = results.survey() if results is not None else None
+    if not blades:
+        return []
+    out: list[Block] = [("h2", "Survey")]
+    out += [("figure", f) for f in figures.get("survey", [])]
+    rows = [
+        [
+            str(b.get("blade")),
+            str(b.get("kind")),
+            f"{b['depth_mm']:.3f} ± {b['uncertainty_mm']:.3f}",
+            f"{b['length_mm']:.2f}",
+            f"{b['span_position']:.0%}",
+            str(b.get("decision") or "not classified"),
+        ]
+        for b in blades
+        if b.get("kind")
+    ]
+    clean = len(blades) - len(rows)
+    if rows:
+        out.append(("table", (["blade", "kind", "depth (mm)", "length (mm)", "span", "decision"], rows)))
+    out.append(("p", f"{clean} of {len(blades)} blades showed no defect where the cameras looked."))
+    return out
+
+
 # ----------------------------------------------------------------------------- the document
 Block = tuple[str, Any]
 
@@ -514,6 +578,7 @@ def _document(rec: RunRecord, figures: Mapping[str, list[Figure]]) -> list[Block
     if ev:
         blocks.append(("p", "The log (mission time, level, text):"))
         blocks.append(("code", "\n".join(ev)))
+    blocks += _survey_blocks(res, figures)
     if figures.get("repair"):
         blocks.append(("h2", "The defect and the blend"))
         blocks += [("figure", f) for f in figures["repair"]]
@@ -610,6 +675,8 @@ def write_report(path: str | Path) -> Path:
         figures["repair"] = _repair_figures(rec, rec.results)
         nav = _navigation_figure(rec, rec.results)
         figures["navigation"] = [nav] if nav is not None else []
+        sv = _survey_figure(rec, rec.results)
+        figures["survey"] = [sv] if sv is not None else []
     blocks = _document(rec, figures)
     rec.folder.report.write_text(_markdown(blocks), encoding="utf-8")
     rec.folder.report_html.write_text(_html(blocks, rec.folder.path), encoding="utf-8")
