@@ -62,7 +62,8 @@ class SimEnvironment:
         """Put the blades of rotor stage ``stage`` at ``angle_rad`` from where the world file
         builds them (about the engine's +X axis): the cameras, clearance and material follow."""
         a = float(angle_rad)
-        if self.rotor_rad.get(stage, 0.0) == a:
+        before = self.rotor_rad.get(stage, 0.0)
+        if before == a:
             return
         self.rotor_rad[stage] = a
         w = self.built_world
@@ -72,7 +73,8 @@ class SimEnvironment:
         self._clearance = Clearance(w, self.arm)
         for mat in self.materials.values():
             mat.world = w
-        self._renderer = None  # rebuilt on the next capture, with the blades where they now are
+        if self._renderer is not None:  # the blades' triangles turned with the rotor (not meshed again)
+            self._renderer.turn_row(w, stage, a - before)
 
     # ------------------------------------------------------------------ cameras
     def capture(self, camera_name: str, tcp_pose_base: np.ndarray, sim_time_s: float) -> CameraFrame:

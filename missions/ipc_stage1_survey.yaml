@@ -41,7 +41,8 @@ tree:
                 drift_limit_mm: 10.0
                 clearance_mm: 0.5
             - hold: {duration_s: 1.0}
-            - survey: {stage: ipc_r1, datum_index: 0, speed_deg_s: 30.0}
+            # capture_timeout_s: the wall time a capture may take (a busy machine: several seconds)
+            - survey: {stage: ipc_r1, datum_index: 0, speed_deg_s: 30.0, capture_timeout_s: 20.0}
             - classify:
                 serviceable_depth_mm: 0.25   # placeholder: the engine manual's figure goes here
                 serviceable_length_mm: 3.0   # placeholder

@@ -108,7 +108,8 @@ def test_blade_angles_count_from_the_datum(world) -> None:
 
 
 def test_the_cameras_and_clearance_follow_the_turned_blades(world, arm) -> None:
-    """After turning blade 01 to the arm the notch of blade 00 is gone from view; turning back
+    """After turning blade 01 to the arm the notch of blade 00 is gone from view (the scene's
+    triangles turned, the same image as a scene meshed with the blades there); turning back
     brings it again; the clearance's nearest blade code follows."""
     env = SimEnvironment(world, arm)
     pose = tcp_at_notch(world, 15.0)
@@ -118,10 +119,15 @@ def test_the_cameras_and_clearance_follow_the_turned_blades(world, arm) -> None:
         d = measure_defect(left, right, world=env.world, blade=blade)
         return d.depth_mm if d.found else 0.0
 
+    assert seen("ipc_r1/00") == pytest.approx(0.8, abs=0.05)  # the scene built with the rotor at 0
     tip = world.to_base(world.edge_frame("ipc_r1/00", 0.6, base=False)[:3, 3][None, :] - np.array([[2.0, 0.0, 0.0]]))
     assert env._clearance.surface_name(int(env._clearance.distances(tip)[1][0])) == "ipc_r1/00"
-    env.set_rotor("ipc_r1", angle_for_blade(world, "ipc_r1", 1))
+    env.set_rotor("ipc_r1", angle_for_blade(world, "ipc_r1", 1))  # the scene's blade triangles turned
     assert seen("ipc_r1/01") == 0.0
+    fresh = SimEnvironment(turned(world, "ipc_r1", angle_for_blade(world, "ipc_r1", 1)), arm)  # meshed where they now are
+    a = env.capture("left", pose, 2.0).pixels
+    b = fresh.capture("left", pose, 2.0).pixels
+    assert np.abs(np.frombuffer(a, np.uint8).astype(int) - np.frombuffer(b, np.uint8).astype(int)).mean() < 0.5
     assert env._clearance.surface_name(int(env._clearance.distances(tip)[1][0])) == "ipc_r1/01"
     env.set_rotor("ipc_r1", 0.0)
     assert seen("ipc_r1/00") == pytest.approx(0.8, abs=0.05)

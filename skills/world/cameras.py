@@ -252,6 +252,24 @@ class Renderer:
                 if name in self._selected:
                     self._scene = None
 
+    def turn_row(self, world: World, row_name: str, delta_rad: float) -> None:
+        """Turn the aerofoils of one row by ``delta_rad`` about the engine's +X axis (a turning
+        tool's rotor stage), ``world`` being the world with the row where it now is: their
+        triangles are rotated, not meshed again (a few ms, where a new renderer takes about a second)."""
+        c, s = math.cos(float(delta_rad)), math.sin(float(delta_rad))
+        prefix = f"{row_name}/"
+        for name, tri in self._tris.items():
+            if name.startswith(prefix):
+                y, z = tri[..., 1], tri[..., 2]
+                rot = tri.copy()
+                rot[..., 1] = y * c - z * s  # phi -> phi + delta, with y = -r sin(phi), z = r cos(phi)
+                rot[..., 2] = z * c + y * s
+                self._tris[name] = rot
+                self._boxes.pop(name, None)
+        self.world = world
+        self._selected = ()
+        self._scene = None
+
     def _select(self, eye: np.ndarray) -> None:
         """Put the surfaces within range of the eye in the scene (rebuilt when that set changes)."""
         if len(self._boxes) != len(self._names):
