@@ -190,6 +190,7 @@ class Executive:
         workers: int = 2,
         heartbeat_s: float | None = 0.1,
         say: Callable[[str], None] | None = None,
+        turning: Any = None,
     ) -> None:
         if not isinstance(link, PipelinedLinkLike):
             raise TypeError(
@@ -210,6 +211,7 @@ class Executive:
         self.recorder = recorder
         self.arm = arm
         self.world = world
+        self.turning = turning  # a TurningLinkLike (the turning tool) or None
         self.heartbeat_s = heartbeat_s
         self.executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="skill")
         self._recorder_failed = False
@@ -324,6 +326,7 @@ class Executive:
             "arm": self.arm,
             "world": self.world,
             "executor": self.executor,
+            "turning": self.turning,
         }
         for node in self.root.iterate():
             try:
