@@ -88,7 +88,10 @@ def test_the_pair_places_the_undamaged_edge_where_it_is(at_standoff: dict[str, A
     true_edge = world.to_base(world.blade_local_to_engine(d.blade, np.array([[0.0, 0.0, m.span_position * span]])))
     v_true = float(fr.to_edge(true_edge)[0, 1])  # the true edge along the chord, from the blend's origin
     assert abs(v_true) <= 0.005
-    assert m.edge_offset_mm > 0.03  # the silhouette of the round nose lies well inside the apex
+    # the pair does not see the apex: row by row it places the undamaged edge up to 0.06 mm off it
+    # (here 0.06 mm inside on one side of the notch and 0.01 mm outside on the other, where the
+    # meshed nose shows the cameras other facets; the measurement takes each row against its own)
+    assert np.max(np.abs(m.profile_silhouette_mm)) > 0.03
     assert abs(m.depth_mm - d.depth_mm) <= GOAL_MM
     assert abs(m.length_mm - d.width_mm) <= 0.03
 

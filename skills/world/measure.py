@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -46,6 +47,10 @@ __all__ = [
 ]
 
 
+#: where the pair places the undamaged edge's silhouette: span positions (mm from the hub) -> chordwise u (mm)
+Silhouette = Callable[[np.ndarray], np.ndarray]
+
+
 class MeasurementError(ValueError):
     """The images do not show a measurable leading edge (says why)."""
 
@@ -62,7 +67,11 @@ class Defect:
         found: False if no notch was seen (the other values are then 0).
         shape: the model that fitted best: ``u`` (elliptical notch), ``v`` (straight flanks) or
             ``arc`` (a circular blend).
-        edge_offset_mm: where the undamaged edge's silhouette was taken to lie (u_sil).
+        edge_offset_mm: where the undamaged edge's silhouette was taken to lie at the notch's
+            centre (u_sil): chordwise from the apex, row by row from the reference pair.
+        profile_silhouette_mm: per profile row, where the pair places the undamaged edge there
+            (the reference pair's silhouette, chordwise from the apex; one value for every row
+            with the section-plane replay).
         centre_base_mm: the notch's centre on the undamaged edge line, base frame.
         standoff_mm: distance from the left camera to the centre.
         rows: image rows that contributed.
@@ -99,6 +108,7 @@ class Defect:
     notch_threshold_mm: float = 0.0
     edge_noise_mm: float = 0.0
     edge_offset_mm: float = 0.0
+    profile_silhouette_mm: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     blade: str = ""
     span_length_mm: float = 0.0
     edge_point_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -537,7 +547,11 @@ def measure_defect(
     cam_e = world.engine_from_base @ pair.left_pose  # left camera in the engine frame
     pred = _predicted_edge(world, blade, cam_e, pair.K)
     edge = _edge_in_section(world, blade, pair, cam_e, pred, gamma)
-    prof = _edge_profile(edge, notch_threshold_mm, clean_margin_mm)
+    sil = _reference_silhouette(world, blade, pair, cam_e, pred, gamma) if reference else None
+    # with the reference, every row's edge is taken relative to where the pair places the
+    # undamaged edge in that row: the line fitted to what is left is the blade's registration
+    rel = edge if sil is None else _SectionEdge(edge.points, edge.u_mm - sil(edge.w_mm), edge.w_mm)
+    prof = _edge_profile(rel, notch_threshold_mm, clean_margin_mm)
     px_mm = pred.z_mid_mm / pair.K.fx
     if prof.in_notch.sum() < 3:
         return Defect(
@@ -556,15 +570,23 @@ def measure_defect(
             span_length_mm=row.span_mm,
         )
     wc0, L0, D0 = _longest_notch_run(prof, px_mm)
-    u_sil = _silhouette_u(world, blade, pair, cam_e, pred, gamma, wc0, float(np.median(edge.points[prof.on_line, 4])), reference)
-    fit = _fit_notch(prof, wc0, L0, D0, u_sil)
-    unc = _fit_uncertainty_mm(fit, px_mm, u_sil)
+    if sil is None:  # the section-plane replay: one offset for the whole edge, at the notch
+        u0 = _silhouette_u(world, blade, pair, cam_e, pred, gamma, wc0, float(np.median(edge.points[prof.on_line, 4])), False)
+        sil = _constant(u0)
+        line_has_sil = True
+    else:
+        line_has_sil = False
+    u_rows = sil(prof.w_mm)
+    fit = _fit_notch(prof, wc0, L0, D0, u_rows)
     D, wc, L = (float(v) for v in fit.result.x)
+    u_sil = float(sil(np.array([wc]))[0])
+    unc = _fit_uncertainty_mm(fit, px_mm, u_sil)
     eye = cam_e[:3, 3]
-    centre_e = world.blade_local_to_engine(blade, np.array([[prof.line[0] + prof.line[1] * wc, 0.0, wc]]))[0]
+    u_line = prof.line[0] + prof.line[1] * wc + (0.0 if line_has_sil else u_sil)  # the silhouette line at the centre
+    centre_e = world.blade_local_to_engine(blade, np.array([[u_line, 0.0, wc]]))[0]
     centre_b = world.to_base(centre_e.reshape(1, 3))[0]
     Efr = world.edge_frame(blade, wc / row.span_mm, base=True)
-    prof_raw = np.where(prof.setback_mm > prof.threshold_mm, prof.setback_mm + u_sil, prof.setback_mm)
+    prof_raw = np.where(prof.setback_mm > prof.threshold_mm, prof.setback_mm + u_rows, prof.setback_mm)
     return Defect(
         depth_mm=D,
         length_mm=abs(L),
@@ -582,6 +604,7 @@ def measure_defect(
         notch_threshold_mm=prof.threshold_mm,
         edge_noise_mm=prof.sigma_mm,
         edge_offset_mm=u_sil,
+        profile_silhouette_mm=u_rows,
         blade=blade,
         span_length_mm=row.span_mm,
         edge_point_mm=(float(centre_b[0]), float(centre_b[1]), float(centre_b[2])),
@@ -818,6 +841,44 @@ def _silhouette_u(
     )
 
 
+def _constant(value: float) -> Silhouette:
+    """A silhouette offset that is the same in every row (the section-plane replay's)."""
+
+    def f(w: np.ndarray) -> np.ndarray:
+        return np.full(np.shape(w), float(value))
+
+    return f
+
+
+def _reference_silhouette(
+    world: World, blade: str, pair: _StereoInput, cam_e: np.ndarray, pred: _EdgePrediction, gamma: float
+) -> Silhouette | None:
+    """Where the pair places the undamaged edge in each row: ``w mm -> u mm`` from the nominal
+    blade imaged from the same two poses (:func:`reference_edge_u`), or None (no reference for
+    these intrinsics, too few rows).
+
+    Row by row, not a line: the silhouette's offset from the apex changes along the span with the
+    viewing angle and with the meshed nose's facets (0.07 mm between two neighbouring stretches of
+    the shipped blade at the demo's stand-off), and a line fitted to the real edge's undamaged rows
+    (the notch left out) and one fitted to every row of the reference average that differently:
+    the edge line came out 0.0055 mm off where its rows, each taken against its own reference, agree
+    within 0.0005 mm."""
+    K, B = pair.K, pair.baseline_mm
+    cam_r_e = None if pair.right_pose is None else world.engine_from_base @ pair.right_pose
+    disparity = K.fx * B / max(pred.z_mid_mm, 1.0)
+    ref = reference_edge_u(world, blade, cam_e, K, B, pred.x_px, pred.side, disparity, gamma, cam_right_engine=cam_r_e)
+    if ref is None:
+        return None
+    w_r, u_r = ref
+    o = np.argsort(w_r)
+    w_s, u_s = np.asarray(w_r)[o], np.asarray(u_r)[o]
+
+    def f(w: np.ndarray) -> np.ndarray:
+        return np.interp(np.asarray(w, dtype=float), w_s, u_s)
+
+    return f
+
+
 @dataclass(frozen=True, eq=False)
 class _NotchFit:
     """The notch model that fitted best: its shape, the least-squares result (depth, centre w,
@@ -829,20 +890,23 @@ class _NotchFit:
     n_rows: int
 
 
-def _fit_notch(prof: _EdgeProfile, wc0: float, L0: float, D0: float, u_sil: float) -> _NotchFit:
+def _fit_notch(prof: _EdgeProfile, wc0: float, L0: float, D0: float, u_sil_rows: np.ndarray) -> _NotchFit:
     """Fit each notch model (``u``, ``v``, ``arc``) to the set-back within 1.5 lengths of the
-    run's centre; the better of ``u`` and ``v``, or ``arc`` where it fits clearly better."""
+    run's centre (the set-back seen in a row is the depth less that row's silhouette offset,
+    ``u_sil_rows`` per row of ``prof.w_mm``); the better of ``u`` and ``v``, or ``arc`` where it
+    fits clearly better."""
     sel = (prof.w_mm > wc0 - 1.5 * L0) & (prof.w_mm < wc0 + 1.5 * L0)
-    ws, ds = prof.w_mm[sel], prof.setback_mm[sel]
+    ws, ds, us = prof.w_mm[sel], prof.setback_mm[sel], np.asarray(u_sil_rows, dtype=float)[sel]
+    u_c = float(np.interp(wc0, ws, us)) if len(ws) else 0.0
     fits = []
     for shape in ("u", "v", "arc"):
 
         def model(p: np.ndarray, ws: np.ndarray = ws, shape: str = shape) -> np.ndarray:
-            return np.maximum(p[0] * _shape_f(shape, (ws - p[1]) / (0.5 * p[2]), p[0] / max(abs(p[2]), 1e-6)) - u_sil, 0.0)
+            return np.maximum(p[0] * _shape_f(shape, (ws - p[1]) / (0.5 * p[2]), p[0] / max(abs(p[2]), 1e-6)) - us, 0.0)
 
         r = least_squares(
             lambda p, model=model: model(p) - ds,
-            x0=[D0 + u_sil, wc0, L0 * 1.05],
+            x0=[D0 + u_c, wc0, L0 * 1.05],
             x_scale=[0.1, 0.1, 0.1],
             method="trf",
             loss="soft_l1",
