@@ -582,6 +582,25 @@ class PackLink:
             raise LinkError(f"capture {camera}: frame schema {frame.schema} is not {P.SCHEMA}")
         return frame
 
+    def true_profile(self, blade: str, timeout_s: float = 5.0) -> P.BladeProfile:
+        """Simulator only: the blade's true leading-edge profile (``pack/truth/profile``), for the
+        executive's truth figures; a real pack does not serve the key (LinkError). Never given to
+        a skill: the skills' link Protocol has no such method."""
+        raw = self._query(
+            self.keys.truth_profile,
+            P.encode(P.ProfileRequest(schema=P.SCHEMA, seq=self._next_seq(), blade=blade)),
+            timeout_s,
+            f"true profile of {blade}",
+        )
+        try:
+            return P.decode_blade_profile(raw)
+        except P.ProtocolError as exc:
+            try:
+                ack = P.decode_ack(raw)
+            except P.ProtocolError:
+                raise LinkError(f"true profile of {blade}: {exc}") from None
+            raise LinkError(f"true profile of {blade} refused: {ack.error}") from None
+
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:
         """Undeclare everything and close the session (if this link opened it). Idempotent."""

@@ -53,6 +53,7 @@ from executive.journal import Journal
 from executive.operator_queue import MAX_NUDGE_RAD, OperatorQueue, OperatorRequest, nudge_problem
 from executive.safety import SafetyMonitor
 from executive.schema import EXEC_PROVIDED_KEYS, NUDGE_KEY
+from executive.truth import TruthReport
 from skills.behaviours.base import Skill
 from skills.pack import protocol as P
 from skills.pack.heap import HeapTrimmer
@@ -218,6 +219,8 @@ class Executive:
             self._pipe.on_command = self._journal_command
             if clock.lockstep:
                 self._pipe.batch_setpoints = True  # one round trip per tick (see the module docstring)
+        # the simulator's truth beside the executive's own figures (empty on a real pack)
+        self.truth = TruthReport(root, world, getattr(link, "true_profile", None), lambda **kw: self._rec("log_metrics", **kw))
         self._bb = py_trees.blackboard.Client(name="executive")
         for k, v in {**EXEC_PROVIDED_KEYS, **(blackboard or {})}.items():
             self._bb.register_key(key=k, access=py_trees.common.Access.WRITE)
@@ -513,8 +516,9 @@ class Executive:
         return tel
 
     def _take_truth(self) -> P.Truth | None:
-        """The simulator's newest truth frame, when there is a recorder to give it to."""
-        return self.link.take_new_truth() if self.recorder is not None else None
+        """The simulator's newest truth frame (for the recorder and the truth figures; a real pack sends none)."""
+        take = getattr(self.link, "take_new_truth", None)  # (test fakes of a pack may have none)
+        return take() if take is not None else None
 
     def _begin_advance(self, pipe: PipelinedLinkLike) -> tuple[P.Telemetry | None, P.Truth | None]:
         """Lockstep pipelining: take the telemetry and truth this tick is recorded with, then send
@@ -593,6 +597,9 @@ class Executive:
         self._record_metrics(tel)
         if truth is not None:
             self._rec("log_truth", truth)
+        if truth is not None or self.truth.frames:
+            latest = self.link.latest() if tel is None else tel
+            self.truth.observe(truth, float(latest.drum_feed_mm) if latest is not None else None)
         self.journal.flush()
 
     def _journal_transitions(self, nodes: dict[str, str]) -> bool:
@@ -665,6 +672,10 @@ class Executive:
         self.state = outcome
         self.reason = reason
         results = self.bb_diff.results()
+        truth = self.truth.results()
+        if truth:  # simulator only, labelled as truth: beside the executive's own figures
+            results.update({k: summarise(v, 400) for k, v in truth.items()})
+            self.journal.write("truth", **{k: dict(v) for k, v in truth.items()}, notes=list(self.truth.notes))
         self.result = RunResult(outcome, reason, self.tick_count, self.clock.now(), results, tree_text)
         self.events.event("info" if outcome == "succeeded" else "error", f"mission {outcome}" + (f": {reason}" if reason else ""))
         pending = self.bb_diff.take_pending()

@@ -4,7 +4,8 @@ Threads: Zenoh calls the queryable callbacks on its own threads; they only put t
 an inbox (never any work: callbacks of one entity run one at a time, and the GIL is shared).
 The main thread owns the :class:`~hw_sim.sim.PackSim` and does everything else: it decodes
 and carries out commands, steps the physics and publishes. Camera captures, which render
-images, run on a worker thread of their own so that they never delay a command.
+images, and the simulator-only profile queries (``pack/truth/profile``) run on a worker thread
+of their own so that they never delay a command.
 
 Memory: the main loop gives the C heap's free memory back to the system every 5 s of wall
 time (:class:`skills.pack.heap.HeapTrimmer`): freed memory that glibc would otherwise keep (49 MB
@@ -119,7 +120,10 @@ class PackNode:
         return cb
 
     def _on_camera(self, query: zenoh.Query) -> None:
-        self.camera_inbox.put(query)
+        self.camera_inbox.put(("capture", query))
+
+    def _on_profile(self, query: zenoh.Query) -> None:
+        self.camera_inbox.put(("profile", query))
 
     def run(self) -> int:
         """Open the session, serve until :meth:`stop`, close everything. Returns an exit code."""
@@ -143,6 +147,8 @@ class PackNode:
             if self.sim.fault_injection:
                 qables.append(session.declare_queryable(k.fault, self._on_query("fault"), complete=True))
             qables.append(session.declare_queryable(f"{k.camera_prefix}/*/capture", self._on_camera, complete=True))
+            # simulator only: the blades' true leading edges, for the executive's truth figures
+            qables.append(session.declare_queryable(k.truth_profile, self._on_profile, complete=True))
             self._entities = qables
             cam_thread = threading.Thread(target=self._camera_worker, name="camera", daemon=True)
             cam_thread.start()
@@ -265,17 +271,32 @@ class PackNode:
             except Exception as exc:
                 log.warning("camera scene could not be built: %s", exc)
         while True:
-            q = self.camera_inbox.get()
-            if q is None or self._stop.is_set():
-                if q is not None:
-                    q.drop()
+            item = self.camera_inbox.get()
+            if item is None or self._stop.is_set():
+                if item is not None:
+                    item[1].drop()
                 return
+            kind, q = item
             try:
-                self._capture(q)
-            except Exception as exc:  # keep serving whatever one capture did
-                log.warning("capture failed: %s", exc)
+                if kind == "profile":
+                    self._profile(q)
+                else:
+                    self._capture(q)
+            except Exception as exc:  # keep serving whatever one query did
+                log.warning("%s failed: %s", kind, exc)
             finally:
                 q.drop()
+
+    def _profile(self, q: Any) -> None:
+        """Reply to a simulator-only profile query (``docs/protocol.md``: truth/profile)."""
+        payload = q.payload
+        data = payload.to_bytes() if payload is not None else b""
+        try:
+            reply = self.sim.blade_profile(data)
+        except P.ProtocolError as exc:
+            q.reply_err(self._err(f"profile: {exc}"), encoding=_JSON)
+            return
+        q.reply(q.key_expr, reply, encoding=_MSGPACK)
 
     def _capture(self, q: Any) -> None:
         key = str(q.key_expr)
@@ -306,5 +327,5 @@ class PackNode:
         q.reply(q.key_expr, P.encode_msgpack(frame), encoding=_MSGPACK)
 
     def _err(self, why: str) -> bytes:
-        log.warning("camera: %s", why)
+        log.warning("%s", why)
         return P.encode(P.Ack(schema=P.SCHEMA, seq=-1, ok=False, error=why, sim_time_s=self.sim.sim_time_s, state=self.sim.state))

@@ -200,6 +200,30 @@ class PackSim:
             contacts=list(self.contacts),
         )
 
+    def blade_profile(self, payload: bytes) -> bytes:
+        """Answer a simulator-only ``ProfileRequest`` (JSON) with the blade's true leading-edge
+        profile (msgpack ``BladeProfile``): what the simulated material holds now.
+
+        Raises:
+            ProtocolError: a request that does not decode, a pack without a world, an unknown blade.
+        """
+        req = P.decode_profile_request(payload)
+        if self.env is None:
+            raise P.ProtocolError("no blade profiles: this pack was started without --world")
+        try:
+            with self.env_lock:
+                w, d = self.env.profile(req.blade)
+        except (KeyError, ValueError) as exc:
+            raise P.ProtocolError(f"no blade {req.blade!r} in the pack's world ({exc})") from None
+        prof = P.BladeProfile(
+            schema=P.SCHEMA,
+            blade=req.blade,
+            sim_time_s=self.sim_time_s,
+            w_mm=np.asarray(w, dtype=float).tolist(),
+            depth_mm=np.asarray(d, dtype=float).tolist(),
+        )
+        return _msgpack.encode(prof)
+
     def _publish_telemetry(self) -> None:
         t = self.t_ns
         if t < self.drop_until:

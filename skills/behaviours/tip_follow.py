@@ -14,6 +14,7 @@ from skills.behaviours.motion import Report, SteppedMotionSkill, StepResult, as_
 from skills.behaviours.registry import Param, register
 from skills.models.arm import Arm
 from skills.models.drum import exit_transform
+from skills.models.insertion import tcp_pose_base
 
 if TYPE_CHECKING:
     from skills.solvers.tip_follower import FollowStep, TipFollower
@@ -113,6 +114,13 @@ class TipFollow(SteppedMotionSkill):
         self.bb.register_key(key="navigation", access=py_trees.common.Access.WRITE)
         self.bb.register_key(key=HEADING_KEY, access=py_trees.common.Access.READ)
         self.tension_fraction = float(self.params["tension_fraction"])
+        #: the path being followed (points from the guide exit, base frame; None in heading mode)
+        self.path_mm: np.ndarray | None = None
+        #: ``following`` the path, then ``correcting`` the arrival with the cameras, then ``done``
+        self.phase = "following"
+        #: where the model put the tip's last step: its feed (mm) and its TCP (base frame, mm)
+        self.arrival_feed_mm: float | None = None
+        self.arrival_tcp_mm: np.ndarray | None = None
 
     def setup(self, **kwargs: Any) -> None:
         """Take the links and build the solver once (its compiled problem is cached), off the ticks."""
@@ -174,9 +182,13 @@ class TipFollow(SteppedMotionSkill):
         self._feed0 = feed0_mm
         self._guard = clearance_guard(self.world, self.arm)
         self._stats = {"steps": 0, "feed_mm": feed0_mm, "max_drift_mm": 0.0, "max_tip_error_mm": 0.0, "min_clearance_mm": math.inf}
+        self.phase = "following"
+        self.path_mm, self.arrival_feed_mm, self.arrival_tcp_mm = None, None, None
+        self._last_step: tuple[float, np.ndarray] = (feed0_mm, q0)
         pts, why = self._path_points(q0, feed0_mm)
         if why:
             return why
+        self.path_mm = None if pts is None else np.asarray(pts, dtype=float)
         self._follower = make_follower(self.arm, self.params)
         length = float(self.params["length_mm"])
         if pts is not None:
@@ -196,8 +208,14 @@ class TipFollow(SteppedMotionSkill):
     def produce(self) -> StepResult | None:
         fs = self._follower.next()
         if fs is None:
+            feed, q = self._last_step
+            self.arrival_feed_mm = feed
+            self.arrival_tcp_mm = tcp_pose_base(self.arm, q, feed)[:3, 3].copy()
             return None
-        return self.check_follow_step(fs)
+        res = self.check_follow_step(fs)
+        if not res.reason:
+            self._last_step = (res.feed_mm, res.q)
+        return res
 
     def check_follow_step(self, fs: FollowStep) -> StepResult:
         """The guards on one FollowStep (drift, tip error, clearance) -> a StepResult."""

@@ -9,6 +9,8 @@ Key expressions (``<id>`` is the robot id, e.g. ``r1``)::
                                            heartbeat, advance (lockstep clock only), state
     onwing/@v1/<id>/pack/telemetry         publication, msgpack Telemetry, fixed rate
     onwing/@v1/<id>/pack/truth             publication, msgpack Truth (simulator only)
+    onwing/@v1/<id>/pack/truth/profile     queryable, JSON ProfileRequest -> msgpack BladeProfile
+                                           (simulator only: a blade's true leading edge)
     onwing/@v1/<id>/pack/camera/<name>/capture   queryable -> msgpack CameraFrame
     onwing/@v1/<id>/pack/fault             queryable, fault injection (tests only, off by default)
     onwing/@v1/<id>/alive/pack             liveliness token of the pack
@@ -47,6 +49,8 @@ __all__ = [
     "Ack",
     "Telemetry",
     "Truth",
+    "ProfileRequest",
+    "BladeProfile",
     "CameraRequest",
     "CameraFrame",
     "TrackerSample",
@@ -59,6 +63,8 @@ __all__ = [
     "decode_telemetry",
     "decode_truth",
     "decode_camera_frame",
+    "decode_profile_request",
+    "decode_blade_profile",
     "encode_msgpack",
     "check_finite",
     "check_telemetry",
@@ -94,6 +100,7 @@ class Keys:
         self.pack_cmd_prefix = f"{root}/pack/cmd"
         self.telemetry = f"{root}/pack/telemetry"
         self.truth = f"{root}/pack/truth"
+        self.truth_profile = f"{root}/pack/truth/profile"  # simulator only
         self.camera_prefix = f"{root}/pack/camera"
         self.fault = f"{root}/pack/fault"
         self.alive_pack = f"{root}/alive/pack"
@@ -245,6 +252,28 @@ class Truth(msgspec.Struct, forbid_unknown_fields=True):
     contacts: list[str] = msgspec.field(default_factory=list)  # "section N: surface" (world only)
 
 
+class ProfileRequest(msgspec.Struct, forbid_unknown_fields=True):
+    """Simulator only: ask for a blade's true leading-edge profile (JSON payload of a query to
+    ``pack/truth/profile``). ``blade`` is ``<row>/<index>`` of the pack's world."""
+
+    schema: int
+    blade: str
+    seq: int = 0
+
+
+class BladeProfile(msgspec.Struct, forbid_unknown_fields=True):
+    """Simulation ground truth (a real pack cannot answer it): the true cut-back depth of a
+    blade's leading edge into the chord (``depth_mm``, mm) at span stations (``w_mm``, mm from
+    the hub), as the simulated material holds it at ``sim_time_s``: the notch as built and every
+    cut since. For the executive's truth reporting, never for a skill."""
+
+    schema: int
+    blade: str
+    sim_time_s: float
+    w_mm: list[float]
+    depth_mm: list[float]
+
+
 class CameraRequest(msgspec.Struct, forbid_unknown_fields=True):
     """Capture request (JSON payload of the capture query; may be empty)."""
 
@@ -313,6 +342,8 @@ _ack_decoder = msgspec.json.Decoder(Ack)
 _tel_decoder = msgspec.msgpack.Decoder(Telemetry)
 _truth_decoder = msgspec.msgpack.Decoder(Truth)
 _cam_decoder = msgspec.msgpack.Decoder(CameraFrame)
+_profile_request_decoder = msgspec.json.Decoder(ProfileRequest)
+_profile_decoder = msgspec.msgpack.Decoder(BladeProfile)
 _json_encoder = msgspec.json.Encoder()
 _msgpack_encoder = msgspec.msgpack.Encoder()
 
@@ -456,3 +487,35 @@ def decode_camera_frame(payload: bytes) -> CameraFrame:
     if len(f.pixels) != f.width * f.height or len(f.pose) != 16:
         raise ProtocolError(f"camera frame of {f.width}x{f.height} has {len(f.pixels)} pixel bytes and {len(f.pose)} pose values")
     return f
+
+
+def decode_profile_request(payload: bytes) -> ProfileRequest:
+    """Decode a simulator-only profile request (raises ProtocolError: not JSON, unknown or
+    missing fields, another schema, no blade named, oversized)."""
+    if len(payload) > MAX_FRAME_BYTES:
+        raise ProtocolError(f"frame of {len(payload)} bytes exceeds {MAX_FRAME_BYTES}")
+    try:
+        req = _profile_request_decoder.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise ProtocolError(f"invalid profile request: {exc}") from None
+    if req.schema != SCHEMA:
+        raise ProtocolError(f"profile request schema {req.schema} is not {SCHEMA}")
+    if not req.blade:
+        raise ProtocolError("profile request: name the blade (<row>/<index>)")
+    return req
+
+
+def decode_blade_profile(payload: bytes) -> BladeProfile:
+    """Decode a simulator-only BladeProfile (raises ProtocolError: another schema, arrays of
+    different lengths or non-finite values)."""
+    try:
+        p = _profile_decoder.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise ProtocolError(f"invalid blade profile: {exc}") from None
+    if p.schema != SCHEMA:
+        raise ProtocolError(f"blade profile schema {p.schema} is not {SCHEMA}")
+    if len(p.w_mm) != len(p.depth_mm):
+        raise ProtocolError(f"blade profile: {len(p.w_mm)} stations but {len(p.depth_mm)} depths")
+    check_finite("w_mm", p.w_mm)
+    check_finite("depth_mm", p.depth_mm)
+    return p

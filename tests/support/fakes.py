@@ -373,3 +373,129 @@ class SimFakeLink(FakeLink):
         super().advance(dt_s)
         if self.spindle_rpm > 100.0:
             self.env.step(self.tcp_pose(), self.spindle_rpm, dt_s)
+
+
+class PackSimLink:
+    """The simulated pack (``hw_sim.sim.PackSim``) in-process, behind the skills' link Protocols.
+
+    Unlike :class:`SimFakeLink`, the arm is the pack's own: the robot file's perfect arm
+    (``as_built=None``) or an as-built one (``hw_sim.as_built``) with its physics, its drum
+    backlash, its encoders; commands and telemetry go through the protocol's encoding and the
+    pack's state machine exactly as over Zenoh, only without the transport. Lockstep only:
+    :meth:`advance` (with a :class:`LockstepExecutor` in ``executor``, the skills' work
+    submitted so far finishes first). The truth frames and the simulator-only profile query
+    are served as ``executive.packlink.PackLink`` serves them.
+
+    Args:
+        arm: the robot file's arm (what the controller knows).
+        world: the mock-up (cameras, material removal).
+        as_built: the arm as built (None: the robot file's perfect arm).
+        feed0_mm: the drum's feed at the start (the arm rests straight out of the exit).
+        telemetry_hz: telemetry frames per second of simulated time (one per tick is enough).
+    """
+
+    def __init__(self, arm: Any, world: Any, as_built: Any = None, *, feed0_mm: float = 0.0, telemetry_hz: float = 25.0) -> None:
+        import msgspec
+
+        from hw_sim.environment import SimEnvironment
+        from hw_sim.sim import PackSim
+        from skills.pack import protocol as P
+
+        self._P = P
+        self.robot_id = "r1"
+        self.arm = arm
+        self.env = SimEnvironment(world, arm, noise_dn=1.0)
+        self._tel: Telemetry | None = None
+        self._truth: Any = None
+        self._truth_new = False
+        self._tel_dec = msgspec.msgpack.Decoder(Telemetry)
+        self._truth_dec = msgspec.msgpack.Decoder(P.Truth)
+        self.sim = PackSim(
+            arm, lockstep=True, env=self.env, as_built=as_built, feed0_mm=feed0_mm, telemetry_hz=telemetry_hz, publish=self._publish
+        )
+        self.seq = 0
+        self.commands: list[str] = []
+        self.executor: LockstepExecutor | None = None
+        self._t_beat = -1.0
+        self._tel = self._ack("state", P.StateQuery(schema=SCHEMA, seq=self._next())).telemetry
+
+    def _publish(self, kind: str, payload: bytes) -> None:
+        if kind == "telemetry":
+            self._tel = self._tel_dec.decode(payload)
+        elif kind == "truth":
+            self._truth = self._truth_dec.decode(payload)
+            self._truth_new = True
+
+    def _next(self) -> int:
+        self.seq += 1
+        return self.seq
+
+    def _ack(self, name: str, msg: Any) -> Ack:
+        return self._P.decode_ack(self.sim.handle(name, self._P.encode(msg)))
+
+    @property
+    def t(self) -> float:
+        """The pack's clock, s."""
+        return self.sim.sim_time_s
+
+    @property
+    def feed(self) -> float:
+        """The drum's measured feed, mm."""
+        return float(self._tel.drum_feed_mm) if self._tel is not None else 0.0
+
+    @property
+    def spindle_on(self) -> bool:
+        """Whether the spindle is commanded on."""
+        return bool(self.sim.spindle.on)
+
+    # ------------------------------------------------------------- PackLinkLike
+    def latest(self) -> Telemetry | None:
+        return self._tel
+
+    def alive(self) -> bool:
+        return True
+
+    def setpoint(self, spools_mm: Sequence[float], drum_feed_mm: float) -> Ack:
+        P = self._P
+        return self._ack(
+            "setpoint", P.Setpoint(schema=SCHEMA, seq=self._next(), spools_mm=list(map(float, spools_mm)), drum_feed_mm=float(drum_feed_mm))
+        )
+
+    def spindle(self, on: bool, rpm: float = 0.0) -> Ack:
+        self.commands.append(f"spindle {on} {rpm:g}")
+        return self._ack("spindle", self._P.Spindle(schema=SCHEMA, seq=self._next(), on=bool(on), rpm=float(rpm)))
+
+    def hold(self) -> Ack:
+        self.commands.append("hold")
+        return self._ack("hold", self._P.Hold(schema=SCHEMA, seq=self._next()))
+
+    def capture(self, camera: str, timeout_s: float = 5.0) -> CameraFrame:
+        self.commands.append(f"capture {camera}")
+        with self.sim.env_lock:
+            try:
+                return self.env.capture(camera, self.sim.shape.tcp_pose, self.sim.sim_time_s)
+            except KeyError as exc:
+                raise LinkError(f"capture from camera {camera!r} failed: {exc}") from None
+
+    # ------------------------------------------------------------- TickLinkLike
+    def advance(self, dt_s: float) -> Ack:
+        if self.executor is not None:
+            self.executor.drain()
+        ack = self._ack("advance", self._P.Advance(schema=SCHEMA, seq=self._next(), dt_s=float(dt_s), heartbeat=True))
+        if ack.telemetry is not None:
+            self._tel = ack.telemetry
+        return ack
+
+    def maybe_heartbeat(self, period_s: float = 0.1) -> Ack | None:
+        return None  # every advance carries a heartbeat
+
+    def take_new_truth(self) -> Any:
+        if not self._truth_new:
+            return None
+        self._truth_new = False
+        return self._truth
+
+    def true_profile(self, blade: str, timeout_s: float = 5.0) -> Any:
+        """The simulator-only query of a blade's true leading-edge profile (``protocol.BladeProfile``)."""
+        P = self._P
+        return P.decode_blade_profile(self.sim.blade_profile(P.encode(P.ProfileRequest(schema=SCHEMA, seq=self._next(), blade=blade))))
