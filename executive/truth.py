@@ -30,6 +30,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
+from executive.run_results import ResultLine
 from skills.behaviours.blend import Blend
 from skills.behaviours.motion import Report
 from skills.behaviours.tip_follow import TipFollow
@@ -40,7 +41,7 @@ from skills.pack.link import LinkError
 from skills.solvers.tip_follower import drift_mm
 from skills.world.model import World
 
-__all__ = ["TruthReport", "true_drift_mm", "TRUTH_DRIFT_EVERY"]
+__all__ = ["TruthReport", "true_drift_mm", "truth_result_lines", "TRUTH_DRIFT_EVERY"]
 
 #: the true drift (a search over the whole path so far) is computed every this many truth frames
 TRUTH_DRIFT_EVERY = 5
@@ -251,3 +252,31 @@ def blend_truth(world: World, blade: str, blend_result: dict[str, Any], profile:
             "source": "simulator truth",
         }
     )
+
+
+def _mm(fields: dict[str, Any], key: str) -> str:
+    v = fields.get(key)
+    return "n/a" if not isinstance(v, int | float) else f"{float(v):.3f} mm"
+
+
+def truth_result_lines(truth: dict[str, Report]) -> list[ResultLine]:
+    """The truth entries (:meth:`TruthReport.results`) as lines of the run's results, in words,
+    labelled as the simulator's truth (``onwing run`` lists them after the skills' own)."""
+    out: list[ResultLine] = []
+    nav = truth.get("truth_navigation")
+    if nav is not None:
+        f = {k: v for k, v in dict(nav).items()}
+        text = (
+            f"simulator truth: max drift {_mm(f, 'max_drift_mm')}, tip {_mm(f, 'tip_error_mm')} from its target at the end "
+            f"({_mm(f, 'tip_error_arrival_mm')} on arrival), TCP {_mm(f, 'tcp_error_mm')} from where the model put it"
+        )
+        out.append(ResultLine("truth_navigation", "true nav", text, "", "simulator", f))
+    blend = truth.get("truth_blend")
+    if blend is not None:
+        f = {k: v for k, v in dict(blend).items()}
+        text = (
+            f"simulator truth: the true edge {_mm(f, 'error_mm')} from the plan at worst ({_mm(f, 'mean_error_mm')} on average), "
+            f"{_mm(f, 'depth_mm')} deep at the centre (plan {_mm(f, 'planned_depth_mm')})"
+        )
+        out.append(ResultLine("truth_blend", "true blend", text, "", "simulator", f))
+    return out

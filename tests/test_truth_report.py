@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 
 from executive.packlink import PackLink
-from executive.truth import blend_truth, true_drift_mm
+from executive.run_results import RunResults
+from executive.truth import blend_truth, true_drift_mm, truth_result_lines
+from skills.behaviours.motion import Report
 from skills.models import blendplan as bp
 from skills.pack import protocol as P
 from skills.pack.link import LinkError
@@ -143,6 +145,21 @@ def test_a_run_on_a_simulated_as_built_arm_reports_the_true_navigation(arm: Any,
     assert float(figures["max_tip_error_mm"]) > 0.05
     nav = res.results["navigation"]
     assert "max_drift_mm" in nav and "truth" not in nav
+
+
+def test_the_truth_reaches_the_run_results_in_words_and_as_data() -> None:
+    """``onwing run`` lists the truth entries after the skills' results: labelled as the
+    simulator's truth, their figures in the words and the JSON (a results record reads them back)."""
+    nav = Report({"max_drift_mm": 7.25, "max_tip_error_mm": 7.5, "tip_error_arrival_mm": 3.6, "tip_error_mm": 0.41, "tcp_error_mm": 0.05})
+    blend = Report({"error_mm": 0.0123, "mean_error_mm": 0.004, "depth_mm": 0.9, "planned_depth_mm": 0.9, "blade": "ipc_r1/00"})
+    lines = truth_result_lines({"truth_navigation": nav, "truth_blend": blend})
+    assert [r.key for r in lines] == ["truth_navigation", "truth_blend"]
+    assert all(r.text.startswith("simulator truth:") for r in lines)
+    assert "max drift 7.250 mm" in lines[0].text and "tip 0.410 mm" in lines[0].text and "3.600 mm on arrival" in lines[0].text
+    assert "0.012 mm from the plan" in lines[1].text
+    back = RunResults.from_json(RunResults(lines).as_json())
+    assert back.results[1].fields["error_mm"] == pytest.approx(0.0123)
+    assert truth_result_lines({}) == []
 
 
 # ----------------------------------------------------------------------------- the skills

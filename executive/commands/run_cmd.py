@@ -340,6 +340,7 @@ def _tick(
     from executive.run_results import collect_results
     from executive.runner import Executive
     from executive.safety import SafetyLimits, SafetyMonitor
+    from executive.truth import truth_result_lines
 
     tick_hz = args.tick_hz or mission.tick_hz
     clock = MissionClock(args.clock, tick_hz, source=link.pack_time_s)
@@ -417,6 +418,7 @@ def _tick(
     if progress is not None:
         progress.stop()
     results = collect_results(root, py_trees.blackboard.Blackboard.storage, result.results)
+    results.results.extend(truth_result_lines(ex.truth.results()))  # simulator only, labelled as truth
     journal.write("results", **results.as_json())
     return result.exit_code, _Done(mission, robot_id, result, wall, folder, ex.recorder is not None, results, reach)
 
