@@ -20,7 +20,7 @@ from skills.world.cameras import camera_poses
 from skills.world.measure import Defect, measure_defect
 from skills.world.model import World
 
-__all__ = ["Inspect", "DEFECT_FIELDS", "capture_pair", "defect_record", "measure"]
+__all__ = ["Inspect", "DEFECT_FIELDS", "capture_pair", "defect_record", "measure", "to_model_frame"]
 
 
 def capture_pair(link: PackLinkLike, left: str, right: str, timeout_s: float) -> tuple[CameraFrame, CameraFrame]:
@@ -198,7 +198,7 @@ class Inspect(Skill):
         if self.bb.exists(FEED_KEY) and self.bb.get(FEED_KEY) is not None:
             rec["feed_mm"] = float(self.bb.get(FEED_KEY))  # where the cameras were: verify_blend comes back here
             if self.bb.exists(Q_KEY) and self.bb.get(Q_KEY) is not None and self.arm is not None:
-                _to_model_frame(rec, self.arm, np.asarray(self.bb.get(Q_KEY), dtype=float), rec["feed_mm"], left)
+                to_model_frame(rec, self.arm, np.asarray(self.bb.get(Q_KEY), dtype=float), rec["feed_mm"], left)
         self.bb.set(str(p["defect_key"]), Report(rec))
         self.bb.set("defect_found", True)
         msg = f"defect: depth {rec['depth_mm']:.3f} mm, length {rec['length_mm']:.3f} mm at span {rec['span_position']:.3f}, +-{unc:.3f} mm"
@@ -212,7 +212,7 @@ class Inspect(Skill):
             self._future = None
 
 
-def _to_model_frame(rec: dict[str, Any], arm: Arm, q: np.ndarray, feed_mm: float, left: CameraFrame) -> None:
+def to_model_frame(rec: dict[str, Any], arm: Arm, q: np.ndarray, feed_mm: float, left: CameraFrame) -> None:
     """Re-express the measured edge relative to where the arm's model puts the camera.
 
     The measurement is made in the camera's frame and reported in the base frame through the

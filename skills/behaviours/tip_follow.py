@@ -4,17 +4,24 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import py_trees
 
-from skills.behaviours.motion import Report, SteppedMotionSkill, StepResult, as_q, clearance_guard
+from skills.behaviours.inspect import capture_pair, measure
+from skills.behaviours.motion import RECORD_KEY, Report, SteppedMotionSkill, StepResult, as_q, clearance_guard
 from skills.behaviours.registry import Limit, Param, Result, register
 from skills.models.arm import Arm
 from skills.models.drum import exit_transform
-from skills.models.insertion import tcp_pose_base
+from skills.models.insertion import base_to_fk, tcp_pose_base
+from skills.pack.link import LinkError
+from skills.pack.protocol import CameraFrame
+from skills.world.cameras import camera_poses
+from skills.world.measure import Defect, MeasurementError
+from skills.world.model import World
 
 if TYPE_CHECKING:
     from skills.solvers.tip_follower import FollowStep, TipFollower
@@ -25,7 +32,16 @@ __all__ = ["TipFollow", "HEADING_KEY", "NAVIGATION_FIELDS", "make_follower"]
 HEADING_KEY = "endoscope_heading"
 
 #: the fields of the ``navigation`` entry tip_follow and endoscope write (their step statistics)
-NAVIGATION_FIELDS = ("steps", "feed_mm", "max_drift_mm", "max_tip_error_mm", "min_clearance_mm")
+NAVIGATION_FIELDS = (
+    "steps",
+    "feed_mm",
+    "max_drift_mm",
+    "max_tip_error_mm",
+    "min_clearance_mm",
+    "arrival_error_mm",
+    "arrival_corrected_mm",
+    "arrival_corrections",
+)
 
 
 #: the guards every navigating skill takes (tip_follow, endoscope), with their units and ranges
@@ -92,6 +108,36 @@ NAVIGATION_RESULT = Result(
         Param("path_key", str, "or: follow the path a plan_path skill wrote to this blackboard entry (e.g. planned_path)", default=""),
         Param("length_mm", float, "how far along the path to go (0: to its end), mm", unit="mm", default=0.0, minimum=0.0, maximum=2000.0),
         *NAVIGATION_GUARDS,
+        Param(
+            "register_blade",
+            str,
+            "on arrival, register this blade (<row>/<index>, its notch in view) in the tip cameras and move the tool "
+            "(the TCP, with the tip stage) until they see it where the path put it (empty: no camera correction)",
+            default="",
+            names="blade",
+        ),
+        Param(
+            "register_tolerance_mm",
+            float,
+            "stop correcting when the cameras put the tool this close to its target, mm",
+            unit="mm",
+            default=0.05,
+            minimum=0.005,
+            maximum=5.0,
+        ),
+        Param(
+            "register_max_mm",
+            float,
+            "fail when the cameras put the tool further than this from its target (the wrong blade in view?), mm",
+            unit="mm",
+            default=15.0,
+            minimum=0.1,
+            maximum=50.0,
+        ),
+        Param("register_iterations", int, "camera corrections at most (each: capture, measure, move)", default=4, minimum=1, maximum=10),
+        Param("left_camera", str, "name of the left camera of the stereo pair", default="left"),
+        Param("right_camera", str, "name of the right camera of the stereo pair", default="right"),
+        Param("capture_timeout_s", float, "time allowed for each capture, s", unit="s", default=5.0, minimum=0.1, maximum=60.0),
     ),
     reads=("{path_key}",),
     writes=("q_cmd", "feed_cmd_mm", "insertion_record", "navigation"),
@@ -108,16 +154,25 @@ class TipFollow(SteppedMotionSkill):
     speed. Each step is checked before it is sent: the body's drift from the path, the
     tip's error, and the clearance of every exposed section to the engine model (so the
     skill fails before contact, not after). The pack's cable tensions are checked every tick.
+    With ``register_blade``, on arrival the tip cameras register that blade (its leading edge
+    and notch, measured as ``inspect`` does) and the tool is moved with the tip stage (the last
+    three sections, ``skills.solvers.machining_ik.MachiningIK``) until the cameras put the TCP
+    within ``register_tolerance_mm`` of where the path put it, relative to the blade: the arm
+    as built ends its path millimetres from where the model puts it, the cameras see where. With
+    the notch not in view there is nothing to register the blade by: a warning, no correction.
 
     Reads: ``q_cmd``, ``feed_cmd_mm`` (the arm's commanded state), ``endoscope_heading``
     (heading mode only), ``{path_key}`` (planned-path mode: the entry ``plan_path`` wrote,
     whose ``points_mm`` is the path from the guide exit).
     Writes: ``q_cmd``, ``feed_cmd_mm``; appends each step (feed_mm, q) to
     ``insertion_record`` (for ``retract``); ``navigation``: {steps, feed_mm, max_drift_mm,
-    max_tip_error_mm, min_clearance_mm}.
+    max_tip_error_mm, min_clearance_mm}, with ``register_blade`` also arrival_error_mm (the
+    cameras' first look), arrival_corrected_mm (their last) and arrival_corrections.
     Fails: no path given (or more than one source), a path file that does not load, a step
     whose drift, tip error or clearance is out of bounds (naming the section and surface),
-    the solver's own failure, a tension over the bound, or a pack fault.
+    the solver's own failure, a tension over the bound, or a pack fault; with
+    ``register_blade``, a camera that does not answer, the cameras putting
+    the tool more than ``register_max_mm`` off, or a correction the tip stage cannot make.
     """
 
     records = True
@@ -267,9 +322,169 @@ class TipFollow(SteppedMotionSkill):
 
     def motion_update(self) -> py_trees.common.Status:
         self.bb.set("navigation", Report(self._stats))
+        if self.phase == "correcting":
+            return self._correcting()
         status = super().motion_update()
         self.feedback_message = f"insertion {self._stats['feed_mm']:.1f} mm, drift {self.last_metrics.get('drift_mm', 0.0):.2f} mm"
+        if status == py_trees.common.Status.SUCCESS and self.phase == "following" and self.params.get("register_blade"):
+            self.phase = "correcting"  # arrived: the cameras correct where the tool is
+            self._corr_future = None
+            self._corrections = 0
+            self._settle_since = None
+            return py_trees.common.Status.RUNNING
+        if status == py_trees.common.Status.SUCCESS:
+            self.phase = "done"
         return status
+
+    # ---------------------------------------------------------------- the camera correction on arrival
+    def _correcting(self) -> py_trees.common.Status:
+        """Capture, register the blade, and move the tool until the cameras put it on its target."""
+        assert self.streamer is not None
+        self.feedback_message = f"registering {self.params['register_blade']} in the cameras ({self._corrections} corrections)"
+        if not self.streamer.idle or self.settled() == py_trees.common.Status.RUNNING:
+            return py_trees.common.Status.RUNNING
+        fut = getattr(self, "_corr_future", None)
+        if fut is None:
+            feed, q = self._last_step
+            self._corr_future = self.submit(self._correction_work, feed, np.asarray(q, dtype=float).copy())
+            return py_trees.common.Status.RUNNING
+        if not fut.done():
+            return py_trees.common.Status.RUNNING
+        self._corr_future = None
+        try:
+            left, right, corr = fut.result()
+        except LinkError as exc:
+            return self.fail(f"camera: {exc}")
+        except Exception as exc:  # noqa: BLE001 - the correction's own failure, with its reason
+            return self.fail(f"the camera correction on arrival failed: {type(exc).__name__}: {exc}")
+        if self.events is not None:
+            self.events.image(str(self.params["left_camera"]), left)
+            self.events.image(str(self.params["right_camera"]), right)
+        if corr is None:  # nothing to register by: the tool stays where tip-following left it
+            self.log(
+                "warn",
+                f"{self.name}: the notch of {self.params['register_blade']} is not in view on arrival: no camera correction "
+                f"({self._corrections} made)",
+            )
+            self.phase = "done"
+            return py_trees.common.Status.SUCCESS
+        err = float(corr.error_mm)
+        st = self._stats
+        st.setdefault("arrival_error_mm", err)  # the first look: where tip-following left the tool
+        st["arrival_corrected_mm"] = err  # the last: where the corrections left it
+        st["arrival_corrections"] = self._corrections
+        self.bb.set("navigation", Report(st))
+        self.log("info", f"{self.name}: the cameras put the tool {err:.3f} mm from its target ({self._corrections} corrections)")
+        if err > float(self.params["register_max_mm"]):
+            return self.fail(
+                f"the cameras put the tool {err:.2f} mm from its target, more than the {self.params['register_max_mm']:g} mm "
+                f"the camera correction may move it: is {self.params['register_blade']} the blade in view?"
+            )
+        if err <= float(self.params["register_tolerance_mm"]) or self._corrections >= int(self.params["register_iterations"]):
+            if err > float(self.params["register_tolerance_mm"]):
+                self.log("warn", f"{self.name}: after {self._corrections} corrections the tool is still {err:.3f} mm from its target")
+            self.phase = "done"
+            return py_trees.common.Status.SUCCESS
+        if corr.q is None:
+            return self.fail(f"the tool cannot be moved onto its target at {corr.feed_mm:.1f} mm of feed: {corr.reason}")
+        self._corrections += 1
+        self._last_step = (corr.feed_mm, corr.q)
+        self.streamer.push(self.waypoint(corr.feed_mm, corr.q))
+        if self.records and self.bb.exists(RECORD_KEY) and self.bb.get(RECORD_KEY):
+            rec = self.bb.get(RECORD_KEY)
+            rec[-1] = (corr.feed_mm, corr.q.copy())  # retract and verify come back to the corrected pose
+        self._settle_since = None
+        return py_trees.common.Status.RUNNING
+
+    def _correction_work(self, feed_mm: float, q: np.ndarray) -> tuple[Any, Any, ArrivalCorrection | None]:
+        """Off the tick: capture the pair, register the blade, solve the tool's corrected pose."""
+        p = self.params
+        if self.link is None:
+            raise LinkError("no pack link: the executive passes it to skills in setup()")
+        if self.world is None:
+            raise ValueError("no world model: the camera correction needs the blade's nominal geometry")
+        left, right = capture_pair(self.link, str(p["left_camera"]), str(p["right_camera"]), float(p["capture_timeout_s"]))
+        try:
+            d = measure(left, right, self.world, str(p["register_blade"]))
+        except MeasurementError:  # the edge is not in view either
+            d = None
+        if d is None:
+            return left, right, None
+        assert self.arrival_tcp_mm is not None
+        return left, right, arrival_correction(self.arm, self.world, d, left, q, feed_mm, self.arrival_tcp_mm)
+
+
+#: the camera correction's tip stage may leave the TCP this far from where it was asked to go
+MAX_SOLVER_MISS_MM = 0.05
+
+
+@dataclass(frozen=True)
+class ArrivalCorrection:
+    """What the cameras say of the tool on arrival, and where to move it.
+
+    Attributes:
+        error_mm: how far the tool (TCP) is from its target, as the cameras place it.
+        feed_mm: the feed (unchanged by the correction).
+        q: the configuration that puts the tip where the cameras want it (None: none found).
+        reason: why not, when ``q`` is None.
+        target_model_mm: that TCP position in the model's base frame.
+    """
+
+    error_mm: float
+    feed_mm: float
+    q: np.ndarray | None
+    reason: str = ""
+    target_model_mm: np.ndarray | None = None
+
+
+def registration(world: World, d: Defect, left: CameraFrame, model_left_pose: np.ndarray) -> np.ndarray:
+    """The rigid transform (4x4) that takes a point of the nominal world to where the model must
+    put it for it to sit, relative to the blade the cameras measured, where the nominal world has
+    it: the measured blade as the model's camera would see it.
+
+    The measurement (``d``, from the pair whose left frame is ``left``) is made in the frame of the
+    pose the pack gives with the images and moved to the model's camera pose (``model_left_pose``,
+    base frame: :func:`skills.behaviours.inspect.to_model_frame`'s transform), and the measured
+    leading edge at the notch (the edge line less its silhouette offset) against the world's
+    nominal leading edge at the defect (the measured span position when the world has no defect
+    on that blade) adds the blade's own offset.
+    """
+    M = np.asarray(model_left_pose, dtype=float) @ np.linalg.inv(np.asarray(left.pose, dtype=float).reshape(4, 4))
+    chord = np.asarray(d.chord_dir, dtype=float)
+    p_le = np.asarray(d.edge_point_mm, dtype=float) - float(d.edge_offset_mm) * chord / np.linalg.norm(chord)
+    on_blade = [x for x in world.defects if x.blade == d.blade]
+    span = on_blade[0].span_position if on_blade else float(d.span_position)
+    p_nom = np.asarray(world.edge_frame(d.blade, span, base=True), dtype=float)[:3, 3]
+    shift = np.eye(4)
+    shift[:3, 3] = p_le - p_nom
+    return M @ shift
+
+
+def arrival_correction(
+    arm: Arm, world: World, d: Defect, left: CameraFrame, q: np.ndarray, feed_mm: float, target_mm: np.ndarray
+) -> ArrivalCorrection:
+    """Where the cameras put the tool (the TCP, where the cameras and the cutter are) of
+    configuration ``q`` at ``feed_mm`` against its target (``target_mm``, base frame: where the
+    model put it at the path's end), and the configuration that corrects it: the blade registered
+    (:func:`registration`), the model's TCP target is the target so transformed, and the tip
+    stage (the last three sections, ``skills.solvers.machining_ik.MachiningIK``) moves the TCP
+    there in a straight line while the rest of the arm holds."""
+    from skills.solvers.machining_ik import MachiningIK  # CasADi: imported when a correction is made
+
+    G = registration(world, d, left, camera_poses(tcp_pose_base(arm, q, feed_mm), arm.end_effector.cameras)[left.camera])
+    tcp = tcp_pose_base(arm, q, feed_mm)[:3, 3]
+    Gi = np.linalg.inv(G)
+    seen = Gi[:3, :3] @ tcp + Gi[:3, 3]
+    err = float(np.linalg.norm(seen - target_mm))
+    want = G[:3, :3] @ np.asarray(target_mm, dtype=float) + G[:3, 3]
+    n = max(2, int(np.ceil(float(np.linalg.norm(want - tcp)) / 0.1)) + 1)
+    line = tcp + np.linspace(0.0, 1.0, n)[:, None] * (want - tcp)
+    qs = MachiningIK(arm, q).track(base_to_fk(arm, line, feed_mm))
+    q_new = np.asarray(qs[-1], dtype=float).reshape(arm.n_sections, 2)
+    miss = float(np.linalg.norm(tcp_pose_base(arm, q_new, feed_mm)[:3, 3] - want))
+    if miss > MAX_SOLVER_MISS_MM:
+        return ArrivalCorrection(err, feed_mm, None, f"the tip stage cannot move the TCP there: it stays {miss:.2f} mm off", want)
+    return ArrivalCorrection(err, feed_mm, q_new, "", want)
 
 
 def make_follower(arm: Arm, params: Mapping[str, Any]) -> TipFollower:
