@@ -4,7 +4,9 @@
 # Plan the way in through the engine model (plan_path, target "for=blend": a stand-off from
 # which the last three sections can machine the blend there; the paper's hand-made path is the
 # fallback when no path is found), uncoil 20 mm (S-bend correction of the coil's exit error),
-# follow the path to the stand-off in front of blade ipc_r1/00, measure the leading-edge notch, plan the
+# follow the path to the stand-off in front of blade ipc_r1/00 (on arrival the tip cameras register the
+# blade and the tip stage moves the tool to where the path put it, relative to the blade: the arm as
+# built ends its path millimetres from where the model puts it), measure the leading-edge notch, plan the
 # circular stress-relief blend (length-to-depth ratio 4, 0.1 mm cleanup) and check it
 # against the blend limits below, machine it with the last three sections while the rest of
 # the arm holds, re-image and measure the blended edge against the plan, retract.
@@ -65,12 +67,12 @@ tree:
                       name: along_planned_path
                       children:
                         - check: {expression: "use_planned == True"}
-                        - tip_follow: {path_key: planned_path, drift_limit_mm: 10.0, clearance_mm: 0.5}
+                        - tip_follow: {path_key: planned_path, drift_limit_mm: 10.0, clearance_mm: 0.5, register_blade: ipc_r1/00}
                   - sequence:
                       name: along_hand_made_path
                       children:
                         - check: {expression: "use_planned == False"}
-                        - tip_follow: {path_file: paths/trent_xwb_ipc_stage1.yaml, drift_limit_mm: 10.0, clearance_mm: 0.5}
+                        - tip_follow: {path_file: paths/trent_xwb_ipc_stage1.yaml, drift_limit_mm: 10.0, clearance_mm: 0.5, register_blade: ipc_r1/00}
             - hold: {duration_s: 1.0}
             - inspect: {blade: ipc_r1/00, max_uncertainty_mm: 0.05}
             - blend:
