@@ -234,3 +234,31 @@ def test_verify_blend_against_the_plan(arm: Arm, world: World, monkeypatch: pyte
     else:
         assert status == S.FAILURE and "profile error 0.050 mm exceeds 0.02 mm" in sk.failure_reason
         assert b.get("blend_verified") is False
+
+
+@pytest.mark.parametrize(
+    ("params", "standoff_mm", "why"),
+    [
+        ({"max_tries": 1}, 15.0, "1 measurement (max_tries 1)"),
+        ({}, 0.0, "no stand-off measured to approach from"),
+        ({"approach_standoff_mm": 20.0}, 15.0, "already within approach_standoff_mm 20 mm"),
+    ],
+)
+def test_inspect_says_why_it_did_not_move_closer(
+    arm: Arm, world: World, monkeypatch: pytest.MonkeyPatch, params: dict, standoff_mm: float, why: str
+) -> None:
+    """An uncertain measurement that inspect cannot improve by moving closer fails as before, with why it did not."""
+    monkeypatch.setattr(
+        skills.behaviours.inspect,
+        "measure_defect",
+        lambda *a, **k: _defect(0.8, 3.0, 0.6, 0.2, standoff_mm=standoff_mm, centre_base_mm=(0.0, 0.0, 1.0)),
+    )
+    link, clock, _ev, kw = _env(arm, world=world)
+    sk = Inspect("inspect", blade="ipc_r1/00", **params)
+    sk.setup(**kw)
+    b = _bb(Q_KEY, FEED_KEY)
+    b.set(Q_KEY, arm.zero_q())
+    b.set(FEED_KEY, 0.0)
+    assert tick_tree(sk, link, clock) == S.FAILURE
+    assert link.setpoints == []
+    assert "measurement too uncertain: +-0.200 mm > 0.05 mm" in sk.failure_reason and why in sk.failure_reason, sk.failure_reason

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import py_trees
 
+from skills.behaviours.approach import Approach, advance_to_standoff_mm, tip_heading
 from skills.behaviours.base import Skill
 from skills.behaviours.motion import FEED_KEY, Q_KEY, Report
 from skills.behaviours.registry import Limit, Param, Result, register
@@ -80,6 +81,38 @@ DEFECT_FIELDS = (
     "standoff_mm",
     "feed_mm",
     "camera_model_offset_mm",
+    "tries",
+    "approach_mm",
+)
+
+#: the parameters of inspect's re-approach when a measurement is too uncertain
+APPROACH_PARAMS: tuple[Param, ...] = (
+    Param(
+        "max_tries",
+        int,
+        "measurements made before failing as too uncertain; each after the first from closer along the view axis",
+        default=3,
+        minimum=1,
+        maximum=6,
+    ),
+    Param(
+        "approach_standoff_mm",
+        float,
+        "stand-off along the view axis the cameras move to when a measurement is too uncertain, mm",
+        unit="mm",
+        default=10.0,
+        minimum=5.0,
+        maximum=40.0,
+    ),
+    Param(
+        "approach_clearance_mm",
+        float,
+        "the arm stops short of coming closer than this to the engine while it approaches, mm",
+        unit="mm",
+        default=0.5,
+        minimum=0.1,
+        maximum=20.0,
+    ),
 )
 
 
@@ -117,8 +150,9 @@ DEFECT_FIELDS = (
             maximum=60.0,
         ),
         Param("defect_key", str, "blackboard entry to write the measurement to", default="defect"),
+        *APPROACH_PARAMS,
     ),
-    writes=("{defect_key}", "defect_found"),
+    writes=("{defect_key}", "defect_found", "q_cmd", "feed_cmd_mm", "insertion_record"),
     fields={"{defect_key}": DEFECT_FIELDS},
     example={"inspect": {"blade": "ipc_r1/00", "max_uncertainty_mm": 0.05}},
     results=(
@@ -126,7 +160,18 @@ DEFECT_FIELDS = (
             "{defect_key}",
             "defect",
             "notch on {blade} at {span_position:.0%} of the span, {depth_mm:.2f} ± {uncertainty_mm:.2f} mm deep, {length_mm:.2f} mm long",
-            ("blade", "span_position", "depth_mm", "length_mm", "uncertainty_mm", "shape", "standoff_mm", "feed_mm"),
+            (
+                "blade",
+                "span_position",
+                "depth_mm",
+                "length_mm",
+                "uncertainty_mm",
+                "shape",
+                "standoff_mm",
+                "feed_mm",
+                "tries",
+                "approach_mm",
+            ),
             limits=(Limit("uncertainty_mm", "<=", "max_uncertainty_mm", "measurement uncertainty"),),
         ),
     ),
@@ -135,26 +180,46 @@ class Inspect(Skill):
     """Capture the stereo pair at the tip's stand-off and measure the leading-edge defect.
 
     Both images are captured off the tick (``link.capture``) and measured there
-    (``skills.world.measure_defect``); the tick only waits for the result. The arm is not
-    moved: the navigation before it brings the cameras to their stand-off.
+    (``skills.world.measure_defect``); the tick only waits for the result. The navigation
+    before it brings the cameras to their stand-off. When a measurement is less certain than
+    ``max_uncertainty_mm`` and the cameras stand further than ``approach_standoff_mm`` from the
+    defect along their view axis, the tip advances straight along that axis to it
+    (:class:`skills.behaviours.approach.Approach`: the body follows, every navigation guard
+    holds, the arm stops short of ``approach_clearance_mm`` to the engine) and measures again,
+    up to ``max_tries`` measurements in all.
 
-    Reads: nothing (the pack's cameras).
+    Reads: ``q_cmd``, ``feed_cmd_mm`` (where the arm is).
     Writes: ``{defect_key}`` (default ``defect``): {depth_mm, length_mm, span_position,
     uncertainty_mm, standoff_mm, feed_mm (the drum feed of the capture), blade, edge point and
-    directions, ...}; ``defect_found`` (bool).
+    directions, tries (measurements made), approach_mm (how far the tip advanced), ...};
+    ``defect_found`` (bool); after a re-approach ``q_cmd``, ``feed_cmd_mm`` and
+    ``insertion_record`` (so ``retract`` backs out through it).
     Fails: a camera that does not answer (naming it), no world or no blade named, an edge
-    that is not in view, no defect in view (or shallower than ``min_depth_mm``), or a
-    measurement less certain than ``max_uncertainty_mm``.
+    that is not in view, no defect in view (or shallower than ``min_depth_mm``), a
+    measurement still less certain than ``max_uncertainty_mm`` after ``max_tries`` (or from
+    as close as the arm can come), or a re-approach stopped by a guard (naming it).
     """
 
     def __init__(self, name: str, **params: Any) -> None:
         super().__init__(name, **params)
         self._future: Future[tuple[CameraFrame, CameraFrame, Defect | None]] | None = None
-        for k in (FEED_KEY, Q_KEY):
-            self.bb.register_key(key=k, access=py_trees.common.Access.READ)
+        self._approach: Approach | None = None
+        self._approaching = False
+        self._tries = 0
+        self._approach_mm = 0.0
+
+    def setup(self, **kwargs: Any) -> None:
+        """Take the links (see :class:`Skill`) and build the re-approach's motion with them."""
+        super().setup(**kwargs)
+        if self.arm is not None and int(self.params["max_tries"]) > 1:
+            self._approach = Approach(f"{self.name}.approach", clearance_mm=float(self.params["approach_clearance_mm"]))
+            self._approach.setup(**kwargs)
 
     def initialise(self) -> None:
         self.failure_reason = ""
+        self._tries = 1
+        self._approach_mm = 0.0
+        self._approaching = False
         self._future = self.submit(self._work)
 
     def _work(self) -> tuple[CameraFrame, CameraFrame, Defect | None]:
@@ -165,6 +230,8 @@ class Inspect(Skill):
         return left, right, measure(left, right, self.world, str(p["blade"]))
 
     def update(self) -> py_trees.common.Status:
+        if self._approaching:
+            return self._approach_update()
         fut = self._future
         if fut is None:
             return self.fail("internal: no measurement under way")
@@ -190,11 +257,17 @@ class Inspect(Skill):
             return self.fail(f"no defect found on the leading edge in view{depth}")
         unc = float(d.uncertainty_mm)
         if not math.isfinite(unc) or unc > float(p["max_uncertainty_mm"]):
+            why_not = self._start_approach(left, d)
+            if not why_not:
+                return py_trees.common.Status.RUNNING
             self.bb.set("defect_found", False)
             return self.fail(
                 f"measurement too uncertain: +-{unc:.3f} mm > {p['max_uncertainty_mm']:g} mm (move closer or improve lighting, then inspect again)"
+                f"; {why_not}"
             )
         rec = defect_record(d)
+        rec["tries"] = self._tries
+        rec["approach_mm"] = self._approach_mm
         if self.bb.exists(FEED_KEY) and self.bb.get(FEED_KEY) is not None:
             rec["feed_mm"] = float(self.bb.get(FEED_KEY))  # where the cameras were: verify_blend comes back here
             if self.bb.exists(Q_KEY) and self.bb.get(Q_KEY) is not None and self.arm is not None:
@@ -206,10 +279,64 @@ class Inspect(Skill):
         self.feedback_message = msg
         return py_trees.common.Status.SUCCESS
 
+    def _start_approach(self, left: CameraFrame, d: Defect) -> str:
+        """Start moving closer along the view axis for another measurement; "" once started,
+        else why the measurement stands (the tries used, no stand-off measured, already close)."""
+        p = self.params
+        n = self._tries
+        tried = f"{n} measurement{'s' if n > 1 else ''}"
+        if n >= int(p["max_tries"]) or self._approach is None:
+            return f"{tried} (max_tries {int(p['max_tries'])})"
+        if float(d.standoff_mm) <= 0.0:
+            return f"{tried}; no stand-off measured to approach from"
+        if not all(self.bb.exists(k) and self.bb.get(k) is not None for k in (Q_KEY, FEED_KEY)):
+            return f"{tried}; the arm's configuration is not known (q_cmd), so it cannot approach"
+        pose = np.asarray(left.pose, dtype=float).reshape(4, 4)
+        adv = advance_to_standoff_mm(pose, np.asarray(d.centre_base_mm, dtype=float), float(p["approach_standoff_mm"]))
+        if adv < 0.5:
+            return f"{tried}, the last from {float(d.standoff_mm):.1f} mm: already within approach_standoff_mm {float(p['approach_standoff_mm']):g} mm"
+        q = np.asarray(self.bb.get(Q_KEY), dtype=float)
+        self._approach.aim(tip_heading(self.arm, q, float(self.bb.get(FEED_KEY))), adv)
+        self._approaching = True
+        self._approach_mm += adv
+        msg = f"{self.name}: +-{float(d.uncertainty_mm):.3f} mm from {float(d.standoff_mm):.1f} mm; moving {adv:.1f} mm closer along the view axis"
+        self.log("info", msg)
+        self.feedback_message = msg
+        return ""
+
+    def _approach_update(self) -> py_trees.common.Status:
+        """Tick the re-approach; when it is done, measure again from there."""
+        ap = self._approach
+        assert ap is not None
+        ap.tick_once()
+        if ap.status == py_trees.common.Status.RUNNING:
+            self.feedback_message = ap.feedback_message
+            return py_trees.common.Status.RUNNING
+        self._approaching = False
+        if ap.status != py_trees.common.Status.SUCCESS:
+            self.bb.set("defect_found", False)
+            return self.fail(f"re-approach for a closer measurement stopped: {ap.failure_reason or ap.feedback_message}")
+        self._tries += 1
+        self._future = self.submit(self._work)
+        return py_trees.common.Status.RUNNING
+
     def terminate(self, new_status: py_trees.common.Status) -> None:
         if self._future is not None:
             self._future.cancel()
             self._future = None
+        if self._approaching and self._approach is not None:
+            self._approach.stop(py_trees.common.Status.INVALID)
+            self._approaching = False
+
+    def on_pause(self) -> None:
+        """Hold a re-approach where it is."""
+        if self._approaching and self._approach is not None:
+            self._approach.on_pause()
+
+    def on_resume(self) -> None:
+        """Carry a re-approach on."""
+        if self._approaching and self._approach is not None:
+            self._approach.on_resume()
 
 
 def _to_model_frame(rec: dict[str, Any], arm: Arm, q: np.ndarray, feed_mm: float, left: CameraFrame) -> None:
