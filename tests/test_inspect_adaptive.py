@@ -9,29 +9,15 @@ files are made in the test's tmp dir (the shipped ones are unchanged).
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest
 
 from tests.support import REPO
+from tests.support.defects import notch_world
 from tests.support.sim_missions import explain, run_mission
 
 MISSIONS = REPO / "missions"
-
-
-def notch_world(tmp_path: Path, blade: str, shape: str, depth_mm: float, width_mm: float, span: float) -> Path:
-    """The shipped mock-up with its one defect replaced by this notch (``tmp_path/world.yaml``)."""
-    src = (MISSIONS / "worlds" / "trent_ipc_mockup.yaml").read_text()
-    new = (
-        f"defects:\n  - {{blade: {blade}, kind: notch, span_position: {span}, width_mm: {width_mm}, "
-        f"depth_mm: {depth_mm}, shape: {shape}}}\n\naccess_port"
-    )
-    txt, n = re.subn(r"defects:.*?\n\naccess_port", new, src, flags=re.S)
-    assert n == 1
-    out = tmp_path / "world.yaml"
-    out.write_text(txt)
-    return out
 
 
 def retargeted_mission(tmp_path: Path, world: Path, blade: str) -> Path:

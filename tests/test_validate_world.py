@@ -184,7 +184,8 @@ def test_the_declared_defect_fields_are_what_inspect_writes() -> None:
     from skills.world.measure import Defect
 
     rec = defect_record(Defect(0.3, 1.0, 0.5, 0.01, standoff_mm=15.0, blade="ipc_r1/00", span_length_mm=130.0))
-    written = {*rec, "feed_mm", "camera_model_offset_mm"}  # added by Inspect.update with the arm's state
+    # added by Inspect.update: the arm's state, and how many measurements it made and how far it moved closer
+    written = {*rec, "feed_mm", "camera_model_offset_mm", "tries", "approach_mm"}
     assert written == set(DEFECT_FIELDS)
     assert registry.get("inspect").fields == {"{defect_key}": DEFECT_FIELDS}
 

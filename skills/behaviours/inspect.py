@@ -56,6 +56,7 @@ def defect_record(d: Defect) -> dict[str, Any]:
         "chord_dir": [float(v) for v in d.chord_dir],
         "span_length_mm": float(d.span_length_mm),
         "shape": d.shape,
+        "kind": d.kind or "notch",
         "edge_offset_mm": float(d.edge_offset_mm),
     }
     if d.standoff_mm > 0.0:
@@ -77,6 +78,7 @@ DEFECT_FIELDS = (
     "chord_dir",
     "span_length_mm",
     "shape",
+    "kind",
     "edge_offset_mm",
     "standoff_mm",
     "feed_mm",
@@ -159,9 +161,10 @@ APPROACH_PARAMS: tuple[Param, ...] = (
         Result(
             "{defect_key}",
             "defect",
-            "notch on {blade} at {span_position:.0%} of the span, {depth_mm:.2f} ± {uncertainty_mm:.2f} mm deep, {length_mm:.2f} mm long",
+            "{kind} on {blade} at {span_position:.0%} of the span, {depth_mm:.2f} ± {uncertainty_mm:.2f} mm deep, {length_mm:.2f} mm long",
             (
                 "blade",
+                "kind",
                 "span_position",
                 "depth_mm",
                 "length_mm",

@@ -62,6 +62,7 @@ class BladeMaterial:
         self.w_mm = np.linspace(w0, w1, n)
         self.as_built = bool(as_built)
         self._depth = self._initial_depth()
+        self._bend = self._initial_bend()
         self.version = 0
         self.outside_window_cuts = 0
 
@@ -71,10 +72,26 @@ class BladeMaterial:
             depth = np.maximum(depth, d.depth_at(self.w_mm, self.span_mm))
         return depth
 
+    def _initial_bend(self) -> np.ndarray:
+        bend = np.zeros(len(self.w_mm))
+        for d in self.world.defects_on(self.blade) if self.as_built else ():
+            bend = np.maximum(bend, d.bend_at(self.w_mm, self.span_mm))
+        return bend
+
+    def bend_at(self, w_mm: np.ndarray | float) -> np.ndarray:
+        """How far the nose is bent back into the chord (a dent, no material gone) at span
+        positions, mm (0 outside the window)."""
+        return np.asarray(np.interp(w_mm, self.w_mm, self._bend, left=0.0, right=0.0))
+
+    def mesh_bend(self) -> np.ndarray:
+        """The bend at :meth:`mesh_stations`' stations, mm (0 outside the window)."""
+        return self.bend_at(self.mesh_stations()[0])
+
     def restore(self) -> None:
         """Forget every cut: the edge is again as it was made (the world's defects, or the
         nominal edge when ``as_built`` is False). The version moves on, so images re-mesh it."""
         self._depth = self._initial_depth()
+        self._bend = self._initial_bend()
         self.outside_window_cuts = 0
         self.version += 1
 

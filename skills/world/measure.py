@@ -33,7 +33,7 @@ from skills.pack.protocol import CameraFrame
 from skills.world.cameras import Intrinsics, Renderer
 from skills.world.material import BladeMaterial
 from skills.world.meshes import section_rings_un
-from skills.world.model import World
+from skills.world.model import EROSION_TAPER, World
 
 __all__ = [
     "Defect",
@@ -60,8 +60,10 @@ class Defect:
         span_position: centre along the span, 0 hub .. 1 tip.
         uncertainty_mm: about 2 sigma, for depth and length.
         found: False if no notch was seen (the other values are then 0).
-        shape: the model that fitted best: ``u`` (elliptical notch), ``v`` (straight flanks) or
-            ``arc`` (a circular blend).
+        shape: the model that fitted best: ``u`` (elliptical notch), ``v`` (straight flanks),
+            ``arc`` (a circular blend), ``erosion`` (flat, tapered ends) or ``dent`` (a bell).
+        kind: what that model stands for (:data:`FIT_KINDS`): ``notch``, ``blend``, ``erosion``
+            or ``dent``; "" when nothing was found.
         edge_offset_mm: where the undamaged edge's silhouette was taken to lie (u_sil).
         centre_base_mm: the notch's centre on the undamaged edge line, base frame.
         standoff_mm: distance from the left camera to the centre.
@@ -89,6 +91,7 @@ class Defect:
     uncertainty_mm: float
     found: bool = True
     shape: str = ""
+    kind: str = ""
     centre_base_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     standoff_mm: float = 0.0
     rows: int = 0
@@ -240,9 +243,14 @@ def _clean_rows(in_notch: np.ndarray) -> np.ndarray:
 
 def _shape_f(shape: str, x: np.ndarray, depth_over_length: float = 0.25) -> np.ndarray:
     """Depth over maximum depth at x = (w - centre) / (length / 2): ``u`` an ellipse, ``v``
-    straight flanks, ``arc`` the circular arc of a blend (its radius set by depth and length)."""
+    straight flanks, ``arc`` the circular arc of a blend (its radius set by depth and length),
+    ``erosion`` flat with half-cosine ends, ``dent`` a cosine bell (``skills.world.model.NotchSpec``'s kinds)."""
     inside = np.abs(x) < 1.0
-    if shape == "v":
+    if shape == "erosion":
+        f = 0.5 * (1.0 - np.cos(math.pi * np.clip((1.0 - np.abs(x)) / (2.0 * EROSION_TAPER), 0.0, 1.0)))
+    elif shape == "dent":
+        f = 0.5 * (1.0 + np.cos(math.pi * np.clip(x, -1.0, 1.0)))
+    elif shape == "v":
         f = 1.0 - np.abs(x)
     elif shape == "arc":
         h = max(depth_over_length, 1e-6)  # depth in units of the length
@@ -572,6 +580,7 @@ def measure_defect(
         uncertainty_mm=unc,
         found=True,
         shape=fit.shape,
+        kind=FIT_KINDS[fit.shape],
         centre_base_mm=(float(centre_b[0]), float(centre_b[1]), float(centre_b[2])),
         standoff_mm=float(np.linalg.norm(centre_e - eye)),
         rows=int(len(edge.u_mm)),
@@ -829,29 +838,44 @@ class _NotchFit:
     n_rows: int
 
 
+#: the models :func:`_fit_notch` fits, and the defect kind each stands for
+FIT_KINDS = {"u": "notch", "v": "notch", "arc": "blend", "erosion": "erosion", "dent": "dent"}
+
+
 def _fit_notch(prof: _EdgeProfile, wc0: float, L0: float, D0: float, u_sil: float) -> _NotchFit:
-    """Fit each notch model (``u``, ``v``, ``arc``) to the set-back within 1.5 lengths of the
-    run's centre; the better of ``u`` and ``v``, or ``arc`` where it fits clearly better."""
+    """Fit each model (:data:`FIT_KINDS`) to the set-back within 1.5 lengths of the run's
+    centre; the better of ``u`` and ``v``, or ``arc`` where it fits clearly better, or
+    ``erosion`` or ``dent`` where one of them fits clearly better still.
+
+    A cut (notch, blend, erosion) shows its corner where the edge is set back by more than the
+    silhouette's offset ``u_sil`` and the undamaged nose elsewhere, so its set-back seen is the
+    model less ``u_sil``; a dent keeps its nose, so its set-back is the bend itself."""
     sel = (prof.w_mm > wc0 - 1.5 * L0) & (prof.w_mm < wc0 + 1.5 * L0)
     ws, ds = prof.w_mm[sel], prof.setback_mm[sel]
     fits = []
-    for shape in ("u", "v", "arc"):
+    for shape in FIT_KINDS:
+        off = 0.0 if shape == "dent" else u_sil
 
-        def model(p: np.ndarray, ws: np.ndarray = ws, shape: str = shape) -> np.ndarray:
-            return np.maximum(p[0] * _shape_f(shape, (ws - p[1]) / (0.5 * p[2]), p[0] / max(abs(p[2]), 1e-6)) - u_sil, 0.0)
+        def model(p: np.ndarray, ws: np.ndarray = ws, shape: str = shape, off: float = off) -> np.ndarray:
+            return np.maximum(p[0] * _shape_f(shape, (ws - p[1]) / (0.5 * p[2]), p[0] / max(abs(p[2]), 1e-6)) - off, 0.0)
 
+        L_start = L0 * (1.05 if shape not in ("dent", "erosion") else 1.3)
         r = least_squares(
             lambda p, model=model: model(p) - ds,
-            x0=[D0 + u_sil, wc0, L0 * 1.05],
+            x0=[D0 + off, wc0, L_start],
             x_scale=[0.1, 0.1, 0.1],
             method="trf",
             loss="soft_l1",
             f_scale=max(3.0 * prof.sigma_mm, 0.01),
         )
         fits.append(_NotchFit(shape, r, float(np.sum(r.fun**2)), len(ds)))
-    best = min(fits[:2], key=lambda f: f.cost)
-    if fits[2].cost < 0.5 * best.cost:  # a blend's arc only when it is clearly the better fit
-        best = fits[2]
+    by = {f.shape: f for f in fits}
+    best = min(by["u"], by["v"], key=lambda f: f.cost)
+    if by["arc"].cost < 0.5 * best.cost:  # a blend's arc only when it is clearly the better fit
+        best = by["arc"]
+    other = min(by["erosion"], by["dent"], key=lambda f: f.cost)
+    if other.cost < 0.5 * best.cost:  # erosion or a dent only when clearly the better fit
+        best = other
     return best
 
 

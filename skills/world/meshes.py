@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 
 from skills.world.material import BladeMaterial, as_built_materials
-from skills.world.model import Annulus, Row, World
+from skills.world.model import DENT_REACH_MM, Annulus, Row, World
 
 __all__ = [
     "RING_POINTS",
@@ -32,14 +32,19 @@ __all__ = [
 RING_POINTS = 32  # chordwise stations per side of an outline (clustered at the leading edge)
 
 
-def section_rings_un(row: Row, u_start_mm: np.ndarray, m: int = RING_POINTS) -> np.ndarray:
-    """Outlines (S, 2m, 2) in (u, n), one per station, each cut flat at ``u_start_mm[s]``."""
+def section_rings_un(row: Row, u_start_mm: np.ndarray, m: int = RING_POINTS, bend_mm: np.ndarray | None = None) -> np.ndarray:
+    """Outlines (S, 2m, 2) in (u, n), one per station, each cut flat at ``u_start_mm[s]``; with
+    ``bend_mm``, each bent back into the chord by ``bend_mm[s]`` at the nose, less linearly to
+    nothing at ``DENT_REACH_MM`` (a dent: the nose keeps its round)."""
     foil = row.aerofoil
     us = np.asarray(u_start_mm, dtype=float)[:, None]
     s = np.power(0.5 * (1.0 - np.cos(np.linspace(0.0, math.pi, m))), 1.4)[None, :]  # first stations ~0.02, 0.1, 0.3 mm
     u = us + (foil.chord_mm - us) * s
     c = foil.camber_n(u)
     h = foil.half_thickness(u)
+    if bend_mm is not None:
+        b = np.asarray(bend_mm, dtype=float)[:, None]
+        u = u + b * np.clip(1.0 - u / DENT_REACH_MM, 0.0, 1.0)
     upper = np.stack([u, c + h], axis=-1)
     lower = np.stack([u, c - h], axis=-1)[:, ::-1]
     return np.concatenate([upper, lower], axis=1)
@@ -72,8 +77,10 @@ def loft(rings: np.ndarray, cap: bool = True) -> tuple[np.ndarray, np.ndarray]:
     return V, F
 
 
-def _rings_engine(world: World, row: Row, k: int, w_mm: np.ndarray, u_start_mm: np.ndarray, m: int) -> np.ndarray:
-    un = section_rings_un(row, u_start_mm, m)
+def _rings_engine(
+    world: World, row: Row, k: int, w_mm: np.ndarray, u_start_mm: np.ndarray, m: int, bend_mm: np.ndarray | None = None
+) -> np.ndarray:
+    un = section_rings_un(row, u_start_mm, m, bend_mm)
     at = row.aerofoil.to_at(un)
     r = (row.hub_radius_mm + np.asarray(w_mm, dtype=float))[:, None]
     phi = row.angle_of(k) + at[..., 1] / r
@@ -99,7 +106,7 @@ def flat_stations_merged(w_mm: np.ndarray, u_start_mm: np.ndarray, max_gap_mm: f
     n = len(w)
     keep = np.zeros(n, dtype=bool)
     keep[[0, -1]] = True
-    change = u[1:] != u[:-1]
+    change = u[1:] != u[:-1] if u.ndim == 1 else np.any(u[1:] != u[:-1], axis=1)
     keep[1:] |= change
     keep[:-1] |= change
     idx = np.flatnonzero(keep)
@@ -115,15 +122,19 @@ def flat_stations_merged(w_mm: np.ndarray, u_start_mm: np.ndarray, max_gap_mm: f
 def _aerofoil_loft(
     world: World, row: Row, k: int, material: BladeMaterial | None, n_span: int, merge_flat: bool
 ) -> tuple[np.ndarray, np.ndarray]:
+    bend = None
     if material is None:
         w = np.linspace(-2.0, row.span_mm, n_span)  # 2 mm into the hub
         u0 = np.zeros_like(w)
     else:
         w, u0 = material.mesh_stations()
+        b = material.mesh_bend()
+        bend = b if np.any(b > 0.0) else None
         if merge_flat:
-            keep = flat_stations_merged(w, u0)
+            keep = flat_stations_merged(w, u0 if bend is None else np.column_stack([u0, bend]))
             w, u0 = w[keep], u0[keep]
-    rings = _rings_engine(world, row, k, w, u0, RING_POINTS)
+            bend = None if bend is None else bend[keep]
+    rings = _rings_engine(world, row, k, w, u0, RING_POINTS, bend)
     return loft(rings)
 
 

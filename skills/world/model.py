@@ -39,9 +39,19 @@ __all__ = [
     "world_from_doc",
     "DEFAULT_WORLD",
     "SHAPES",
+    "KINDS",
 ]
 
 SHAPES = ("u", "v")  # notch shapes: u = elliptical bottom, v = straight flanks
+#: defect kinds: a notch (material gone, a sharp-cornered nick), erosion (the edge worn back a
+#: little over a band of span, flat with rounded-off ends), a dent (the edge bent back into the
+#: chord, its nose kept: a smooth bell along the span)
+KINDS = ("notch", "erosion", "dent")
+#: share of an erosion band's length over which each end tapers (a half cosine) to the undamaged edge
+EROSION_TAPER = 0.25
+#: how far into the chord a dent's bend reaches, mm: the section is bent back by the dent's
+#: depth at the nose, less linearly to nothing here
+DENT_REACH_MM = 4.0
 
 
 def _default_world_path() -> Path:
@@ -215,14 +225,18 @@ def _poly_poly_distance(p: np.ndarray, q: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class NotchSpec:
-    """A leading-edge notch on a named blade.
+    """A leading-edge defect on a named blade (a notch, erosion or a dent: :data:`KINDS`).
 
     Attributes:
         blade: ``<row>/<kk>``.
-        span_position: centre of the notch along the span, 0 at the hub, 1 at the tip.
-        width_mm: length of the notch along the edge (its mouth).
-        depth_mm: depth into the chord.
-        shape: ``u`` (elliptical bottom) or ``v`` (straight flanks).
+        span_position: centre of the defect along the span, 0 at the hub, 1 at the tip.
+        width_mm: length of the defect along the edge (a notch's mouth, an erosion band's or a
+            dent's whole extent).
+        depth_mm: depth into the chord (the deepest set-back of the edge).
+        shape: a notch's ``u`` (elliptical bottom) or ``v`` (straight flanks); "" for the others.
+        kind: ``notch`` (material cut away), ``erosion`` (material worn away: flat, its ends
+            tapering over :data:`EROSION_TAPER` of its length each) or ``dent`` (the edge bent
+            back, no material gone: a cosine bell along the span, see :meth:`bend_at`).
     """
 
     blade: str
@@ -230,13 +244,36 @@ class NotchSpec:
     width_mm: float
     depth_mm: float
     shape: str
+    kind: str = "notch"
 
-    def depth_at(self, w_mm: np.ndarray, span_mm: float) -> np.ndarray:
-        """Depth of the notch at spanwise positions ``w_mm`` (from the hub), mm."""
+    def profile_at(self, w_mm: np.ndarray, span_mm: float) -> np.ndarray:
+        """Set-back of the edge at spanwise positions ``w_mm`` (from the hub) by this defect, mm."""
         x = (np.asarray(w_mm, dtype=float) - self.span_position * span_mm) / (0.5 * self.width_mm)
         inside = np.abs(x) < 1.0
-        d = self.depth_mm * (1.0 - np.abs(x)) if self.shape == "v" else self.depth_mm * np.sqrt(np.clip(1.0 - x * x, 0.0, 1.0))
+        if self.kind == "erosion":
+            t = 2.0 * EROSION_TAPER  # the taper in units of the half length
+            ramp = np.clip((1.0 - np.abs(x)) / t, 0.0, 1.0)
+            d = self.depth_mm * 0.5 * (1.0 - np.cos(math.pi * ramp))
+        elif self.kind == "dent":
+            d = self.depth_mm * 0.5 * (1.0 + np.cos(math.pi * np.clip(x, -1.0, 1.0)))
+        elif self.shape == "v":
+            d = self.depth_mm * (1.0 - np.abs(x))
+        else:
+            d = self.depth_mm * np.sqrt(np.clip(1.0 - x * x, 0.0, 1.0))
         return np.where(inside, d, 0.0)
+
+    def depth_at(self, w_mm: np.ndarray, span_mm: float) -> np.ndarray:
+        """Material gone from the edge (cut back into the chord) at ``w_mm``, mm: a notch's or
+        erosion's set-back; 0 for a dent, which bends the edge instead (:meth:`bend_at`)."""
+        if self.kind == "dent":
+            return np.zeros(np.shape(np.asarray(w_mm, dtype=float)))
+        return self.profile_at(w_mm, span_mm)
+
+    def bend_at(self, w_mm: np.ndarray, span_mm: float) -> np.ndarray:
+        """How far a dent bends the nose back into the chord at ``w_mm``, mm (0 for the other kinds)."""
+        if self.kind != "dent":
+            return np.zeros(np.shape(np.asarray(w_mm, dtype=float)))
+        return self.profile_at(w_mm, span_mm)
 
 
 @dataclass(frozen=True)
@@ -542,8 +579,8 @@ def _defect_from_doc(doc: Doc, dp: tuple[str, int], blades: World, before: list[
     num = doc.number
     bname = _str(doc, (*dp, "blade"))
     kind = doc.get((*dp, "kind"), "notch")
-    if kind != "notch":
-        raise doc.error((*dp, "kind"), f"unknown defect kind {kind!r}", "only 'notch' (a leading-edge notch) is modelled")
+    if kind not in KINDS:
+        raise doc.error((*dp, "kind"), f"unknown defect kind {kind!r}", f"use one of {list(KINDS)}")
     try:
         row, _k = blades.blade(bname)
     except KeyError as exc:
@@ -551,9 +588,15 @@ def _defect_from_doc(doc: Doc, dp: tuple[str, int], blades: World, before: list[
     span_pos = num((*dp, "span_position"), minimum=0, maximum=1)
     width = num((*dp, "width_mm"), minimum=0, exclusive_min=True, unit="mm")
     depth = num((*dp, "depth_mm"), minimum=0, exclusive_min=True, unit="mm")
-    shape = doc.get((*dp, "shape"), "u")
-    if shape not in SHAPES:
-        raise doc.error((*dp, "shape"), f"unknown notch shape {shape!r}", f"use one of {list(SHAPES)}")
+    if kind == "notch":
+        shape = doc.get((*dp, "shape"), "u")
+        if shape not in SHAPES:
+            raise doc.error((*dp, "shape"), f"unknown notch shape {shape!r}", f"use one of {list(SHAPES)}")
+    else:
+        shape = ""
+        if doc.get((*dp, "shape")) is not None:
+            raise doc.error((*dp, "shape"), f"a {kind} has no shape", "leave shape out (it is a notch's: u or v)")
+        _check_kind_size(doc, dp, str(kind), depth, width)
     max_depth = 0.5 * row.aerofoil.chord_mm
     if depth >= max_depth:
         raise doc.error(
@@ -570,8 +613,25 @@ def _defect_from_doc(doc: Doc, dp: tuple[str, int], blades: World, before: list[
         )
     for other in before:
         if other.blade == bname and abs(other.span_position * row.span_mm - w_c) < 0.5 * (other.width_mm + width):
-            raise doc.error((*dp, "span_position"), "overlaps another notch on the same blade", "merge them or move one")
-    return NotchSpec(bname, span_pos, width, depth, str(shape))
+            raise doc.error((*dp, "span_position"), "overlaps another defect on the same blade", "merge them or move one")
+    return NotchSpec(bname, span_pos, width, depth, str(shape), str(kind))
+
+
+#: (largest depth mm, smallest and largest length mm) the world holds of each kind but the notch
+#: (a notch: any depth under half the chord): erosion is worn a little over a band, a dent is a
+#: local bend a few millimetres long
+KIND_SIZES = {"erosion": (0.5, 2.0, 12.0), "dent": (1.0, 1.0, 8.0)}
+
+
+def _check_kind_size(doc: Doc, dp: tuple[str, int], kind: str, depth: float, width: float) -> None:
+    """An erosion band or a dent within the sizes the world holds (:data:`KIND_SIZES`)."""
+    dmax, lmin, lmax = KIND_SIZES[kind]
+    if depth > dmax:
+        raise doc.error((*dp, "depth_mm"), f"a {kind} {depth:g} mm deep is deeper than the {dmax:g} mm the world holds", "reduce depth_mm")
+    if not lmin <= width <= lmax:
+        raise doc.error(
+            (*dp, "width_mm"), f"a {kind} {width:g} mm long is outside the {lmin:g}-{lmax:g} mm the world holds", "change width_mm"
+        )
 
 
 def _access_port_from_doc(doc: Doc) -> AccessPort:
