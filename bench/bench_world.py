@@ -213,7 +213,7 @@ def main() -> int:
     from skills.behaviours.blend import edge_frame
     from skills.behaviours.inspect import defect_record
 
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     span = world.row(d.blade.split("/")[0]).span_mm
     Eb = world.edge_frame(d.blade, d.span_position, base=False)
     print(f"measurement of the notch (true depth {d.depth_mm:.3f} mm, length {d.width_mm:.3f} mm):")

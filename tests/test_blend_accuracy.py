@@ -78,7 +78,7 @@ def test_the_pair_places_the_undamaged_edge_where_it_is(at_standoff: dict[str, A
     0.043 mm into the chord at 15 mm), and the notch reads its true depth and length."""
     arm = at_standoff["arm"]
     feed, q = at_standoff["record"][-1]
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     span = world.row(d.blade.split("/")[0]).span_mm
     sp = Renderer(world, arm.end_effector.cameras).render_stereo(tcp_pose_base(arm, q, feed), seed=3)
     m = measure_defect(
@@ -130,7 +130,7 @@ def _measure_cut(at_standoff: dict[str, Any], world: Any, extra_mm: float, feed_
     the plan for the shipped notch, imaged from the stand-off moved ``feed_offset_mm``."""
     arm = at_standoff["arm"]
     feed, q = at_standoff["record"][-1]
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     span = world.row(d.blade.split("/")[0]).span_mm
     plan = bp.plan_blend(d.depth_mm, d.width_mm, d.span_position, ratio=4.0, cleanup_margin_mm=0.1)
     w_c = plan.span_position * span

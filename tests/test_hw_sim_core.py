@@ -452,7 +452,7 @@ def test_restore_blades_is_test_control_refused_without_a_world_or_with_the_spin
     assert "no world" in _cmd(sim, "fault", kind="restore_blades").error
     world = load_world()
     env = SimEnvironment(world, arm)
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     env.materials[d.blade].set_profile(np.array([0.0, world.row(d.blade.split("/")[0]).span_mm]), np.array([1.4, 1.4]))
     sim, _ = _sim(arm, fault_injection=True, env=env, lockstep=True)
     assert _cmd(sim, "reset").ok and _cmd(sim, "spindle", on=True, rpm=5000.0).ok

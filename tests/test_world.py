@@ -37,7 +37,7 @@ def test_shipped_mockup_has_the_estimated_trent_figures(world):
     for a, b in zip(rows[:-1], rows[1:]):
         gap = (b.axial_position_mm + b.aerofoil.axial_extent_mm[0]) - (a.axial_position_mm + a.aerofoil.axial_extent_mm[1])
         assert 12 <= gap <= 20, (a.name, b.name, gap)
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     assert d.blade == "ipc_r1/00" and d.depth_mm < d.width_mm
 
 

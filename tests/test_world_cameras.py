@@ -30,7 +30,7 @@ def _rot(ax: np.ndarray, a: float) -> np.ndarray:
 def tcp_looking_at_notch(world, standoff_mm: float, yaw_deg: float = 0.0, pitch_deg: float = 0.0) -> np.ndarray:
     """TCP pose (base frame) looking at the notch from ``standoff_mm``: the view turned from the
     engine axis by yaw (about the radial) and pitch (toward the radial), image y along the span."""
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     E = world.edge_frame(d.blade, d.span_position, base=False)
     e_r = E[:3, 0]
     v = _rot(e_r, math.radians(yaw_deg)) @ np.array([1.0, 0.0, 0.0])
@@ -87,7 +87,7 @@ def test_the_pair_is_rectified_a_point_appears_on_the_same_row(world, arm):
     tcp = tcp_looking_at_notch(world, 15.0)
     poses = camera_poses(tcp, arm.end_effector.cameras)
     K = intrinsics(arm.end_effector.cameras)
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     p = world.edge_frame(d.blade, 0.45, base=True)[:3, 3]  # an undamaged point on the edge
     rows, cols = [], []
     for name in ("left", "right"):
@@ -112,7 +112,7 @@ def test_the_pair_is_rectified_a_point_appears_on_the_same_row(world, arm):
     ],
 )
 def test_notch_measured_within_the_stereo_error_budget(world, renderer, standoff_mm, yaw_deg, pitch_deg):
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     row = world.row("ipc_r1")
     sp = renderer.render_stereo(tcp_looking_at_notch(world, standoff_mm, yaw_deg, pitch_deg), seed=int(standoff_mm * 10 + yaw_deg))
     m = measure_defect(
@@ -128,7 +128,7 @@ def test_notch_measured_within_the_stereo_error_budget(world, renderer, standoff
 
 
 def test_an_undamaged_blade_shows_no_notch_and_a_blend_is_seen_after_cutting(world, arm, renderer):
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     tcp = tcp_looking_at_notch(world, 15.0)
     # an undamaged part of the edge: look 10 mm further toward the tip
     E = world.edge_frame(d.blade, d.span_position + 10.0 / world.row("ipc_r1").span_mm, base=True)
@@ -197,7 +197,7 @@ def test_runs_of_one_cut_depth_are_lofted_through_their_ends_and_image_the_same(
     of the blade is the same surface (within 0.001 mm) as with every station lofted."""
     from skills.world.meshes import MERGE_FLAT_MM, aerofoil_mesh, flat_stations_merged
 
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     mat = BladeMaterial(world, d.blade)
     w, u0 = mat.mesh_stations()
     keep = flat_stations_merged(w, u0)
@@ -270,7 +270,7 @@ def test_re_meshing_a_cut_blade_leaves_no_garbage_for_the_full_collection(world,
 
     from skills.world.meshes import aerofoil_mesh, aerofoil_triangles
 
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     row, k = world.blade(d.blade)
     r = Renderer(world, arm.end_effector.cameras, noise_dn=0.0)
     mat = BladeMaterial(world, d.blade)

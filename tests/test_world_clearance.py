@@ -27,7 +27,7 @@ def test_guide_exit_places_the_tcp_15mm_in_front_of_the_notch(world, arm, path):
     F = path_frames(path)[-1]
     tcp_b = path[-1] + arm.end_effector.length_mm * F[:, 0]
     tcp_e = world.to_engine(tcp_b.reshape(1, 3))[0]
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     notch = world.edge_frame(d.blade, d.span_position, base=False)[:3, 3]
     assert math.isclose(np.linalg.norm(notch - tcp_e), 15.0, abs_tol=0.5)
     # looking at it: the heading points at the notch within 2 degrees

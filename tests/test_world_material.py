@@ -18,7 +18,7 @@ def _edge_to_engine(world, blade, span_position, uv):
 
 
 def test_the_as_built_profile_is_the_notch(world):
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     mat = BladeMaterial(world, d.blade)
     w, dep = mat.profile()
     span = mat.span_mm
@@ -57,7 +57,7 @@ def test_a_ball_cutter_cuts_back_to_its_edge_only_where_it_passes(world):
 def test_a_planned_circular_blend_leaves_the_planned_arc(world):
     from skills.models import blendplan
 
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     mat = BladeMaterial(world, d.blade)
     plan = blendplan.plan_blend(d.depth_mm, d.width_mm, d.span_position, ratio=6.0, cleanup_margin_mm=0.1, cutter_diameter_mm=1.0)
     for h in plan.passes_mm:
@@ -73,7 +73,7 @@ def test_sim_environment_cuts_only_with_the_spindle_running(world, arm):
     from hw_sim.environment import SimEnvironment
 
     env = SimEnvironment(world, arm)
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     E = world.edge_frame(d.blade, d.span_position, base=True)
     pose = np.eye(4)
     pose[:3, :3] = E[:3, :3]
@@ -120,7 +120,7 @@ def test_restore_blades_gives_back_the_blades_as_built_and_the_cameras_see_it(wo
     from hw_sim.environment import SimEnvironment
 
     env = SimEnvironment(world, arm, noise_dn=0.0)
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     as_built = env.profile(d.blade)[1].copy()
     E = world.edge_frame(d.blade, d.span_position, base=True)
     eye = np.eye(4)
@@ -135,7 +135,7 @@ def test_restore_blades_gives_back_the_blades_as_built_and_the_cameras_see_it(wo
         assert env.step(p1, 10000.0, 0.01) > 0.0
     cut_img = env.capture("left", eye, 1.0).pixels
     v_notch = env.materials[d.blade].version
-    assert env.restore_blades() == 2
+    assert env.restore_blades() == len({x.blade for x in world.defects} | {"ipc_r1/07"})  # every blade with a defect, and 07
     assert env.removed_mm == 0.0 and env.materials[d.blade].version > v_notch
     assert np.array_equal(env.profile(d.blade)[1], as_built)
     assert not env.profile("ipc_r1/07")[1].any()

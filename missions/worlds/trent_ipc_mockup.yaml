@@ -13,7 +13,7 @@
 # 12-20 mm, stator pitch at mid-radius about 52 mm with a 25-35 mm throat). The duct upstream
 # of the IGVs is shaped to hold the paper's navigation path, not taken from a drawing.
 name: trent_ipc_mockup
-description: Trent-class core inlet to IPC stage 2 (estimates), notched IPC stage-1 blade 00
+description: Trent-class core inlet to IPC stage 2 (estimates), notched IPC stage-1 blade 00, defects on blades 09, 15, 22
 estimates: true
 
 annulus:
@@ -73,6 +73,11 @@ defects:
     width_mm: 3.0             # along the edge (the notch's mouth)
     depth_mm: 0.8             # into the chord
     shape: u                  # u (elliptical bottom) or v (straight flanks)
+  # for a survey of the stage (one of each kind and size; ipc_r1/22 deeper than the shipped
+  # missions' blend limit, 1.5 mm less the 0.1 mm cleanup: a reject)
+  - {blade: ipc_r1/09, kind: notch, span_position: 0.35, width_mm: 1.8, depth_mm: 0.45, shape: v}
+  - {blade: ipc_r1/15, kind: erosion, span_position: 0.55, width_mm: 6.0, depth_mm: 0.2}
+  - {blade: ipc_r1/22, kind: notch, span_position: 0.7, width_mm: 4.0, depth_mm: 1.6, shape: u}
 
 access_port:
   name: core_inlet            # the guide is brought through the fan to the core inlet

@@ -75,7 +75,7 @@ def frame(camera: str, value: int) -> CameraFrame:
 
 def tcp_at_notch(world: World, standoff_mm: float) -> np.ndarray:
     """The TCP pose (base frame) looking at the world's notch along the engine axis from ``standoff_mm``, image y along the span."""
-    (d,) = world.defects
+    (d,) = world.defects_on("ipc_r1/00")  # the demo's notch
     E = world.edge_frame(d.blade, d.span_position, base=False)
     v = np.array([1.0, 0.0, 0.0])
     z = E[:3, 0] - (E[:3, 0] @ v) * v
