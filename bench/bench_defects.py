@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from skills.models.arm import Arm  # noqa: E402
 from skills.world import load_world  # noqa: E402
 from skills.world.cameras import Renderer  # noqa: E402
-from skills.world.measure import measure_defect  # noqa: E402
+from skills.world.measure import Defect, measure_defect  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -80,7 +80,7 @@ def main() -> int:
     args = ap.parse_args()
     arm = Arm.default()
     cases = _cases(args.quick)
-    rows: list[tuple[tuple[str, str, float, float, float], object]] = []
+    rows: list[tuple[tuple[str, str, float, float, float], Defect]] = []
     t_render: list[tuple[float, float]] = []
     t_meas: list[tuple[float, float]] = []
     print(f"measurement sweep at {args.standoff_mm:g} mm stand-off: {len(cases)} defects (signed errors, measured - true, mm)")

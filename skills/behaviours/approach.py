@@ -73,6 +73,8 @@ class Approach(TipFollow):
         length = float(self.params["length_mm"])
         if length <= 0.0 or not np.any(self._heading):
             return "internal: the approach was not aimed"
+        if self.arm is None:
+            return "no arm model: the executive passes it to skills in setup()"
         self._guard = clearance_guard(self.world, self.arm)
         self._stats = {"steps": 0, "feed_mm": feed0_mm, "max_drift_mm": 0.0, "max_tip_error_mm": 0.0, "min_clearance_mm": math.inf}
         self._follower = make_follower(self.arm, self.params)

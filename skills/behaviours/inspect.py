@@ -288,7 +288,7 @@ class Inspect(Skill):
         p = self.params
         n = self._tries
         tried = f"{n} measurement{'s' if n > 1 else ''}"
-        if n >= int(p["max_tries"]) or self._approach is None:
+        if n >= int(p["max_tries"]) or self._approach is None or self.arm is None:
             return f"{tried} (max_tries {int(p['max_tries'])})"
         if float(d.standoff_mm) <= 0.0:
             return f"{tried}; no stand-off measured to approach from"
