@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from hw_sim.environment import SimEnvironment
-from skills.behaviours.inspect import measure
+from skills.behaviours.stereo import measure
 from skills.behaviours.tip_follow import arrival_correction
 from skills.models.insertion import tcp_pose_base
 from skills.solvers.tool_path import exp_map

@@ -89,8 +89,10 @@ def test_no_two_modules_share_a_name() -> None:
     assert not twice, f"module names used at more than one level: {twice}"
 
 
-#: modules of skills/behaviours that are not one skill (the motion bases have test_skill_motion.py)
-NOT_SKILLS = {"__init__", "base", "registry", "catalog"}
+#: modules of skills/behaviours that are not one skill (the motion bases have test_skill_motion.py;
+#: stereo, the pair's capture and measurement, and approach, inspect's move closer, are tested
+#: through the skills that use them: test_skill_inspect.py, test_inspect_adaptive.py)
+NOT_SKILLS = {"__init__", "base", "registry", "catalog", "stereo", "approach"}
 
 
 def test_every_skill_has_its_test_beside_its_name() -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import pytest
 
 import skills.behaviours.inspect
+import skills.behaviours.stereo
 from skills.behaviours.inspect import Inspect
 from skills.behaviours.motion import FEED_KEY, Q_KEY
 from skills.models.arm import Arm
@@ -41,7 +42,7 @@ def test_inspect_measures_or_fails_clearly(
         seen.append((left.camera, right.camera))
         return measured
 
-    monkeypatch.setattr(skills.behaviours.inspect, "measure_defect", measure_defect)
+    monkeypatch.setattr(skills.behaviours.stereo, "measure_defect", measure_defect)
     link, clock, ev, kw = _env(arm, world=world)
     sk = Inspect("inspect", blade="ipc_r1/00")
     sk.setup(**kw)
@@ -61,7 +62,7 @@ def test_inspect_measures_or_fails_clearly(
 
 
 def test_inspect_fails_when_a_camera_fails(arm: Arm, world: World, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(skills.behaviours.inspect, "measure_defect", lambda *a, **k: _defect(0.8, 3, 0.6, 0.01))
+    monkeypatch.setattr(skills.behaviours.stereo, "measure_defect", lambda *a, **k: _defect(0.8, 3, 0.6, 0.01))
     link, clock, _ev, kw = _env(arm, capture=False, world=world)
     sk = Inspect("inspect", blade="ipc_r1/00")
     sk.setup(**kw)
@@ -93,7 +94,7 @@ def test_inspect_says_why_it_did_not_move_closer(
 ) -> None:
     """An uncertain measurement that inspect cannot improve by moving closer fails as before, with why it did not."""
     monkeypatch.setattr(
-        skills.behaviours.inspect,
+        skills.behaviours.stereo,
         "measure_defect",
         lambda *a, **k: _defect(0.8, 3.0, 0.6, 0.2, standoff_mm=standoff_mm, centre_base_mm=(0.0, 0.0, 1.0)),
     )

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import skills.behaviours.inspect
+import skills.behaviours.stereo
 from skills.behaviours.verify_blend import VerifyBlend
 from skills.models import blendplan as bp
 from skills.models.arm import Arm
@@ -24,7 +25,7 @@ def test_verify_blend_against_the_plan(arm: Arm, world: World, monkeypatch: pyte
     u = np.linspace(-3.0, 3.0, 61)  # mm from the blend's centre, at 0.6 of the 130 mm span
     depth = bp.arc_depth_mm(plan, u) + offset * (np.abs(u) < 1.0)
     measured = _defect(plan.depth_mm + offset, plan.length_mm, 0.6, 0.01, profile_w_mm=u + 0.6 * 130.0, profile_depth_mm=depth)
-    monkeypatch.setattr(skills.behaviours.inspect, "measure_defect", lambda *a, **k: measured)
+    monkeypatch.setattr(skills.behaviours.stereo, "measure_defect", lambda *a, **k: measured)
     link, clock, _ev, kw = _env(arm, world=world)
     b = _bb("blend_result", "defect", "blend_verified", "blend_error_mm")
     b.set("blend_result", plan.as_dict())

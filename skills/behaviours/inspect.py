@@ -13,33 +13,15 @@ from skills.behaviours.approach import Approach, advance_to_standoff_mm, tip_hea
 from skills.behaviours.base import Skill
 from skills.behaviours.motion import FEED_KEY, Q_KEY, Report
 from skills.behaviours.registry import Limit, Param, Result, register
+from skills.behaviours.stereo import capture_pair, measure
 from skills.models.arm import Arm
 from skills.models.insertion import tcp_pose_base
-from skills.pack.link import LinkError, PackLinkLike
+from skills.pack.link import LinkError
 from skills.pack.protocol import CameraFrame
 from skills.world.cameras import camera_poses
-from skills.world.measure import Defect, measure_defect
-from skills.world.model import World
+from skills.world.measure import Defect
 
-__all__ = ["Inspect", "DEFECT_FIELDS", "capture_pair", "defect_record", "measure", "to_model_frame"]
-
-
-def capture_pair(link: PackLinkLike, left: str, right: str, timeout_s: float) -> tuple[CameraFrame, CameraFrame]:
-    """Capture both cameras (blocking: run it off the tick)."""
-    return link.capture(left, timeout_s), link.capture(right, timeout_s)
-
-
-def measure(left: CameraFrame, right: CameraFrame, world: World | None, blade: str) -> Defect | None:
-    """The world's stereo measurement of the blade's leading edge (``skills.world.measure_defect``).
-
-    Returns the measured defect, or None when the edge shows none.
-    """
-    if world is None:
-        raise ValueError("no world model: the measurement needs the blade's nominal geometry (give the mission a world)")
-    if not blade:
-        raise ValueError("name the blade in view (blade: <row>/<index>)")
-    d = measure_defect(left, right, world=world, blade=blade)
-    return d if d.found else None
+__all__ = ["Inspect", "DEFECT_FIELDS", "defect_record", "to_model_frame"]
 
 
 def defect_record(d: Defect) -> dict[str, Any]:

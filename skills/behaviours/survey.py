@@ -20,9 +20,9 @@ from typing import Any
 import py_trees
 
 from skills.behaviours.base import Skill
-from skills.behaviours.inspect import capture_pair, measure
 from skills.behaviours.motion import FEED_KEY, Q_KEY, Report
 from skills.behaviours.registry import Param, Result, register
+from skills.behaviours.stereo import capture_pair, measure
 from skills.behaviours.turn_rotor import _DATUM, _MARGIN, _SPEED, _STAGE, RotorMove, interlock_reason
 from skills.pack.link import LinkError, TurningLinkLike
 from skills.pack.protocol import CameraFrame

@@ -11,9 +11,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import py_trees
 
-from skills.behaviours.inspect import capture_pair, measure
 from skills.behaviours.motion import RECORD_KEY, Report, SteppedMotionSkill, StepResult, as_q, clearance_guard
 from skills.behaviours.registry import Limit, Param, Result, register
+from skills.behaviours.stereo import capture_pair, measure
 from skills.models.arm import Arm
 from skills.models.drum import exit_transform
 from skills.models.insertion import base_to_fk, tcp_pose_base

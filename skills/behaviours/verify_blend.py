@@ -8,10 +8,10 @@ from typing import Any
 import numpy as np
 import py_trees
 
-from skills.behaviours.inspect import capture_pair, measure
 from skills.behaviours.motion import RECORD_KEY, ReplaySkill, Report
 from skills.behaviours.registry import Limit, Param, Result, register
 from skills.behaviours.retract import reverse_record
+from skills.behaviours.stereo import capture_pair, measure
 from skills.models import blendplan as bp
 from skills.pack.link import LinkError
 from skills.pack.protocol import CameraFrame
