@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from skills.models.arm import Arm
-from skills.models.codegen import compiled_or_none
+from skills.models.codegen import Compiled, evaluator
 
 __all__ = [
     "FK",
@@ -349,19 +349,6 @@ def _frames_to_np(Fm: np.ndarray) -> np.ndarray:
     return T
 
 
-@lru_cache(maxsize=16)
-def _fast(f: ca.Function) -> Any:
-    """A numerical evaluator of ``f``: compiled C where possible, else CasADi's VM."""
-    comp = compiled_or_none(f)
-    if comp is not None:
-        return comp
-
-    def vm(*args: np.ndarray) -> list[np.ndarray]:
-        return [np.asarray(o) for o in f.call([np.asarray(a, dtype=float).reshape(-1) for a in args])]
-
-    return vm
-
-
 class FastEval:
     """Evaluate a Function of one vector input with the least Python overhead, thread-safely.
 
@@ -369,27 +356,39 @@ class FastEval:
     outputs come back as views of its output buffers, shaped like the Function's outputs
     (filled column-major): copy what you keep, the next call in the same thread overwrites
     them. Each thread gets its own buffers (the library is compiled and loaded once), since
-    ctypes releases the GIL during the call. Without a compiler, CasADi's VM is called.
+    ctypes releases the GIL during the call. Until the library is there (compiling in the
+    background on a first run, or no compiler) CasADi's VM is called, with the same results.
     """
 
     def __init__(self, f: ca.Function) -> None:
         self.function = f
         self.shapes = [f.size_out(i) for i in range(f.n_out())]
-        self.compiled = compiled_or_none(f)
+        self._ev = evaluator(f)
         self._tls = threading.local()
-        if self.compiled is not None:
-            self._tls.state = self._state(self.compiled)
 
-    def _state(self, c: Any) -> tuple[Any, ...]:
+    @property
+    def compiled(self) -> Compiled | None:
+        """The compiled library in use (None while on CasADi's VM)."""
+        return self._ev.compiled
+
+    @compiled.setter
+    def compiled(self, c: Compiled | None) -> None:
+        """Use ``c`` from the next call on (None: CasADi's VM), in every thread."""
+        self._ev.compiled = c
+        self._tls = threading.local()
+
+    def _state(self, c: Compiled) -> tuple[Any, ...]:
+        c = Compiled(c.function, c.path)  # this thread's own buffers
         outs = [o.reshape(r, cc, order="F") for o, (r, cc) in zip(c._outs, self.shapes)]
         return (c, c._ins[0], outs, c._fn, (c._arg, c._res, c._iw, c._w, 0))
 
     def __call__(self, x: np.ndarray) -> list[np.ndarray]:
-        if self.compiled is None:
-            return [np.asarray(o).reshape(sh) for o, sh in zip(self.function.call([ca.DM(np.asarray(x, dtype=float))]), self.shapes)]
         st = getattr(self._tls, "state", None)
         if st is None:
-            st = self._tls.state = self._state(type(self.compiled)(self.function, self.compiled.path))
+            c = self._ev.compiled
+            if c is None:
+                return [np.asarray(o).reshape(sh) for o, sh in zip(self.function.call([ca.DM(np.asarray(x, dtype=float))]), self.shapes)]
+            st = self._tls.state = self._state(c)
         _c, inp, outs, fn, args = st
         inp[:] = x
         if fn(*args) != 0:

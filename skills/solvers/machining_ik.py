@@ -50,7 +50,7 @@ import numpy as np
 
 from skills.models import kinematics
 from skills.models.arm import Arm
-from skills.models.codegen import compiled_or_none
+from skills.models.codegen import evaluator
 from skills.solvers.tool_path import (
     AXIS_TOLERANCE_RAD,
     ToolPath,
@@ -208,10 +208,7 @@ def _update_function(arm: Arm, orientation: str, inner: int, w_mm: float, lam_ma
     # one packed output (one copy out of the compiled call): q (6), error mm, axis and frame rad, s, lambda
     out = ca.vertcat(qi, ca.norm_2(tgt - pf), th_axis, th_frame, sig_min, lam_hi)
     f = ca.Function(f"mach_{orientation}_dls{inner}", [q, B, tgt, Rp_v, qref], [out])
-    comp = compiled_or_none(f)
-    if comp is not None:
-        return comp
-    return lambda *a: [np.asarray(v) for v in f(*a)]
+    return evaluator(f)
 
 
 @lru_cache(maxsize=8)
@@ -219,10 +216,7 @@ def _pose_function(arm: Arm) -> Any:
     q, B = ca.SX.sym("q", 2 * N_TOOL_SECTIONS), ca.SX.sym("B", 12)
     p, R, J = _tool_pose_jacobian(arm, q, B)
     f = ca.Function("mach_pose_jac", [q, B], [p, R, J])
-    comp = compiled_or_none(f)
-    if comp is not None:
-        return comp
-    return lambda *a: [np.asarray(v) for v in f(*a)]
+    return evaluator(f)
 
 
 # ------------------------------------------------------------------------------------ the solver

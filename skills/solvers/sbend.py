@@ -23,7 +23,7 @@ import numpy as np
 
 from skills.models import drum, kinematics
 from skills.models.arm import Arm
-from skills.models.codegen import compiled_or_none
+from skills.models.codegen import evaluator
 
 __all__ = ["solve_sbend", "sbend_sections", "exit_residuals"]
 
@@ -47,10 +47,7 @@ def _ends_function(arm: Arm) -> Any:
     r = ca.horzcat(*rows)
     J = ca.jacobian(ca.reshape(r, -1, 1), q)
     f = ca.Function(f"sbend_ends_{arm.n_sections}", [q, Tp, shift], [r, J])
-    comp = compiled_or_none(f)
-    if comp is not None:
-        return comp
-    return lambda *a: [np.asarray(v) for v in f(*a)]
+    return evaluator(f)
 
 
 def sbend_sections(arm: Arm, feed_mm: float) -> tuple[int, int] | None:

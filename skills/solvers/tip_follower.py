@@ -42,7 +42,7 @@ import numpy as np
 
 from skills.models import insertion, kinematics
 from skills.models.arm import Arm
-from skills.models.codegen import compiled_or_none
+from skills.models.codegen import evaluator
 from skills.models.paths import PathSpec, arc_lengths
 
 __all__ = ["FollowStep", "TipFollower", "path_from_configuration", "drift_mm", "body_world"]
@@ -234,25 +234,19 @@ class _Problem:
             ["q", "p", "J", "L"],
             ["q_next", "cost", "dq", "tip", "backbone"],
         )
-        self.fast_full = compiled_or_none(self.full)
-        self.fast_chords = compiled_or_none(self.chords)
+        self.fast_full = evaluator(self.full)  # compiled C, or CasADi's VM until it is (same results)
+        self.fast_chords = evaluator(self.chords)
         self._q_sym, self._P_sym, self._r = q, P, r
         self._ipopt: Any = None
 
     def gn(self, q: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One Gauss-Newton iteration: (q_next, J, Cholesky factor L of the masked normal matrix)."""
-        if self.fast_full is not None:
-            qn, J, L = self.fast_full(q, P)
-        else:
-            qn, J, L = (np.asarray(v) for v in self.full(q, P))
+        qn, J, L = self.fast_full(q, P)
         return qn.reshape(-1), J, L
 
     def chord(self, q: np.ndarray, P: np.ndarray, J: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray, np.ndarray]:
         """``n_chord`` chord iterations with a given J and L: (q_next, cost, last |dq|_inf, tip, backbone)."""
-        if self.fast_chords is not None:
-            qn, c, d, tip, bb = self.fast_chords(q, P, J, L)
-        else:
-            qn, c, d, tip, bb = (np.asarray(v) for v in self.chords(q, P, J, L))
+        qn, c, d, tip, bb = self.fast_chords(q, P, J, L)
         return qn.reshape(-1), float(c.reshape(-1)[0]), float(d.reshape(-1)[0]), tip.reshape(-1), bb
 
     def ipopt(self, q0: np.ndarray, P: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, bool]:

@@ -1,0 +1,118 @@
+"""The compiled-code cache: the virtual machine until the library lands, then the library, same values."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from skills.models import cables, codegen
+from skills.models.arm import Arm
+
+
+def _small(name: str) -> ca.Function:
+    """A small Function with the operations the models use (trig, sqrt, division, matrix out)."""
+    x = ca.SX.sym("x", 3)
+    y = ca.SX.sym("y", 2, 2)
+    r = ca.sqrt(x[0] ** 2 + x[1] ** 2 + 1e-9)
+    out = ca.vertcat(ca.sin(x[0]) * ca.cos(x[1]) / (1.0 + r), ca.atan2(x[1], x[2] + 2.0), ca.tanh(x[2]))
+    return ca.Function(name, [x, y], [out, ca.mtimes(y, y.T) * r])
+
+
+@pytest.fixture
+def empty_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("ONWING_CACHE", str(cache))
+    monkeypatch.delenv("ONWING_NO_COMPILE", raising=False)
+    return cache
+
+
+def _args(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    return rng.normal(size=3), rng.normal(size=(2, 2))
+
+
+def test_background_starts_on_the_vm_and_switches_to_the_library(empty_cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """On an empty cache the evaluator answers at once (VM), and after the compile from the library, bit for bit."""
+    monkeypatch.setenv("ONWING_COMPILE", "background")
+    ev = codegen.evaluator(_small("cg_bg"))
+    assert ev.job is not None and ev.compiled is None
+    rng = np.random.default_rng(1)
+    cases = [_args(rng) for _ in range(20)]
+    vm = [ev(*a) for a in cases]
+    assert codegen.wait(timeout_s=300), "the compile did not end in 300 s"
+    assert ev.compiled is not None, [j.error for j in codegen.jobs() if j.name == "cg_bg"]
+    assert list(empty_cache.glob("cg_bg_*.so"))
+    for a, before in zip(cases, vm, strict=True):
+        for v, c in zip(before, ev(*a), strict=True):
+            assert np.array_equal(v, c), (v, c)
+    done = [j for j in codegen.jobs() if j.name == "cg_bg"]
+    assert done and done[-1].state == "done" and done[-1].finished_s is not None
+    assert not list((empty_cache / ".build").glob("*")), "the build folder was not removed"
+
+
+def test_a_cached_library_loads_at_once(empty_cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Once compiled, a new evaluator of the same Function is compiled from the start and compiles nothing."""
+    monkeypatch.setenv("ONWING_COMPILE", "wait")
+    first = codegen.evaluator(_small("cg_cached"))
+    assert first.compiled is not None
+    second = codegen.evaluator(_small("cg_cached"))
+    assert second.compiled is not None and second.job is None
+
+
+def test_off_keeps_the_vm(empty_cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``ONWING_COMPILE=off`` compiles nothing and evaluates on the VM."""
+    monkeypatch.setenv("ONWING_COMPILE", "off")
+    ev = codegen.evaluator(_small("cg_off"))
+    assert ev.compiled is None and ev.job is None
+    (out, m) = ev(np.array([0.1, 0.2, 0.3]), np.eye(2))
+    assert out.shape == (3, 1) and m.shape == (2, 2)
+    assert not list(empty_cache.glob("*.so"))
+
+
+def test_a_bad_mode_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("ONWING_COMPILE", "sometimes")
+    with pytest.raises(ValueError, match="ONWING_COMPILE='sometimes'.*background"):
+        codegen.compile_mode()
+
+
+def test_a_failed_compile_stays_on_the_vm(empty_cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A compiler that fails leaves the evaluator on the VM, still answering, with the reason kept."""
+    monkeypatch.setenv("ONWING_COMPILE", "wait")
+    monkeypatch.setenv("CC", "false")
+    ev = codegen.evaluator(_small("cg_fail"))
+    assert ev.compiled is None
+    job = [j for j in codegen.jobs() if j.name == "cg_fail"][-1]
+    assert job.state == "failed" and "cg_fail" in job.error
+    (out, _m) = ev(np.array([0.1, 0.2, 0.3]), np.eye(2))
+    assert np.all(np.isfinite(out))
+
+
+def test_a_model_function_is_the_same_on_the_vm_and_compiled() -> None:
+    """The spool model (shared cache, compiled by the warm-up): VM and library agree bit for bit."""
+    arm = Arm.default()
+    ev = codegen.evaluator(cables.spool_function(arm))
+    if ev.compiled is None:
+        assert codegen.wait(timeout_s=600)
+    assert ev.compiled is not None
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        q = rng.uniform(-0.3, 0.3, size=(arm.n_sections, 2)).reshape(-1)
+        lib = ev.compiled(q)
+        vm = [o.full() for o in ev.function.call([ca.DM(q)])]
+        for a, b in zip(lib, vm, strict=True):
+            assert np.array_equal(a, b)
+
+
+def test_compiles_are_listed_while_they_run(empty_cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """:func:`codegen.jobs` reports a compile (name, size, flag) from the moment it is asked for."""
+    monkeypatch.setenv("ONWING_COMPILE", "background")
+    t0 = time.monotonic()
+    codegen.evaluator(_small("cg_listed"))
+    job = [j for j in codegen.jobs() if j.name == "cg_listed"][-1]
+    assert job.source_bytes > 0 and job.opt == "-O2" and job.queued_s >= t0 - 1.0
+    assert codegen.wait(timeout_s=300)
+    job = [j for j in codegen.jobs() if j.name == "cg_listed"][-1]
+    assert job.state == "done" and job.started_s is not None and job.finished_s is not None
