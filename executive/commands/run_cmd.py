@@ -5,8 +5,9 @@ the file's ``pack: {connect: ...}``) names a router, start an embedded Zenoh rou
 loopback port and the simulated pack (``python -m hw_sim``) as a subprocess; connect the
 pack link, wait for the pack; open the Rerun recording and the journal in ``--out``
 (``runs/<mission>-<timestamp>.rrd`` / ``.jsonl``); serve remote control; tick the tree
-with a progress line on a terminal; print a one-screen summary. Exit 0 on success, 1 on a
-mission failure (or a pack that cannot be reached), 2 on a bad mission file or argument.
+with the progress on stderr (``executive.progress``); print a one-screen summary. Exit 0 on
+success, 1 on a mission failure (or a pack that cannot be reached), 2 on a bad mission file or
+argument.
 
 Ctrl-C pauses the mission (the pack holds) and asks whether to resume or abort (without a
 terminal it aborts; a second Ctrl-C aborts). SIGTERM aborts. The router, the pack process
@@ -128,6 +129,7 @@ def main(args: argparse.Namespace) -> int:  # noqa: C901 - the steps of a run, i
     if why:
         _say(f"onwing run: {why}")
         return 2
+    _say(f"onwing run: checking {args.mission}")
     mission, errors = check_mission(args.mission)
     if errors or mission is None:
         for e in errors:
@@ -189,6 +191,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     from executive.clock import MissionClock
     from executive.journal import Journal
     from executive.packlink import PackLink, open_session
+    from executive.progress import RunProgress
     from executive.remote import RemoteServer
     from executive.runner import Executive
     from executive.safety import SafetyLimits, SafetyMonitor
@@ -203,6 +206,9 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
         _say(f"onwing run: cannot create {out}: {exc}")
         return 2
     base = out / f"{mission.name}-{stamp}"
+    progress = RunProgress(mission.name, mission.text).start()  # stderr: live on a terminal, plain lines otherwise
+    stack.push("progress", progress.stop)
+    progress.phase("starting the simulated pack" if connect is None else f"connecting to the pack at {connect}")
     pack_proc: subprocess.Popen[Any] | None = None
     pack_log = base.with_suffix(".pack.log")
     if connect is None:
@@ -314,11 +320,9 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     old_int = signal.signal(signal.SIGINT, lambda *_: prompt.interrupt())
     old_term = signal.signal(signal.SIGTERM, lambda *_: ex.post("abort", operator="SIGTERM"))
     stack.push("signal handlers", lambda: (signal.signal(signal.SIGINT, old_int), signal.signal(signal.SIGTERM, old_term)))
-    progress = _Progress(ex, link) if sys.stdout.isatty() else None
-    if progress is not None:
-        stack.push("progress", progress.stop)
-        ex.listeners.append(progress.update)
-        prompt.progress = progress
+    progress.attach(ex)
+    prompt.progress = progress
+    progress.phase("setting up the skills")
     t_setup = time.monotonic()
     if ex.setup():
         took = time.monotonic() - t_setup
@@ -327,8 +331,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     t0 = time.monotonic()
     result = ex.run(max_ticks=args.max_ticks)
     wall = time.monotonic() - t0
-    if progress is not None:
-        progress.stop()
+    progress.stop(result.outcome, result.sim_time_s)
     _summary(mission, result, wall, rrd if recorder is not None else None, journal.path, robot_id)
     return result.exit_code
 
@@ -370,7 +373,7 @@ class _Prompt:
     def __init__(self, ex: Any) -> None:
         self.ex = ex
         self._asking = False
-        self.progress: _Progress | None = None
+        self.progress: Any = None
 
     def interrupt(self) -> None:
         if self._asking or not sys.stdin.isatty():  # a second Ctrl-C, or nobody to ask: abort (the arm is held)
@@ -402,53 +405,6 @@ class _Prompt:
             self._asking = False
             if self.progress is not None:
                 self.progress.unsuspend()
-
-
-class _Progress:
-    """One live status line on a terminal (rich), at most 4 updates a second."""
-
-    def __init__(self, ex: Any, link: Any) -> None:
-        from rich.console import Console
-        from rich.live import Live
-
-        self.ex, self.link = ex, link
-        self.console = Console(stderr=True)
-        self.live = Live(console=self.console, refresh_per_second=4, transient=True)
-        self.live.start()
-        self._last = 0.0
-        self._t0 = time.monotonic()
-        self._stopped = False
-        self._suspended = False
-
-    def update(self, st: Any) -> None:
-        now = time.monotonic()
-        if self._stopped or self._suspended or now - self._last < 0.25:
-            return
-        self._last = now
-        tel = self.link.latest()
-        feed = f"{tel.drum_feed_mm:7.1f} mm" if tel is not None else "   —   "
-        d = self.ex.metrics.get("drift_mm")
-        drift = f"{d:.2f}" if d is not None else "—"
-        active = st.active_path[-1] if st.active_path else "—"
-        self.live.update(
-            f"[bold]{st.state}[/] {active:<24} insertion {feed}  drift {drift} mm  t {st.sim_time_s:7.2f} s  wall {now - self._t0:6.1f} s  tick {st.tick}"
-        )
-
-    def suspend(self) -> None:
-        """Take the live line off the terminal (while a prompt is shown)."""
-        self._suspended = True
-        self.live.stop()
-
-    def unsuspend(self) -> None:
-        """Show the live line again."""
-        if self._suspended and not self._stopped:
-            self._suspended = False
-            self.live.start()
-
-    def stop(self) -> None:
-        if not self._stopped:
-            self._stopped = True
-            self.live.stop()
 
 
 def _summary(mission: Any, result: Any, wall_s: float, rrd: Path | None, journal: Path | None, robot_id: str) -> None:
