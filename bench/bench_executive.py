@@ -121,17 +121,112 @@ def bench_pack(tmp: Path) -> None:
     )
 
 
+#: the parts of a demo tick, timed by wrapping these methods (nested parts are taken out of
+#: the part they run inside, so the parts add up to the whole iteration)
+_PARTS = {
+    "skills (the tree's tick)": ("executive.runner", "Executive", "_tick"),
+    "journal": ("executive.journal", "Journal", "write"),
+    "journal flush": ("executive.journal", "Journal", "flush"),
+    "recorder": ("executive.runner", "Executive", "_rec"),
+    "record (statuses, blackboard diff)": ("executive.runner", "Executive", "_record"),
+    "advance (pack's step + round trip, not overlapped)": ("executive.runner", "Executive", "_advance"),
+    "safety": ("executive.runner", "Executive", "_check_safety"),
+    "status publish": ("executive.runner", "Executive", "_publish"),
+}
+
+
+def bench_demo_parts(ticks: int, record: bool) -> None:
+    """Where a lockstep tick of the demo goes: ``onwing run`` in-process for ``ticks`` ticks, parts timed."""
+    import importlib
+
+    from executive import cli
+
+    per_tick: dict[str, list[float]] = {k: [] for k in _PARTS}
+    per_tick["whole iteration"] = []
+    acc: dict[str, float] = dict.fromkeys(per_tick, 0.0)
+    stack: list[str] = []
+    child: list[float] = [0.0]  # time spent in nested parts of the part on top of the stack
+
+    def wrap(part: str, fn):  # type: ignore[no-untyped-def]
+        def timed(*a, **k):  # type: ignore[no-untyped-def]
+            stack.append(part)
+            outer_child, child[0] = child[0], 0.0
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                dt = time.perf_counter() - t0
+                acc[part] += dt - child[0]
+                stack.pop()
+                child[0] = outer_child + dt
+
+        return timed
+
+    originals = []
+    for part, (mod, cls, meth) in _PARTS.items():
+        c = getattr(importlib.import_module(mod), cls)
+        originals.append((c, meth, getattr(c, meth)))
+        setattr(c, meth, wrap(part, getattr(c, meth)))
+    ex_cls = importlib.import_module("executive.runner").Executive
+    iterate = ex_cls.iterate
+
+    def timed_iterate(self):  # type: ignore[no-untyped-def]
+        for k in acc:
+            acc[k] = 0.0
+        t0 = time.perf_counter()
+        iterate(self)
+        acc["whole iteration"] = time.perf_counter() - t0
+        if self.tick_count > 50:  # after the start-up ticks (plan_path's)
+            for k, v in acc.items():
+                per_tick[k].append(v)
+
+    ex_cls.iterate = timed_iterate
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as out:
+        argv = ["run", str(REPO / "missions" / "ipc_stage1_inspect_and_blend.yaml"), "--headless", "--out", out, "--max-ticks", str(ticks)]
+        if not record:
+            argv.append("--no-record")
+        t0 = time.perf_counter()
+        cli.main(argv)
+        wall = time.perf_counter() - t0
+    ex_cls.iterate = iterate
+    for c, meth, fn in originals:
+        setattr(c, meth, fn)
+    whole = per_tick["whole iteration"]
+    total = sum(whole)
+    print(
+        f"demo tick by part ({len(whole)} lockstep ticks after the first 50, recording {'on' if record else 'off'}; whole command {wall:.1f} s):"
+    )
+    for k, v in sorted(per_tick.items(), key=lambda kv: -sum(kv[1])):
+        if k == "whole iteration" or not v:
+            continue
+        print(
+            f"  {k:<52} median {statistics.median(v) * 1e3:6.3f} ms, mean {sum(v) / len(v) * 1e3:6.3f} ms ({100 * sum(v) / total:4.1f} %)"
+        )
+    rest = total - sum(sum(v) for k, v in per_tick.items() if k != "whole iteration")
+    print(f"  {'the loop itself (operators, heartbeat, pacing)':<52} mean {rest / len(whole) * 1e3:6.3f} ms ({100 * rest / total:4.1f} %)")
+    print(f"  whole iteration: median {statistics.median(whole) * 1e3:.3f} ms, mean {total / len(whole) * 1e3:.3f} ms")
+
+
 def main() -> None:
+    import argparse
     import tempfile
 
     from tests.support.missions import register_test_skills
 
-    register_test_skills()
-
-    bench_validation()
-    with tempfile.TemporaryDirectory() as d:
-        bench_loop(Path(d))
-        bench_pack(Path(d))
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--demo-ticks", type=int, default=3000, help="ticks of the demo for its tick's cost by part (0: skip)")
+    ap.add_argument("--only-demo", action="store_true", help="only the demo's tick by part")
+    args = ap.parse_args()
+    if not args.only_demo:
+        register_test_skills()
+        bench_validation()
+        with tempfile.TemporaryDirectory() as d:
+            bench_loop(Path(d))
+            bench_pack(Path(d))
+    if args.demo_ticks:
+        bench_demo_parts(args.demo_ticks, record=True)
 
 
 if __name__ == "__main__":
