@@ -58,8 +58,25 @@ def test_a_cached_library_loads_at_once(empty_cache: Path, monkeypatch: pytest.M
     monkeypatch.setenv("ONWING_COMPILE", "wait")
     first = codegen.evaluator(_small("cg_cached"))
     assert first.compiled is not None
+    assert len(list((empty_cache / "index").glob("cg_cached_*"))) == 1
+
+    def no_generate(f: ca.Function) -> str:
+        raise AssertionError("the C was generated again for a cached function")
+
+    monkeypatch.setattr(codegen, "_generate", no_generate)
     second = codegen.evaluator(_small("cg_cached"))
     assert second.compiled is not None and second.job is None
+    assert second.compiled.path == first.compiled.path
+
+
+def test_an_index_entry_without_its_library_compiles_again(empty_cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A library removed from the cache (its index entry left) is generated and compiled again."""
+    monkeypatch.setenv("ONWING_COMPILE", "wait")
+    first = codegen.evaluator(_small("cg_gone"))
+    assert first.compiled is not None
+    first.compiled.path.unlink()
+    again = codegen.evaluator(_small("cg_gone"))
+    assert again.compiled is not None and again.job is not None and again.compiled.path.exists()
 
 
 def test_off_keeps_the_vm(empty_cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -4,7 +4,8 @@ CasADi's virtual machine costs tens of microseconds per call from Python, and JI
 inside CasADi costs the compile on every run. Here a Function is turned into C once, compiled
 with the system C compiler into a shared library named after a hash of the generated code,
 and kept in the cache directory (``$ONWING_CACHE`` or ``~/.cache/onwing``). Later runs load
-the library at once. :class:`Compiled` calls it through ctypes with preallocated buffers.
+the library at once, found through an index by a hash of the serialised Function (no C is
+generated then). :class:`Compiled` calls it through ctypes with preallocated buffers.
 
 :func:`evaluator` is what callers use: an :class:`Evaluator` that runs the compiled library
 when it is in the cache and otherwise evaluates the Function on CasADi's virtual machine while
@@ -184,7 +185,7 @@ class _Scheduler:
     def submit(self, name: str, code: str, opt: str, lib: Path, cc: str, on_done: Callable[[Path], None] | None) -> CompileJob:
         with self._cv:
             job = self._jobs.get(lib)
-            if job is None or job.state == "failed":
+            if job is None or job.state == "failed" or (job.state == "done" and not lib.exists()):
                 job = CompileJob(name, lib, len(code), opt, queued_s=time.monotonic())
                 self._jobs[lib] = job
                 self._queue.append((job, code, cc))
@@ -316,6 +317,36 @@ def _sweep(builds: Path) -> None:
             continue
         if not _alive(pid):
             shutil.rmtree(d, ignore_errors=True)
+
+
+def _known_library(f: ca.Function) -> tuple[Path, Path] | None:
+    """(index entry, library) of ``f`` by a hash of its serialised form, if generated before.
+
+    Generating the C only to hash it costs seconds a run for the large functions (6 MB of C
+    for the tip follower's); serialising the Function costs about a third of that. The index
+    (``index/<name>_<hash>`` in the cache: the library's file name) maps the one to the other;
+    the library is still named after its C, so a changed code generator compiles anew.
+    Returns None when the Function cannot be serialised (the C is generated then).
+    """
+    try:
+        blob = f.serialize()
+    except RuntimeError:
+        return None
+    digest = hashlib.sha256((blob + ca.CasadiMeta.version()).encode()).hexdigest()[:16]
+    entry = cache_dir() / "index" / f"{f.name()}_{digest}"
+    try:
+        return entry, cache_dir() / entry.read_text().strip()
+    except (OSError, ValueError):
+        return entry, entry.with_suffix(".missing")  # no entry yet: a path that does not exist
+
+
+def _remember_library(entry: Path, lib: Path) -> None:
+    """Write the index entry ``entry`` -> ``lib`` (atomically; a failure only costs the next run a generate)."""
+    with contextlib.suppress(OSError):
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        tmp = entry.with_name(f"{entry.name}.{os.getpid()}.tmp")
+        tmp.write_text(lib.name)
+        os.replace(tmp, entry)
 
 
 def jobs() -> list[CompileJob]:
@@ -467,8 +498,17 @@ def evaluator(f: ca.Function) -> Evaluator:
     if mode == "off":
         return ev
     cc = _compiler()
+    known = _known_library(ev.function)
+    if known is not None and known[1].exists():
+        try:
+            ev.load(known[1])
+            return ev
+        except OSError:  # a damaged library: compile it again
+            known[1].unlink(missing_ok=True)
     code = _generate(ev.function)
     lib, opt = _library(ev.name, code, "auto")
+    if known is not None:
+        _remember_library(known[0], lib)
     if lib.exists():
         try:
             ev.load(lib)
