@@ -136,7 +136,7 @@ class RunProgress:
         *,
         stream: IO[str] | None = None,
         live: bool | None = None,
-        every_s: float = 5.0,
+        every_s: float = 3.0,
         metrics: Callable[[], Mapping[str, float]] | None = None,
     ) -> None:
         self.stream = stream if stream is not None else sys.stderr
@@ -329,7 +329,8 @@ class RunProgress:
                 lines.append(self._line(self._status, now))
                 what, done, total = self._compiles(now)
                 if what:
-                    lines.append(f"onwing run: compiling {min(done + 1, total)} of {total}: {what}")
+                    n_of = f" {min(done + 1, total)} of {total}" if total else ""
+                    lines.append(f"onwing run: compiling{n_of}: {what}")
             if lines and not self._suspended:
                 with contextlib.suppress(OSError, ValueError):
                     self.stream.write("\n".join(lines) + "\n")

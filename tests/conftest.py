@@ -11,7 +11,8 @@ process the run starts inherits ``ONWING_TEST_SESSION`` (this pytest's pid and s
 the session ends, every process still running that the run started (a descendant of this
 pytest, or a process re-parented to init that carries the marker) is killed and the session
 FAILS with their command lines (counted as "left running" on the closing line). The Rerun
-viewer's binary is put first on PATH (:func:`_viewer_binary_first_on_path`).
+viewer's binary is put first on PATH (:func:`_viewer_binary_first_on_path`). ``ONWING_COMPILE``
+defaults to ``wait``: a function missing from the compiled-code cache compiles before use.
 """
 
 from __future__ import annotations
@@ -65,6 +66,11 @@ def pytest_configure(config: pytest.Config) -> None:
     """Mark the processes this run starts (module docstring); SIGTERM unwinds unless someone else handles it."""
     os.environ[SESSION_MARKER] = ",".join(filter(None, [os.environ.get(SESSION_MARKER, ""), _session_token()]))
     _viewer_binary_first_on_path()
+    # a function missing from the compiled-code cache compiles before it is used, as it did
+    # before the background compiles: tests that time a run do not time CasADi's virtual
+    # machine, and no compile outlives the test that asked for it (.ci/warm_cache.py fills
+    # the cache first; tests/test_codegen.py sets the mode it tests)
+    os.environ.setdefault("ONWING_COMPILE", "wait")
     if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
         signal.signal(signal.SIGTERM, _sigterm_unwinds)
 

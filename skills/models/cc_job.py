@@ -6,12 +6,13 @@ flag, the source and the library to publish. The child waits for one of the cach
 slots (at most as many compiles at once on the machine as it has cores, whichever process asked
 for them), compiles, publishes the library atomically and removes the build folder. It runs in
 its own session, so a compile that was started finishes and is cached even when the process
-that asked for it exits or is stopped. A failed compile leaves ``<library>.err`` with the
+that asked for it exits or is stopped; it runs at a lower priority (``COMPILE_NICE``) than the run. A failed compile leaves ``<library>.err`` with the
 compiler's message. Standard library only: it starts in milliseconds.
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
@@ -23,6 +24,10 @@ from pathlib import Path
 
 #: the longest one compile may take, s
 COMPILE_TIMEOUT_S = 1800
+
+#: the compiler's niceness: a compile in the background yields the cores to the run that is
+#: ticking on CasADi's virtual machine meanwhile (and to the simulated pack)
+COMPILE_NICE = 10
 
 
 def _take_slot(slots: Path, n: int) -> int:
@@ -45,6 +50,8 @@ def main(build: Path) -> int:
     lib = Path(job["lib"])
     err = lib.with_suffix(".err")
     try:
+        with contextlib.suppress(OSError):
+            os.nice(COMPILE_NICE)
         _take_slot(Path(job["slots"]), int(job["n_slots"]))
         (build / "started").write_text(str(time.time()))
         tmp = lib.with_suffix(f".{os.getpid()}.tmp")
