@@ -133,3 +133,36 @@ def test_compiles_are_listed_while_they_run(empty_cache: Path, monkeypatch: pyte
     assert codegen.wait(timeout_s=300)
     job = [j for j in codegen.jobs() if j.name == "cg_listed"][-1]
     assert job.state == "done" and job.started_s is not None and job.finished_s is not None
+
+
+def test_compiles_still_queued_at_exit_are_started_and_cached(empty_cache: Path) -> None:
+    """A process that exits with compiles queued (one slot: the second waits) leaves both libraries in the cache."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import casadi as ca\n"
+        "from skills.models import codegen\n"
+        "x = ca.SX.sym('x', 3)\n"
+        "for i in range(3):\n"
+        "    codegen.evaluator(ca.Function(f'cg_exit{i}', [x], [ca.sin(x) * (i + 1)]))\n"
+        "assert len(codegen.jobs()) == 3\n"
+    )
+    env = dict(os.environ, ONWING_CACHE=str(empty_cache), ONWING_COMPILE="background", ONWING_COMPILE_JOBS="1")
+    subprocess.run([sys.executable, "-c", script], env=env, check=True, timeout=120)
+    end = time.monotonic() + 300
+    while time.monotonic() < end and len(list(empty_cache.glob("cg_exit*.so"))) < 3:
+        time.sleep(0.2)
+    assert sorted(p.name.split("_")[1] for p in empty_cache.glob("cg_exit*.so")) == ["exit0", "exit1", "exit2"]
+    import psutil
+
+    def children() -> list[psutil.Process]:
+        out = []
+        for p in psutil.process_iter(["cmdline"]):
+            if any(str(empty_cache) in a for a in p.info["cmdline"] or []):
+                out.append(p)
+        return out
+
+    psutil.wait_procs(children(), timeout=60)  # each child exits just after publishing
+    assert not children()

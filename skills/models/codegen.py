@@ -18,13 +18,15 @@ slower until its compiles land. ``ONWING_COMPILE`` chooses: ``background`` (the 
 
 Compiles run as child processes (:mod:`skills.models.cc_job`), smallest source first, at most
 one per core on the machine whichever processes ask (lock files in the cache), and a compile
-that has started finishes and is cached even if the process that asked exits. :func:`jobs`
+that has started finishes and is cached even if the process that asked exits (and the ones
+still queued when it exits are started then, each child waiting for a slot). :func:`jobs`
 lists this process's compiles and :func:`builds_elsewhere` the other processes' (for a
 progress display); :func:`wait` waits for this process's.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import dataclasses
@@ -222,6 +224,14 @@ class _Scheduler:
             self._start_more()
             self._cv.notify_all()
 
+    def hand_off(self) -> None:
+        """At exit: start the compiles still queued (each child waits for a slot), so they are cached too."""
+        with self._cv:
+            queued, self._queue = self._queue, []
+        for job, code, cc in queued:
+            with contextlib.suppress(Exception):  # the process is ending: a compile not started costs the next run
+                _spawn(job, code, cc, block=False)
+
     def snapshot(self) -> list[CompileJob]:
         with self._cv:
             return [dataclasses.replace(j) for j in self._jobs.values()]
@@ -240,20 +250,28 @@ class _Scheduler:
 
 
 _SCHED = _Scheduler()
+atexit.register(_SCHED.hand_off)
 
 
-def _build(job: CompileJob, code: str, cc: str) -> tuple[bool, str]:
-    """Compile ``code`` into ``job.lib`` unless another process is: (published, error)."""
+def _spawn(job: CompileJob, code: str, cc: str, block: bool = True) -> tuple[subprocess.Popen[bytes], Path] | None:
+    """Start the child that compiles ``code`` into ``job.lib``: (child, its build folder); None when the library is there.
+
+    Takes the library's lock first (waiting for another process's compile of it, or, with
+    ``block`` False, returning None at once when another process holds it) and hands it to the
+    child, which holds it until it has published.
+    """
     lib = job.lib
     lock = open(lib.with_suffix(".lock"), "a+")  # noqa: SIM115 - handed to the child below
     try:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            if not block:
+                return None
             job.state = "elsewhere"  # another process is compiling it: wait for its library
             fcntl.flock(lock, fcntl.LOCK_EX)
         if lib.exists():
-            return True, ""
+            return None
         lib.with_suffix(".err").unlink(missing_ok=True)
         builds = cache_dir() / ".build"
         _sweep(builds)
@@ -281,11 +299,20 @@ def _build(job: CompileJob, code: str, cc: str) -> tuple[bool, str]:
             start_new_session=True,  # a Ctrl-C or SIGTERM of this process does not stop it
         )
         (build / "pid").write_text(str(child.pid))
+        return child, build
     finally:
         lock.close()
-    started = build / "started"
+
+
+def _build(job: CompileJob, code: str, cc: str) -> tuple[bool, str]:
+    """Compile ``code`` into ``job.lib`` unless another process is: (published, error)."""
+    lib = job.lib
+    spawned = _spawn(job, code, cc)
+    if spawned is None:
+        return (True, "") if lib.exists() else (False, f"compiling {job.name} elsewhere did not publish {lib.name}")
+    child, build = spawned
     while child.poll() is None:
-        if job.started_s is None and started.exists():
+        if job.started_s is None and (build / "started").exists():
             job.state, job.started_s = "compiling", time.monotonic()
         time.sleep(0.1)
     if lib.exists():
