@@ -59,6 +59,7 @@ def _truth(arm: object) -> None:
 
 def main() -> None:
     os.environ.setdefault("ONWING_COMPILE", "background")
+    os.environ.setdefault("ONWING_COMPILE_NICE", "0")  # the compiles are this job's foreground work
     t0 = time.perf_counter()
     from skills.models import codegen
     from skills.models.arm import Arm

@@ -25,8 +25,9 @@ from pathlib import Path
 #: the longest one compile may take, s
 COMPILE_TIMEOUT_S = 1800
 
-#: the compiler's niceness: a compile in the background yields the cores to the run that is
-#: ticking on CasADi's virtual machine meanwhile (and to the simulated pack)
+#: the compiler's niceness unless the job says (``ONWING_COMPILE_NICE``): a compile in the
+#: background yields the cores to the run that is ticking on CasADi's virtual machine meanwhile
+#: (and to the simulated pack)
 COMPILE_NICE = 10
 
 
@@ -51,7 +52,7 @@ def main(build: Path) -> int:
     err = lib.with_suffix(".err")
     try:
         with contextlib.suppress(OSError):
-            os.nice(COMPILE_NICE)
+            os.nice(int(job.get("nice", COMPILE_NICE)))
         _take_slot(Path(job["slots"]), int(job["n_slots"]))
         (build / "started").write_text(str(time.time()))
         tmp = lib.with_suffix(f".{os.getpid()}.tmp")

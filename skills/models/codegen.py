@@ -132,6 +132,15 @@ def _n_slots() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _nice() -> int:
+    """The compiles' niceness (``ONWING_COMPILE_NICE``, default 10: below the run that waits for them)."""
+    env = os.environ.get("ONWING_COMPILE_NICE", "").strip()
+    try:
+        return max(0, min(19, int(env))) if env else 10
+    except ValueError:
+        return 10
+
+
 def _owner() -> str:
     """This process's program, as a progress display names it (``hw_sim``, ``executive.cli``, ...)."""
     spec = getattr(sys.modules.get("__main__"), "__spec__", None)
@@ -287,6 +296,7 @@ def _spawn(job: CompileJob, code: str, cc: str, block: bool = True) -> tuple[sub
             "lib": str(lib),
             "slots": str(cache_dir() / ".slots"),
             "n_slots": _n_slots(),
+            "nice": _nice(),
         }
         (build / "job.json").write_text(json.dumps(spec))
         job.state = "waiting"
