@@ -162,6 +162,8 @@ class RunProgress:
         self._others_at = 0.0
         self._stopped = False
         self._suspended = False
+        self._kept = False  # the timeline was saved
+        self._closing = False  # the tree has stopped ticking
         self._wake = threading.Event()
         self._live: Any = None
         self._thread: threading.Thread | None = None
@@ -196,7 +198,7 @@ class RunProgress:
 
     def update(self, st: Any) -> None:
         """The executive's status listener: called every tick with a :class:`~skills.pack.protocol.ExecStatus` (cheap)."""
-        if st.tick <= 0:
+        if st.tick <= 0 or self._closing:
             return
         now = time.monotonic()
         leaf = st.active_path[-1] if st.active_path else ""
@@ -234,6 +236,23 @@ class RunProgress:
             if self._live is not None:
                 self._live.start()
 
+    def closing(self, outcome: str, end_sim_s: float) -> None:
+        """The tree has stopped ticking: keep its timeline (as :meth:`stop` does) and go on showing
+        the phases of closing the run until :meth:`stop`."""
+        self._keep_timeline(outcome, end_sim_s)
+        with self._lock:
+            self._closing = True
+            self._status = None
+        self.phase("closing the run")
+
+    def _keep_timeline(self, outcome: str | None, end_sim_s: float | None) -> None:
+        if self._kept:
+            return
+        if outcome in ("succeeded", "failed") and end_sim_s is not None and self._seen and self._path is not None:
+            self._kept = True
+            with contextlib.suppress(OSError):
+                Timeline(self._seen, end_sim_s).save(self._path)
+
     def stop(self, outcome: str | None = None, end_sim_s: float | None = None) -> None:
         """Stop showing; with the run's outcome, keep its timeline for the next run's estimate.
 
@@ -250,9 +269,7 @@ class RunProgress:
             self._live.stop()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        if outcome in ("succeeded", "failed") and end_sim_s is not None and self._seen and self._path is not None:
-            with contextlib.suppress(OSError):
-                Timeline(self._seen, end_sim_s).save(self._path)
+        self._keep_timeline(outcome, end_sim_s)
 
     # ------------------------------------------------------------------ what is shown
     def left_s(self) -> float | None:

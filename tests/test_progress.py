@@ -100,3 +100,22 @@ def test_format_duration_reads_as_an_operator_would() -> None:
     assert P.format_duration(185) == "3 min 05 s"
     assert P.format_duration(3720) == "1 h 02 min"
     assert P.format_duration(-3) == "0 s"
+
+
+def test_closing_keeps_the_timeline_and_goes_on_naming_the_phases(cache: Path) -> None:
+    """After the last tick the lines go on (closing, compacting, the report) until stop."""
+    out = io.StringIO()
+    prog = P.RunProgress("demo", "closing text", stream=out, live=False, every_s=0.2).start()
+    try:
+        prog.update(_status(1, 0.0, "root", "uncoil"))
+        prog.update(_status(2, 12.0, "root", "retract"))
+        prog.closing("succeeded", 20.0)
+        assert P.Timeline.load(P.timings_path("demo", "closing text")) is not None
+        prog.update(_status(3, 20.04, "root", "retract"))  # a late status does not bring the tick line back
+        prog.phase("writing the report")
+        time.sleep(0.7)
+    finally:
+        prog.stop("succeeded", 20.0)
+    tail = out.getvalue().split("onwing run: closing the run", 1)[1]
+    assert "onwing run: writing the report" in tail
+    assert "retract" not in tail.split("onwing run: writing the report", 1)[1]

@@ -104,6 +104,7 @@ class _Stack:
 
     def __init__(self) -> None:
         self._fns: list[tuple[str, Any]] = []
+        self.progress: Any = None  # the run's RunProgress: stopped by _main once the run is written up
 
     def push(self, what: str, fn: Any) -> None:
         self._fns.append((what, fn))
@@ -149,6 +150,7 @@ class _Done:
     recorded: bool
     results: Any
     reach: dict[str, Any]
+    progress: Any = None
 
 
 def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noqa: C901 - the checks before a run, in order
@@ -199,13 +201,22 @@ def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noq
         _say(f"onwing run: {exc}")
         return 2, None
     stack = _Stack()
+    done: _Done | None = None
     try:
         code, done = _run(args, mission, robot_id, connect, stack)
     finally:
+        if done is not None and stack.progress is not None:
+            stack.progress.phase("closing the run: the pack, the link, the recording")
         stack.close()
+        if done is None and stack.progress is not None:
+            stack.progress.stop()
     if done is None:
         return code, None
-    return code, _after(args, done)
+    try:
+        return code, _after(args, done)
+    finally:
+        if stack.progress is not None:
+            stack.progress.stop()
 
 
 def _viewer_options_problem(args: argparse.Namespace) -> str:
@@ -251,7 +262,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
         _say(f"onwing run: cannot build the tree: {type(exc).__name__}: {exc}")
         return 2, None
     progress = RunProgress(mission.name, mission.text).start()  # stderr: live on a terminal, plain lines otherwise
-    stack.push("progress", progress.stop)
+    stack.progress = progress
     progress.phase("starting the simulated pack" if connect is None else f"connecting to the pack at {connect}")
     pack_proc: subprocess.Popen[Any] | None = None
     pack_log = folder.pack_log
@@ -428,10 +439,10 @@ def _tick(
     t0 = time.monotonic()
     result = ex.run(max_ticks=args.max_ticks)
     wall = time.monotonic() - t0
-    progress.stop(result.outcome, result.sim_time_s)
+    progress.closing(result.outcome, result.sim_time_s)  # lines go on while the run is closed and written up
     results = collect_results(root, py_trees.blackboard.Blackboard.storage, result.results)
     journal.write("results", **results.as_json())
-    return result.exit_code, _Done(mission, robot_id, result, wall, folder, ex.recorder is not None, results, reach)
+    return result.exit_code, _Done(mission, robot_id, result, wall, folder, ex.recorder is not None, results, reach, progress)
 
 
 def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
@@ -439,10 +450,13 @@ def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
     from executive.journal import read_journal, run_index, write_index
 
     folder = done.folder
+    progress = done.progress
     if done.recorded and folder.recording.is_file():
         from executive.recording import RecordingError
         from executive.recording.compaction import compact_recording
 
+        if progress is not None:
+            progress.phase("compacting the recording")
         try:
             c = compact_recording(folder.recording)
             _say(f"onwing run: recording compacted, {c.bytes_before / 1e6:.1f} -> {c.bytes_after / 1e6:.1f} MB in {c.wall_s:.1f} s")
@@ -453,6 +467,8 @@ def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
     except OSError as exc:
         _say(f"onwing run: could not write {folder.index}: {exc}")
     report = None
+    if progress is not None:
+        progress.phase("writing the report")
     try:
         from executive.run_report import write_report
 
@@ -463,6 +479,8 @@ def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
             _say(f"onwing run: report written in {took:.1f} s")
     except Exception as exc:  # noqa: BLE001 - the run is over and journalled: say how to make the report later
         _say(f"onwing run: the report could not be written ({type(exc).__name__}: {exc}); try `onwing report {folder.path}`")
+    if progress is not None:
+        progress.stop()  # before the summary: a live line must not cut through it
     print("\n".join(_summary(done, report)), flush=True)
     return _json(done, report)
 
