@@ -20,6 +20,7 @@ upper bounds.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -76,6 +77,7 @@ def run_once(mission: Path, cache: Path, out: Path, ticks: int | None, label: st
     t0 = time.monotonic()
     first = None
     silent_max, last_size, last_change = 0.0, 0, t0
+    silent_at = 0.0  # when the longest silence began, s after the command
     with log.open("w") as err:
         proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
         while proc.poll() is None:
@@ -83,12 +85,15 @@ def run_once(mission: Path, cache: Path, out: Path, ticks: int | None, label: st
             now = time.monotonic()
             size = log.stat().st_size
             if size != last_size:
-                silent_max, last_size, last_change = max(silent_max, now - last_change), size, now
+                if now - last_change > silent_max:
+                    silent_max, silent_at = now - last_change, last_change - t0
+                last_size, last_change = size, now
             if first is None and _first_tick(out):
                 first = now - t0
         stdout = proc.stdout.read() if proc.stdout is not None else ""
     total = time.monotonic() - t0
-    silent_max = max(silent_max, time.monotonic() - last_change)
+    if time.monotonic() - last_change > silent_max:
+        silent_max, silent_at = time.monotonic() - last_change, last_change - t0
     tick, sim = _ticks_done(out)
     outcome = next((ln.split()[1] for ln in stdout.splitlines() if ln.startswith("outcome")), f"exit {proc.returncode}")
     res: dict[str, float | str] = {
@@ -99,11 +104,12 @@ def run_once(mission: Path, cache: Path, out: Path, ticks: int | None, label: st
         "sim_s": sim,
         "outcome": outcome,
         "longest_silence_s": silent_max,
+        "longest_silence_at_s": silent_at,
     }
     print(
         f"{label}: first tick {res['first_tick_s']:.1f} s after the command; {tick} ticks ({sim:.0f} s of mission time) "
         f"in {res['ticking_s']:.1f} s, {1e3 * float(res['ticking_s']) / max(tick, 1):.2f} ms a tick; whole command {total:.1f} s; "
-        f"{outcome}; longest silence on stderr {silent_max:.1f} s (log {log})",
+        f"{outcome}; longest silence on stderr {silent_max:.1f} s, from {silent_at:.1f} s after the command (log {log})",
         flush=True,
     )
     return res
@@ -118,11 +124,25 @@ def wait_compiles(cache: Path, timeout_s: float = 3600.0) -> tuple[float, int]:
     return time.monotonic() - t0, len(list(cache.glob("*.so")))
 
 
+def _stop_compiles(cache: Path) -> None:
+    """End the compiles the first run left running in ``cache`` (it is about to be removed)."""
+    import psutil
+
+    procs = []
+    for p in psutil.process_iter(["cmdline"]):
+        if any(str(cache) in a for a in p.info["cmdline"] or []):
+            with contextlib.suppress(psutil.Error):
+                p.terminate()
+                procs.append(p)
+    psutil.wait_procs(procs, timeout=10)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mission", type=Path, default=DEMO)
     ap.add_argument("--ticks", type=int, default=1500, help="ticks of each run (default 1500: a minute of mission time at 25 Hz)")
     ap.add_argument("--full", action="store_true", help="run the whole mission each time")
+    ap.add_argument("--cold-only", action="store_true", help="only the first run (no wait for its compiles, no second run)")
     args = ap.parse_args()
     ticks = None if args.full else args.ticks
     print(f"load average before: {_load()} ({os.cpu_count()} cores)", flush=True)
@@ -131,6 +151,10 @@ def main() -> None:
         cache.mkdir()
         t0 = time.monotonic()
         cold = run_once(args.mission, cache, tmp / "cold", ticks, "first run (empty cache)")
+        if args.cold_only:
+            _stop_compiles(cache)
+            print(f"load average after: {_load()}", flush=True)
+            return
         waited, n_libs = wait_compiles(cache)
         landed = time.monotonic() - t0
         mtimes = sorted(p.stat().st_mtime for p in cache.glob("*.so"))
