@@ -121,7 +121,7 @@ class RunProgress:
     """The progress of one ``onwing run`` on stderr (see the module docstring).
 
     Args:
-        mission_name: the mission's name (for the timings file).
+        mission_name: the mission's name (for the timings file; or later, :meth:`for_mission`).
         mission_text: the mission file's text (a changed file starts a new timeline).
         stream: where to write (default ``sys.stderr``).
         live: a live line (True), plain lines (False), or None: live when ``stream`` is a terminal.
@@ -131,7 +131,7 @@ class RunProgress:
 
     def __init__(
         self,
-        mission_name: str,
+        mission_name: str = "",
         mission_text: str = "",
         *,
         stream: IO[str] | None = None,
@@ -146,6 +146,7 @@ class RunProgress:
         self._path = timings_path(mission_name, mission_text) if mission_text else None
         self._history = Timeline.load(self._path) if self._path is not None else None
         self._lock = threading.Lock()
+        self._write_lock = threading.Lock()
         self._phase = "starting"
         self._t_start = time.monotonic()
         self._t_first_tick: float | None = None
@@ -183,13 +184,28 @@ class RunProgress:
             self._thread.start()
         return self
 
+    def for_mission(self, mission_name: str, mission_text: str) -> None:
+        """The mission being run, once it is read (its last run's timeline gives the estimate)."""
+        self._path = timings_path(mission_name, mission_text) if mission_text else None
+        self._history = Timeline.load(self._path) if self._path is not None else None
+
     def phase(self, text: str) -> None:
-        """Name the start-up phase shown until the tree ticks (``starting the simulated pack``...)."""
+        """Name the phase shown while the tree does not tick (``starting the simulated pack``...).
+
+        Without a live line it is written at once, in order with the run's other stderr lines."""
         with self._lock:
             self._phase = text
-            if not self.live:
-                self._events.append(f"onwing run: {text}")
+            lines, self._events = self._events, []  # the lines queued before it go first
+        if not self.live and not self._stopped:
+            self._write([*lines, f"onwing run: {text}"])
         self._wake.set()
+
+    def _write(self, lines: list[str]) -> None:
+        if not lines or self._suspended:
+            return
+        with self._write_lock, contextlib.suppress(OSError, ValueError):
+            self.stream.write("\n".join(lines) + "\n")
+            self.stream.flush()
 
     def attach(self, ex: Any) -> None:
         """Follow an :class:`~executive.runner.Executive`: its status every tick, its skills' metrics."""
@@ -269,6 +285,9 @@ class RunProgress:
             self._live.stop()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+            with self._lock:
+                lines, self._events = self._events, []
+            self._write(lines)  # the skill changes the thread had not written yet
         self._keep_timeline(outcome, end_sim_s)
 
     # ------------------------------------------------------------------ what is shown
@@ -348,10 +367,7 @@ class RunProgress:
                 if what:
                     n_of = f" {min(done + 1, total)} of {total}" if total else ""
                     lines.append(f"onwing run: compiling{n_of}: {what}")
-            if lines and not self._suspended:
-                with contextlib.suppress(OSError, ValueError):
-                    self.stream.write("\n".join(lines) + "\n")
-                    self.stream.flush()
+            self._write(lines)
 
     def _compile_events(self, now: float) -> list[str]:
         """One line per compile of this process that ended since the last call."""

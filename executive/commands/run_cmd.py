@@ -156,7 +156,6 @@ class _Done:
 def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noqa: C901 - the checks before a run, in order
     """Validate and run one mission; (exit code, the results as JSON when the run ticked)."""
     from executive.clock import parse_clock_mode
-    from executive.mission import check_mission
 
     try:
         parse_clock_mode(args.clock)
@@ -174,33 +173,22 @@ def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noq
     if why:
         _say(f"onwing run: {why}")
         return 2, None
-    _say(f"onwing run: checking {args.mission}")
-    mission, errors = check_mission(args.mission)
-    if errors or mission is None:
-        for e in errors:
-            _say(str(e))
-        _say(f"{args.mission}: {len(errors)} problem{'s' if len(errors) != 1 else ''}; nothing was started")
-        return 2, None
-    if args.connect_viewer:
-        why = _viewer_unreachable(args.connect_viewer)
-        if why:
-            _say(f"onwing run: {why}; nothing was started")
-            return 2, None
-    from skills.pack import netconfig
-    from skills.pack.protocol import Keys
+    from executive.progress import RunProgress
 
-    robot_id = args.robot_id or mission.pack.robot_id
-    connect = args.connect or mission.pack.connect
+    progress = RunProgress().start()  # stderr: a live line on a terminal, plain lines otherwise
+    progress.phase(f"checking {args.mission}")
+    checked = None
     try:
-        Keys(robot_id)
-        if connect:
-            netconfig.check_endpoint(connect)
-        if args.listen:
-            netconfig.check_endpoint(args.listen)
-    except ValueError as exc:
-        _say(f"onwing run: {exc}")
+        checked = _check(args)
+    finally:
+        if checked is None:
+            progress.stop()
+    if checked is None:
         return 2, None
+    mission, robot_id, connect = checked
+    progress.for_mission(mission.name, mission.text)
     stack = _Stack()
+    stack.progress = progress
     done: _Done | None = None
     try:
         code, done = _run(args, mission, robot_id, connect, stack)
@@ -217,6 +205,38 @@ def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noq
     finally:
         if stack.progress is not None:
             stack.progress.stop()
+
+
+def _check(args: argparse.Namespace) -> tuple[Any, str, str | None] | None:
+    """The mission, robot id and router to connect to (None: a problem, said on stderr)."""
+    from executive.mission import check_mission
+
+    mission, errors = check_mission(args.mission)
+    if errors or mission is None:
+        for e in errors:
+            _say(str(e))
+        _say(f"{args.mission}: {len(errors)} problem{'s' if len(errors) != 1 else ''}; nothing was started")
+        return None
+    if args.connect_viewer:
+        why = _viewer_unreachable(args.connect_viewer)
+        if why:
+            _say(f"onwing run: {why}; nothing was started")
+            return None
+    from skills.pack import netconfig
+    from skills.pack.protocol import Keys
+
+    robot_id = args.robot_id or mission.pack.robot_id
+    connect = args.connect or mission.pack.connect
+    try:
+        Keys(robot_id)
+        if connect:
+            netconfig.check_endpoint(connect)
+        if args.listen:
+            netconfig.check_endpoint(args.listen)
+    except ValueError as exc:
+        _say(f"onwing run: {exc}")
+        return None
+    return mission, robot_id, connect
 
 
 def _viewer_options_problem(args: argparse.Namespace) -> str:
@@ -247,7 +267,6 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     from executive import tree as T
     from executive.journal import RunFolder
     from executive.packlink import PackLink, open_session
-    from executive.progress import RunProgress
     from skills.pack import netconfig
     from skills.pack.link import LinkError
 
@@ -261,8 +280,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     except Exception as exc:  # noqa: BLE001 - a skill's constructor rejected its parameters
         _say(f"onwing run: cannot build the tree: {type(exc).__name__}: {exc}")
         return 2, None
-    progress = RunProgress(mission.name, mission.text).start()  # stderr: live on a terminal, plain lines otherwise
-    stack.progress = progress
+    progress = stack.progress
     progress.phase("starting the simulated pack" if connect is None else f"connecting to the pack at {connect}")
     pack_proc: subprocess.Popen[Any] | None = None
     pack_log = folder.pack_log
