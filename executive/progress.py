@@ -189,15 +189,17 @@ class RunProgress:
         self._path = timings_path(mission_name, mission_text) if mission_text else None
         self._history = Timeline.load(self._path) if self._path is not None else None
 
-    def phase(self, text: str) -> None:
+    def phase(self, text: str, announce: bool = True) -> None:
         """Name the phase shown while the tree does not tick (``starting the simulated pack``...).
 
-        Without a live line it is written at once, in order with the run's other stderr lines."""
+        Without a live line it is written at once (``announce``), in order with the run's other
+        stderr lines; unannounced, it shows only in the periodic lines (the first ``every_s``
+        after the start), so a mission refused at once prints its problems alone."""
         with self._lock:
             self._phase = text
             lines, self._events = self._events, []  # the lines queued before it go first
         if not self.live and not self._stopped:
-            self._write([*lines, f"onwing run: {text}"])
+            self._write([*lines, f"onwing run: {text}"] if announce else lines)
         self._wake.set()
 
     def _write(self, lines: list[str]) -> None:
@@ -352,7 +354,7 @@ class RunProgress:
         return grid
 
     def _plain_loop(self) -> None:
-        last = 0.0
+        last = time.monotonic()
         while not self._stopped:
             self._wake.wait(0.5)
             self._wake.clear()

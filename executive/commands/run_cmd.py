@@ -176,7 +176,7 @@ def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noq
     from executive.progress import RunProgress
 
     progress = RunProgress().start()  # stderr: a live line on a terminal, plain lines otherwise
-    progress.phase(f"checking {args.mission}")
+    progress.phase(f"checking {args.mission}", announce=False)  # a refused mission prints its problems alone
     checked = None
     try:
         checked = _check(args)
