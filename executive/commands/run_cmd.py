@@ -6,8 +6,9 @@ Steps: check the mission (exit 2 on any problem, nothing started); make the run'
 loopback port and the simulated pack (``python -m hw_sim``, its log ``pack.log``) as a
 subprocess; connect the pack link, wait for the pack; open the journal and the Rerun
 recording (what it keeps: ``--record``); serve remote control and write where the run can be
-reached (``reach.json``, the journal, stderr); tick the tree with a progress line on a
-terminal; then, with everything closed, write the run's ``index.json`` and its report
+reached (``reach.json``, the journal, stderr); tick the tree with the progress on stderr
+(:mod:`executive.progress`: a live line on a terminal, plain lines otherwise); then, with
+everything closed, write the run's ``index.json`` and its report
 (``report.md``, :mod:`executive.run_report`) and print the results in words
 (:mod:`executive.run_results`) — or, with ``--json``, one JSON object on stdout and everything
 else on stderr. Exit 0 on success, 1 on a mission failure (or a pack that cannot be reached),
@@ -104,6 +105,7 @@ class _Stack:
 
     def __init__(self) -> None:
         self._fns: list[tuple[str, Any]] = []
+        self.progress: Any = None  # the run's RunProgress: stopped by _main once the run is written up
 
     def push(self, what: str, fn: Any) -> None:
         self._fns.append((what, fn))
@@ -152,12 +154,12 @@ class _Done:
     #: the measured drum feed when the run ended (None: no telemetry), and whether the pack was the embedded one
     feed_mm: float | None = None
     embedded: bool = False
+    progress: Any = None
 
 
 def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noqa: C901 - the checks before a run, in order
     """Validate and run one mission; (exit code, the results as JSON when the run ticked)."""
     from executive.clock import parse_clock_mode
-    from executive.mission import check_mission
 
     try:
         parse_clock_mode(args.clock)
@@ -175,17 +177,55 @@ def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noq
     if why:
         _say(f"onwing run: {why}")
         return 2, None
+    from executive.progress import RunProgress
+
+    progress = RunProgress().start()  # stderr: a live line on a terminal, plain lines otherwise
+    progress.phase(f"checking {args.mission}", announce=False)  # a refused mission prints its problems alone
+    checked = None
+    try:
+        checked = _check(args)
+    finally:
+        if checked is None:
+            progress.stop()
+    if checked is None:
+        return 2, None
+    mission, robot_id, connect = checked
+    progress.for_mission(mission.name, mission.text)
+    stack = _Stack()
+    stack.progress = progress
+    done: _Done | None = None
+    try:
+        code, done = _run(args, mission, robot_id, connect, stack)
+    finally:
+        if done is not None and stack.progress is not None:
+            stack.progress.phase("closing the run: the pack, the link, the recording")
+        stack.close()
+        if done is None and stack.progress is not None:
+            stack.progress.stop()
+    if done is None:
+        return code, None
+    try:
+        return code, _after(args, done)
+    finally:
+        if stack.progress is not None:
+            stack.progress.stop()
+
+
+def _check(args: argparse.Namespace) -> tuple[Any, str, str | None] | None:
+    """The mission, robot id and router to connect to (None: a problem, said on stderr)."""
+    from executive.mission import check_mission
+
     mission, errors = check_mission(args.mission)
     if errors or mission is None:
         for e in errors:
             _say(str(e))
         _say(f"{args.mission}: {len(errors)} problem{'s' if len(errors) != 1 else ''}; nothing was started")
-        return 2, None
+        return None
     if args.connect_viewer:
         why = _viewer_unreachable(args.connect_viewer)
         if why:
             _say(f"onwing run: {why}; nothing was started")
-            return 2, None
+            return None
     from skills.pack import netconfig
     from skills.pack.protocol import Keys
 
@@ -199,15 +239,8 @@ def _main(args: argparse.Namespace) -> tuple[int, dict[str, Any] | None]:  # noq
             netconfig.check_endpoint(args.listen)
     except ValueError as exc:
         _say(f"onwing run: {exc}")
-        return 2, None
-    stack = _Stack()
-    try:
-        code, done = _run(args, mission, robot_id, connect, stack)
-    finally:
-        stack.close()
-    if done is None:
-        return code, None
-    return code, _after(args, done)
+        return None
+    return mission, robot_id, connect
 
 
 def _viewer_options_problem(args: argparse.Namespace) -> str:
@@ -251,6 +284,8 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     except Exception as exc:  # noqa: BLE001 - a skill's constructor rejected its parameters
         _say(f"onwing run: cannot build the tree: {type(exc).__name__}: {exc}")
         return 2, None
+    progress = stack.progress
+    progress.phase("starting the simulated pack" if connect is None else f"connecting to the pack at {connect}")
     pack_proc: subprocess.Popen[Any] | None = None
     pack_log = folder.pack_log
     if connect is None:
@@ -324,7 +359,8 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
                 f"onwing run: no turning tool of {robot_id!r} answered at {connect} within {args.pack_timeout:g} s (its token {turning.keys.alive})"
             )
             return 1, None
-    return _tick(args, mission, robot_id, connect, pack_proc is not None, root, link, folder, stack, turning)
+    progress.phase("opening the journal and the recording")
+    return _tick(args, mission, robot_id, connect, pack_proc is not None, root, link, folder, stack, progress, turning)
 
 
 def _pack_up(link: Any, pack_proc: Any, folder: Any, robot_id: str, connect: str, timeout_s: float) -> bool:
@@ -400,6 +436,7 @@ def _tick(
     link: Any,
     folder: Any,
     stack: _Stack,
+    progress: Any,
     turning: Any = None,
 ) -> tuple[int, _Done]:
     """Journal, record, serve remote control and tick the mission to its end."""
@@ -474,11 +511,9 @@ def _tick(
     old_int = signal.signal(signal.SIGINT, lambda *_: prompt.interrupt())
     old_term = signal.signal(signal.SIGTERM, lambda *_: ex.post("abort", operator="SIGTERM"))
     stack.push("signal handlers", lambda: (signal.signal(signal.SIGINT, old_int), signal.signal(signal.SIGTERM, old_term)))
-    progress = _Progress(ex, link) if sys.stdout.isatty() else None
-    if progress is not None:
-        stack.push("progress", progress.stop)
-        ex.listeners.append(progress.update)
-        prompt.progress = progress
+    progress.attach(ex)
+    prompt.progress = progress
+    progress.phase("setting up the skills")
     if not clock.lockstep:
         # open the heartbeat process's session while the skills are set up: it sends from the first tick
         link.start_heartbeat_process()
@@ -500,14 +535,15 @@ def _tick(
     hb = link.heartbeat_timing()
     if hb["sent"]:
         journal.write("heartbeats", **hb)
-    if progress is not None:
-        progress.stop()
+    progress.closing(result.outcome, result.sim_time_s)  # lines go on while the run is closed and written up
     results = collect_results(root, py_trees.blackboard.Blackboard.storage, result.results)
     results.results.extend(truth_result_lines(ex.truth.results()))  # simulator only, labelled as truth
     journal.write("results", **results.as_json())
     tel = link.latest()
     feed = None if tel is None else float(tel.drum_feed_mm)
-    return result.exit_code, _Done(mission, robot_id, result, wall, folder, ex.recorder is not None, results, reach, feed, embedded)
+    return result.exit_code, _Done(
+        mission, robot_id, result, wall, folder, ex.recorder is not None, results, reach, feed, embedded, progress
+    )
 
 
 def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
@@ -515,10 +551,13 @@ def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
     from executive.journal import read_journal, run_index, write_index
 
     folder = done.folder
+    progress = done.progress
     if done.recorded and folder.recording.is_file():
         from executive.recording import RecordingError
         from executive.recording.compaction import compact_recording
 
+        if progress is not None:
+            progress.phase("compacting the recording")
         try:
             c = compact_recording(folder.recording)
             _say(f"onwing run: recording compacted, {c.bytes_before / 1e6:.1f} -> {c.bytes_after / 1e6:.1f} MB in {c.wall_s:.1f} s")
@@ -529,6 +568,8 @@ def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
     except OSError as exc:
         _say(f"onwing run: could not write {folder.index}: {exc}")
     report = None
+    if progress is not None:
+        progress.phase("writing the report")
     try:
         from executive.run_report import write_report
 
@@ -539,6 +580,8 @@ def _after(args: argparse.Namespace, done: _Done) -> dict[str, Any]:
             _say(f"onwing run: report written in {took:.1f} s")
     except Exception as exc:  # noqa: BLE001 - the run is over and journalled: say how to make the report later
         _say(f"onwing run: the report could not be written ({type(exc).__name__}: {exc}); try `onwing report {folder.path}`")
+    if progress is not None:
+        progress.stop()  # before the summary: a live line must not cut through it
     print("\n".join(_summary(done, report)), flush=True)
     return _json(done, report)
 
@@ -584,7 +627,7 @@ class _Prompt:
     def __init__(self, ex: Any) -> None:
         self.ex = ex
         self._asking = False
-        self.progress: _Progress | None = None
+        self.progress: Any = None
 
     def interrupt(self) -> None:
         if self._asking or not sys.stdin.isatty():  # a second Ctrl-C, or nobody to ask: abort (the arm is held)
@@ -616,53 +659,6 @@ class _Prompt:
             self._asking = False
             if self.progress is not None:
                 self.progress.unsuspend()
-
-
-class _Progress:
-    """One live status line on a terminal (rich), at most 4 updates a second."""
-
-    def __init__(self, ex: Any, link: Any) -> None:
-        from rich.console import Console
-        from rich.live import Live
-
-        self.ex, self.link = ex, link
-        self.console = Console(stderr=True)
-        self.live = Live(console=self.console, refresh_per_second=4, transient=True)
-        self.live.start()
-        self._last = 0.0
-        self._t0 = time.monotonic()
-        self._stopped = False
-        self._suspended = False
-
-    def update(self, st: Any) -> None:
-        now = time.monotonic()
-        if self._stopped or self._suspended or now - self._last < 0.25:
-            return
-        self._last = now
-        tel = self.link.latest()
-        feed = f"{tel.drum_feed_mm:7.1f} mm" if tel is not None else "   —   "
-        d = self.ex.metrics.get("drift_mm")
-        drift = f"{d:.2f}" if d is not None else "—"
-        active = st.active_path[-1] if st.active_path else "—"
-        self.live.update(
-            f"[bold]{st.state}[/] {active:<24} insertion {feed}  drift {drift} mm  t {st.sim_time_s:7.2f} s  wall {now - self._t0:6.1f} s  tick {st.tick}"
-        )
-
-    def suspend(self) -> None:
-        """Take the live line off the terminal (while a prompt is shown)."""
-        self._suspended = True
-        self.live.stop()
-
-    def unsuspend(self) -> None:
-        """Show the live line again."""
-        if self._suspended and not self._stopped:
-            self._suspended = False
-            self.live.start()
-
-    def stop(self) -> None:
-        if not self._stopped:
-            self._stopped = True
-            self.live.stop()
 
 
 def _summary(done: _Done, report: Path | None) -> list[str]:
