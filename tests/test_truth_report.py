@@ -59,7 +59,7 @@ def test_the_simulated_pack_answers_with_its_material_and_refuses_what_it_has_no
     prof = P.decode_blade_profile(raw)
     w, d = env.profile("ipc_r1/00")
     assert np.array_equal(prof.w_mm, w) and np.array_equal(prof.depth_mm, d)
-    (notch,) = world.defects
+    (notch,) = world.defects_on("ipc_r1/00")  # the demo's notch
     assert max(prof.depth_mm) == pytest.approx(notch.depth_mm, abs=1e-6)  # the notch as built
     with pytest.raises(P.ProtocolError, match="no blade 'ipc_r1/99'"):
         sim.blade_profile(P.encode(P.ProfileRequest(schema=1, blade="ipc_r1/99")))

@@ -577,6 +577,14 @@ class PackSimLink(PipelinedFake):
     def maybe_heartbeat(self, period_s: float = 0.1) -> Ack | None:
         return None  # every advance carries a heartbeat
 
+    def telemetry_lag(self, lockstep: bool) -> float | None:
+        """The pack's time minus the newest frame's, sim s (lockstep only: there is no wall lag)."""
+        return self.telemetry_sim_lag()
+
+    def telemetry_sim_lag(self) -> float | None:
+        """The pack's time minus the newest frame's, s (None before one)."""
+        return None if self._tel is None else max(0.0, self.sim.sim_time_s - float(self._tel.sim_time_s))
+
     def take_new_truth(self) -> Any:
         if not self._truth_new:
             return None
