@@ -33,10 +33,14 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from executive.embedded import DEFAULT_AS_BUILT, as_built_spec, die_with_parent, free_port, stop_process
 from executive.schema import TOP_LEVEL
+
+if TYPE_CHECKING:
+    from executive.packlink import PackLink
+    from executive.turninglink import TurningLink
 
 #: the mission's tick_hz parameter: its range and default bound --tick-hz too
 _TICK_HZ = next(p for p in TOP_LEVEL if p.name == "tick_hz")
@@ -363,7 +367,7 @@ def _run(args: argparse.Namespace, mission: Any, robot_id: str, connect: str | N
     return _tick(args, mission, robot_id, connect, pack_proc is not None, root, link, folder, stack, progress, turning)
 
 
-def _pack_up(link: Any, pack_proc: Any, folder: Any, robot_id: str, connect: str, timeout_s: float) -> bool:
+def _pack_up(link: PackLink, pack_proc: Any, folder: Any, robot_id: str, connect: str, timeout_s: float) -> bool:
     """Wait for the pack to come up and answer; False (said why) when it does not."""
     from skills.pack.link import LinkError
 
@@ -403,7 +407,7 @@ def _raise_all_threads(nice: int) -> bool:
     return done
 
 
-def _pack_fits(link: Any, mission: Any, robot_id: str, connect: str) -> int:
+def _pack_fits(link: PackLink, mission: Any, robot_id: str, connect: str) -> int:
     """Check, before anything moves, that the pack drives the mission's robot (its description)
     and that the robot has no other executive; 0 when it may run, else the exit code (said why).
     A watchdog hold left by the pack's last run is then taken as it is (a hold)."""
@@ -433,11 +437,11 @@ def _tick(
     connect: str,
     embedded: bool,
     root: Any,
-    link: Any,
+    link: PackLink,
     folder: Any,
     stack: _Stack,
     progress: Any,
-    turning: Any = None,
+    turning: TurningLink | None = None,
 ) -> tuple[int, _Done]:
     """Journal, record, serve remote control and tick the mission to its end."""
     import py_trees
