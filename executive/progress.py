@@ -158,6 +158,8 @@ class RunProgress:
         self._seen: list[tuple[str, float]] = []
         self._rate: deque[tuple[float, float]] = deque()  # (wall, mission time) samples, one a second
         self._events: list[str] = []  # lines to print (plain mode): phase changes, compiles done
+        #: compiles that had ended before this progress began (an earlier run in this process): not this run's
+        self._jobs_before: set[Path] = {j.lib for j in codegen.jobs() if j.finished}
         self._jobs_done: set[Path] = set()
         self._others: list[tuple[str, str, float | None]] = []
         self._others_at = 0.0
@@ -327,7 +329,11 @@ class RunProgress:
                 self._others = codegen.builds_elsewhere()
             except OSError:
                 self._others = []
-        return _compile_text(codegen.jobs(), self._others, now)
+        return _compile_text(self._run_jobs(), self._others, now)
+
+    def _run_jobs(self) -> list[Any]:
+        """This run's compiles: the process's, less those that had ended before it began."""
+        return [j for j in codegen.jobs() if j.lib not in self._jobs_before]
 
     def __rich__(self) -> Any:
         """The live line (rich calls this at every refresh)."""
@@ -374,7 +380,7 @@ class RunProgress:
     def _compile_events(self, now: float) -> list[str]:
         """One line per compile of this process that ended since the last call."""
         out = []
-        jobs = codegen.jobs()
+        jobs = self._run_jobs()
         for j in jobs:
             if j.finished and j.lib not in self._jobs_done:
                 self._jobs_done.add(j.lib)

@@ -119,3 +119,21 @@ def test_closing_keeps_the_timeline_and_goes_on_naming_the_phases(cache: Path) -
     tail = out.getvalue().split("onwing run: closing the run", 1)[1]
     assert "onwing run: writing the report" in tail
     assert "retract" not in tail.split("onwing run: writing the report", 1)[1]
+
+
+def test_a_run_reports_its_own_compiles_not_an_earlier_runs(cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A second run in one process (the tests, a script) does not print the first run's compiles as its own."""
+    earlier = codegen.CompileJob("fk_earlier", Path("e.so"), 10, "-O2", state="done", queued_s=1.0, started_s=1.0, finished_s=2.0)
+    jobs = [earlier]
+    monkeypatch.setattr(codegen, "jobs", lambda: list(jobs))
+    out = io.StringIO()
+    prog = P.RunProgress("demo", "mission: text", stream=out, live=False, every_s=0.2).start()
+    try:
+        now = time.monotonic()
+        jobs.append(codegen.CompileJob("fk_this_run", Path("t.so"), 10, "-O2", state="done", queued_s=now, started_s=now, finished_s=now))
+        time.sleep(1.2)
+    finally:
+        prog.stop("aborted", 0.0)
+    text = out.getvalue()
+    assert "compiled fk_this_run (1 of 1)" in text, text  # positive control: this run's compile is said
+    assert "fk_earlier" not in text, text
