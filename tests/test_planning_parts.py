@@ -108,7 +108,13 @@ def test_ompl_search_threads_a_hole_in_a_wall() -> None:
         return not (390 < x < 410 and not (100 < y < 140 and -20 < z < 20))
 
     prob = SearchProblem(
-        np.array([30.0, 0, 0]), np.array([[700.0, 50, 30]]), valid, np.array([-50.0, -300, -300]), np.array([900.0, 300, 300]), time_s=2.0
+        np.array([30.0, 0, 0]),
+        np.array([[700.0, 50, 30]]),
+        valid,
+        np.array([-50.0, -300, -300]),
+        np.array([900.0, 300, 300]),
+        time_s=2.0,
+        resolution_mm=0.5,  # the motions are checked as finely as the path is checked below
     )
     res = search(prob)
     assert res.found and res.goal_index == 0
