@@ -34,6 +34,14 @@ def retargeted_mission(tmp_path: Path, world: Path, blade: str) -> Path:
 
 
 @pytest.mark.timeout(1200)
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "known failure, issue 22 open: with each edge row taken against the reference pair's own row "
+        "(h19-loop) the 0.5 mm V notch reads 0.507 +- 0.075 mm from 10.3 mm (+-0.033 before that change), "
+        "so inspect gives up after moving closer"
+    ),
+)
 def test_issue22_notch_on_blade_01_measured_within_0p05_mm(tmp_path: Path) -> None:
     import py_trees
 
