@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import numpy as np
@@ -47,6 +47,9 @@ from skills.models.arm import Arm
 from skills.models.kinematics import q_from_bend
 from skills.pack import protocol as P
 from skills.pack.link import LinkError
+
+if TYPE_CHECKING:
+    from executive.packlink import PackLink
 
 __all__ = [
     "CharacterisationError",
@@ -140,7 +143,7 @@ class Mover:
     waits on the wall clock. Every wait is bounded.
     """
 
-    link: Any
+    link: PackLink  # advance in lockstep, heartbeat in realtime: the executive's link to a pack
     arm: Arm
     lockstep: bool = True
     dt_s: float = 0.05
