@@ -275,10 +275,12 @@ def _holds_still(site: CutSite, since_wall: float, window_s: float = 1.0) -> dic
 @pytest.mark.parametrize("cut_s", [0.5, 3.0, 30.0])
 def test_realtime_cut_while_feeding(realtime: CutSite, tmp_path: Path, side: str, cut_s: float) -> None:
     if (side, cut_s) == ("executive", 3.0) and os.environ.get("ONWING_NETCUTS_KNOWN") != "1":
-        # it fails on a quiet machine and leaves the site unable to reset for the cases after it
+        # alone it passes (21 Dec: the observer saw 430 hold frames in the cut); after the 3 s
+        # pack-side case and its recover on the same namespaces it fails, and leaves them unable
+        # to reset for the cases after it
         pytest.skip(
-            "known failure, issue 21 open: a 3 s cut on the executive's side shows no watchdog hold to the "
-            "observer during the cut (the 0.5 s and 30 s cuts do); ONWING_NETCUTS_KNOWN=1 runs it"
+            "known failure, issue 21 open: run after the 3 s pack-side cut and its recover, a 3 s cut on the "
+            "executive's side shows the observer no watchdog hold (it passes alone); ONWING_NETCUTS_KNOWN=1 runs it"
         )
     site = realtime
     site.settle()
