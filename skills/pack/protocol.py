@@ -35,7 +35,7 @@ pack's own counts (:class:`Counts`, from its :class:`PackDescription`).
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal, Protocol, TypeVar
 
 import msgspec
 
@@ -459,6 +459,35 @@ def encode(msg: msgspec.Struct) -> bytes:
     return _json_encoder.encode(msg)
 
 
+_T = TypeVar("_T")
+_T_co = TypeVar("_T_co", covariant=True)
+
+
+class _Decoder(Protocol[_T_co]):
+    def decode(self, buf: bytes, /) -> _T_co: ...
+
+
+def decode_frame(decoder: _Decoder[_T], payload: bytes, what: str, schema_of: str | None) -> _T:
+    """Decode ``payload`` with ``decoder`` (a msgspec decoder), the one way every frame is decoded.
+
+    Args:
+        what: the frame's name in the error ("invalid <what>: ...").
+        schema_of: the name its schema is checked under ("<name> schema N is not 1"); None: the
+            caller checks it (with the frame's other fields).
+
+    Raises:
+        ProtocolError: the payload does not decode, or has another schema.
+    """
+    try:
+        msg = decoder.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise ProtocolError(f"invalid {what}: {exc}") from None
+    schema: Any = getattr(msg, "schema", SCHEMA)
+    if schema_of is not None and schema != SCHEMA:
+        raise ProtocolError(f"{schema_of} schema {schema} is not {SCHEMA}")
+    return msg
+
+
 def check_finite(name: str, values: float | list[float]) -> None:
     """Raise :class:`ProtocolError` if any value is NaN or infinite."""
     vals = values if isinstance(values, list) else [values]
@@ -521,12 +550,7 @@ def decode_command(payload: bytes, expected: str | None = None, counts: Counts =
 
 def decode_ack(payload: bytes, counts: Counts = DEFAULT_COUNTS) -> Ack:
     """Decode an Ack; its telemetry (if any) is checked against ``counts`` (raises ProtocolError)."""
-    try:
-        ack = _ack_decoder.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-        raise ProtocolError(f"invalid ack: {exc}") from None
-    if ack.schema != SCHEMA:
-        raise ProtocolError(f"ack schema {ack.schema} is not {SCHEMA}")
+    ack = decode_frame(_ack_decoder, payload, "ack", "ack")
     if ack.telemetry is not None:
         try:
             check_telemetry(ack.telemetry, counts)
@@ -537,10 +561,7 @@ def decode_ack(payload: bytes, counts: Counts = DEFAULT_COUNTS) -> Ack:
 
 def decode_telemetry(payload: bytes, counts: Counts = DEFAULT_COUNTS) -> Telemetry:
     """Decode and check a telemetry frame of a pack with ``counts`` (raises ProtocolError)."""
-    try:
-        t = _tel_decoder.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-        raise ProtocolError(f"invalid telemetry: {exc}") from None
+    t = decode_frame(_tel_decoder, payload, "telemetry", None)
     check_telemetry(t, counts)
     return t
 
@@ -572,12 +593,7 @@ def check_telemetry(t: Telemetry, counts: Counts = DEFAULT_COUNTS) -> None:
 
 def decode_truth(payload: bytes, counts: Counts = DEFAULT_COUNTS) -> Truth:
     """Decode a Truth frame of a pack with ``counts`` (raises ProtocolError)."""
-    try:
-        t = _truth_decoder.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-        raise ProtocolError(f"invalid truth frame: {exc}") from None
-    if t.schema != SCHEMA:
-        raise ProtocolError(f"truth schema {t.schema} is not {SCHEMA}")
+    t = decode_frame(_truth_decoder, payload, "truth frame", "truth")
     if len(t.q_rad) != counts.spools or len(t.backbone_mm) % 3 or len(t.tip_pose) != 16:
         raise ProtocolError("truth arrays have the wrong length")
     return t
@@ -585,12 +601,7 @@ def decode_truth(payload: bytes, counts: Counts = DEFAULT_COUNTS) -> Truth:
 
 def decode_camera_frame(payload: bytes) -> CameraFrame:
     """Decode a CameraFrame (raises ProtocolError; the pixel count must match width x height)."""
-    try:
-        f = _cam_decoder.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-        raise ProtocolError(f"invalid camera frame: {exc}") from None
-    if f.schema != SCHEMA:
-        raise ProtocolError(f"camera frame schema {f.schema} is not {SCHEMA}")
+    f = decode_frame(_cam_decoder, payload, "camera frame", "camera frame")
     if len(f.pixels) != f.width * f.height or len(f.pose) != 16:
         raise ProtocolError(f"camera frame of {f.width}x{f.height} has {len(f.pixels)} pixel bytes and {len(f.pose)} pose values")
     return f
@@ -601,12 +612,7 @@ _desc_decoder = msgspec.json.Decoder(PackDescription)
 
 def decode_description(payload: bytes) -> PackDescription:
     """Decode and check a :class:`PackDescription` (raises ProtocolError)."""
-    try:
-        d = _desc_decoder.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-        raise ProtocolError(f"invalid pack description: {exc}") from None
-    if d.schema != SCHEMA:
-        raise ProtocolError(f"pack description schema {d.schema} is not {SCHEMA}")
+    d = decode_frame(_desc_decoder, payload, "pack description", "pack description")
     if not 1 <= d.sections <= 64 or d.spools != 2 * d.sections or d.cables != 4 * d.sections:
         raise ProtocolError(
             f"pack description: {d.sections} sections, {d.spools} spools and {d.cables} cables do not agree "
@@ -645,12 +651,7 @@ def decode_profile_request(payload: bytes) -> ProfileRequest:
     missing fields, another schema, no blade named, oversized)."""
     if len(payload) > MAX_FRAME_BYTES:
         raise ProtocolError(f"frame of {len(payload)} bytes exceeds {MAX_FRAME_BYTES}")
-    try:
-        req = _profile_request_decoder.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-        raise ProtocolError(f"invalid profile request: {exc}") from None
-    if req.schema != SCHEMA:
-        raise ProtocolError(f"profile request schema {req.schema} is not {SCHEMA}")
+    req = decode_frame(_profile_request_decoder, payload, "profile request", "profile request")
     if not req.blade:
         raise ProtocolError("profile request: name the blade (<row>/<index>)")
     return req
@@ -659,12 +660,7 @@ def decode_profile_request(payload: bytes) -> ProfileRequest:
 def decode_blade_profile(payload: bytes) -> BladeProfile:
     """Decode a simulator-only BladeProfile (raises ProtocolError: another schema, arrays of
     different lengths or non-finite values)."""
-    try:
-        p = _profile_decoder.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-        raise ProtocolError(f"invalid blade profile: {exc}") from None
-    if p.schema != SCHEMA:
-        raise ProtocolError(f"blade profile schema {p.schema} is not {SCHEMA}")
+    p = decode_frame(_profile_decoder, payload, "blade profile", "blade profile")
     if len(p.w_mm) != len(p.depth_mm):
         raise ProtocolError(f"blade profile: {len(p.w_mm)} stations but {len(p.depth_mm)} depths")
     check_finite("w_mm", p.w_mm)

@@ -23,7 +23,7 @@ import math
 
 import msgspec
 
-from skills.pack.protocol import MAX_FRAME_BYTES, SCHEMA, Keys, ProtocolError
+from skills.pack.protocol import MAX_FRAME_BYTES, SCHEMA, Keys, ProtocolError, decode_frame
 
 __all__ = [
     "TurningKeys",
@@ -182,12 +182,7 @@ def _check_tel(t: TurningTelemetry) -> None:
 
 def decode_turn_ack(payload: bytes) -> TurnAck:
     """Decode a :class:`TurnAck` (raises ProtocolError)."""
-    try:
-        ack = _ack_decoder.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-        raise ProtocolError(f"invalid turning-tool ack: {exc}") from None
-    if ack.schema != SCHEMA:
-        raise ProtocolError(f"ack schema {ack.schema} is not {SCHEMA}")
+    ack = decode_frame(_ack_decoder, payload, "turning-tool ack", "ack")
     if ack.telemetry is not None:
         _check_tel(ack.telemetry)
     return ack
@@ -195,9 +190,6 @@ def decode_turn_ack(payload: bytes) -> TurnAck:
 
 def decode_turning_telemetry(payload: bytes) -> TurningTelemetry:
     """Decode and check a turning-tool telemetry frame (raises ProtocolError)."""
-    try:
-        t = _tel_decoder.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-        raise ProtocolError(f"invalid turning telemetry: {exc}") from None
+    t = decode_frame(_tel_decoder, payload, "turning telemetry", None)
     _check_tel(t)
     return t
