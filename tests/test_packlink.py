@@ -27,9 +27,10 @@ def lockstep_pack():  # type: ignore[no-untyped-def]
 
 def _caught_up(link: PackLink, timeout_s: float = 5.0) -> bool:
     """Wait until the frames of the last lockstep advance have arrived (they are published just
-    after its reply): the newest frame is within one 2 ms period of the pack's time."""
+    after its reply): the newest frame is within one 2 ms period of the pack's time (no frame yet:
+    not caught up)."""
     end = time.monotonic() + timeout_s
-    while link.telemetry_lag(lockstep=True) > 2.5e-3:
+    while (lag := link.telemetry_lag(lockstep=True)) is None or lag > 2.5e-3:
         if time.monotonic() > end:
             return False
         time.sleep(0.002)
