@@ -22,14 +22,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from skills.models.arm import Arm  # noqa: E402
 from skills.world import load_world  # noqa: E402
 from skills.world.cameras import Renderer  # noqa: E402
 from skills.world.measure import Defect, measure_defect  # noqa: E402
+from tests.support.defects import view_pose_base  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -61,18 +60,6 @@ def _world_file(folder: Path, i: int, cases: list[tuple[str, str, float, float, 
     return p
 
 
-def _view(world, blade: str, span: float, standoff_mm: float) -> np.ndarray:
-    """TCP pose (base frame) ``standoff_mm`` in front of the edge at ``span``, looking downstream."""
-    Eb = world.edge_frame(blade, span, base=False)
-    e_r = Eb[:3, 0]
-    v = np.array([1.0, 0.0, 0.0])
-    z = e_r - (e_r @ v) * v
-    z /= np.linalg.norm(z)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = v, np.cross(z, v), z, Eb[:3, 3] - standoff_mm * v
-    return world.base_from_engine @ T
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one span (0.3) instead of three")
@@ -95,7 +82,7 @@ def main() -> int:
                 kind, shape, d, w, s = case
                 blade = f"ipc_r1/{k:02d}"
                 w0, c0 = time.perf_counter(), time.process_time()
-                sp = r.render_stereo(_view(world, blade, s, args.standoff_mm), seed=k)
+                sp = r.render_stereo(view_pose_base(world, blade, s, args.standoff_mm), seed=k)
                 t_render.append((time.perf_counter() - w0, time.process_time() - c0))
                 w0, c0 = time.perf_counter(), time.process_time()
                 m = measure_defect(
